@@ -1,0 +1,31 @@
+# ILV Preview developer commands. `make demo` and `make test` set everything up on a fresh machine.
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+PY := $(VENV)/bin/python
+VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' blender_manifest.toml)
+OUT ?= out
+
+.PHONY: setup demo test extension clean
+
+$(VENV)/.installed: requirements-dev.txt
+	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Python 3.11 is needed (bpy 5.0.1 wheels): found " + sys.version' 
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -r requirements-dev.txt
+	touch $@
+
+setup: $(VENV)/.installed
+
+# The main job: Cornell Box 1 rendered by the engine; image and timing into $(OUT)/.
+demo: setup
+	$(PY) -m ilv_engine render cornell_box_1 --method rt --resolution 512 512 \
+	    --out $(OUT)/cornell_box_1_rt.exr --json $(OUT)/cornell_box_1_rt.json
+
+test: setup
+	$(PY) -m pytest -q tests
+
+extension: setup
+	$(PY) tools/build_extension.py --out dist/ilv_preview-$(VERSION).zip
+
+clean:
+	rm -rf $(VENV) dist $(OUT) .cache

@@ -1,0 +1,39 @@
+"""Camera rays and projections from a :class:`scene.Camera` (view and projection matrices).
+
+Image convention everywhere in the core: arrays of shape (height, width, ...),
+row 0 at the top of the picture, pixel (x, y) covering [x, x+1) x [y, y+1).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .sampling import normalize
+
+
+def generate_rays(camera, px, py):
+    """World-space rays through continuous pixel coordinates (px right, py down).
+
+    Returns (origins, directions) as float32 (n, 3). Rays start on the near
+    clipping plane, as Cycles' camera rays start at clip start; this serves
+    perspective and orthographic projections alike.
+    """
+    inv = np.linalg.inv(camera.projection_matrix @ camera.view_matrix)
+    x = 2.0 * np.asarray(px, np.float64) / camera.width - 1.0
+    y = 1.0 - 2.0 * np.asarray(py, np.float64) / camera.height
+    n = x.shape[0]
+    near = np.stack([x, y, -np.ones(n), np.ones(n)], axis=1) @ inv.T
+    far = np.stack([x, y, np.ones(n), np.ones(n)], axis=1) @ inv.T
+    near = near[:, :3] / near[:, 3:4]
+    far = far[:, :3] / far[:, 3:4]
+    return near.astype(np.float32), normalize(far - near).astype(np.float32)
+
+
+def project(camera, points):
+    """World points (n, 3) -> (px, py, depth): continuous pixel coordinates and view-space distance along -Z."""
+    p = np.concatenate([np.asarray(points, np.float64), np.ones((len(points), 1))], axis=1)
+    view = p @ camera.view_matrix.T
+    clip = view @ camera.projection_matrix.T
+    w = np.where(np.abs(clip[:, 3]) > 1e-12, clip[:, 3], 1e-12)
+    px = (clip[:, 0] / w + 1.0) * 0.5 * camera.width
+    py = (1.0 - clip[:, 1] / w) * 0.5 * camera.height
+    return px, py, -view[:, 2]

@@ -1,0 +1,189 @@
+"""The command line: ``python -m ilv_engine <command> ...``.
+
+Commands
+  render SCENE --method rt --out OUT.exr [--resolution W H] [--json STATS.json]
+  cycles SCENE --samples N --out OUT.exr [--resolution W H] [--json STATS.json] [--denoise]
+  compare IMAGE.exr REFERENCE.exr [--json OUT.json]
+
+SCENE is a ``.blend`` file, a sample-scene builder ``.py`` or a sample-scene name
+(``cornell_box_1``, ``cornell_box_2``, ``sphere_flake_1``, ``sphere_flake_3``).
+Images are linear OpenEXR; the render's passes are stored as layers.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _import_bpy():
+    import bpy  # noqa: PLC0415
+
+    return bpy
+
+
+def load_scene(spec, resolution=None):
+    """Open SCENE in the running bpy and return the ``bpy.types.Scene`` (resolution overridden if given)."""
+    bpy = _import_bpy()
+    path = spec
+    if not os.path.exists(path) and not path.endswith((".blend", ".py")):
+        if ROOT not in sys.path:
+            sys.path.insert(0, ROOT)
+        from sample_scenes import SCENES, module_file  # noqa: PLC0415
+
+        if spec not in SCENES:
+            raise SystemExit(f"unknown scene {spec!r}: not a file and not one of {', '.join(SCENES)}")
+        path = module_file(spec)
+    if path.endswith(".blend"):
+        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(path))
+        scene = bpy.context.scene
+    elif path.endswith(".py"):
+        import importlib.util  # noqa: PLC0415
+
+        name = "ilv_scene_" + os.path.splitext(os.path.basename(path))[0]
+        mod_spec = importlib.util.spec_from_file_location(name, os.path.abspath(path))
+        module = importlib.util.module_from_spec(mod_spec)
+        mod_spec.loader.exec_module(module)
+        kwargs = {"resolution": tuple(resolution)} if resolution else {}
+        scene = module.build(**kwargs)
+    else:
+        raise SystemExit(f"{spec}: expected a .blend, a builder .py or a sample-scene name")
+    if resolution:
+        scene.render.resolution_x, scene.render.resolution_y = int(resolution[0]), int(resolution[1])
+        scene.render.resolution_percentage = 100
+    return scene
+
+
+def scene_name(spec):
+    return os.path.splitext(os.path.basename(spec))[0]
+
+
+def settings_for(scene, args):
+    """RenderSettings from the scene's ILV Preview properties (if present) and command-line overrides."""
+    from .settings import RenderSettings  # noqa: PLC0415
+
+    st = RenderSettings()
+    props = getattr(scene, "ilv_preview", None)
+    if props is not None:
+        from .properties import settings_from_properties  # noqa: PLC0415
+
+        st = settings_from_properties(props)
+    changes = {}
+    if getattr(args, "samples", None):
+        changes["pixel_samples"] = args.samples
+    if getattr(args, "gather", None):
+        changes["gather_m"], changes["gather_n"] = args.gather
+    if getattr(args, "light_samples", None):
+        changes["light_samples"] = args.light_samples
+    if getattr(args, "seed", None) is not None:
+        changes["seed"] = args.seed
+    if getattr(args, "threads", None):
+        changes["threads"] = args.threads
+    return st.with_(**changes)
+
+
+def cmd_render(args):
+    from .export import export_scene  # noqa: PLC0415
+    from .imageio import write_exr  # noqa: PLC0415
+    from .integrator import PASSES, RenderContext, render_image  # noqa: PLC0415
+
+    bpy = _import_bpy()
+    t_start = time.perf_counter()
+    scene = load_scene(args.scene, args.resolution)
+    st = settings_for(scene, args)
+    t_export = time.perf_counter()
+    model = export_scene(bpy.context.evaluated_depsgraph_get())
+    t_export = time.perf_counter() - t_export
+    for m in model.messages:
+        print("ILV Preview:", m, file=sys.stderr)
+    if model.camera is None:
+        raise SystemExit("the scene has no camera")
+    t_build = time.perf_counter()
+    ctx = RenderContext.build(model)
+    t_build = time.perf_counter() - t_build
+    result = render_image(ctx, model.camera, st)
+    layers = {"": result.combined}
+    layers.update({PASSES[c]: img for c, img in result.passes.items()})
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    write_exr(args.out, layers)
+    stats = {"method": args.method, "scene": args.scene, "width": model.camera.width, "height": model.camera.height,
+             "seconds": time.perf_counter() - t_start, "render_seconds": result.stats["seconds"],
+             "export_seconds": t_export, "build_seconds": t_build, "rays": result.stats["rays"],
+             "triangles": model.triangle_count, "settings": st.as_dict(),
+             "mean_radiance": float(result.combined.mean())}
+    _emit(stats, args.json)
+
+
+def cmd_cycles(args):
+    from .reference import render_cycles  # noqa: PLC0415
+
+    scene = load_scene(args.scene, args.resolution)
+    stats = render_cycles(scene, args.out, samples=args.samples, denoise=args.denoise, seed=args.seed or 0)
+    stats["scene"] = args.scene
+    _emit(stats, args.json)
+
+
+def cmd_compare(args):
+    from .imageio import read_rgb  # noqa: PLC0415
+    from .metrics import hdr_flip, mean_radiance, relmse  # noqa: PLC0415
+
+    img, ref = read_rgb(args.image), read_rgb(args.reference)
+    out = {"relmse": relmse(img, ref), "relmse_eps": 0.01, "mean": mean_radiance(img),
+           "reference_mean": mean_radiance(ref)}
+    out["mean_ratio"] = out["mean"] / max(out["reference_mean"], 1e-12)
+    try:
+        out["flip"] = hdr_flip(img, ref)
+    except ImportError:
+        pass
+    _emit(out, args.json)
+
+
+def _emit(stats, path):
+    text = json.dumps(stats, indent=2)
+    print(text)
+    if path:
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        with open(path, "w") as f:
+            f.write(text + "\n")
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="python -m ilv_engine", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def common(sp):
+        sp.add_argument("scene")
+        sp.add_argument("--out", required=True)
+        sp.add_argument("--resolution", type=int, nargs=2, metavar=("W", "H"))
+        sp.add_argument("--json")
+        sp.add_argument("--seed", type=int)
+
+    r = sub.add_parser("render", help="render a scene with ILV Preview")
+    common(r)
+    r.add_argument("--method", choices=["rt"], default="rt")
+    r.add_argument("--samples", type=int, help="pixel samples")
+    r.add_argument("--gather", type=int, nargs=2, metavar=("M", "N"), help="hemisphere cells (eq. 5)")
+    r.add_argument("--light-samples", type=int)
+    r.add_argument("--threads", type=int)
+    r.set_defaults(func=cmd_render)
+
+    c = sub.add_parser("cycles", help="render a scene with Cycles (the reference)")
+    common(c)
+    c.add_argument("--samples", type=int, default=1024)
+    c.add_argument("--denoise", action="store_true")
+    c.set_defaults(func=cmd_cycles)
+
+    m = sub.add_parser("compare", help="relMSE (eps 0.01), HDR-FLIP and mean of IMAGE against REFERENCE")
+    m.add_argument("image")
+    m.add_argument("reference")
+    m.add_argument("--json")
+    m.set_defaults(func=cmd_compare)
+
+    args = p.parse_args(argv)
+    args.func(args)
+    return 0

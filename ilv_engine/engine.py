@@ -1,0 +1,44 @@
+"""The RenderEngine: a thin class that forwards to the session code (as Cycles' addon does)."""
+from __future__ import annotations
+
+import bpy
+
+from . import final_render
+
+
+class ILVPreviewRenderEngine(bpy.types.RenderEngine):
+    bl_idname = "ILV_PREVIEW"
+    bl_label = "ILV Preview"
+    bl_use_preview = False
+    bl_use_postprocess = True
+    bl_use_shading_nodes_custom = False  # edit materials with Blender's shader nodes (Principled BSDF ...)
+    bl_use_gpu_context = True  # the viewport draws a float texture (later issue)
+
+    def render(self, depsgraph):
+        final_render.render_final(self, depsgraph)
+
+    def update_render_passes(self, scene=None, renderlayer=None):
+        final_render.register_passes(self, scene, renderlayer)
+
+
+def get_panels():
+    """Blender's own panels that make sense for this engine (dimensions, output, colour management ...)."""
+    exclude = {"VIEWLAYER_PT_filter", "VIEWLAYER_PT_layer_passes", "RENDER_PT_eevee_performance"}
+    panels = []
+    for panel in bpy.types.Panel.__subclasses__():
+        engines = getattr(panel, "COMPAT_ENGINES", None)
+        if engines is not None and "BLENDER_RENDER" in engines and panel.__name__ not in exclude:
+            panels.append(panel)
+    return panels
+
+
+def register():
+    bpy.utils.register_class(ILVPreviewRenderEngine)
+    for panel in get_panels():
+        panel.COMPAT_ENGINES.add(ILVPreviewRenderEngine.bl_idname)
+
+
+def unregister():
+    for panel in get_panels():
+        panel.COMPAT_ENGINES.discard(ILVPreviewRenderEngine.bl_idname)
+    bpy.utils.unregister_class(ILVPreviewRenderEngine)

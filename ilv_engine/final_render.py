@@ -1,0 +1,146 @@
+"""F12 and ``blender -b`` renders: export, render in worker threads, report progress, answer cancel.
+
+:func:`render_final` takes the RenderEngine instance only to talk to Blender
+(``test_break``, ``update_progress``, ``update_stats``, ``report``, results); the
+work itself is the core's ``integrator.render_image``.
+"""
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+import traceback
+
+import numpy as np
+
+from .integrator import COMPONENTS, PASSES, Cancelled, RenderContext, render_image
+
+log = logging.getLogger("ilv_preview")
+POLL_SECONDS = 0.05
+PASS_NAMES = tuple(PASSES[c] for c in COMPONENTS)
+
+
+def register_passes(engine, scene, view_layer):
+    """Declare the component passes (``RenderEngine.update_render_passes``)."""
+    engine.register_pass(scene, view_layer, "Combined", 4, "RGBA", "COLOR")
+    for name in PASS_NAMES:
+        engine.register_pass(scene, view_layer, name, 3, "RGB", "COLOR")
+
+
+def _report(engine, level, message):
+    log.warning(message) if level != "INFO" else log.info(message)
+    try:
+        engine.report({level}, "ILV Preview: " + message)
+    except Exception:  # reporting must never break a render
+        print("ILV Preview:", message)
+
+
+def _write_rect(engine, x0, y0, x1, y1, height, passes, combined):
+    """Write one tile (core image rows are top-down, Blender's bottom-up)."""
+    by0, by1 = height - y1, height - y0
+    result = engine.begin_result(x0, by0, x1 - x0, by1 - by0)
+    try:
+        layer = result.layers[0]
+        rgba = np.ones((y1 - y0, x1 - x0, 4), np.float32)
+        rgba[..., :3] = combined[y0:y1, x0:x1]
+        layer.passes["Combined"].rect.foreach_set(np.ascontiguousarray(rgba[::-1]).reshape(-1, 4).ravel()) \
+            if hasattr(layer.passes["Combined"].rect, "foreach_set") else None
+        _set_rect(layer.passes["Combined"], rgba[::-1])
+        for comp in COMPONENTS:
+            p = layer.passes.get(PASSES[comp]) if hasattr(layer.passes, "get") else None
+            if p is not None:
+                _set_rect(p, passes[comp][y0:y1, x0:x1][::-1])
+    finally:
+        engine.end_result(result)
+
+
+def _set_rect(render_pass, image):
+    data = np.ascontiguousarray(image, np.float32).reshape(-1, image.shape[-1])
+    render_pass.rect = data
+
+
+def render_final(engine, depsgraph):
+    """Body of ``RenderEngine.render``: never raises into Blender."""
+    from .export import export_scene, render_resolution  # noqa: PLC0415
+    from .properties import settings_from_properties  # noqa: PLC0415
+
+    scene = depsgraph.scene
+    width, height = render_resolution(scene)
+    try:
+        model = export_scene(depsgraph)
+    except Exception as exc:  # an exporter bug must not leave a traceback in the user's session
+        _report(engine, "ERROR", f"scene export failed ({exc}); the image is black")
+        log.debug(traceback.format_exc())
+        _write_black(engine, width, height)
+        return
+    for message in model.messages:
+        _report(engine, "WARNING", message)
+    if model.camera is None:
+        _report(engine, "ERROR", "the scene has no camera; the image is black")
+        _write_black(engine, width, height)
+        return
+    if model.triangle_count == 0 and len(model.lights) == 0:
+        _report(engine, "WARNING", "nothing to render: the image shows the world only")
+    elif len(model.lights) == 0 and not (model.materials.emission.max(initial=0) > 0) and model.world.max() <= 0:
+        _report(engine, "WARNING", "the scene has no lights, no emissive materials and a black world: the image is black")
+    props = getattr(scene, "ilv_preview", None)
+    st = settings_from_properties(props) if props is not None else None
+    if st is None:
+        from .settings import RenderSettings  # noqa: PLC0415
+
+        st = RenderSettings()
+
+    engine.update_stats("", "ILV Preview | building the ray tracer")
+    ctx = RenderContext.build(model)
+    done_tiles = queue.Queue()
+    cancel_flag = threading.Event()
+    outcome = {}
+
+    def progress(done, total):
+        done_tiles.put((done, total))
+
+    def worker():
+        try:
+            outcome["result"] = render_image(ctx, model.camera, st, progress=progress, cancel=cancel_flag.is_set)
+        except Cancelled:
+            outcome["cancelled"] = True
+        except Exception as exc:  # noqa: BLE001
+            outcome["error"] = exc
+            outcome["trace"] = traceback.format_exc()
+
+    t0 = time.perf_counter()
+    thread = threading.Thread(target=worker, name="ilv-final-render", daemon=True)
+    thread.start()
+    while thread.is_alive():
+        thread.join(POLL_SECONDS)
+        if engine.test_break():
+            cancel_flag.set()
+        last = None
+        while not done_tiles.empty():
+            last = done_tiles.get_nowait()
+        if last:
+            done, total = last
+            engine.update_progress(done / total)
+            engine.update_stats("", f"ILV Preview | RT | tile {done}/{total} | {time.perf_counter() - t0:.1f} s")
+    if "error" in outcome:
+        _report(engine, "ERROR", f"render failed: {outcome['error']}")
+        print(outcome["trace"])
+        _write_black(engine, width, height)
+        return
+    if outcome.get("cancelled"):
+        _report(engine, "INFO", "render cancelled")
+        return
+    result = outcome["result"]
+    _write_rect(engine, 0, 0, width, height, height, result.passes, result.combined)
+    stats = result.stats
+    engine.update_stats("", f"ILV Preview | RT | {stats['seconds']:.2f} s | {stats['rays'] / 1e6:.1f} M rays")
+    _report(engine, "INFO", f"rendered {width}x{height} in {stats['seconds']:.2f} s ({stats['rays']} rays)")
+
+
+def _write_black(engine, width, height):
+    result = engine.begin_result(0, 0, width, height)
+    rgba = np.zeros((height * width, 4), np.float32)
+    rgba[:, 3] = 1.0
+    result.layers[0].passes["Combined"].rect = rgba
+    engine.end_result(result)

@@ -1,0 +1,515 @@
+"""The paper's ray tracer (RT): radiance split into the five components of equation (4).
+
+    L(x, w) = Le + Lspec + Ldir + Lind + Lcaust
+
+For each pixel sample a camera ray is followed through delta (mirror/glass)
+events, the recursive specular component Lspec, until it reaches a *shading
+point* on a non-delta surface. There:
+
+* ``Le``     emission of the surface (and lights or background seen on the way),
+* ``Ldir``   next-event estimation with stratified samples on every light,
+* ``Lind``   the hemisphere gather of equation (5): M x N stratified cells, one ray
+             per cell; each ray's radiance is estimated by a path continued with
+             next-event estimation up to Cycles' bounce limits (so the sum converges
+             to Cycles' multi-bounce result),
+* ``Lcaust`` light that reaches the shading point through delta events only
+             (a gather ray refracted/reflected by glass or mirrors into a light).
+
+Next-event estimation is the only estimator of light arriving straight from
+lights and emissive triangles at non-delta vertices; rays after delta events
+(and camera rays) see emitters directly. The background is not sampled and is
+gathered by rays that escape.
+
+Which pass a contribution lands in follows Blender's naming where the meaning
+coincides: see :data:`PASSES`.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import materials as bsdf
+from .camera import generate_rays
+from .lights import LightSet
+from .materials import MaterialTable
+from .sampling import dot, filter_table, grid_shape, normalize, sample_filter
+from .settings import RenderSettings
+from .tracer import Tracer, offset_origin
+
+# component -> render pass name (Blender 5.0's standard names where the meaning coincides;
+# compat.pass_name gives 4.x's short names)
+PASSES = {
+    "emission": "Emission",                   # Le seen directly (surfaces and lights)
+    "environment": "Environment",             # background seen directly
+    "direct": "Diffuse Direct",               # Ldir at shading points seen directly
+    "indirect": "Diffuse Indirect",           # Lind at shading points seen directly
+    "caustics": "Caustics",                   # Lcaust at shading points seen directly (no Blender equivalent)
+    "specular": "Glossy Indirect",            # everything seen through a first mirror/glass reflection (Lspec)
+    "transmission": "Transmission Indirect",  # everything seen through a first refraction (Lspec)
+}
+COMPONENTS = tuple(PASSES)
+_TAG_NONE, _TAG_REFLECT, _TAG_REFRACT = 0, 1, 2
+
+
+class Cancelled(Exception):
+    """Raised inside the integrator when the caller asked to stop."""
+
+
+@dataclass
+class RenderContext:
+    """Everything built once per scene and shared by every render of it."""
+
+    scene: object
+    tracer: Tracer
+    materials: MaterialTable
+    lights: LightSet
+    tri_ng: np.ndarray          # (T, 3) unit geometric normals as stored
+
+    @staticmethod
+    def build(scene, tracer_threads=1):
+        """``tracer_threads`` splits each ray batch; the F12 renderer already runs two tiles at once."""
+        mt = MaterialTable.build(scene.materials)
+        tris = scene.triangles.astype(np.float32)
+        if len(tris):
+            ng = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+            ng = normalize(ng).astype(np.float32)
+        else:
+            ng = np.zeros((0, 3), np.float32)
+        return RenderContext(scene, Tracer(tris, threads=tracer_threads), mt, LightSet(scene, mt), ng)
+
+
+@dataclass
+class Surface:
+    """Surface interactions of a batch of rays that hit something."""
+
+    p: np.ndarray       # (n, 3) positions
+    ng: np.ndarray      # (n, 3) geometric normal, facing the incoming ray
+    ns: np.ndarray      # (n, 3) shading normal, same side as ng
+    ng_raw: np.ndarray  # stored orientation (glass uses it for inside/outside)
+    ns_raw: np.ndarray
+    mat: np.ndarray     # (n,) material index
+    wo: np.ndarray      # (n, 3) direction back to the ray origin
+
+
+def surface_at(ctx: RenderContext, o, d, hits, sel=None):
+    """Build :class:`Surface` for the rays ``sel`` (indices) that hit."""
+    if sel is None:
+        sel = np.nonzero(hits.hit)[0]
+    prim = hits.prim[sel]
+    u, v = hits.u[sel], hits.v[sel]
+    w = 1.0 - u - v
+    tri = ctx.scene.triangles[prim]
+    p = tri[:, 0] * w[:, None] + tri[:, 1] * u[:, None] + tri[:, 2] * v[:, None]
+    nc = ctx.scene.normals[prim]
+    ns_raw = normalize(nc[:, 0] * w[:, None] + nc[:, 1] * u[:, None] + nc[:, 2] * v[:, None])
+    ng_raw = ctx.tri_ng[prim]
+    dd = d[sel]
+    flip = np.where(dot(ng_raw, dd) > 0, -1.0, 1.0).astype(np.float32)[:, None]
+    ng = ng_raw * flip
+    ns = ns_raw * flip
+    # keep the shading normal on the geometric side
+    ns = np.where((dot(ns, ng) > 0)[:, None], ns, ng)
+    return Surface(p.astype(np.float32), ng, ns.astype(np.float32), ng_raw, ns_raw.astype(np.float32),
+                   ctx.scene.material_index[prim], -dd)
+
+
+# -- next-event estimation -------------------------------------------------------------------
+def direct_light(ctx: RenderContext, s: Surface, rng, samples_per_light=1):
+    """Ldir: stratified next-event estimation over every light. Returns (n, 3)."""
+    n = len(s.p)
+    out = np.zeros((n, 3), np.float32)
+    if n == 0 or len(ctx.lights) == 0:
+        return out
+    gx, gy = grid_shape(samples_per_light)
+    k = gx * gy
+    for light_id in ctx.lights.ids:
+        # k stratified samples per point: (n*k) batch
+        jx = np.tile(np.repeat(np.arange(gx), gy), n)
+        jy = np.tile(np.tile(np.arange(gy), gx), n)
+        u1 = ((jx + rng.random(n * k)) / gx).astype(np.float32)
+        u2 = ((jy + rng.random(n * k)) / gy).astype(np.float32)
+        rep = np.repeat(np.arange(n), k)
+        p, ng, ns, wo, mat = s.p[rep], s.ng[rep], s.ns[rep], s.wo[rep], s.mat[rep]
+        wi, dist, contrib = ctx.lights.sample(light_id, p, u1, u2)
+        ok = (dot(ng, wi) > 0) & (contrib.max(axis=1) > 0)
+        if not ok.any():
+            continue
+        idx = np.nonzero(ok)[0]
+        f = bsdf.evaluate(ctx.materials, mat[idx], ns[idx], wo[idx], wi[idx])
+        val = f * contrib[idx]
+        live = val.max(axis=1) > 0
+        idx, val = idx[live], val[live]
+        if len(idx) == 0:
+            continue
+        origin = offset_origin(p[idx], ng[idx], wi[idx])
+        blocked = ctx.tracer.occluded(origin, wi[idx], dist[idx])
+        val[blocked] = 0.0
+        for c in range(3):
+            out[:, c] += np.bincount(rep[idx], weights=val[:, c], minlength=n)[:n] / k
+    return out
+
+
+# -- path continuation (the "further radiance" of each gather ray) ---------------------------
+def continue_paths(ctx: RenderContext, st: RenderSettings, o, d, rng, cancel, diffuse_done=1):
+    """Radiance arriving along rays (o, d) that leave a non-delta vertex.
+
+    Returns (indirect, caustic): light that met another non-delta surface on the
+    way, and light reached through delta events only. ``diffuse_done`` counts the
+    non-delta bounces already taken (1 for a gather ray).
+    """
+    n = len(o)
+    ind = np.zeros((n, 3), np.float32)
+    caus = np.zeros((n, 3), np.float32)
+    idx = np.arange(n)
+    beta = np.ones((n, 3), np.float32)
+    nd = np.full(n, diffuse_done, np.int32)   # non-delta bounces taken
+    ngl = np.zeros(n, np.int32)               # delta reflections
+    ntr = np.zeros(n, np.int32)               # delta refractions
+    prev_delta = np.zeros(n, bool)
+    chain = np.ones(n, bool)                  # still only delta events since the shading point
+    world = ctx.scene.world.astype(np.float32)
+    has_world = world.max() > 0
+    has_lights = any(i >= 0 for i in ctx.lights.ids)
+    depth = 0
+    while len(idx):
+        if cancel is not None and cancel():
+            raise Cancelled()
+        hits = ctx.tracer.intersect(o, d)
+        # emitters seen after delta events
+        if has_lights and prev_delta.any():
+            pd = np.nonzero(prev_delta)[0]
+            le = ctx.lights.intersect(o[pd], d[pd], hits.t[pd]) * beta[pd]
+            _accumulate(ind, caus, idx[pd], le, chain[pd])
+        miss = ~hits.hit
+        if has_world and miss.any():
+            m = np.nonzero(miss)[0]
+            _accumulate(ind, caus, idx[m], beta[m] * world, chain[m])
+        sel = np.nonzero(hits.hit)[0]
+        if len(sel) == 0:
+            break
+        s = surface_at(ctx, o, d, hits, sel)
+        beta_s, pd_s = beta[sel], prev_delta[sel]
+        em = ctx.materials.emission[s.mat]
+        emit = pd_s & (em.max(axis=1) > 0)
+        if emit.any():
+            e = np.nonzero(emit)[0]
+            _accumulate(ind, caus, idx[sel[e]], beta_s[e] * em[e], chain[sel[e]])
+        is_delta = ctx.materials.delta[s.mat]
+        new_o, new_d, new_beta, new_keep = [], [], [], []
+        # delta events
+        dl = np.nonzero(is_delta)[0]
+        if len(dl):
+            dirs, tint, refr = bsdf.delta_scatter(ctx.materials, s.mat[dl], s.ng_raw[dl], s.ns_raw[dl],
+                                                  d[sel[dl]], rng.random(len(dl)).astype(np.float32))
+            g = sel[dl]
+            ngl[g] += ~refr
+            ntr[g] += refr
+            ok = (ngl[g] <= st.glossy_bounces) & (ntr[g] <= st.transmission_bounces) & (depth < st.max_bounces)
+            new_keep.append(g[ok])
+            new_o.append(offset_origin(s.p[dl[ok]], s.ng_raw[dl[ok]], dirs[ok]))
+            new_d.append(dirs[ok])
+            new_beta.append(beta[g[ok]] * tint[ok])
+            prev_delta[g] = True
+        # non-delta vertices: NEE, then a BSDF bounce while the limits allow
+        nl = np.nonzero(~is_delta)[0]
+        if len(nl):
+            g = sel[nl]
+            chain[g] = False
+            sn = _subset(s, nl)
+            can_nee = nd[g] <= st.diffuse_bounces
+            if can_nee.any():
+                ci = np.nonzero(can_nee)[0]
+                ldir = direct_light(ctx, _subset(sn, ci), rng, 1)
+                ind[idx[g[ci]]] += beta[g[ci]] * ldir
+            can_bounce = (nd[g] < st.diffuse_bounces) & (depth < st.max_bounces)
+            bi = np.nonzero(can_bounce)[0]
+            if len(bi):
+                sb = _subset(sn, bi)
+                k = len(bi)
+                wi, w, valid = bsdf.sample(ctx.materials, sb.mat, sb.ns, sb.wo, rng.random(k), rng.random(k),
+                                           rng.random(k))
+                valid &= dot(sb.ng, wi) > 0
+                gb = g[bi]
+                nb = beta[gb] * w
+                # Russian roulette after two non-delta bounces
+                q = np.where(nd[gb] >= 2, np.clip(nb.max(axis=1), 0.05, 1.0), 1.0)
+                survive = valid & (rng.random(k) < q)
+                nb = nb / q[:, None]
+                nd[gb] += 1
+                prev_delta[gb] = False
+                new_keep.append(gb[survive])
+                new_o.append(offset_origin(sb.p[survive], sb.ng[survive], wi[survive]))
+                new_d.append(wi[survive])
+                new_beta.append(nb[survive])
+        if not new_keep:
+            break
+        keep = np.concatenate(new_keep)
+        order = np.argsort(keep, kind="stable")
+        keep = keep[order]
+        o = np.concatenate(new_o)[order]
+        d = np.concatenate(new_d)[order]
+        beta = np.concatenate(new_beta)[order].astype(np.float32)
+        idx, nd, ngl, ntr = idx[keep], nd[keep], ngl[keep], ntr[keep]
+        prev_delta, chain = prev_delta[keep], chain[keep]
+        depth += 1
+    return ind, caus
+
+
+def _accumulate(ind, caus, rows, value, chain):
+    c = np.nonzero(chain)[0]
+    i = np.nonzero(~chain)[0]
+    if len(c):
+        np.add.at(caus, rows[c], value[c])
+    if len(i):
+        np.add.at(ind, rows[i], value[i])
+
+
+def _subset(s: Surface, i):
+    return Surface(s.p[i], s.ng[i], s.ns[i], s.ng_raw[i], s.ns_raw[i], s.mat[i], s.wo[i])
+
+
+# -- the hemisphere gather of equation (5) -----------------------------------------------------
+def gather_cells(st: RenderSettings, sample_index, pixel_samples, rng):
+    """Stratified (u1, u2) of the gather cells each shading point owns.
+
+    The M x N cells of a pixel are dealt out to its pixel samples: sample s takes
+    cells s, s + S, s + 2S, ... so every sample still spans the hemisphere.
+    Returns (u1, u2) of shape (n, C).
+    """
+    M, N = st.gather_m, st.gather_n
+    S = max(1, pixel_samples)
+    C = max(1, (M * N) // S)
+    cell = (sample_index[:, None] % S) + S * np.arange(C)[None, :]
+    cell = cell % (M * N)
+    j, k = np.divmod(cell, N)
+    n = len(sample_index)
+    u1 = (j + rng.random((n, C))) / M
+    u2 = (k + rng.random((n, C))) / N
+    return u1.astype(np.float32), u2.astype(np.float32)
+
+
+def indirect_gather(ctx, st, s: Surface, u1, u2, rng, cancel):
+    """Lind and Lcaust at shading points by the M x N gather: (n, 3) each, plus per-ray data.
+
+    Returns (indirect, caustic, info) where info holds the gather rays' hit
+    distances (for d_avg) and per-cell radiance (for the irradiance gradient).
+    """
+    n, C = u1.shape
+    ind = np.zeros((n, 3), np.float32)
+    caus = np.zeros((n, 3), np.float32)
+    if n == 0:
+        return ind, caus
+    step = max(1, st.max_rays_per_batch // C)
+    for a in range(0, n, step):
+        b = min(n, a + step)
+        rep = np.repeat(np.arange(a, b), C)
+        sub = _subset(s, rep)
+        wi, w, valid = bsdf.sample(ctx.materials, sub.mat, sub.ns, sub.wo, rng.random(len(rep)),
+                                   u1[a:b].ravel(), u2[a:b].ravel())
+        valid &= dot(sub.ng, wi) > 0
+        vi = np.nonzero(valid)[0]
+        li, lc = continue_paths(ctx, st, offset_origin(sub.p[vi], sub.ng[vi], wi[vi]), wi[vi], rng, cancel)
+        wv = w[vi]
+        rows = rep[vi] - a
+        for c in range(3):
+            ind[a:b, c] += np.bincount(rows, weights=wv[:, c] * li[:, c], minlength=b - a) / C
+            caus[a:b, c] += np.bincount(rows, weights=wv[:, c] * lc[:, c], minlength=b - a) / C
+    return ind, caus
+
+
+# -- camera paths ------------------------------------------------------------------------------
+@dataclass
+class ShadingPoints:
+    surface: Surface
+    beta: np.ndarray     # (n, 3) throughput of the delta chain from the camera
+    pixel: np.ndarray    # (n,) pixel index in the tile / request list
+    sample: np.ndarray   # (n,) pixel-sample index
+    tag: np.ndarray      # (n,) 0: seen directly, 1: through a reflection, 2: through a refraction
+
+
+def camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel):
+    """Follow camera rays through delta events (Lspec) to their shading points.
+
+    Adds emission, lights and background seen on the way to ``out`` (component ->
+    (n_pixels, 3)) with per-ray ``weight``; returns the :class:`ShadingPoints`.
+    """
+    n = len(o)
+    beta = np.ones((n, 3), np.float32)
+    tag = np.zeros(n, np.int8)
+    ngl = np.zeros(n, np.int32)
+    ntr = np.zeros(n, np.int32)
+    world = ctx.scene.world.astype(np.float32)
+    found = []
+    depth = 0
+    while len(o):
+        if cancel is not None and cancel():
+            raise Cancelled()
+        hits = ctx.tracer.intersect(o, d)
+        wbeta = beta * weight[:, None]
+        le = ctx.lights.intersect(o, d, hits.t, camera_ray=depth == 0)
+        _to_passes(out, pixel, tag, wbeta * le, "emission")
+        miss = np.nonzero(~hits.hit)[0]
+        if len(miss) and world.max() > 0:
+            _to_passes(out, pixel[miss], tag[miss], wbeta[miss] * world, "environment")
+        sel = np.nonzero(hits.hit)[0]
+        if len(sel) == 0:
+            break
+        s = surface_at(ctx, o, d, hits, sel)
+        em = ctx.materials.emission[s.mat]
+        if em.max() > 0:
+            _to_passes(out, pixel[sel], tag[sel], wbeta[sel] * em, "emission")
+        is_delta = ctx.materials.delta[s.mat]
+        nl = np.nonzero(~is_delta)[0]
+        if len(nl):
+            g = sel[nl]
+            found.append(ShadingPoints(_subset(s, nl), beta[g], pixel[g], sample[g], tag[g]))
+        dl = np.nonzero(is_delta)[0]
+        if len(dl) == 0:
+            break
+        g = sel[dl]
+        dirs, tint, refr = bsdf.delta_scatter(ctx.materials, s.mat[dl], s.ng_raw[dl], s.ns_raw[dl], d[g],
+                                              rng.random(len(dl)).astype(np.float32))
+        ngl[g] += ~refr
+        ntr[g] += refr
+        tag[g] = np.where(tag[g] == _TAG_NONE, np.where(refr, _TAG_REFRACT, _TAG_REFLECT), tag[g])
+        ok = (ngl[g] <= st.glossy_bounces) & (ntr[g] <= st.transmission_bounces) & (depth < st.max_bounces)
+        keep = g[ok]
+        o = offset_origin(s.p[dl[ok]], s.ng_raw[dl[ok]], dirs[ok])
+        d = dirs[ok]
+        beta = beta[keep] * tint[ok]
+        pixel, sample, tag, weight = pixel[keep], sample[keep], tag[keep], weight[keep]
+        ngl, ntr = ngl[keep], ntr[keep]
+        depth += 1
+    if not found:
+        empty = Surface(*(np.zeros((0, 3), np.float32) for _ in range(5)), np.zeros(0, np.int32),
+                        np.zeros((0, 3), np.float32))
+        return ShadingPoints(empty, np.zeros((0, 3), np.float32), np.zeros(0, np.int64), np.zeros(0, np.int64),
+                             np.zeros(0, np.int8)), np.zeros(0, np.float32)
+    cat = lambda name: np.concatenate([getattr(f.surface, name) for f in found])  # noqa: E731
+    surf = Surface(cat("p"), cat("ng"), cat("ns"), cat("ng_raw"), cat("ns_raw"), cat("mat"), cat("wo"))
+    sp = ShadingPoints(surf, np.concatenate([f.beta for f in found]), np.concatenate([f.pixel for f in found]),
+                       np.concatenate([f.sample for f in found]), np.concatenate([f.tag for f in found]))
+    return sp, None
+
+
+_TAG_TARGET = {_TAG_REFLECT: "specular", _TAG_REFRACT: "transmission"}
+
+
+def _to_passes(out, pixel, tag, value, component):
+    """Add ``value`` per ray to ``out``: its own component when seen directly, else the chain's pass."""
+    npx = out[component].shape[0]
+    for t in (_TAG_NONE, _TAG_REFLECT, _TAG_REFRACT):
+        m = np.nonzero(tag == t)[0]
+        if len(m) == 0:
+            continue
+        target = component if t == _TAG_NONE else _TAG_TARGET[t]
+        for c in range(3):
+            out[target][:, c] += np.bincount(pixel[m], weights=value[m, c], minlength=npx)[:npx]
+
+
+def shade_pixels(ctx, st, camera, px, py, rng, cancel=None, indirect=None):
+    """Render pixels (integer arrays px, py) with the RT. Returns component -> (n, 3) float32.
+
+    ``indirect`` optionally replaces the gather: a callable
+    ``indirect(surface, sample_weight, rng) -> (Lind, Lcaust)`` (the ILV cache plugs in here).
+    """
+    n = len(px)
+    out = {c: np.zeros((n, 3), np.float64) for c in COMPONENTS}
+    if n == 0:
+        return out
+    S = max(1, st.pixel_samples)
+    table = filter_table(st.filter_width, st.filter_type)
+    gx, gy = grid_shape(S)
+    jx = np.tile(np.repeat(np.arange(gx), gy), n)
+    jy = np.tile(np.tile(np.arange(gy), gx), n)
+    ux = (jx + rng.random(n * S)) / gx
+    uy = (jy + rng.random(n * S)) / gy
+    pixel = np.repeat(np.arange(n), S)
+    sample = np.tile(np.arange(S), n)
+    fx = px[pixel] + 0.5 + sample_filter(table, ux)
+    fy = py[pixel] + 0.5 + sample_filter(table, uy)
+    o, d = generate_rays(camera, fx, fy)
+    weight = np.full(n * S, 1.0 / S, np.float32)
+    sp, _ = camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel)
+    if len(sp.pixel):
+        s = sp.surface
+        w = sp.beta / S
+        ldir = direct_light(ctx, s, rng, st.light_samples)
+        if cancel is not None and cancel():
+            raise Cancelled()
+        if indirect is None:
+            u1, u2 = gather_cells(st, sp.sample, S, rng)
+            lind, lcaus = indirect_gather(ctx, st, s, u1, u2, rng, cancel)
+        else:
+            lind, lcaus = indirect(s, sp.sample, rng)
+        _to_passes(out, sp.pixel, sp.tag, w * ldir, "direct")
+        _to_passes(out, sp.pixel, sp.tag, w * lind, "indirect")
+        _to_passes(out, sp.pixel, sp.tag, w * lcaus, "caustics")
+    return out
+
+
+# -- whole images ------------------------------------------------------------------------------
+@dataclass
+class RenderResult:
+    passes: dict                 # component -> (H, W, 3) float32
+    stats: dict
+
+    @property
+    def combined(self):
+        return sum(self.passes[c] for c in COMPONENTS).astype(np.float32)
+
+
+def tiles(width, height, size):
+    for y0 in range(0, height, size):
+        for x0 in range(0, width, size):
+            yield x0, y0, min(width, x0 + size), min(height, y0 + size)
+
+
+def render_image(ctx: RenderContext, camera, st: RenderSettings, progress=None, cancel=None, indirect=None):
+    """Render every pixel of ``camera`` in tiles over ``st.threads`` workers.
+
+    ``progress(done, total)`` is called from the worker threads' side after each
+    tile; ``cancel()`` returning True stops the render (raises :class:`Cancelled`).
+    """
+    W, H = camera.width, camera.height
+    passes = {c: np.zeros((H, W, 3), np.float32) for c in COMPONENTS}
+    tile_list = list(tiles(W, H, st.tile_size))
+    rays_before = ctx.tracer.rays_traced
+    t0 = time.perf_counter()
+    done = [0]
+    lock = threading.Lock()
+
+    def work(i):
+        x0, y0, x1, y1 = tile_list[i]
+        yy, xx = np.mgrid[y0:y1, x0:x1]
+        rng = np.random.default_rng([st.seed, i])
+        res = shade_pixels(ctx, st, camera, xx.ravel(), yy.ravel(), rng, cancel, indirect)
+        for c in COMPONENTS:
+            passes[c][y0:y1, x0:x1] = res[c].reshape(y1 - y0, x1 - x0, 3)
+        with lock:
+            done[0] += 1
+            if progress is not None:
+                progress(done[0], len(tile_list))
+
+    threads = max(1, st.threads)
+    if threads == 1:
+        for i in range(len(tile_list)):
+            work(i)
+    else:
+        with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="ilv-tile") as pool:
+            futures = [pool.submit(work, i) for i in range(len(tile_list))]
+            try:
+                for f in futures:
+                    f.result()
+            except BaseException:
+                for f in futures:
+                    f.cancel()
+                raise
+    seconds = time.perf_counter() - t0
+    stats = {"seconds": seconds, "rays": int(ctx.tracer.rays_traced - rays_before), "width": W, "height": H,
+             "tiles": len(tile_list)}
+    return RenderResult(passes, stats)

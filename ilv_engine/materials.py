@@ -1,0 +1,205 @@
+"""The reduced BSDFs: Lambertian diffuse, GGX glossy, smooth mirror and smooth glass.
+
+A material row (``scene.Materials``) becomes, at shading time:
+
+* **delta glass** when ``transmission > 0.5``: a smooth dielectric with exact
+  Fresnel; reflection is white, each refraction is tinted by sqrt(base colour), so
+  a pass through two interfaces is tinted by the base colour (as Cycles' Principled
+  BSDF with Transmission Weight 1). Rough glass is rendered smooth.
+* **delta mirror** when ``metallic > 0.5`` and ``roughness < MIRROR_ROUGHNESS``:
+  perfect reflection tinted by Schlick's Fresnel with F0 = base colour.
+* otherwise a **non-delta mixture**: Lambert with albedo
+  ``base * (1 - metallic) * (1 - transmission) * (1 - F0_dielectric)`` plus a GGX
+  lobe (alpha = roughness^2, Smith G, Schlick F) with
+  ``F0 = lerp(F0_dielectric, base, metallic)`` and ``F0_dielectric =
+  ((ior - 1) / (ior + 1))^2 * 2 * specular`` (Principled's Specular IOR Level, 0.5
+  neutral, 0 = no specular layer, which makes the surface exactly Lambertian).
+
+Cycles' Principled BSDF adds multiple-scattering energy compensation and an F82
+metal tint; those are not modelled (small differences on rough metals and coats).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .sampling import cosine_hemisphere, dot, luminance, normalize, to_world
+
+MIRROR_ROUGHNESS = 0.02
+MIN_ALPHA = 0.05 ** 2  # glossy lobes narrower than this are widened (NEE cannot sample a near-delta lobe)
+
+
+@dataclass
+class MaterialTable:
+    """Per-material shading constants derived once from ``scene.Materials``."""
+
+    kd: np.ndarray           # (K, 3) Lambert albedo
+    f0: np.ndarray           # (K, 3) GGX Fresnel at normal incidence
+    spec_on: np.ndarray      # (K,) bool, the GGX lobe exists
+    alpha: np.ndarray        # (K,) GGX alpha
+    glass: np.ndarray        # (K,) bool
+    mirror: np.ndarray       # (K,) bool
+    ior: np.ndarray          # (K,)
+    tint: np.ndarray         # (K, 3) refraction tint (glass) / F0 (mirror)
+    emission: np.ndarray     # (K, 3) radiance
+    p_spec: np.ndarray       # (K,) probability of sampling the GGX lobe
+
+    @property
+    def delta(self):
+        return self.glass | self.mirror
+
+    @staticmethod
+    def build(materials):
+        k = len(materials)
+        if k == 0:  # never index an empty table
+            from .scene import Materials
+
+            materials = Materials()
+            materials.add("Default")
+        base = np.clip(np.nan_to_num(materials.base_color.astype(np.float32), nan=0.8), 0, 1)
+        metallic = np.clip(np.nan_to_num(materials.metallic, nan=0.0), 0, 1)[:, None]
+        transmission = np.clip(np.nan_to_num(materials.transmission, nan=0.0), 0, 1)[:, None]
+        rough = np.clip(np.nan_to_num(materials.roughness, nan=0.5), 0, 1)
+        ior = np.clip(np.nan_to_num(materials.ior, nan=1.5), 1.0001, 10.0)
+        spec = np.clip(np.nan_to_num(materials.specular, nan=0.5), 0, 1)
+        f0_d = np.clip(((ior - 1) / (ior + 1)) ** 2 * 2.0 * spec, 0.0, 1.0)[:, None]
+        glass = transmission[:, 0] > 0.5
+        mirror = ~glass & (metallic[:, 0] > 0.5) & (rough < MIRROR_ROUGHNESS)
+        kd = base * (1 - metallic) * (1 - transmission) * (1 - f0_d)
+        f0 = f0_d * (1 - metallic) + base * metallic
+        f0 = f0 * np.where(glass, 0.0, 1.0)[:, None]
+        spec_on = (luminance(f0) > 1e-6) & ~glass & ~mirror
+        lum_kd, lum_s = luminance(kd), np.where(spec_on, luminance(f0), 0.0)
+        p_spec = np.where(lum_kd + lum_s > 0, lum_s / np.maximum(lum_kd + lum_s, 1e-12), 0.0)
+        p_spec = np.where(spec_on, np.clip(p_spec, 0.1, 0.9), 0.0)
+        p_spec = np.where(spec_on & (lum_kd <= 1e-6), 1.0, p_spec)
+        tint = np.where(glass[:, None], np.sqrt(base), np.where(mirror[:, None], base, 0.0))
+        emission = np.clip(np.nan_to_num(materials.emission.astype(np.float32), nan=0.0), 0, None)
+        return MaterialTable(kd.astype(np.float32), f0.astype(np.float32), spec_on,
+                             np.maximum(rough ** 2, MIN_ALPHA).astype(np.float32), glass, mirror,
+                             ior.astype(np.float32), tint.astype(np.float32), emission, p_spec.astype(np.float32))
+
+
+# -- GGX pieces ---------------------------------------------------------------------
+def _ggx_d(cos_h, a2):
+    d = cos_h * cos_h * (a2 - 1.0) + 1.0
+    return a2 / (np.pi * d * d)
+
+
+def _smith_g1(cos_v, a2):
+    c = np.abs(cos_v)
+    return 2.0 * c / (c + np.sqrt(a2 + (1.0 - a2) * c * c))
+
+
+def _schlick(f0, cos_d):
+    m = np.clip(1.0 - cos_d, 0.0, 1.0)
+    return f0 + (1.0 - f0) * (m ** 5)[:, None]
+
+
+def evaluate(mt: MaterialTable, mat, n, wo, wi):
+    """BSDF x cos(theta_i) for non-delta materials; (n, 3).
+
+    ``n`` is the shading normal turned to the side of ``wo``.
+    """
+    cos_i = dot(n, wi)
+    cos_o = dot(n, wo)
+    above = (cos_i > 0) & (cos_o > 0)
+    out = mt.kd[mat] * (np.maximum(cos_i, 0) / np.pi)[:, None]
+    spec = mt.spec_on[mat] & above
+    if spec.any():
+        idx = np.nonzero(spec)[0]
+        out[idx] += _ggx_value(mt, mat[idx], n[idx], wo[idx], wi[idx], cos_i[idx], cos_o[idx])
+    out[~above] = 0.0
+    return out
+
+
+def _ggx_value(mt, mat, n, wo, wi, cos_i, cos_o):
+    a2 = mt.alpha[mat] ** 2
+    h = normalize(wo + wi)
+    cos_h = np.clip(dot(n, h), 0, 1)
+    d = _ggx_d(cos_h, a2)
+    g = _smith_g1(cos_o, a2) * _smith_g1(cos_i, a2)
+    f = _schlick(mt.f0[mat], np.clip(dot(wi, h), 0, 1))
+    return f * (d * g / (4.0 * np.maximum(cos_o, 1e-7)))[:, None]
+
+
+def pdf(mt, mat, n, wo, wi):
+    """Solid-angle pdf of :func:`sample` for the direction ``wi``."""
+    cos_i = dot(n, wi)
+    p_s = mt.p_spec[mat]
+    p = (1.0 - p_s) * np.maximum(cos_i, 0) / np.pi
+    spec = mt.spec_on[mat]
+    if spec.any():
+        idx = np.nonzero(spec)[0]
+        a2 = mt.alpha[mat[idx]] ** 2
+        h = normalize(wo[idx] + wi[idx])
+        cos_h = np.clip(dot(n[idx], h), 0, 1)
+        p[idx] += p_s[idx] * _ggx_d(cos_h, a2) * cos_h / (4.0 * np.maximum(np.abs(dot(wo[idx], h)), 1e-7))
+    return p
+
+
+def sample(mt: MaterialTable, mat, n, wo, u_lobe, u1, u2):
+    """Sample the non-delta mixture. Returns (wi, weight = f cos / pdf, valid).
+
+    (u1, u2) are the stratified numbers of the gather cell: for the diffuse lobe
+    they map through :func:`cosine_hemisphere`, for GGX through the half-vector
+    distribution, so stratification carries over to both lobes.
+    """
+    n_pts = len(mat)
+    wi = np.empty((n_pts, 3), np.float32)
+    use_spec = mt.spec_on[mat] & (u_lobe < mt.p_spec[mat])
+    diff = ~use_spec
+    if diff.any():
+        wi[diff] = to_world(cosine_hemisphere(u1[diff], u2[diff]).astype(np.float32), n[diff])
+    if use_spec.any():
+        idx = np.nonzero(use_spec)[0]
+        a2 = mt.alpha[mat[idx]] ** 2
+        cos_h = np.sqrt(np.clip((1.0 - u1[idx]) / (1.0 + (a2 - 1.0) * u1[idx]), 0, 1))
+        sin_h = np.sqrt(np.clip(1.0 - cos_h * cos_h, 0, 1))
+        phi = 2 * np.pi * u2[idx]
+        h = to_world(np.stack([sin_h * np.cos(phi), sin_h * np.sin(phi), cos_h], axis=1).astype(np.float32), n[idx])
+        wo_i = wo[idx]
+        wi[idx] = 2.0 * dot(wo_i, h)[:, None] * h - wo_i
+    f = evaluate(mt, mat, n, wo, wi)
+    p = pdf(mt, mat, n, wo, wi)
+    valid = (p > 1e-8) & (dot(n, wi) > 0)
+    weight = np.where(valid[:, None], f / np.maximum(p, 1e-8)[:, None], 0.0).astype(np.float32)
+    return wi, weight, valid
+
+
+# -- delta events ---------------------------------------------------------------------
+def fresnel_dielectric(cos_i, eta):
+    """Exact unpolarized Fresnel reflectance; ``eta`` = n_transmitted / n_incident. 1 under total internal reflection."""
+    sin2_t = (1.0 - cos_i * cos_i) / (eta * eta)
+    tir = sin2_t >= 1.0
+    cos_t = np.sqrt(np.clip(1.0 - sin2_t, 0.0, 1.0))
+    rs = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
+    rp = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
+    f = 0.5 * (rs * rs + rp * rp)
+    return np.where(tir, 1.0, f), cos_t
+
+
+def delta_scatter(mt: MaterialTable, mat, ng_raw, ns_raw, d, u):
+    """Scatter rays ``d`` at delta materials. Returns (new_dir, tint, refracted).
+
+    ``ng_raw``/``ns_raw`` are the stored (unflipped) normals: their side against
+    ``d`` says whether the ray enters or leaves glass. One branch is chosen with
+    probability equal to its Fresnel weight, so the tint carries no Fresnel factor.
+    """
+    entering = dot(ng_raw, d) < 0
+    n = np.where(entering[:, None], ns_raw, -ns_raw)  # faces the incoming ray
+    cos_i = np.clip(-dot(n, d), 0.0, 1.0)
+    reflect_dir = d + 2.0 * cos_i[:, None] * n
+    glass = mt.glass[mat]
+    eta = np.where(entering, mt.ior[mat], 1.0 / mt.ior[mat])
+    fr, cos_t = fresnel_dielectric(cos_i, eta)
+    refract = glass & (u >= fr)
+    refract_dir = d / eta[:, None] + (cos_i / eta - cos_t)[:, None] * n
+    new_dir = np.where(refract[:, None], refract_dir, reflect_dir)
+    tint = np.ones((len(mat), 3), np.float32)
+    tint = np.where(refract[:, None], mt.tint[mat], tint)
+    mirror = mt.mirror[mat]
+    if mirror.any():
+        tint[mirror] = _schlick(mt.tint[mat[mirror]], cos_i[mirror])
+    return normalize(new_dir).astype(np.float32), tint.astype(np.float32), refract

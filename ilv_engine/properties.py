@@ -1,0 +1,86 @@
+"""Blender properties: one PropertyGroup registered as ``Scene.ilv_preview`` (as Cycles has ``Scene.cycles``).
+
+The core never reads these: :func:`settings_from_properties` turns them into a
+:class:`settings.RenderSettings`.
+"""
+from __future__ import annotations
+
+from .settings import RenderSettings
+
+_DEFAULTS = RenderSettings()
+
+
+def settings_from_properties(props) -> RenderSettings:
+    return RenderSettings(
+        pixel_samples=int(props.pixel_samples),
+        gather_m=int(props.gather_m),
+        gather_n=int(props.gather_n),
+        light_samples=int(props.light_samples),
+        max_bounces=int(props.max_bounces),
+        diffuse_bounces=int(props.diffuse_bounces),
+        glossy_bounces=int(props.glossy_bounces),
+        transmission_bounces=int(props.transmission_bounces),
+        seed=int(props.seed),
+        threads=int(props.threads) if props.threads > 0 else _DEFAULTS.threads,
+    )
+
+
+def _make_classes():
+    import bpy  # noqa: PLC0415
+    from bpy.props import IntProperty  # noqa: PLC0415
+
+    class ILVPreviewSceneSettings(bpy.types.PropertyGroup):
+        pixel_samples: IntProperty(
+            name="Pixel Samples", default=_DEFAULTS.pixel_samples, min=1, max=1024,
+            description="Camera rays per pixel, distributed by the pixel filter. More smooths edges and "
+                        "glass; the hemisphere cells are shared among them, so the gather cost stays the same")
+        gather_m: IntProperty(
+            name="Zenith Cells (M)", default=_DEFAULTS.gather_m, min=1, max=256,
+            description="Zenith splits of the hemisphere gather (paper eq. 5). M x N rays per pixel "
+                        "estimate indirect light: more is smoother and slower")
+        gather_n: IntProperty(
+            name="Azimuth Cells (N)", default=_DEFAULTS.gather_n, min=1, max=512,
+            description="Azimuth splits of the hemisphere gather (paper eq. 5). M x N rays per pixel "
+                        "estimate indirect light: more is smoother and slower")
+        light_samples: IntProperty(
+            name="Light Samples", default=_DEFAULTS.light_samples, min=1, max=1024,
+            description="Stratified shadow rays per light at each visible point: more gives smoother soft "
+                        "shadows from sphere and area lights, at one ray each")
+        max_bounces: IntProperty(name="Max Bounces", default=_DEFAULTS.max_bounces, min=0, max=1024,
+                                 description="Total bounce limit (as Cycles' Light Paths > Max Bounces)")
+        diffuse_bounces: IntProperty(name="Diffuse Bounces", default=_DEFAULTS.diffuse_bounces, min=0, max=1024,
+                                     description="Diffuse and glossy bounce limit of the indirect paths "
+                                                 "(Cycles' default is 4)")
+        glossy_bounces: IntProperty(name="Mirror Bounces", default=_DEFAULTS.glossy_bounces, min=0, max=1024,
+                                    description="Limit of perfect mirror reflections along a path")
+        transmission_bounces: IntProperty(name="Transmission Bounces", default=_DEFAULTS.transmission_bounces,
+                                          min=0, max=1024, description="Limit of refractions along a path")
+        seed: IntProperty(name="Seed", default=0, min=0, description="Random seed: the same seed gives the same image")
+        threads: IntProperty(name="Threads", default=0, min=0, max=64,
+                             description="Worker threads (0: two, one per core on this kind of machine)")
+
+    return [ILVPreviewSceneSettings]
+
+
+_classes = []
+
+
+def register():
+    import bpy  # noqa: PLC0415
+    from bpy.props import PointerProperty  # noqa: PLC0415
+
+    _classes[:] = _make_classes()
+    for cls in _classes:
+        bpy.utils.register_class(cls)
+    bpy.types.Scene.ilv_preview = PointerProperty(type=_classes[0], name="ILV Preview",
+                                                  description="ILV Preview render settings")
+
+
+def unregister():
+    import bpy  # noqa: PLC0415
+
+    if hasattr(bpy.types.Scene, "ilv_preview"):
+        del bpy.types.Scene.ilv_preview
+    for cls in reversed(_classes):
+        bpy.utils.unregister_class(cls)
+    _classes.clear()

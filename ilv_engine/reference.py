@@ -1,0 +1,63 @@
+"""Cycles renders of the same .blend: the accuracy reference, and cached copies of them."""
+from __future__ import annotations
+
+import json
+import os
+import time
+
+from .imageio import read_rgb
+
+CACHE = os.environ.get("ILV_REFERENCE_CACHE",
+                       os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".cache", "references"))
+
+
+def render_cycles(scene, out_path, samples=1024, denoise=False, seed=0, threads=0):
+    """Render ``scene`` with Cycles on the CPU into a linear 32-bit EXR. Returns stats (seconds = whole call)."""
+    import bpy  # noqa: PLC0415
+
+    scene.render.engine = "CYCLES"
+    cy = scene.cycles
+    cy.device = "CPU"
+    cy.samples = int(samples)
+    cy.use_adaptive_sampling = False
+    cy.use_denoising = bool(denoise)
+    if denoise:
+        cy.denoiser = "OPENIMAGEDENOISE"
+    cy.seed = int(seed)
+    scene.render.threads_mode = "FIXED" if threads else "AUTO"
+    if threads:
+        scene.render.threads = threads
+    img = scene.render.image_settings
+    img.file_format = "OPEN_EXR"
+    img.color_depth = "32"
+    img.exr_codec = "ZIP"
+    scene.render.filepath = os.path.abspath(out_path)
+    scene.render.use_file_extension = False
+    os.makedirs(os.path.dirname(os.path.abspath(out_path)), exist_ok=True)
+    t0 = time.perf_counter()
+    bpy.ops.render.render(write_still=True, scene=scene.name)
+    seconds = time.perf_counter() - t0
+    return {"method": "cycles", "samples": int(samples), "denoise": bool(denoise), "seconds": seconds,
+            "width": scene.render.resolution_x * scene.render.resolution_percentage // 100,
+            "height": scene.render.resolution_y * scene.render.resolution_percentage // 100}
+
+
+def cached_reference(scene_spec, resolution, samples, load_scene, seed=0):
+    """The Cycles reference image for a scene at a resolution and sample count, rendered once and kept.
+
+    ``load_scene(spec, resolution)`` opens the scene in bpy (see ``cli.load_scene``).
+    Returns (image (H, W, 3), stats).
+    """
+    name = os.path.splitext(os.path.basename(scene_spec))[0]
+    key = f"{name}_{resolution[0]}x{resolution[1]}_{samples}spp_seed{seed}"
+    exr = os.path.join(CACHE, key + ".exr")
+    meta = os.path.join(CACHE, key + ".json")
+    if not (os.path.exists(exr) and os.path.exists(meta)):
+        scene = load_scene(scene_spec, resolution)
+        stats = render_cycles(scene, exr + ".tmp.exr", samples=samples, seed=seed)
+        os.replace(exr + ".tmp.exr", exr)
+        with open(meta, "w") as f:
+            json.dump(stats, f)
+    with open(meta) as f:
+        stats = json.load(f)
+    return read_rgb(exr), stats

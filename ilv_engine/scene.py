@@ -1,0 +1,223 @@
+"""The scene model: everything the method needs, as flat numpy arrays.
+
+No bpy object lives here. ``export.py`` fills a :class:`SceneModel` from a
+depsgraph; tests and benchmarks may also build one by hand.
+
+Conventions (all world space, Blender's Z-up, right-handed, metres):
+
+* ``triangles``   (T, 3, 3) float32: the three vertex positions of each triangle.
+* ``normals``     (T, 3, 3) float32: the shading normal at each corner, unit length,
+  as Blender computes it (smooth, flat or custom split normals).
+* ``material_index`` (T,) int32 into :class:`Materials`.
+* ``object_index``   (T,) int32 into ``object_names`` (one entry per instance).
+
+Materials are reduced to the few numbers the method uses (see ``materials.py``
+for the BSDF built from them).  Lights keep Blender's own values (power in
+watts, sizes in metres); ``lights.py`` turns them into radiance with Cycles'
+conventions.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+# Light kinds.
+POINT, SPOT, AREA, SUN = 0, 1, 2, 3
+LIGHT_KIND_NAMES = {"POINT": POINT, "SPOT": SPOT, "AREA": AREA, "SUN": SUN}
+# Area light shapes.
+RECTANGLE, ELLIPSE = 0, 1
+
+
+@dataclass
+class Materials:
+    """One row per material (struct of arrays)."""
+
+    names: list = field(default_factory=list)
+    base_color: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
+    emission: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))  # radiance (color x strength)
+    roughness: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    metallic: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    specular: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))  # Principled "Specular IOR Level" (0.5 neutral)
+    transmission: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    ior: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+
+    def __len__(self):
+        return len(self.names)
+
+    def add(self, name, base_color=(0.8, 0.8, 0.8), emission=(0.0, 0.0, 0.0), roughness=0.5,
+            metallic=0.0, specular=0.5, transmission=0.0, ior=1.5):
+        """Append one material and return its index."""
+        self.names.append(name)
+        self.base_color = np.vstack([self.base_color, np.asarray(base_color, np.float32)[:3]])
+        self.emission = np.vstack([self.emission, np.asarray(emission, np.float32)[:3]])
+        for attr, value in (("roughness", roughness), ("metallic", metallic), ("specular", specular),
+                            ("transmission", transmission), ("ior", ior)):
+            setattr(self, attr, np.append(getattr(self, attr), np.float32(value)))
+        return len(self.names) - 1
+
+
+@dataclass
+class Lights:
+    """Blender lights, one row each, in Blender's units.
+
+    ``power`` is colour x Power (W) for point, spot and area lights and colour x
+    Strength (W/m^2) for sun lights. ``direction`` is the emitting axis (the
+    light object's -Z). ``axis_u``/``axis_v`` are the area light's unit local X/Y axes.
+    """
+
+    kind: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))
+    position: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
+    direction: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
+    axis_u: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
+    axis_v: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
+    power: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
+    radius: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))  # point / spot: shadow_soft_size
+    size_u: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))  # area: full size along axis_u
+    size_v: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    shape: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))  # area: RECTANGLE or ELLIPSE
+    spot_size: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))  # full cone angle (radians)
+    spot_blend: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    angle: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))  # sun: angular diameter (radians)
+    # point / spot: Cycles' "Soft Falloff" (default on): a disk of the radius facing the shading point;
+    # off: a sphere.
+    soft_falloff: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    camera_visible: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # Object > Visibility > Camera
+    names: list = field(default_factory=list)
+
+    def __len__(self):
+        return len(self.kind)
+
+    def add(self, kind, position=(0, 0, 0), direction=(0, 0, -1), axis_u=(1, 0, 0), axis_v=(0, 1, 0),
+            power=(1, 1, 1), radius=0.0, size_u=1.0, size_v=1.0, shape=RECTANGLE,
+            spot_size=np.pi / 4, spot_blend=0.15, angle=0.0, soft_falloff=True, camera_visible=False,
+            name="Light"):
+        """Append one light (``kind`` is POINT, SPOT, AREA or SUN) and return its index."""
+        self.names.append(name)
+        self.kind = np.append(self.kind, np.int8(kind))
+        for attr, value in (("position", position), ("direction", direction), ("axis_u", axis_u),
+                            ("axis_v", axis_v), ("power", power)):
+            v = np.asarray(value, np.float64)
+            if attr in ("direction", "axis_u", "axis_v"):
+                v = v / max(np.linalg.norm(v), 1e-30)
+            setattr(self, attr, np.vstack([getattr(self, attr), v.astype(np.float32)[None]]))
+        for attr, value in (("radius", radius), ("size_u", size_u), ("size_v", size_v),
+                            ("spot_size", spot_size), ("spot_blend", spot_blend), ("angle", angle)):
+            setattr(self, attr, np.append(getattr(self, attr), np.float32(value)))
+        self.shape = np.append(self.shape, np.int8(shape))
+        self.soft_falloff = np.append(self.soft_falloff, bool(soft_falloff))
+        self.camera_visible = np.append(self.camera_visible, bool(camera_visible))
+        return len(self.kind) - 1
+
+
+@dataclass
+class Camera:
+    """A pinhole or orthographic camera given by its matrices (OpenGL conventions).
+
+    ``view_matrix`` maps world to camera space (camera looks down -Z, +Y up);
+    ``projection_matrix`` maps camera space to clip space. Both the scene camera
+    (``Object.calc_matrix_camera``) and a viewport (``RegionView3D.view_matrix`` /
+    ``window_matrix``) give these two matrices, so one type serves F12 and the viewport.
+    """
+
+    view_matrix: np.ndarray
+    projection_matrix: np.ndarray
+    width: int
+    height: int
+    is_ortho: bool = False
+
+    @property
+    def position(self):
+        """World-space eye position (perspective) or a point on the view axis (orthographic)."""
+        return np.linalg.inv(self.view_matrix)[:3, 3]
+
+    @staticmethod
+    def look_at(eye, target, up=(0, 0, 1), fov_deg=39.6, width=64, height=64, near=0.01, far=1000.0,
+                ortho_scale=None):
+        """A camera from an eye point and a target (tests and benchmarks)."""
+        eye, target, up = (np.asarray(a, np.float64) for a in (eye, target, up))
+        f = target - eye
+        f /= np.linalg.norm(f)
+        r = np.cross(f, up)
+        r /= np.linalg.norm(r)
+        u = np.cross(r, f)
+        view = np.eye(4)
+        view[0, :3], view[1, :3], view[2, :3] = r, u, -f
+        view[:3, 3] = -view[:3, :3] @ eye
+        aspect = width / height
+        proj = np.zeros((4, 4))
+        if ortho_scale is None:
+            # Blender's sensor fit AUTO: the field of view spans the larger dimension.
+            t = np.tan(np.radians(fov_deg) / 2)
+            tx, ty = (t, t / aspect) if aspect >= 1 else (t * aspect, t)
+            proj[0, 0], proj[1, 1] = 1 / tx, 1 / ty
+            proj[2, 2] = -(far + near) / (far - near)
+            proj[2, 3] = -2 * far * near / (far - near)
+            proj[3, 2] = -1
+        else:
+            hx, hy = (ortho_scale / 2, ortho_scale / 2 / aspect) if aspect >= 1 else (ortho_scale / 2 * aspect, ortho_scale / 2)
+            proj[0, 0], proj[1, 1] = 1 / hx, 1 / hy
+            proj[2, 2] = -2 / (far - near)
+            proj[2, 3] = -(far + near) / (far - near)
+            proj[3, 3] = 1
+        return Camera(view, proj, int(width), int(height), ortho_scale is not None)
+
+
+@dataclass
+class SceneModel:
+    triangles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 3), np.float32))
+    normals: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 3), np.float32))
+    material_index: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    object_index: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    object_names: list = field(default_factory=list)
+    materials: Materials = field(default_factory=Materials)
+    lights: Lights = field(default_factory=Lights)
+    world: np.ndarray = field(default_factory=lambda: np.zeros(3, np.float32))  # background radiance
+    camera: Camera | None = None
+    messages: list = field(default_factory=list)  # warnings for the user (one per problem)
+
+    @property
+    def triangle_count(self):
+        return int(self.triangles.shape[0])
+
+    def add_mesh(self, triangles, material, normals=None, name="Mesh"):
+        """Append world-space triangles (n, 3, 3) with one material; flat normals if none given."""
+        tris = np.asarray(triangles, np.float32).reshape(-1, 3, 3)
+        if normals is None:
+            n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+            n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+            normals = np.repeat(n[:, None, :], 3, axis=1)
+        self.object_names.append(name)
+        self.triangles = np.concatenate([self.triangles, tris])
+        self.normals = np.concatenate([self.normals, np.asarray(normals, np.float32).reshape(-1, 3, 3)])
+        self.material_index = np.concatenate([self.material_index, np.full(len(tris), material, np.int32)])
+        self.object_index = np.concatenate([self.object_index, np.full(len(tris), len(self.object_names) - 1, np.int32)])
+
+    def bounds(self):
+        """(min, max) corners of the triangles' bounding box, or None for an empty scene."""
+        if self.triangle_count == 0:
+            return None
+        pts = self.triangles.reshape(-1, 3)
+        return pts.min(axis=0), pts.max(axis=0)
+
+
+def clean_geometry(triangles, normals, *extra):
+    """Drop triangles with non-finite or zero-area geometry and repair bad normals.
+
+    Returns ``(triangles, normals, extra..., dropped_nonfinite, dropped_degenerate)``.
+    A non-finite or zero-length shading normal is replaced by the geometric normal.
+    """
+    tris = np.asarray(triangles, np.float32)
+    finite = np.isfinite(tris).all(axis=(1, 2))
+    ng = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    area2 = np.linalg.norm(np.where(finite[:, None], ng, 0.0), axis=1)
+    scale = np.abs(np.where(finite[:, None, None], tris, 0.0)).max(axis=(1, 2)) + 1e-30
+    nondegenerate = area2 > 1e-12 * scale * scale
+    keep = finite & nondegenerate
+    tris, ng = tris[keep], ng[keep] / area2[keep, None]
+    nrm = np.asarray(normals, np.float32)[keep]
+    length = np.linalg.norm(nrm, axis=2)
+    bad = ~np.isfinite(length) | (length < 1e-6)
+    nrm = np.where(bad[..., None], ng[:, None, :], nrm / np.where(bad, 1.0, length)[..., None])
+    out = [tris, nrm.astype(np.float32)] + [np.asarray(e)[keep] for e in extra]
+    return (*out, int((~finite).sum()), int((finite & ~nondegenerate).sum()))

@@ -1,0 +1,42 @@
+"""Render settings: one plain object the core reads (the core never reads bpy properties).
+
+``properties.py`` builds one from the Blender PropertyGroup; the command line builds
+one from its flags; tests build them directly.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields, replace
+
+
+@dataclass
+class RenderSettings:
+    # Pixel sampling: samples per pixel, drawn from the pixel filter (Cycles' Blackman-Harris 1.5 px).
+    pixel_samples: int = 4
+    filter_width: float = 1.5
+    filter_type: str = "BLACKMAN_HARRIS"
+    # The hemisphere gather of equation (5): M zenith x N azimuth cells at each shading
+    # point. The cells are shared among the pixel's samples (each takes M*N / pixel_samples).
+    gather_m: int = 8
+    gather_n: int = 16
+    # Direct light: stratified samples per light per shading point.
+    light_samples: int = 4
+    # Bounce limits, with Cycles' meaning and defaults.
+    max_bounces: int = 12
+    diffuse_bounces: int = 4
+    glossy_bounces: int = 4
+    transmission_bounces: int = 12
+    seed: int = 0
+    tile_size: int = 32
+    threads: int = 2
+    max_rays_per_batch: int = 1 << 20
+
+    def with_(self, **changes):
+        return replace(self, **changes)
+
+    def as_dict(self):
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data):
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in names})

@@ -1,0 +1,128 @@
+"""The accelerator: an Embree BVH (``embreex``) with batched, two-thread queries.
+
+All queries take (n, 3) arrays. ``embreex`` releases the GIL inside ``run``,
+so a batch is split in halves traced by two Python threads.
+
+Self-intersection: Embree 4 through embreex has no ``tnear``; callers offset
+ray origins with :func:`offset_origin`, which moves a point along the
+geometric normal by an amount scaled to the coordinates' magnitude (the
+floating-point spacing of the position, as in Wächter & Binder, Ray Tracing
+Gems ch. 6, in a simpler form).
+
+Surfaces are two-sided, as in Cycles: a hit reports the geometric normal
+``Ng`` of the triangle as stored; shading code flips it to face the ray.
+"""
+from __future__ import annotations
+
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+_MIN_SPLIT = 4096  # below this many rays one thread is faster than two
+
+
+def _pool():
+    global _POOL
+    try:
+        return _POOL
+    except NameError:
+        _POOL = ThreadPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1)),
+                                   thread_name_prefix="ilv-trace")
+        return _POOL
+
+
+@dataclass
+class Hits:
+    """Closest hits of a batch of rays; ``prim < 0`` marks a miss."""
+
+    t: np.ndarray      # (n,) float32, inf for misses
+    prim: np.ndarray   # (n,) int32 triangle index, -1 for misses
+    u: np.ndarray      # (n,) barycentric of vertex 1
+    v: np.ndarray      # (n,) barycentric of vertex 2
+
+    @property
+    def hit(self):
+        return self.prim >= 0
+
+
+def offset_origin(points, normal, toward):
+    """Move ``points`` off their surface along ``normal`` to the side of ``toward``.
+
+    ``toward`` are directions (n, 3); the sign of dot(normal, toward) picks the side.
+    """
+    side = np.sign(np.einsum("ij,ij->i", normal, toward))[:, None]
+    side[side == 0] = 1.0
+    eps = 1e-4 + 1e-5 * np.abs(points).max(axis=1, keepdims=True)
+    return (points + normal * side * eps).astype(np.float32)
+
+
+class Tracer:
+    """Batched closest-hit and occlusion queries over a scene's triangles."""
+
+    def __init__(self, triangles, threads=None):
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+
+        tris = np.ascontiguousarray(triangles, dtype=np.float32).reshape(-1, 3, 3)
+        self.triangle_count = len(tris)
+        self.threads = threads or max(1, min(2, os.cpu_count() or 1))
+        self._scene = None
+        self.rays_traced = 0
+        self._count_lock = threading.Lock()
+        if self.triangle_count:
+            self._scene = rtcore_scene.EmbreeScene()
+            self._mesh = TriangleMesh(self._scene, tris)
+
+    # -- internals ---------------------------------------------------------
+    def _run(self, origins, dirs, dists, query):
+        o = np.ascontiguousarray(origins, dtype=np.float32)
+        d = np.ascontiguousarray(dirs, dtype=np.float32)
+        n = len(o)
+        with self._count_lock:
+            self.rays_traced += n
+        kwargs = {}
+        if dists is not None:
+            kwargs["dists"] = np.ascontiguousarray(dists, dtype=np.float32)
+        if query == "INTERSECT":
+            kwargs["output"] = 1
+
+        def job(a, b):
+            kw = {k: v[a:b] for k, v in kwargs.items() if k == "dists"}
+            if "output" in kwargs:
+                kw["output"] = 1
+            return self._scene.run(o[a:b], d[a:b], query=query, **kw)
+
+        if self.threads < 2 or n < _MIN_SPLIT:
+            return [job(0, n)]
+        mid = n // 2
+        futures = [_pool().submit(job, 0, mid), _pool().submit(job, mid, n)]
+        return [f.result() for f in futures]
+
+    # -- queries -----------------------------------------------------------
+    def intersect(self, origins, dirs, tmax=None) -> Hits:
+        """Closest hit of each ray (``dirs`` need not be unit length; ``t`` is in units of |dir|)."""
+        n = len(origins)
+        if self._scene is None or n == 0:
+            return Hits(np.full(n, np.inf, np.float32), np.full(n, -1, np.int32),
+                        np.zeros(n, np.float32), np.zeros(n, np.float32))
+        parts = self._run(origins, dirs, tmax, "INTERSECT")
+        prim = np.concatenate([p["primID"] for p in parts]).astype(np.int32)
+        t = np.concatenate([p["tfar"] for p in parts]).astype(np.float32)
+        u = np.concatenate([p["u"] for p in parts]).astype(np.float32)
+        v = np.concatenate([p["v"] for p in parts]).astype(np.float32)
+        miss = prim < 0
+        t[miss] = np.inf
+        return Hits(t, prim, u, v)
+
+    def occluded(self, origins, dirs, tmax):
+        """True where something lies on the segment origin + t*dir, 0 < t < tmax."""
+        n = len(origins)
+        if self._scene is None or n == 0:
+            return np.zeros(n, bool)
+        tmax = np.asarray(tmax, np.float32)
+        finite = np.where(np.isfinite(tmax), tmax, np.float32(1e30))
+        parts = self._run(origins, dirs, finite, "OCCLUDED")
+        return np.concatenate(parts) >= 0

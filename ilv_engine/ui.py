@@ -1,0 +1,64 @@
+"""Render properties panels (shown when ILV Preview is the render engine)."""
+from __future__ import annotations
+
+import bpy
+
+ENGINE = "ILV_PREVIEW"
+
+
+class ILVPreviewPanel:
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "render"
+    COMPAT_ENGINES = {ENGINE}
+
+    @classmethod
+    def poll(cls, context):
+        return context.engine in cls.COMPAT_ENGINES
+
+
+class ILVPREVIEW_PT_sampling(ILVPreviewPanel, bpy.types.Panel):
+    bl_label = "Sampling"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        props = context.scene.ilv_preview
+        col = layout.column(align=True)
+        col.prop(props, "pixel_samples")
+        col.prop(props, "light_samples")
+        col = layout.column(align=True, heading="Hemisphere Gather")
+        col.prop(props, "gather_m")
+        col.prop(props, "gather_n")
+        layout.prop(props, "seed")
+        layout.prop(props, "threads")
+
+
+class ILVPREVIEW_PT_light_paths(ILVPreviewPanel, bpy.types.Panel):
+    bl_label = "Light Paths"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        props = context.scene.ilv_preview
+        col = layout.column(align=True)
+        col.prop(props, "max_bounces", text="Total")
+        col.prop(props, "diffuse_bounces", text="Diffuse")
+        col.prop(props, "glossy_bounces", text="Mirror")
+        col.prop(props, "transmission_bounces", text="Transmission")
+
+
+classes = (ILVPREVIEW_PT_sampling, ILVPREVIEW_PT_light_paths)
+
+
+def register():
+    for cls in classes:
+        bpy.utils.register_class(cls)
+
+
+def unregister():
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)
