@@ -27,3 +27,12 @@ def pass_name(name, version=None):
     if version < (5, 0, 0):
         return _PASS_NAMES_4.get(name, name)
     return name
+
+
+def set_multilayer_exr(image_settings):
+    """Make a render output a multilayer OpenEXR (5.0 moved it to ``media_type``)."""
+    if hasattr(image_settings, "media_type"):
+        image_settings.media_type = "MULTI_LAYER_IMAGE"
+    image_settings.file_format = "OPEN_EXR_MULTILAYER"
+    image_settings.color_depth = "32"
+    image_settings.exr_codec = "ZIP"

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .scene import (AREA, ELLIPSE, LIGHT_KIND_NAMES, POINT, RECTANGLE, SPOT, SUN, Camera, Materials,
+from .scene import (AREA, ELLIPSE, LIGHT_KIND_NAMES, POINT, RECTANGLE, SPOT, SUN, Camera,
                     SceneModel, clean_geometry)
 
 GEOMETRY_TYPES = frozenset({"MESH", "CURVE", "SURFACE", "META", "FONT"})
@@ -252,22 +252,23 @@ def reduce_material(material):
     """``(Materials.add keyword arguments, warning or None)`` for one material datablock."""
     name = material.name
     tree = _node_tree_in_use(material)
+    fallback = viewport_material(material)
     if tree is None:
-        return viewport_material(material), f"Material '{name}' does not use nodes; using its viewport colour"
+        return fallback, f"Material '{name}' does not use nodes; using its viewport colour"
     found, node = surface_node(tree, "OUTPUT_MATERIAL")
     if not found:
-        return viewport_material(material), f"Material '{name}' has no Material Output; using its viewport colour"
+        return fallback, f"Material '{name}' has no Material Output; using its viewport colour"
     if node is None:  # Cycles renders an unconnected Surface black
         return (dict(base_color=(0.0, 0.0, 0.0), specular=0.0),
                 f"Material '{name}' has no Surface shader connected; rendering it black")
     reduce = _SHADERS.get(node.type)
     if reduce is None or node.mute:
-        why = "a muted node" if node.mute else f"{node.bl_label}"
-        return viewport_material(material), f"Material '{name}': {why} is not supported; using its viewport colour"
+        why = "a muted node" if node.mute else node.bl_label
+        return fallback, f"Material '{name}': {why} is not supported; using its viewport colour"
     try:
         return reduce(node), None
     except _Unsupported as exc:
-        return viewport_material(material), f"Material '{name}': {exc}; using its viewport colour"
+        return fallback, f"Material '{name}': {exc}; using its viewport colour"
 
 
 def world_radiance(world, messages):
@@ -463,6 +464,10 @@ class _Exporter:
     def add_light(self, obj, inst):
         row = light_row(obj.data, inst.matrix_world)
         if row is not None:
+            # Cycles: "Soft Falloff" (4.0+, default on) makes point/spot lights disks facing the
+            # shaded point; lights are hidden from camera rays unless Visibility > Camera is on.
+            row["soft_falloff"] = bool(getattr(obj.data, "use_soft_falloff", True))
+            row["camera_visible"] = bool(getattr(obj, "visible_camera", False))
             self.model.lights.add(name=obj.name, **row)
 
     def add_geometry(self, obj, inst):
@@ -534,7 +539,8 @@ class _Exporter:
 
 
 def _concat(chunks, dtype):
-    return chunks[0].astype(dtype, copy=False) if len(chunks) == 1 else np.concatenate(chunks).astype(dtype, copy=False)
+    joined = chunks[0] if len(chunks) == 1 else np.concatenate(chunks)
+    return joined.astype(dtype, copy=False)
 
 
 def _geometry_key(obj):

@@ -14,18 +14,28 @@ import traceback
 
 import numpy as np
 
+from .compat import pass_name
 from .integrator import COMPONENTS, PASSES, Cancelled, RenderContext, render_image
 
 log = logging.getLogger("ilv_preview")
 POLL_SECONDS = 0.05
-PASS_NAMES = tuple(PASSES[c] for c in COMPONENTS)
+
+
+def pass_names():
+    return tuple(pass_name(PASSES[c]) for c in COMPONENTS)
 
 
 def register_passes(engine, scene, view_layer):
-    """Declare the component passes (``RenderEngine.update_render_passes``)."""
+    """Declare the component passes for the compositor (``RenderEngine.update_render_passes``)."""
     engine.register_pass(scene, view_layer, "Combined", 4, "RGBA", "COLOR")
-    for name in PASS_NAMES:
+    for name in pass_names():
         engine.register_pass(scene, view_layer, name, 3, "RGB", "COLOR")
+
+
+def add_passes(engine, view_layer_name):
+    """Create the component passes in the render result (before ``begin_result``)."""
+    for name in pass_names():
+        engine.add_pass(name, 3, "RGB", layer=view_layer_name)
 
 
 def _report(engine, level, message):
@@ -36,28 +46,33 @@ def _report(engine, level, message):
         print("ILV Preview:", message)
 
 
-def _write_rect(engine, x0, y0, x1, y1, height, passes, combined):
-    """Write one tile (core image rows are top-down, Blender's bottom-up)."""
-    by0, by1 = height - y1, height - y0
-    result = engine.begin_result(x0, by0, x1 - x0, by1 - by0)
+def _write_image(engine, width, height, passes=None, combined=None):
+    """Write the image and its passes (core rows are top-down, Blender's bottom-up)."""
+    result = engine.begin_result(0, 0, width, height)
     try:
         layer = result.layers[0]
-        rgba = np.ones((y1 - y0, x1 - x0, 4), np.float32)
-        rgba[..., :3] = combined[y0:y1, x0:x1]
-        layer.passes["Combined"].rect.foreach_set(np.ascontiguousarray(rgba[::-1]).reshape(-1, 4).ravel()) \
-            if hasattr(layer.passes["Combined"].rect, "foreach_set") else None
-        _set_rect(layer.passes["Combined"], rgba[::-1])
-        for comp in COMPONENTS:
-            p = layer.passes.get(PASSES[comp]) if hasattr(layer.passes, "get") else None
-            if p is not None:
-                _set_rect(p, passes[comp][y0:y1, x0:x1][::-1])
+        rgba = np.zeros((height, width, 4), np.float32)
+        rgba[..., 3] = 1.0
+        if combined is not None:
+            rgba[..., :3] = combined
+        layer.passes["Combined"].rect = _rows_up(rgba)
+        for comp in COMPONENTS if passes is not None else ():
+            render_pass = _find_pass(layer, pass_name(PASSES[comp]))
+            if render_pass is not None:
+                render_pass.rect = _rows_up(passes[comp])
     finally:
         engine.end_result(result)
 
 
-def _set_rect(render_pass, image):
-    data = np.ascontiguousarray(image, np.float32).reshape(-1, image.shape[-1])
-    render_pass.rect = data
+def _rows_up(image):
+    return np.ascontiguousarray(image[::-1], np.float32).reshape(-1, image.shape[-1])
+
+
+def _find_pass(layer, name):
+    for render_pass in layer.passes:
+        if render_pass.name == name:
+            return render_pass
+    return None
 
 
 def render_final(engine, depsgraph):
@@ -91,6 +106,7 @@ def render_final(engine, depsgraph):
 
         st = RenderSettings()
 
+    add_passes(engine, depsgraph.view_layer.name)
     engine.update_stats("", "ILV Preview | building the ray tracer")
     ctx = RenderContext.build(model)
     done_tiles = queue.Queue()
@@ -132,15 +148,11 @@ def render_final(engine, depsgraph):
         _report(engine, "INFO", "render cancelled")
         return
     result = outcome["result"]
-    _write_rect(engine, 0, 0, width, height, height, result.passes, result.combined)
+    _write_image(engine, width, height, result.passes, result.combined)
     stats = result.stats
     engine.update_stats("", f"ILV Preview | RT | {stats['seconds']:.2f} s | {stats['rays'] / 1e6:.1f} M rays")
     _report(engine, "INFO", f"rendered {width}x{height} in {stats['seconds']:.2f} s ({stats['rays']} rays)")
 
 
 def _write_black(engine, width, height):
-    result = engine.begin_result(0, 0, width, height)
-    rgba = np.zeros((height * width, 4), np.float32)
-    rgba[:, 3] = 1.0
-    result.layers[0].passes["Combined"].rect = rgba
-    engine.end_result(result)
+    _write_image(engine, width, height)

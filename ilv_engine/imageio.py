@@ -1,4 +1,4 @@
-"""OpenEXR reading and writing in plain numpy + zlib (scanline files, NONE/ZIPS/ZIP codecs).
+"""OpenEXR reading and writing in plain numpy + zlib (scanline files, NONE/ZIPS/ZIP codecs; reading also multi-part).
 
 Enough for linear float images with named layers (``"DiffDir.R"`` ...): what the
 command line writes and what Cycles writes with the ZIP codec. No third-party
@@ -95,16 +95,7 @@ def write_exr(path, layers, compression="ZIP"):
             f.write(c)
 
 
-def read_exr(path):
-    """Read a scanline EXR. Returns {channel name: (H, W) float32}."""
-    with open(path, "rb") as f:
-        buf = f.read()
-    magic, version = struct.unpack_from("<ii", buf, 0)
-    if magic != _MAGIC:
-        raise ValueError(f"{path}: not an OpenEXR file")
-    if version & 0x200 or version & 0x1000:
-        raise ValueError(f"{path}: tiled or multi-part EXR is not supported")
-    pos = 8
+def _read_header(buf, pos):
     attrs = {}
     while buf[pos] != 0:
         end = buf.index(b"\0", pos)
@@ -113,38 +104,75 @@ def read_exr(path):
         size = struct.unpack_from("<i", buf, tend + 1)[0]
         attrs[name] = buf[tend + 5:tend + 5 + size]
         pos = tend + 5 + size
-    pos += 1
-    chl, chans = attrs["channels"], []
-    p = 0
+    return attrs, pos + 1
+
+
+def _channels(attrs):
+    chl, chans, p = attrs["channels"], [], 0
     while chl[p] != 0:
         end = chl.index(b"\0", p)
-        ptype = struct.unpack_from("<i", chl, end + 1)[0]
-        chans.append((chl[p:end].decode(), ptype))
+        chans.append((chl[p:end].decode(), struct.unpack_from("<i", chl, end + 1)[0]))
         p = end + 1 + 16
-    comp = attrs["compression"][0]
-    if comp not in _LINES:
-        raise ValueError(f"{path}: compression {comp} not supported (write EXRs with ZIP or no compression)")
-    x0, y0, x1, y1 = struct.unpack("<iiii", attrs["dataWindow"])
-    width, height = x1 - x0 + 1, y1 - y0 + 1
-    lines = _LINES[comp]
-    n_chunks = (height + lines - 1) // lines
-    offsets = struct.unpack_from(f"<{n_chunks}Q", buf, pos)
-    out = {n: np.zeros((height, width), np.float32) for n, _ in chans}
+    return chans
+
+
+def read_exr(path):
+    """Read a scanline EXR, single- or multi-part. Returns {channel name: (H, W) float32}.
+
+    Channels of a named part are returned as ``part.channel`` unless already so named.
+    """
+    with open(path, "rb") as f:
+        buf = f.read()
+    magic, version = struct.unpack_from("<ii", buf, 0)
+    if magic != _MAGIC:
+        raise ValueError(f"{path}: not an OpenEXR file")
+    if version & 0x200 or version & 0x800:
+        raise ValueError(f"{path}: tiled or deep EXR is not supported")
+    multipart = bool(version & 0x1000)
+    pos = 8
+    headers = []
+    while True:
+        attrs, pos = _read_header(buf, pos)
+        headers.append(attrs)
+        if not multipart or buf[pos] == 0:
+            break
+    if multipart:
+        pos += 1
+    parts = []
+    for attrs in headers:
+        comp = attrs["compression"][0]
+        if comp not in _LINES:
+            raise ValueError(f"{path}: compression {comp} not supported (write EXRs with ZIP or no compression)")
+        x0, y0, x1, y1 = struct.unpack("<iiii", attrs["dataWindow"])
+        n_chunks = (y1 - y0 + 1 + _LINES[comp] - 1) // _LINES[comp]
+        offsets = struct.unpack_from(f"<{n_chunks}Q", buf, pos)
+        pos += 8 * n_chunks
+        parts.append((attrs, comp, (x0, y0, x1, y1), offsets))
     bpp = {_HALF: 2, _FLOAT: 4}
     dt = {_HALF: "<f2", _FLOAT: "<f4"}
-    for off in offsets:
-        y, size = struct.unpack_from("<ii", buf, off)
-        data = buf[off + 8:off + 8 + size]
-        nl = min(lines, y1 - y + 1)
-        expect = nl * width * sum(bpp[t] for _, t in chans)
-        if comp != _NONE and size < expect:
-            data = _unpredict_deinterleave(zlib.decompress(data))
-        q = 0
-        for li in range(nl):
-            for name, t in chans:
-                nb = width * bpp[t]
-                out[name][y - y0 + li] = np.frombuffer(data[q:q + nb], dt[t]).astype(np.float32)
-                q += nb
+    out = {}
+    for attrs, comp, (x0, y0, x1, y1), offsets in parts:
+        chans = _channels(attrs)
+        width, height = x1 - x0 + 1, y1 - y0 + 1
+        part = attrs.get("name", b"").rstrip(b"\0").decode() if multipart else ""
+        names = [n if not part or n.startswith(part + ".") else f"{part}.{n}" for n, _ in chans]
+        planes = {n: np.zeros((height, width), np.float32) for n in names}
+        lines = _LINES[comp]
+        head = 12 if multipart else 8
+        for off in offsets:
+            y, size = struct.unpack_from("<ii", buf, off + head - 8)
+            data = buf[off + head:off + head + size]
+            nl = min(lines, y1 - y + 1)
+            expect = nl * width * sum(bpp[t] for _, t in chans)
+            if comp != _NONE and size < expect:
+                data = _unpredict_deinterleave(zlib.decompress(data))
+            q = 0
+            for li in range(nl):
+                for name, (_, t) in zip(names, chans):
+                    nb = width * bpp[t]
+                    planes[name][y - y0 + li] = np.frombuffer(data[q:q + nb], dt[t]).astype(np.float32)
+                    q += nb
+        out.update(planes)
     return out
 
 

@@ -128,12 +128,17 @@ def direct_light(ctx: RenderContext, s: Surface, rng, samples_per_light=1):
     k = gx * gy
     for light_id in ctx.lights.ids:
         # k stratified samples per point: (n*k) batch
-        jx = np.tile(np.repeat(np.arange(gx), gy), n)
-        jy = np.tile(np.tile(np.arange(gy), gx), n)
-        u1 = ((jx + rng.random(n * k)) / gx).astype(np.float32)
-        u2 = ((jy + rng.random(n * k)) / gy).astype(np.float32)
-        rep = np.repeat(np.arange(n), k)
-        p, ng, ns, wo, mat = s.p[rep], s.ng[rep], s.ns[rep], s.wo[rep], s.mat[rep]
+        if k == 1:
+            u1, u2 = rng.random(n).astype(np.float32), rng.random(n).astype(np.float32)
+            rep = np.arange(n)
+            p, ng, ns, wo, mat = s.p, s.ng, s.ns, s.wo, s.mat
+        else:
+            jx = np.tile(np.repeat(np.arange(gx), gy), n)
+            jy = np.tile(np.tile(np.arange(gy), gx), n)
+            u1 = ((jx + rng.random(n * k)) / gx).astype(np.float32)
+            u2 = ((jy + rng.random(n * k)) / gy).astype(np.float32)
+            rep = np.repeat(np.arange(n), k)
+            p, ng, ns, wo, mat = (np.repeat(a, k, axis=0) for a in (s.p, s.ng, s.ns, s.wo, s.mat))
         wi, dist, contrib = ctx.lights.sample(light_id, p, u1, u2)
         ok = (dot(ng, wi) > 0) & (contrib.max(axis=1) > 0)
         if not ok.any():
@@ -248,11 +253,9 @@ def continue_paths(ctx: RenderContext, st: RenderSettings, o, d, rng, cancel, di
         if not new_keep:
             break
         keep = np.concatenate(new_keep)
-        order = np.argsort(keep, kind="stable")
-        keep = keep[order]
-        o = np.concatenate(new_o)[order]
-        d = np.concatenate(new_d)[order]
-        beta = np.concatenate(new_beta)[order].astype(np.float32)
+        o = np.concatenate(new_o)
+        d = np.concatenate(new_d)
+        beta = np.concatenate(new_beta).astype(np.float32)
         idx, nd, ngl, ntr = idx[keep], nd[keep], ngl[keep], ntr[keep]
         prev_delta, chain = prev_delta[keep], chain[keep]
         depth += 1
@@ -260,12 +263,14 @@ def continue_paths(ctx: RenderContext, st: RenderSettings, o, d, rng, cancel, di
 
 
 def _accumulate(ind, caus, rows, value, chain):
-    c = np.nonzero(chain)[0]
-    i = np.nonzero(~chain)[0]
-    if len(c):
-        np.add.at(caus, rows[c], value[c])
-    if len(i):
-        np.add.at(ind, rows[i], value[i])
+    """Add per-path ``value`` to caustic or indirect radiance (``rows`` are unique: one per live path)."""
+    if chain.all():
+        caus[rows] += value
+    elif not chain.any():
+        ind[rows] += value
+    else:
+        caus[rows[chain]] += value[chain]
+        ind[rows[~chain]] += value[~chain]
 
 
 def _subset(s: Surface, i):
@@ -307,7 +312,8 @@ def indirect_gather(ctx, st, s: Surface, u1, u2, rng, cancel):
     for a in range(0, n, step):
         b = min(n, a + step)
         rep = np.repeat(np.arange(a, b), C)
-        sub = _subset(s, rep)
+        sub = Surface(*(None if x is None else np.repeat(x[a:b], C, axis=0)
+                        for x in (s.p, s.ng, s.ns, None, None, s.mat, s.wo)))
         wi, w, valid = bsdf.sample(ctx.materials, sub.mat, sub.ns, sub.wo, rng.random(len(rep)),
                                    u1[a:b].ravel(), u2[a:b].ravel())
         valid &= dot(sub.ng, wi) > 0

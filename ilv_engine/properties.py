@@ -3,7 +3,6 @@
 The core never reads these: :func:`settings_from_properties` turns them into a
 :class:`settings.RenderSettings`.
 """
-from __future__ import annotations
 
 from .settings import RenderSettings
 

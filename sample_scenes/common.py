@@ -102,14 +102,13 @@ def mesh_object(name, verts, faces, material, smooth=False, scene=None):
         mesh.loops.foreach_set("vertex_index", faces.ravel())
         mesh.polygons.add(n_faces)
         mesh.polygons.foreach_set("loop_start", np.arange(0, n_faces * k, k, dtype=np.int32))
-        if smooth:
-            mesh.polygons.foreach_set("use_smooth", np.ones(n_faces, dtype=bool))
+        # Always set: since Blender 4.1 a face without the sharp_face attribute is smooth.
+        mesh.polygons.foreach_set("use_smooth", np.full(n_faces, bool(smooth)))
         mesh.update(calc_edges=True)
         mesh.validate(verbose=False)
     else:
         mesh.from_pydata(verts.tolist(), [], [list(map(int, f)) for f in faces])
-        if smooth:
-            mesh.polygons.foreach_set("use_smooth", np.ones(len(mesh.polygons), dtype=bool))
+        mesh.polygons.foreach_set("use_smooth", np.full(len(mesh.polygons), bool(smooth)))
         mesh.update(calc_edges=True)
     if material is not None:
         mesh.materials.append(material)

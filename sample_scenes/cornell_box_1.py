@@ -87,12 +87,14 @@ def _room_object(name, quad, material):
 
 
 def _block_object(name, top, material):
-    """A closed block (8 shared vertices, 12 triangles) from its 4 top corners
-    down to the floor (y = 0), faces pointing outward."""
+    """A block of 5 faces (top and sides, 10 triangles) from its 4 top corners down to
+    the floor (y = 0), faces pointing outward. Like Cornell's data it has no bottom face:
+    a bottom coplanar with the floor would make the floor under the glass block ambiguous
+    (two coincident surfaces); here the floor closes the block."""
     top = np.asarray(top, dtype=np.float64)
     bottom = top * (1.0, 0.0, 1.0)
     verts = np.concatenate([top, bottom])  # 0-3 top, 4-7 bottom
-    quads = [(0, 1, 2, 3), (7, 6, 5, 4)] + [(i, (i + 1) % 4, 4 + (i + 1) % 4, 4 + i) for i in range(4)]
+    quads = [(0, 1, 2, 3)] + [(i, (i + 1) % 4, 4 + (i + 1) % 4, 4 + i) for i in range(4)]
     inner = top.mean(axis=0)
     inner[1] *= 0.5  # the block's centre: half way down to the floor
     tris = _oriented_triangles(verts, quads, outside_point=inner)

@@ -50,6 +50,10 @@ def _row(model, name):
                 ior=m.ior[i])
 
 
+def _geometric_normals(tris):
+    return np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+
+
 def _world_matrix(obj):
     return np.array(obj.matrix_world, np.float64)
 
@@ -87,7 +91,7 @@ def test_world_transform_positions_and_normals(factory):
     assert d.min(axis=1).max() < 1e-5
     assert d.min(axis=0).max() < 1e-5
     # flat cube: corner normals equal the (outward) geometric normal, unit length
-    ng = np.cross(model.triangles[:, 1] - model.triangles[:, 0], model.triangles[:, 2] - model.triangles[:, 0])
+    ng = _geometric_normals(model.triangles)
     ng /= np.linalg.norm(ng, axis=1, keepdims=True)
     np.testing.assert_allclose(np.linalg.norm(model.normals, axis=2), 1.0, atol=1e-5)
     np.testing.assert_allclose(model.normals, np.repeat(ng[:, None], 3, axis=1), atol=1e-5)
@@ -99,7 +103,7 @@ def test_negative_scale_keeps_winding_and_normals_outward(factory):
     bpy = factory
     _cube(bpy).scale = (-1.0, 1.0, 1.0)
     model = _export(bpy)
-    ng = np.cross(model.triangles[:, 1] - model.triangles[:, 0], model.triangles[:, 2] - model.triangles[:, 0])
+    ng = _geometric_normals(model.triangles)
     centre = model.triangles.mean(axis=1)
     assert (np.einsum("ij,ij->i", centre, ng) > 0).all()
     assert (np.einsum("ij,ij->i", centre, model.normals[:, 0]) > 0).all()
@@ -426,7 +430,8 @@ def _light(bpy, kind, name, location=(0, 0, 0), rotation=(0, 0, 0), scale=(1, 1,
 
 def test_lights(factory):
     bpy = factory
-    _light(bpy, "POINT", "Point", location=(1, 2, 3), energy=100.0, color=(1, 0.5, 0.25), shadow_soft_size=0.3)
+    _light(bpy, "POINT", "Point", location=(1, 2, 3), energy=100.0, color=(1, 0.5, 0.25),
+           shadow_soft_size=0.3)
     spot = _light(bpy, "SPOT", "Spot", location=(0, 0, 5), rotation=(math.pi / 2, 0, 0), energy=50.0,
                   spot_size=math.radians(60), spot_blend=0.4, shadow_soft_size=0.1)
     _light(bpy, "AREA", "Rect", scale=(2.0, -3.0, 1.0), energy=20.0, shape="RECTANGLE", size=0.5, size_y=0.25)
@@ -523,6 +528,7 @@ def _camera_scene(bpy, ortho):
     cam = bpy.data.objects.new("Cam", data)
     cam.location = (6.0, -7.0, 4.0)
     cam.rotation_euler = (1.1, 0.0, 0.8)
+    cam.scale = (2.0, 2.0, 2.0)  # renderers ignore a camera's scale
     scene.collection.objects.link(cam)
     scene.camera = cam
     points = [Vector(p) for p in ((0, 0, 0), (1, -1, 0.5), (-2, 1, 1.5), (0.5, 2, -1))]

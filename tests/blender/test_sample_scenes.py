@@ -21,7 +21,7 @@ EXPECTED_MATERIALS = {
     "sphere_flake_1": {"White", "Red", "Green", "Glass"},
     "sphere_flake_3": {"White", "Red", "Green", "Glass"},
 }
-ROOM_TRIANGLES = {"cornell_box": 5 * 2 + 2 * 12, "sphere_flake": 6 * 2}
+ROOM_TRIANGLES = {"cornell_box": 5 * 2 + 2 * 10, "sphere_flake": 6 * 2}
 
 
 def _mesh_triangles(obj):
@@ -40,6 +40,22 @@ def _mesh_triangles(obj):
 
 def _normals(tris):
     return np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+
+
+def _open_edges_on_floor(obj):
+    """Every edge used by one face only lies on the floor (z = 0)."""
+    mesh = obj.data
+    mesh.calc_loop_triangles()
+    idx = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int64)
+    mesh.loop_triangles.foreach_get("vertices", idx)
+    t = idx.reshape(-1, 3)
+    edges = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    uniq, counts = np.unique(edges, axis=0, return_counts=True)
+    co = np.empty(len(mesh.vertices) * 3)
+    mesh.vertices.foreach_get("co", co)
+    z = (np.asarray(obj.matrix_world) @ np.c_[co.reshape(-1, 3), np.ones(len(mesh.vertices))].T)[2]
+    open_edges = uniq[counts == 1]
+    return len(open_edges) == 4 and np.allclose(z[open_edges], 0.0)
 
 
 def _is_closed(obj):
@@ -201,10 +217,11 @@ def test_cornell_geometry_light_camera(factory, name):
     floor = _mesh_triangles(scene.objects["Floor"])
     ceiling = _mesh_triangles(scene.objects["Ceiling"])
     assert np.allclose(floor[..., 2], 0.0) and np.allclose(ceiling[..., 2], 5.488)
-    # the blocks are closed, stand on the floor, and their faces point outward
+    # the blocks are open only at the bottom (the floor closes them), stand on the floor,
+    # and their faces point outward
     for block, height in (("Short Block", 1.65), ("Tall Block", 3.30)):
         obj = scene.objects[block]
-        assert _is_closed(obj)
+        assert not _is_closed(obj) and _open_edges_on_floor(obj)
         tris = _mesh_triangles(obj)
         assert tris[..., 2].min() == pytest.approx(0.0) and tris[..., 2].max() == pytest.approx(height)
         outward = tris.mean(axis=1) - tris.reshape(-1, 3).mean(axis=0)

@@ -1,0 +1,193 @@
+"""The RenderEngine through Blender's own render operator, and the F12 session with a stand-in engine."""
+import os
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from ilv_engine import final_render
+from ilv_engine.compat import set_multilayer_exr
+from ilv_engine.imageio import read_exr, read_rgb
+from ilv_engine.metrics import relmse
+from ilv_engine.reference import render_cycles
+
+import sample_scenes
+
+
+def _fast(scene, m=4, n=8, samples=4):
+    p = scene.ilv_preview
+    p.gather_m, p.gather_n, p.pixel_samples, p.light_samples = m, n, samples, 2
+    return scene
+
+
+def _render_with_engine(bpy, scene, path, multilayer=False):
+    scene.render.engine = "ILV_PREVIEW"
+    scene.render.filepath = str(path)
+    scene.render.use_file_extension = False
+    if multilayer:
+        set_multilayer_exr(scene.render.image_settings)
+    else:
+        scene.render.image_settings.file_format = "OPEN_EXR"
+        scene.render.image_settings.color_depth = "32"
+        scene.render.image_settings.exr_codec = "ZIP"
+    bpy.ops.render.render(write_still=True)
+    return path
+
+
+def test_engine_is_registered(addon, factory):
+    bpy = factory
+    engines = {getattr(cls, "bl_idname", None) for cls in bpy.types.RenderEngine.__subclasses__()}
+    assert "ILV_PREVIEW" in engines
+    assert hasattr(bpy.types.Scene, "ilv_preview")
+    assert "ILV_PREVIEW" in bpy.types.RENDER_PT_format.COMPAT_ENGINES
+
+
+def test_f12_matches_cycles_at_low_resolution(addon, factory, tmp_path):
+    bpy = factory
+    scene = _fast(sample_scenes.build("cornell_box_1", resolution=(32, 32)), m=8, n=16, samples=4)
+    ours = read_rgb(_render_with_engine(bpy, scene, tmp_path / "ilv.exr"))
+    scene = sample_scenes.build("cornell_box_1", resolution=(32, 32))
+    render_cycles(scene, tmp_path / "cycles.exr", samples=256)
+    ref = read_rgb(tmp_path / "cycles.exr")
+    assert ours.shape == (32, 32, 3) and np.isfinite(ours).all()
+    assert ours.mean() == pytest.approx(ref.mean(), rel=0.05)
+    assert relmse(ours, ref) < 0.08
+
+
+def test_f12_writes_component_passes_that_add_up(addon, factory, tmp_path):
+    bpy = factory
+    scene = _fast(sample_scenes.build("cornell_box_2", resolution=(16, 16)))
+    path = _render_with_engine(bpy, scene, tmp_path / "layers.exr", multilayer=True)
+    ch = read_exr(path)
+    layer = scene.view_layers[0].name
+    names = final_render.pass_names()
+    for name in names:
+        assert f"{layer}.{name}.R" in ch, sorted(ch)[:20]
+    combined = np.stack([ch[f"{layer}.Combined.{c}"] for c in "RGB"], -1)
+    total = sum(np.stack([ch[f"{layer}.{n}.{c}"] for c in "RGB"], -1) for n in names)
+    assert np.allclose(combined, total, atol=1e-4)
+    direct = ch[f"{layer}.{names[2]}.R"]
+    assert direct.mean() > 0.01
+
+
+def test_background_render_of_bad_scenes_never_raises(addon, factory, tmp_path):
+    bpy = factory
+    scene = bpy.context.scene
+    scene.render.resolution_x = scene.render.resolution_y = 8
+    # empty scene with a camera only
+    cam = bpy.data.objects.new("Cam", bpy.data.cameras.new("Cam"))
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    img = read_rgb(_render_with_engine(bpy, scene, tmp_path / "empty.exr"))
+    assert np.isfinite(img).all() and img.max() == 0.0
+    # NaN vertices, a zero-area face, no material, an unsupported shader, no lights
+    mesh = bpy.data.meshes.new("Bad")
+    mesh.from_pydata([(0, 0, -5), (1, 0, -5), (0, 1, -5), (float("nan"), 0, -5), (2, 0, -5)],
+                     [], [(0, 1, 2), (0, 3, 1), (0, 1, 4)])  # a good face, a NaN face, a zero-area face
+    obj = bpy.data.objects.new("Bad", mesh)
+    scene.collection.objects.link(obj)
+    mat = bpy.data.materials.new("Toon")
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    nodes = mat.node_tree.nodes
+    toon = nodes.new("ShaderNodeBsdfToon")
+    mat.node_tree.links.new(toon.outputs[0], nodes["Material Output"].inputs["Surface"])
+    obj.data.materials.append(mat)
+    verts_before = [tuple(v.co) for v in mesh.vertices]
+    img = read_rgb(_render_with_engine(bpy, scene, tmp_path / "bad.exr"))
+    assert np.isfinite(img).all()
+    after = [tuple(v.co) for v in mesh.vertices]
+    assert len(after) == len(verts_before)
+    assert all(a == b or (np.isnan(a).any() and np.isnan(b).any()) for a, b in zip(after, verts_before))
+
+
+class _Pass:
+    def __init__(self, name, channels, n):
+        self.name = name
+        self.rect = np.zeros((n, channels), np.float32)
+
+
+class _Layer:
+    def __init__(self, n, names):
+        self.passes = _Passes([_Pass("Combined", 4, n)] + [_Pass(p, 3, n) for p in names])
+
+
+class _Passes(list):
+    def __getitem__(self, key):
+        if isinstance(key, str):
+            return next(p for p in self if p.name == key)
+        return list.__getitem__(self, key)
+
+
+class _Result:
+    def __init__(self, w, h, names):
+        self.layers = [_Layer(w * h, names)]
+
+
+class StandInEngine:
+    """The RenderEngine methods render_final uses, recorded (RenderEngine cannot be instantiated)."""
+
+    def __init__(self, cancel_after=None):
+        self.cancel_after = cancel_after
+        self.t0 = time.perf_counter()
+        self.cancel_seen_at = None
+        self.progress, self.stats, self.reports, self.results = [], [], [], []
+        self.added = []
+
+    def test_break(self):
+        if self.cancel_after is not None and time.perf_counter() - self.t0 > self.cancel_after:
+            self.cancel_seen_at = self.cancel_seen_at or time.perf_counter()
+            return True
+        return False
+
+    def update_progress(self, value):
+        self.progress.append(value)
+
+    def update_stats(self, a, b):
+        self.stats.append(b)
+
+    def report(self, level, message):
+        self.reports.append((set(level), message))
+
+    def add_pass(self, name, channels, chan_id, layer=""):
+        self.added.append(name)
+
+    def begin_result(self, x, y, w, h):
+        r = _Result(w, h, self.added)
+        self.results.append(r)
+        return r
+
+    def end_result(self, result):
+        pass
+
+
+def test_final_render_reports_progress_and_answers_cancel(addon, factory):
+    bpy = factory
+    scene = _fast(sample_scenes.build("cornell_box_1", resolution=(128, 128)), m=16, n=32, samples=4)
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    engine = StandInEngine(cancel_after=0.3)
+    final_render.render_final(engine, depsgraph)
+    returned = time.perf_counter()
+    assert engine.cancel_seen_at is not None
+    # the render stops promptly once Blender asks (the issue's figure is 0.5 s; loaded CI gets slack)
+    assert returned - engine.cancel_seen_at < 1.5
+    assert any("cancel" in m for _, m in engine.reports)
+    # a full, small render: progress reaches 1 and the image is written once
+    scene = _fast(sample_scenes.build("cornell_box_1", resolution=(24, 24)))
+    engine = StandInEngine()
+    final_render.render_final(engine, bpy.context.evaluated_depsgraph_get())
+    assert engine.progress and engine.progress[-1] == pytest.approx(1.0)
+    assert len(engine.results) == 1
+    rgba = engine.results[0].layers[0].passes["Combined"].rect
+    assert rgba.shape == (24 * 24, 4) and rgba[:, :3].mean() > 0.05 and np.all(rgba[:, 3] == 1)
+
+
+def test_final_render_without_camera_reports_and_writes_black(addon, factory):
+    bpy = factory
+    scene = sample_scenes.build("cornell_box_1", resolution=(8, 8))
+    scene.camera = None
+    engine = StandInEngine()
+    final_render.render_final(engine, bpy.context.evaluated_depsgraph_get())
+    assert any("camera" in m for _, m in engine.reports)
+    assert engine.results and engine.results[0].layers[0].passes["Combined"].rect[:, :3].max() == 0
