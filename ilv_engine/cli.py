@@ -4,6 +4,9 @@ Commands
   render SCENE --method rt --out OUT.exr [--resolution W H] [--json STATS.json]
   cycles SCENE --samples N --out OUT.exr [--resolution W H] [--json STATS.json] [--denoise]
   compare IMAGE.exr REFERENCE.exr [--json OUT.json]
+  accuracy SCENE [--resolution W H] [--reference-samples N] [render flags] [--json OUT.json]
+      renders SCENE with the RT and compares it with a cached Cycles reference of the
+      same .blend (relMSE with eps 0.01, HDR-FLIP, mean radiance ratio, times)
 
 SCENE is a ``.blend`` file, a sample-scene builder ``.py`` or a sample-scene name
 (``cornell_box_1``, ``cornell_box_2``, ``sphere_flake_1``, ``sphere_flake_3``).
@@ -87,6 +90,11 @@ def settings_for(scene, args):
 
 
 def cmd_render(args):
+    _emit(run_render(args), args.json)
+
+
+def run_render(args):
+    """Render ``args.scene`` to ``args.out``; returns the stats."""
     from .export import export_scene  # noqa: PLC0415
     from .imageio import write_exr  # noqa: PLC0415
     from .integrator import PASSES, RenderContext, render_image  # noqa: PLC0415
@@ -115,7 +123,7 @@ def cmd_render(args):
              "export_seconds": t_export, "build_seconds": t_build, "rays": result.stats["rays"],
              "triangles": model.triangle_count, "settings": st.as_dict(),
              "mean_radiance": float(result.combined.mean())}
-    _emit(stats, args.json)
+    return stats
 
 
 def cmd_cycles(args):
@@ -142,6 +150,31 @@ def cmd_compare(args):
     _emit(out, args.json)
 
 
+def cmd_accuracy(args):
+    from .imageio import read_rgb  # noqa: PLC0415
+    from .metrics import hdr_flip, mean_radiance, relmse  # noqa: PLC0415
+    from .reference import cached_reference  # noqa: PLC0415
+
+    res = tuple(args.resolution or (512, 512))
+    ref, ref_stats = cached_reference(args.scene, res, args.reference_samples, load_scene)
+    out = args.out or os.path.join(ROOT, "out", f"{scene_name(args.scene)}_{args.method}_{res[0]}x{res[1]}.exr")
+    args.out = out
+    stats = run_render(args)
+    img = read_rgb(out)
+    report = {"scene": args.scene, "method": args.method, "width": res[0], "height": res[1],
+              "seconds": stats["seconds"], "render_seconds": stats["render_seconds"], "rays": stats["rays"],
+              "settings": stats["settings"], "relmse": relmse(img, ref), "relmse_eps": 0.01,
+              "mean": mean_radiance(img), "reference_mean": mean_radiance(ref),
+              "reference": {"renderer": "cycles", "samples": args.reference_samples,
+                            "seconds": ref_stats.get("seconds")}, "image": out}
+    report["mean_ratio"] = report["mean"] / max(report["reference_mean"], 1e-12)
+    try:
+        report["flip"] = hdr_flip(img, ref)
+    except ImportError:
+        pass
+    _emit(report, args.json)
+
+
 def _emit(stats, path):
     text = json.dumps(stats, indent=2)
     print(text)
@@ -163,14 +196,27 @@ def main(argv=None):
         sp.add_argument("--json")
         sp.add_argument("--seed", type=int)
 
+    def render_flags(sp):
+        sp.add_argument("--method", choices=["rt"], default="rt")
+        sp.add_argument("--samples", type=int, help="pixel samples")
+        sp.add_argument("--gather", type=int, nargs=2, metavar=("M", "N"), help="hemisphere cells (eq. 5)")
+        sp.add_argument("--light-samples", type=int)
+        sp.add_argument("--threads", type=int)
+
     r = sub.add_parser("render", help="render a scene with ILV Preview")
     common(r)
-    r.add_argument("--method", choices=["rt"], default="rt")
-    r.add_argument("--samples", type=int, help="pixel samples")
-    r.add_argument("--gather", type=int, nargs=2, metavar=("M", "N"), help="hemisphere cells (eq. 5)")
-    r.add_argument("--light-samples", type=int)
-    r.add_argument("--threads", type=int)
+    render_flags(r)
     r.set_defaults(func=cmd_render)
+
+    a = sub.add_parser("accuracy", help="render with ILV Preview and compare with a cached Cycles reference")
+    a.add_argument("scene")
+    a.add_argument("--out")
+    a.add_argument("--resolution", type=int, nargs=2, metavar=("W", "H"))
+    a.add_argument("--json")
+    a.add_argument("--seed", type=int)
+    a.add_argument("--reference-samples", type=int, default=2048)
+    render_flags(a)
+    a.set_defaults(func=cmd_accuracy)
 
     c = sub.add_parser("cycles", help="render a scene with Cycles (the reference)")
     common(c)

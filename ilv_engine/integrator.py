@@ -102,12 +102,11 @@ def surface_at(ctx: RenderContext, o, d, hits, sel=None):
     prim = hits.prim[sel]
     u, v = hits.u[sel], hits.v[sel]
     w = 1.0 - u - v
-    tri = ctx.scene.triangles[prim]
-    p = tri[:, 0] * w[:, None] + tri[:, 1] * u[:, None] + tri[:, 2] * v[:, None]
+    dd = d[sel]
+    p = o[sel] + dd * hits.t[sel, None]  # as precise as the barycentric point at the offsets used
     nc = ctx.scene.normals[prim]
     ns_raw = normalize(nc[:, 0] * w[:, None] + nc[:, 1] * u[:, None] + nc[:, 2] * v[:, None])
     ng_raw = ctx.tri_ng[prim]
-    dd = d[sel]
     flip = np.where(dot(ng_raw, dd) > 0, -1.0, 1.0).astype(np.float32)[:, None]
     ng = ng_raw * flip
     ns = ns_raw * flip
@@ -153,8 +152,11 @@ def direct_light(ctx: RenderContext, s: Surface, rng, samples_per_light=1):
         origin = offset_origin(p[idx], ng[idx], wi[idx])
         blocked = ctx.tracer.occluded(origin, wi[idx], dist[idx])
         val[blocked] = 0.0
-        for c in range(3):
-            out[:, c] += np.bincount(rep[idx], weights=val[:, c], minlength=n)[:n] / k
+        if k == 1:
+            out[idx] += val
+        else:
+            for c in range(3):
+                out[:, c] += np.bincount(rep[idx], weights=val[:, c], minlength=n)[:n] / k
     return out
 
 
@@ -198,11 +200,10 @@ def continue_paths(ctx: RenderContext, st: RenderSettings, o, d, rng, cancel, di
             break
         s = surface_at(ctx, o, d, hits, sel)
         beta_s, pd_s = beta[sel], prev_delta[sel]
-        em = ctx.materials.emission[s.mat]
-        emit = pd_s & (em.max(axis=1) > 0)
+        emit = pd_s & ctx.materials.emissive[s.mat]
         if emit.any():
             e = np.nonzero(emit)[0]
-            _accumulate(ind, caus, idx[sel[e]], beta_s[e] * em[e], chain[sel[e]])
+            _accumulate(ind, caus, idx[sel[e]], beta_s[e] * ctx.materials.emission[s.mat[e]], chain[sel[e]])
         is_delta = ctx.materials.delta[s.mat]
         new_o, new_d, new_beta, new_keep = [], [], [], []
         # delta events
@@ -274,7 +275,10 @@ def _accumulate(ind, caus, rows, value, chain):
 
 
 def _subset(s: Surface, i):
-    return Surface(s.p[i], s.ng[i], s.ns[i], s.ng_raw[i], s.ns_raw[i], s.mat[i], s.wo[i])
+    """The interactions ``i`` of ``s`` (``s`` itself when ``i`` selects all of them in order)."""
+    if len(i) == len(s.p) and (len(i) == 0 or (i[0] == 0 and i[-1] == len(i) - 1)):
+        return s
+    return Surface(*(None if a is None else a[i] for a in (s.p, s.ng, s.ns, s.ng_raw, s.ns_raw, s.mat, s.wo)))
 
 
 # -- the hemisphere gather of equation (5) -----------------------------------------------------

@@ -45,9 +45,9 @@ class MaterialTable:
     emission: np.ndarray     # (K, 3) radiance
     p_spec: np.ndarray       # (K,) probability of sampling the GGX lobe
 
-    @property
-    def delta(self):
-        return self.glass | self.mirror
+    def __post_init__(self):
+        self.delta = self.glass | self.mirror
+        self.emissive = self.emission.max(axis=1) > 0
 
     @staticmethod
     def build(materials):
