@@ -93,6 +93,7 @@ class Surface:
     ns_raw: np.ndarray
     mat: np.ndarray     # (n,) material index
     wo: np.ndarray      # (n, 3) direction back to the ray origin
+    prim: np.ndarray = None  # (n,) triangle index
 
 
 def surface_at(ctx: RenderContext, o, d, hits, sel=None):
@@ -113,7 +114,7 @@ def surface_at(ctx: RenderContext, o, d, hits, sel=None):
     # keep the shading normal on the geometric side
     ns = np.where((dot(ns, ng) > 0)[:, None], ns, ng)
     return Surface(p.astype(np.float32), ng, ns.astype(np.float32), ng_raw, ns_raw.astype(np.float32),
-                   ctx.scene.material_index[prim], -dd)
+                   ctx.scene.material_index[prim], -dd, prim)
 
 
 # -- next-event estimation -------------------------------------------------------------------
@@ -150,7 +151,16 @@ def direct_light(ctx: RenderContext, s: Surface, rng, samples_per_light=1):
         if len(idx) == 0:
             continue
         origin = offset_origin(p[idx], ng[idx], wi[idx])
-        blocked = ctx.tracer.occluded(origin, wi[idx], dist[idx])
+        # aim from the offset origin at the sampled light point, so an emissive triangle
+        # close to the surface does not shadow its own sample
+        di = dist[idx]
+        finite = np.isfinite(di)
+        target = p[idx] + wi[idx] * np.where(finite, di, 0.0)[:, None]
+        seg = target - origin
+        seg_len = np.sqrt(np.einsum("ij,ij->i", seg, seg))
+        sdir = np.where(finite[:, None], seg / np.maximum(seg_len, 1e-30)[:, None], wi[idx])
+        tmax = np.where(finite, seg_len * (1 - 1e-4), np.inf)
+        blocked = ctx.tracer.occluded(origin, sdir.astype(np.float32), tmax)
         val[blocked] = 0.0
         if k == 1:
             out[idx] += val
@@ -161,12 +171,13 @@ def direct_light(ctx: RenderContext, s: Surface, rng, samples_per_light=1):
 
 
 # -- path continuation (the "further radiance" of each gather ray) ---------------------------
-def continue_paths(ctx: RenderContext, st: RenderSettings, o, d, rng, cancel, diffuse_done=1):
+def continue_paths(ctx: RenderContext, st: RenderSettings, o, d, rng, cancel, diffuse_done=1, first_hit=None):
     """Radiance arriving along rays (o, d) that leave a non-delta vertex.
 
     Returns (indirect, caustic): light that met another non-delta surface on the
     way, and light reached through delta events only. ``diffuse_done`` counts the
-    non-delta bounces already taken (1 for a gather ray).
+    non-delta bounces already taken (1 for a gather ray). ``first_hit``, an (n,)
+    array, receives the distance to the first surface (inf for misses).
     """
     n = len(o)
     ind = np.zeros((n, 3), np.float32)
@@ -178,6 +189,7 @@ def continue_paths(ctx: RenderContext, st: RenderSettings, o, d, rng, cancel, di
     ntr = np.zeros(n, np.int32)               # delta refractions
     prev_delta = np.zeros(n, bool)
     chain = np.ones(n, bool)                  # still only delta events since the shading point
+    seen_delta = np.zeros(n, bool)            # ... and at least one (else it is not a caustic)
     world = ctx.scene.world.astype(np.float32)
     has_world = world.max() > 0
     has_lights = any(i >= 0 for i in ctx.lights.ids)
@@ -186,15 +198,17 @@ def continue_paths(ctx: RenderContext, st: RenderSettings, o, d, rng, cancel, di
         if cancel is not None and cancel():
             raise Cancelled()
         hits = ctx.tracer.intersect(o, d)
+        if depth == 0 and first_hit is not None:
+            first_hit[:] = hits.t
         # emitters seen after delta events
         if has_lights and prev_delta.any():
             pd = np.nonzero(prev_delta)[0]
             le = ctx.lights.intersect(o[pd], d[pd], hits.t[pd]) * beta[pd]
-            _accumulate(ind, caus, idx[pd], le, chain[pd])
+            _accumulate(ind, caus, idx[pd], le, chain[pd] & seen_delta[pd])
         miss = ~hits.hit
         if has_world and miss.any():
             m = np.nonzero(miss)[0]
-            _accumulate(ind, caus, idx[m], beta[m] * world, chain[m])
+            _accumulate(ind, caus, idx[m], beta[m] * world, chain[m] & seen_delta[m])
         sel = np.nonzero(hits.hit)[0]
         if len(sel) == 0:
             break
@@ -203,7 +217,8 @@ def continue_paths(ctx: RenderContext, st: RenderSettings, o, d, rng, cancel, di
         emit = pd_s & ctx.materials.emissive[s.mat]
         if emit.any():
             e = np.nonzero(emit)[0]
-            _accumulate(ind, caus, idx[sel[e]], beta_s[e] * ctx.materials.emission[s.mat[e]], chain[sel[e]])
+            _accumulate(ind, caus, idx[sel[e]], beta_s[e] * ctx.materials.emission[s.mat[e]],
+                        chain[sel[e]] & seen_delta[sel[e]])
         is_delta = ctx.materials.delta[s.mat]
         new_o, new_d, new_beta, new_keep = [], [], [], []
         # delta events
@@ -220,6 +235,7 @@ def continue_paths(ctx: RenderContext, st: RenderSettings, o, d, rng, cancel, di
             new_d.append(dirs[ok])
             new_beta.append(beta[g[ok]] * tint[ok])
             prev_delta[g] = True
+            seen_delta[g] = True
         # non-delta vertices: NEE, then a BSDF bounce while the limits allow
         nl = np.nonzero(~is_delta)[0]
         if len(nl):
@@ -258,7 +274,7 @@ def continue_paths(ctx: RenderContext, st: RenderSettings, o, d, rng, cancel, di
         d = np.concatenate(new_d)
         beta = np.concatenate(new_beta).astype(np.float32)
         idx, nd, ngl, ntr = idx[keep], nd[keep], ngl[keep], ntr[keep]
-        prev_delta, chain = prev_delta[keep], chain[keep]
+        prev_delta, chain, seen_delta = prev_delta[keep], chain[keep], seen_delta[keep]
         depth += 1
     return ind, caus
 
@@ -278,7 +294,7 @@ def _subset(s: Surface, i):
     """The interactions ``i`` of ``s`` (``s`` itself when ``i`` selects all of them in order)."""
     if len(i) == len(s.p) and (len(i) == 0 or (i[0] == 0 and i[-1] == len(i) - 1)):
         return s
-    return Surface(*(None if a is None else a[i] for a in (s.p, s.ng, s.ns, s.ng_raw, s.ns_raw, s.mat, s.wo)))
+    return Surface(*(None if a is None else a[i] for a in (s.p, s.ng, s.ns, s.ng_raw, s.ns_raw, s.mat, s.wo, s.prim)))
 
 
 # -- the hemisphere gather of equation (5) -----------------------------------------------------
@@ -396,11 +412,11 @@ def camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel):
         depth += 1
     if not found:
         empty = Surface(*(np.zeros((0, 3), np.float32) for _ in range(5)), np.zeros(0, np.int32),
-                        np.zeros((0, 3), np.float32))
+                        np.zeros((0, 3), np.float32), np.zeros(0, np.int32))
         return ShadingPoints(empty, np.zeros((0, 3), np.float32), np.zeros(0, np.int64), np.zeros(0, np.int64),
                              np.zeros(0, np.int8)), np.zeros(0, np.float32)
     cat = lambda name: np.concatenate([getattr(f.surface, name) for f in found])  # noqa: E731
-    surf = Surface(cat("p"), cat("ng"), cat("ns"), cat("ng_raw"), cat("ns_raw"), cat("mat"), cat("wo"))
+    surf = Surface(cat("p"), cat("ng"), cat("ns"), cat("ng_raw"), cat("ns_raw"), cat("mat"), cat("wo"), cat("prim"))
     sp = ShadingPoints(surf, np.concatenate([f.beta for f in found]), np.concatenate([f.pixel for f in found]),
                        np.concatenate([f.sample for f in found]), np.concatenate([f.tag for f in found]))
     return sp, None
@@ -425,7 +441,7 @@ def shade_pixels(ctx, st, camera, px, py, rng, cancel=None, indirect=None):
     """Render pixels (integer arrays px, py) with the RT. Returns component -> (n, 3) float32.
 
     ``indirect`` optionally replaces the gather: a callable
-    ``indirect(surface, sample_weight, rng) -> (Lind, Lcaust)`` (the ILV cache plugs in here).
+    ``indirect(surface, sample_index, rng, cancel) -> (Lind, Lcaust)`` (the ILV cache plugs in here).
     """
     n = len(px)
     out = {c: np.zeros((n, 3), np.float64) for c in COMPONENTS}
@@ -455,7 +471,7 @@ def shade_pixels(ctx, st, camera, px, py, rng, cancel=None, indirect=None):
             u1, u2 = gather_cells(st, sp.sample, S, rng)
             lind, lcaus = indirect_gather(ctx, st, s, u1, u2, rng, cancel)
         else:
-            lind, lcaus = indirect(s, sp.sample, rng)
+            lind, lcaus = indirect(s, sp.sample, rng, cancel)
         _to_passes(out, sp.pixel, sp.tag, w * ldir, "direct")
         _to_passes(out, sp.pixel, sp.tag, w * lind, "indirect")
         _to_passes(out, sp.pixel, sp.tag, w * lcaus, "caustics")

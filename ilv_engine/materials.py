@@ -168,6 +168,34 @@ def sample(mt: MaterialTable, mat, n, wo, u_lobe, u1, u2):
     return wi, weight, valid
 
 
+def sample_glossy(mt: MaterialTable, mat, n, wo, u1, u2):
+    """Sample the GGX lobe alone. Returns (wi, weight = f_glossy cos / pdf_glossy, valid)."""
+    a2 = mt.alpha[mat] ** 2
+    cos_h = np.sqrt(np.clip((1.0 - u1) / (1.0 + (a2 - 1.0) * u1), 0, 1))
+    sin_h = np.sqrt(np.clip(1.0 - cos_h * cos_h, 0, 1))
+    phi = 2 * np.pi * u2
+    h = to_world(np.stack([sin_h * np.cos(phi), sin_h * np.sin(phi), cos_h], axis=1).astype(np.float32), n)
+    wo_h = dot(wo, h)
+    wi = (2.0 * wo_h[:, None] * h - wo).astype(np.float32)
+    cos_i, cos_o = dot(n, wi), dot(n, wo)
+    valid = (cos_i > 0) & (cos_o > 0) & (wo_h > 0)
+    value = glossy_value(mt, mat, n, wo, wi)
+    pdf_h = _ggx_d(cos_h, a2) * cos_h / (4.0 * np.maximum(np.abs(wo_h), 1e-7))
+    weight = np.where(valid[:, None], value / np.maximum(pdf_h, 1e-12)[:, None], 0.0).astype(np.float32)
+    return wi, weight, valid
+
+
+def glossy_value(mt: MaterialTable, mat, n, wo, wi):
+    """The GGX lobe's f x cos(theta_i) alone (0 where the material has none); (n, 3)."""
+    cos_i, cos_o = dot(n, wi), dot(n, wo)
+    ok = mt.spec_on[mat] & (cos_i > 0) & (cos_o > 0)
+    out = np.zeros((len(mat), 3), np.float32)
+    if ok.any():
+        i = np.nonzero(ok)[0]
+        out[i] = _ggx_value(mt, mat[i], n[i], wo[i], wi[i], cos_i[i], cos_o[i])
+    return out
+
+
 # -- delta events ---------------------------------------------------------------------
 def fresnel_dielectric(cos_i, eta):
     """Exact unpolarized Fresnel reflectance; ``eta`` = n_transmitted / n_incident. 1 under total internal reflection."""

@@ -54,8 +54,7 @@ def offset_origin(points, normal, toward):
     ``toward`` are directions (n, 3); the sign of dot(normal, toward) picks the side.
     """
     side = np.where(np.einsum("ij,ij->i", normal, toward) < 0, -1.0, 1.0).astype(np.float32)
-    # one scale per batch (the largest coordinate) keeps this a single reduction
-    eps = np.float32(1e-4 + 1e-5 * (float(np.abs(points).max()) if len(points) else 0.0))
+    eps = 1e-4 + 1e-5 * np.abs(points).max(axis=1)
     return (points + normal * (side * eps)[:, None]).astype(np.float32)
 
 

@@ -1,0 +1,446 @@
+"""The 5D indirect light vector cache (paper sections 2.1.2, 3 and 4.2-4.4).
+
+Records (``records.Records``) live in a 5D structure: positions x directions.
+
+* Spatial part: every record's validity sphere is in one ``SpatialIndex``.
+* Directional part: records on view-dependent (glossy) surfaces are also filed
+  under the leaf face of the recursive ``Icosahedron`` that holds their sigma, one
+  spatial index per leaf face; a lookup for direction omega searches the face of
+  omega only (section 4.2.2). For diffuse surfaces the directional part
+  collapses: their indirect light does not depend on the view direction, so every
+  record serves every direction.
+
+The indirect radiance at A seen from omega (light vectors, equations 2-3):
+
+    Lind(A, omega) = kd_A / pi * E(A) + M_g f_g,A(D -> omega) cos(n_A, D)
+
+with E(A) the normalized weighted interpolation of the records' irradiance
+extrapolated by their gradients, and (M_g, D) the interpolated glossy magnitude
+and light vector of the glossy records valid for omega. Lcaust is interpolated the
+same way as E (blurred caustics: the paper's caustic light vectors are future work).
+
+Lookup protocol (figure 2, batched): query all shading points; the ones with
+fewer than ``min_records`` valid records get new records computed by the
+hemisphere gather of equation (5), in rounds: each round turns a random subset
+of the uncovered points into records (so scan-line order leaves no bias, section
+2.1.2), inserts them and queries the rest again.
+"""
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import materials as bsdf
+from ..integrator import Cancelled, Surface, continue_paths
+from ..sampling import cosine_hemisphere, dot, luminance, normalize, orthonormal_basis
+from ..tracer import offset_origin
+from .criteria import Criteria, directional_weight, spatial_weight
+from .icosahedron import Icosahedron
+from .records import Records
+from .spatial import SpatialIndex
+
+
+@dataclass
+class ILVSettings:
+    gather_m: int = 16             # zenith cells of a record's gather (eq. 5)
+    gather_n: int = 32             # azimuth cells
+    radius_scale: float = 1.0      # validity radius = radius_scale * d_avg (bounded, see records)
+    min_radius: float = 0.002      # as a fraction of the scene's bounding-box diagonal
+    max_radius: float = 0.25       # as a fraction of the scene's bounding-box diagonal
+    min_radius_pixels: float = 2.0  # the radius is at least this many pixels of the current camera
+    max_radius_pixels: float = 96.0  # ... and at most this many (limits the size of blotches)
+    split_threshold: int = 64      # records per icosahedron face before it splits into 4
+    round_fraction: float = 0.02   # share of the uncovered points that become records in one round
+    max_rounds: int = 40
+    criteria: Criteria = field(default_factory=Criteria)
+
+
+@dataclass
+class Lookup:
+    """Interpolation results for a batch of shading points."""
+
+    count: np.ndarray        # valid records (diffuse part)
+    weight: np.ndarray       # W: mean weight of the valid records (section 4.4), 0 when none
+    irradiance: np.ndarray   # (n, 3) interpolated E
+    caustic: np.ndarray      # (n, 3) interpolated caustic irradiance
+    glossy_count: np.ndarray
+    glossy_magnitude: np.ndarray  # (n, 3)
+    light_vector: np.ndarray      # (n, 3)
+
+
+def curvature(ctx, prim):
+    """|dn/dx| of the triangles' corner normals: largest normal change per unit length over the edges."""
+    if prim is None or len(prim) == 0:
+        return np.zeros(0 if prim is None else len(prim), np.float32)
+    v = ctx.scene.triangles[prim]
+    n = ctx.scene.normals[prim]
+    best = np.zeros(len(prim), np.float32)
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        dn = np.linalg.norm(n[:, a] - n[:, b], axis=1)
+        dx = np.linalg.norm(v[:, a] - v[:, b], axis=1)
+        best = np.maximum(best, dn / np.maximum(dx, 1e-12))
+    return best
+
+
+def translational_gradient(L, R, M, N, t, b):
+    """Ward & Heckbert's translational irradiance gradient for cosine-weighted M x N cells.
+
+    L: (n, M, N, 3) cell radiance, R: (n, M, N) hit distances (inf: nothing hit),
+    t, b: (n, 3) the tangent frame of the cells' azimuth. Returns (n, 3 colours, 3 axes).
+    This is the paper's equation (6) with the cells' boundaries moving exactly
+    (Ward & Heckbert 1992; Krivanek et al., irradiance caching course notes).
+    """
+    j = np.arange(M)
+    sin_m = np.sqrt(j / M)              # sin(theta_j-): u1 = sin^2(theta)
+    sin_p = np.sqrt((j + 1) / M)        # sin(theta_j+)
+    cos2_m = 1.0 - j / M
+    k = np.arange(N)
+    phi = 2 * np.pi * (k + 0.5) / N
+    phi_m = 2 * np.pi * k / N
+    inv_r = 1.0 / R  # 0 for inf
+    # zenith boundaries between rings j-1 and j (j >= 1), per azimuth k
+    r1 = np.maximum(inv_r[:, 1:], inv_r[:, :-1])  # 1 / min(R)
+    c1 = (sin_m[1:] * cos2_m[1:])[None, :, None, None] * r1[..., None] * (L[:, 1:] - L[:, :-1])
+    s1 = c1.sum(axis=1) * (2 * np.pi / N)  # (n, N, 3)
+    # azimuth boundaries between k-1 and k
+    r2 = np.maximum(inv_r, np.roll(inv_r, 1, axis=2))
+    c2 = (sin_p - sin_m)[None, :, None, None] * r2[..., None] * (L - np.roll(L, 1, axis=2))
+    s2 = c2.sum(axis=1)  # (n, N, 3)
+    u = np.cos(phi)[None, :, None] * t[:, None, :] + np.sin(phi)[None, :, None] * b[:, None, :]
+    v = -np.sin(phi_m)[None, :, None] * t[:, None, :] + np.cos(phi_m)[None, :, None] * b[:, None, :]
+    return np.einsum("nkc,nkx->ncx", s1, u) + np.einsum("nkc,nkx->ncx", s2, v)
+
+
+class ILVCache:
+    """Records + 5D structure + validity criteria for one scene (geometry, lights, materials)."""
+
+    def __init__(self, ctx, rt_settings, settings: ILVSettings | None = None):
+        self.ctx = ctx
+        self.rt = rt_settings
+        self.settings = settings or ILVSettings()
+        bounds = ctx.scene.bounds()
+        lo, hi = (np.zeros(3), np.ones(3)) if bounds is None else bounds
+        self.diagonal = float(max(np.linalg.norm(np.asarray(hi) - np.asarray(lo)), 1e-6))
+        self.origin = np.asarray(lo, np.float64) - 0.01 * self.diagonal
+        self.lock = threading.RLock()
+        self.camera = None
+        self.frame = 0
+        self.stats = {"records_created": 0, "records_reused": 0, "lookups": 0, "weight_sum": 0.0,
+                      "gather_rays": 0}
+        self.clear()
+
+    # -- storage -------------------------------------------------------------------------
+    def clear(self):
+        with self.lock:
+            self.records = Records()
+            self.spatial = SpatialIndex(self.diagonal / 4096, self.origin)
+            self.ico = Icosahedron(self.settings.split_threshold)
+            self.face = np.zeros(0, np.int64)          # leaf face of each record (-1: diffuse record)
+            self.face_index = {}                       # leaf face -> SpatialIndex of its glossy records
+
+    def __len__(self):
+        return len(self.records)
+
+    def set_camera(self, camera):
+        """The camera whose pixels bound the records' radii (section 4.2.1's radius in screen space)."""
+        self.camera = camera
+
+    def pixel_footprint(self, p):
+        """World-space size of one pixel of the current camera at points p (inf without a camera)."""
+        cam = self.camera
+        if cam is None:
+            return np.full(len(p), np.inf)
+        per_unit = 2.0 / (abs(cam.projection_matrix[1, 1]) * cam.height)
+        if cam.is_ortho:
+            return np.full(len(p), per_unit)
+        depth = -(np.c_[p, np.ones(len(p))] @ cam.view_matrix.T)[:, 2]
+        return np.maximum(depth, 1e-6) * per_unit
+
+    def _insert(self, fields):
+        with self.lock:
+            ids = self.records.append(**fields)
+            self.spatial.insert(ids, fields["position"], fields["radius"])
+            glossy = self.ctx.materials.spec_on[fields["material"]]
+            face = np.full(len(ids), -1, np.int64)
+            self.face = np.concatenate([self.face, face])
+            if glossy.any():
+                g = ids[glossy]
+                sigma = self.records.sigma
+                gl_all = np.nonzero(self.face >= 0)[0]
+                current = np.concatenate([self.face[gl_all], np.full(len(g), -1)])
+                members = np.concatenate([gl_all, g])
+                new_face, split = self.ico.assign(sigma[members], current)
+                self.face[members] = new_face
+                for f in split:
+                    self.face_index.pop(f, None)
+                rebuilt = set(int(x) for x in new_face[len(gl_all):])
+                rebuilt |= {int(self.face[m]) for m in members[np.isin(current, split)]} if split else set()
+                for f in rebuilt:
+                    self._rebuild_face(f)
+            return ids
+
+    def _rebuild_face(self, f):
+        members = np.nonzero(self.face == f)[0]
+        index = SpatialIndex(self.diagonal / 4096, self.origin)
+        index.insert(members, self.records.position[members], self.records.radius[members])
+        self.face_index[f] = index
+
+    # -- record creation: the hemisphere gather of equation (5) ----------------------------
+    def create(self, s: Surface, rng, cancel=None):
+        """Compute records at shading points ``s`` (seen from s.wo) and store them. Returns their ids."""
+        st = self.settings
+        M, N = st.gather_m, st.gather_n
+        C = M * N
+        n = len(s.p)
+        if n == 0:
+            return np.zeros(0, np.int64)
+        out = {k: [] for k in ("irradiance", "caustic", "light_vector", "gradient", "d_avg", "d_min",
+                               "glossy_magnitude")}
+        step = max(1, self.rt.max_rays_per_batch // C)
+        for a in range(0, n, step):
+            b = min(n, a + step)
+            self._gather_batch(s, a, b, M, N, rng, cancel, out)
+        d_avg = np.concatenate(out["d_avg"])
+        d_min = np.concatenate(out["d_min"])
+        kappa = curvature(self.ctx, s.prim)
+        radius = np.minimum(st.radius_scale * d_avg, d_min)
+        with np.errstate(divide="ignore"):
+            curv_limit = np.where(kappa > 0, np.arccos(st.criteria.s_curv) / kappa, np.inf)
+        radius = np.clip(np.minimum(radius, curv_limit), st.min_radius * self.diagonal, st.max_radius * self.diagonal)
+        px = self.pixel_footprint(s.p)
+        if np.isfinite(px).all():
+            radius = np.clip(radius, st.min_radius_pixels * px, st.max_radius_pixels * px)
+        d_avg = np.clip(np.where(np.isfinite(d_avg), d_avg, radius), radius, None)
+        fields = {
+            "position": s.p, "normal": s.ns, "sigma": s.wo,
+            "light_vector": np.concatenate(out["light_vector"]),
+            "irradiance": np.concatenate(out["irradiance"]),
+            "gradient": np.concatenate(out["gradient"]),
+            "caustic": np.concatenate(out["caustic"]),
+            "glossy_magnitude": np.concatenate(out["glossy_magnitude"]),
+            "d_avg": d_avg, "radius": radius, "curvature": kappa, "material": s.mat,
+            "created": np.full(n, self.frame, np.int32), "uses": np.zeros(n, np.int32),
+        }
+        ids = self._insert(fields)
+        with self.lock:
+            self.stats["records_created"] += n
+            self.stats["gather_rays"] += n * C
+        return ids
+
+    def _gather_batch(self, s, a, b, M, N, rng, cancel, out):
+        ctx, C, k = self.ctx, M * N, b - a
+        ns, ng, p, wo, mat = s.ns[a:b], s.ng[a:b], s.p[a:b], s.wo[a:b], s.mat[a:b]
+        t, bt = orthonormal_basis(ns)
+        j = np.repeat(np.arange(M), N)[None, :]
+        kk = np.tile(np.arange(N), M)[None, :]
+        u1 = ((j + rng.random((k, C))) / M).ravel()
+        u2 = ((kk + rng.random((k, C))) / N).ravel()
+        local = cosine_hemisphere(u1, u2).astype(np.float32)
+        rep = np.repeat(np.arange(k), C)
+        wi = (local[:, :1] * t[rep] + local[:, 1:2] * bt[rep] + local[:, 2:3] * ns[rep]).astype(np.float32)
+        valid = dot(ng[rep], wi) > 0
+        vi = np.nonzero(valid)[0]
+        L = np.zeros((k * C, 3), np.float32)
+        Lc = np.zeros((k * C, 3), np.float32)
+        R = np.full(k * C, np.inf, np.float32)
+        first = np.empty(len(vi), np.float32)
+        li, lc = continue_paths(ctx, self.rt, offset_origin(p[rep[vi]], ng[rep[vi]], wi[vi]), wi[vi], rng, cancel,
+                                first_hit=first)
+        L[vi], Lc[vi], R[vi] = li, lc, first
+        L4 = L.reshape(k, M, N, 3)
+        E = np.pi * L4.mean(axis=(1, 2))
+        Ec = np.pi * Lc.reshape(k, C, 3).mean(axis=1)
+        # light vector D (eq. 2): integral of L_i w_i dw, estimated with the cells' pdf cos/pi
+        cos = np.maximum(local[:, 2], 1e-3)
+        dvec = (luminance(L) * np.pi / cos)[:, None] * wi
+        D = dvec.reshape(k, C, 3).mean(axis=1)
+        Dn = np.linalg.norm(D, axis=1, keepdims=True)
+        D = np.where(Dn > 1e-12, D / np.maximum(Dn, 1e-30), ns)
+        Rk = R.reshape(k, C)
+        hit = np.isfinite(Rk)
+        with np.errstate(divide="ignore"):
+            inv = np.where(hit, 1.0 / np.maximum(Rk, 1e-12), 0.0)
+        cnt = hit.sum(axis=1)
+        d_avg = np.where(cnt > 0, cnt / np.maximum(inv.sum(axis=1), 1e-30), np.inf)
+        d_min = np.where(cnt > 0, np.where(hit, Rk, np.inf).min(axis=1), np.inf)
+        G = translational_gradient(L4.astype(np.float64), Rk.reshape(k, M, N).astype(np.float64), M, N, t, bt)
+        Mg = np.zeros((k, 3), np.float32)
+        glossy = self.ctx.materials.spec_on[mat]
+        if glossy.any():
+            Mg[glossy] = self._glossy_magnitude(s, a, np.nonzero(glossy)[0], D, M, N, rng, cancel)
+        out["irradiance"].append(E)
+        out["caustic"].append(Ec)
+        out["light_vector"].append(D)
+        out["gradient"].append(G.astype(np.float32))
+        out["d_avg"].append(d_avg)
+        out["d_min"].append(d_min)
+        out["glossy_magnitude"].append(Mg)
+
+    def _glossy_magnitude(self, s, a, gi, D, M, N, rng, cancel):
+        """M of equation (3) for the glossy lobe: L_g(B, sigma) / (f_g(D -> sigma) cos(n, D))."""
+        ctx, C = self.ctx, M * N
+        g = a + gi
+        rep = np.repeat(g, C)
+        j = np.repeat(np.arange(M), N)[None, :]
+        kk = np.tile(np.arange(N), M)[None, :]
+        u1 = ((j + rng.random((len(g), C))) / M).ravel()
+        u2 = ((kk + rng.random((len(g), C))) / N).ravel()
+        wi, w, valid = bsdf.sample_glossy(ctx.materials, s.mat[rep], s.ns[rep], s.wo[rep], u1, u2)
+        valid &= dot(s.ng[rep], wi) > 0
+        vi = np.nonzero(valid)[0]
+        li, lc = continue_paths(ctx, self.rt, offset_origin(s.p[rep[vi]], s.ng[rep[vi]], wi[vi]), wi[vi], rng, cancel)
+        val = np.zeros((len(rep), 3), np.float32)
+        val[vi] = w[vi] * (li + lc)
+        Lg = val.reshape(len(g), C, 3).mean(axis=1)
+        fD = bsdf.glossy_value(ctx.materials, s.mat[g], s.ns[g], s.wo[g], D[gi].astype(np.float32))
+        return np.where(luminance(fD)[:, None] > 1e-8, Lg / np.maximum(fD, 1e-8), 0.0)
+
+    # -- lookups (section 4.2) -------------------------------------------------------------
+    def lookup(self, s: Surface) -> Lookup:
+        n = len(s.p)
+        crit = self.settings.criteria
+        rec = self.records
+        with self.lock:
+            q, r = self.spatial.candidates(s.p)
+            w = spatial_weight(crit, s.p[q], s.ns[q], rec.position[r], rec.normal[r], rec.radius[r],
+                               rec.d_avg[r], np.linalg.norm(luminance_gradient(rec.gradient[r]), axis=1),
+                               luminance(rec.irradiance[r]))
+            keep = w > 0
+            q, r, w = q[keep], r[keep], w[keep]
+            delta = (s.p[q] - rec.position[r]).astype(np.float32)
+            e = rec.irradiance[r] + np.einsum("kcx,kx->kc", rec.gradient[r], delta)
+            e = np.maximum(e, 0.0)
+            ec = rec.caustic[r]
+            count = np.bincount(q, minlength=n)
+            wsum = np.bincount(q, weights=w, minlength=n)
+            E = np.stack([np.bincount(q, weights=w * e[:, c], minlength=n) for c in range(3)], 1)
+            Ec = np.stack([np.bincount(q, weights=w * ec[:, c], minlength=n) for c in range(3)], 1)
+            safe = np.maximum(wsum, 1e-30)[:, None]
+            result = Lookup(count, np.where(count > 0, wsum / np.maximum(count, 1), 0.0), E / safe, Ec / safe,
+                            np.zeros(n, np.int64), np.zeros((n, 3), np.float32), np.zeros((n, 3), np.float32))
+            np.add.at(rec.uses, r, 1) if len(r) else None
+            glossy = self.ctx.materials.spec_on[s.mat]
+            if glossy.any() and self.face_index:
+                self._lookup_glossy(s, np.nonzero(glossy)[0], result)
+        return result
+
+    def _lookup_glossy(self, s, gi, result):
+        crit = self.settings.criteria
+        rec = self.records
+        faces = self.ico.leaf_of(s.wo[gi])
+        for f in np.unique(faces):
+            index = self.face_index.get(int(f))
+            if index is None:
+                continue
+            sel = gi[faces == f]
+            q, r = index.candidates(s.p[sel])
+            same = rec.material[r] == s.mat[sel][q]
+            q, r = q[same], r[same]
+            w = spatial_weight(crit, s.p[sel][q], s.ns[sel][q], rec.position[r], rec.normal[r], rec.radius[r],
+                               rec.d_avg[r], np.linalg.norm(luminance_gradient(rec.gradient[r]), axis=1),
+                               luminance(rec.irradiance[r]))
+            w = w * directional_weight(crit, s.wo[sel][q], rec.sigma[r])
+            keep = w > 0
+            q, r, w = q[keep], r[keep], w[keep]
+            m = len(sel)
+            count = np.bincount(q, minlength=m)
+            wsum = np.maximum(np.bincount(q, weights=w, minlength=m), 1e-30)[:, None]
+            Mg = np.stack([np.bincount(q, weights=w * rec.glossy_magnitude[r, c], minlength=m) for c in range(3)], 1)
+            D = np.stack([np.bincount(q, weights=w * rec.light_vector[r, c], minlength=m) for c in range(3)], 1)
+            result.glossy_count[sel] = count
+            result.glossy_magnitude[sel] = Mg / wsum
+            result.light_vector[sel] = normalize(D)
+
+    def covered(self, s: Surface, look: Lookup):
+        need = self.settings.criteria.min_records
+        ok = look.count >= need
+        glossy = self.ctx.materials.spec_on[s.mat]
+        return ok & (~glossy | (look.glossy_count >= need))
+
+    # -- the indirect component for the integrator ---------------------------------------
+    def radiance(self, s: Surface, look: Lookup):
+        """(Lind, Lcaust) at shading points from their lookups."""
+        kd = self.ctx.materials.kd[s.mat]
+        lind = kd / np.pi * look.irradiance
+        lcaus = kd / np.pi * look.caustic
+        glossy = np.nonzero(self.ctx.materials.spec_on[s.mat] & (look.glossy_count > 0))[0]
+        if len(glossy):
+            fD = bsdf.glossy_value(self.ctx.materials, s.mat[glossy], s.ns[glossy], s.wo[glossy],
+                                   look.light_vector[glossy].astype(np.float32))
+            lind[glossy] += look.glossy_magnitude[glossy] * fD
+        return lind.astype(np.float32), lcaus.astype(np.float32)
+
+    def indirect(self, s: Surface, sample, rng, cancel=None):
+        """Lind and Lcaust for shading points, creating records where too few are valid (figure 2)."""
+        st = self.settings
+        n = len(s.p)
+        look = self.lookup(s)
+        todo = np.nonzero(~self.covered(s, look))[0]
+        rounds = 0
+        while len(todo):
+            if cancel is not None and cancel():
+                raise Cancelled()
+            rounds += 1
+            if rounds >= st.max_rounds:
+                pick = todo
+            else:
+                k = max(8, int(np.ceil(st.round_fraction * len(todo))))
+                pick = rng.permutation(todo)[:k]
+            from ..integrator import _subset  # noqa: PLC0415
+
+            self.create(_subset(s, np.sort(pick)), rng, cancel)
+            sub = _subset(s, todo)
+            new_look = self.lookup(sub)
+            _assign(look, todo, new_look)
+            todo = todo[~self.covered(sub, new_look)]
+            if _DEBUG:
+                print("round", rounds, "picked", len(pick), "left", len(todo))
+        with self.lock:
+            self.stats["lookups"] += n
+            self.stats["records_reused"] += int((look.count > 0).sum())
+            self.stats["weight_sum"] += float(look.weight.sum())
+        self.last_weight = look.weight
+        return self.radiance(s, look)
+
+    def seed(self, camera, fraction, rng, cancel=None):
+        """Section 2.1.2: records at a random set of pixels before the image, so no scan-line bias."""
+        from ..camera import generate_rays  # noqa: PLC0415
+        from ..integrator import COMPONENTS, camera_chain  # noqa: PLC0415
+
+        n = max(1, int(fraction * camera.width * camera.height))
+        px = rng.integers(0, camera.width, n)
+        py = rng.integers(0, camera.height, n)
+        o, d = generate_rays(camera, px + rng.random(n), py + rng.random(n))
+        scratch = {c: np.zeros((n, 3)) for c in COMPONENTS}
+        sp, _ = camera_chain(self.ctx, self.rt, o, d, np.arange(n), np.zeros(n, np.int64),
+                             np.ones(n, np.float32), scratch, rng, cancel)
+        if len(sp.pixel):
+            look = self.lookup(sp.surface)
+            need = np.nonzero(~self.covered(sp.surface, look))[0]
+            if len(need):
+                from ..integrator import _subset  # noqa: PLC0415
+
+                self.create(_subset(sp.surface, need), rng, cancel)
+
+    def summary(self):
+        st = dict(self.stats)
+        st["records"] = len(self.records)
+        st["bytes_per_record"] = self.records.nbytes // max(len(self.records), 1)
+        st["mean_weight"] = st["weight_sum"] / max(st["lookups"], 1)
+        st["icosahedron_faces"] = self.ico.face_count
+        return st
+
+
+_DEBUG = False
+
+
+def luminance_gradient(grad):
+    """(k, 3, 3) RGB x xyz gradients -> (k, 3) luminance gradients."""
+    return np.einsum("c,kcx->kx", np.array([0.2126, 0.7152, 0.0722], grad.dtype), grad)
+
+
+def _assign(look, rows, new):
+    for name in ("count", "weight", "irradiance", "caustic", "glossy_count", "glossy_magnitude", "light_vector"):
+        getattr(look, name)[rows] = getattr(new, name)

@@ -1,0 +1,54 @@
+"""Validity criteria and weights of 5D indirect light vectors (paper section 4.2).
+
+A record computed at point B for direction sigma is valid at point A for
+direction omega when
+
+* spatial (4.2.1): |AB| < r_B (the record's radius: d_avg_B, see ``records``), the
+  irradiance change predicted by the gradient, |AB| |grad E_B| / E_B, is below I_B,
+  and cos(N_A, N_B) > S_curv (the curvature criterion); A also lies in front of
+  B's tangent plane (Ward's test: a record is never used behind its surface);
+* directional (4.2.2): cos(omega, sigma) > S_dir (only for view-dependent, glossy
+  records; for diffuse surfaces the directional part collapses).
+
+Weights:
+
+    w_B     = (1 - |AB| / r_B) * 1 / (1 + |AB| |grad E_B| / E_B) * (cos(N_A, N_B) - S_curv) / (1 - S_curv)
+
+(the paper writes d_avg_B where we write r_B: our radius is d_avg_B bounded by the
+nearest surface the gather saw and by the pixel size, and the weight must reach 0
+at the radius so that images stay continuous where records start or stop counting)
+    w_sigma = (cos(omega, sigma) - S_dir) / (1 - S_dir)
+    w       = w_B * w_sigma                                  (4.2.3, 0 <= w <= 1)
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Criteria:
+    irradiance_change: float = 0.5   # I_B: largest relative irradiance change |AB| |grad E| / E allowed
+    s_curv: float = 0.9              # S_curv: smallest cos(N_A, N_B)
+    s_dir: float = 0.95              # S_dir: smallest cos(omega, sigma) for glossy records
+    min_records: int = 2             # fewer valid records than this: compute a new record at A
+    front_tolerance: float = 0.05    # how far behind B's tangent plane (in units of r_B) A may lie
+
+
+def spatial_weight(crit: Criteria, a_pos, a_nrm, b_pos, b_nrm, b_radius, b_davg, b_grad_norm, b_e):
+    """w_B of each (A, B) pair (arrays of equal length); 0 where a criterion fails."""
+    ab = a_pos - b_pos
+    dist = np.sqrt(np.einsum("ij,ij->i", ab, ab))
+    cos_n = np.einsum("ij,ij->i", a_nrm, b_nrm)
+    change = dist * b_grad_norm / np.maximum(b_e, 1e-12)
+    behind = np.einsum("ij,ij->i", ab, 0.5 * (a_nrm + b_nrm)) < -crit.front_tolerance * b_radius
+    valid = (dist < b_radius) & (cos_n > crit.s_curv) & (change < crit.irradiance_change) & ~behind
+    w = (1.0 - dist / np.maximum(b_radius, 1e-12)) / (1.0 + change) * (cos_n - crit.s_curv) / (1.0 - crit.s_curv)
+    return np.where(valid & (w > 0), w, 0.0)
+
+
+def directional_weight(crit: Criteria, omega, sigma):
+    """w_sigma of each pair; 0 where cos(omega, sigma) <= S_dir."""
+    c = np.einsum("ij,ij->i", omega, sigma)
+    return np.where(c > crit.s_dir, (c - crit.s_dir) / (1.0 - crit.s_dir), 0.0)

@@ -1,0 +1,49 @@
+"""Small scene-building helpers shared by the core tests (plain numpy, no bpy)."""
+from __future__ import annotations
+
+import numpy as np
+
+from ilv_engine.integrator import RenderContext, surface_at
+
+
+def quad(center, half_u, half_v):
+    """Two triangles covering the parallelogram center +- half_u +- half_v; (2, 3, 3)."""
+    c, u, v = (np.asarray(a, np.float64) for a in (center, half_u, half_v))
+    p00, p10, p11, p01 = c - u - v, c + u - v, c + u + v, c - u + v
+    return np.array([[p00, p10, p11], [p00, p11, p01]], np.float64)
+
+
+def box(lo, hi):
+    """The 12 triangles of an axis-aligned box's surface."""
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+    c, h = (lo + hi) / 2, (hi - lo) / 2
+    ex, ey, ez = np.diag(h)
+    faces = [quad(c + ex, ey, ez), quad(c - ex, ez, ey), quad(c + ey, ez, ex),
+             quad(c - ey, ex, ez), quad(c + ez, ex, ey), quad(c - ez, ey, ex)]
+    return np.concatenate(faces)
+
+
+def surface_below(ctx, points, height=0.01):
+    """Surface records at ``points`` of a horizontal surface, seen from just above (wo = +Z)."""
+    p = np.asarray(points, np.float32).reshape(-1, 3)
+    o = p + np.array([0, 0, height], np.float32)
+    d = np.tile(np.array([0, 0, -1], np.float32), (len(p), 1))
+    hits = ctx.tracer.intersect(o, d)
+    assert hits.hit.all()
+    s = surface_at(ctx, o, d, hits)
+    np.testing.assert_allclose(s.p, p, atol=1e-5)
+    return s
+
+
+def build(scene):
+    return RenderContext.build(scene)
+
+
+def mc_close(values, expected, nsig=5.0, floor=1e-6):
+    """Mean of iid per-point estimates ``values`` (n,) agrees with ``expected`` within nsig standard errors."""
+    values = np.asarray(values, np.float64)
+    mean = values.mean()
+    se = values.std(ddof=1) / np.sqrt(len(values))
+    tol = nsig * se + floor * abs(expected)
+    assert abs(mean - expected) <= tol, f"mean {mean:.6g} vs expected {expected:.6g} (tol {tol:.3g}, se {se:.3g})"
+    return mean, se
