@@ -97,7 +97,8 @@ def run_render(args):
     """Render ``args.scene`` to ``args.out``; returns the stats."""
     from .export import export_scene  # noqa: PLC0415
     from .imageio import write_exr  # noqa: PLC0415
-    from .integrator import PASSES, RenderContext, render_image  # noqa: PLC0415
+    from .integrator import PASSES, RenderContext  # noqa: PLC0415
+    from .methods import render  # noqa: PLC0415
 
     bpy = _import_bpy()
     t_start = time.perf_counter()
@@ -113,7 +114,7 @@ def run_render(args):
     t_build = time.perf_counter()
     ctx = RenderContext.build(model)
     t_build = time.perf_counter() - t_build
-    result = render_image(ctx, model.camera, st)
+    result, _ = render(ctx, model.camera, st, args.method, ilv_settings=ilv_settings_for(scene, args))
     layers = {"": result.combined}
     layers.update({PASSES[c]: img for c, img in result.passes.items()})
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
@@ -123,7 +124,26 @@ def run_render(args):
              "export_seconds": t_export, "build_seconds": t_build, "rays": result.stats["rays"],
              "triangles": model.triangle_count, "settings": st.as_dict(),
              "mean_radiance": float(result.combined.mean())}
+    for key in ("records_created", "records_reused", "records", "mean_weight", "bytes_per_record", "gather_rays"):
+        if key in result.stats:
+            stats[key] = result.stats[key]
     return stats
+
+
+def ilv_settings_for(scene, args):
+    """ILV cache settings from the scene's properties (if present) and command-line overrides."""
+    from .ilv import ILVSettings  # noqa: PLC0415
+
+    props = getattr(scene, "ilv_preview", None)
+    if props is not None:
+        from .properties import ilv_settings_from_properties  # noqa: PLC0415
+
+        ilv = ilv_settings_from_properties(props)
+    else:
+        ilv = ILVSettings()
+    if getattr(args, "record_gather", None):
+        ilv.gather_m, ilv.gather_n = args.record_gather
+    return ilv
 
 
 def cmd_cycles(args):
@@ -197,7 +217,9 @@ def main(argv=None):
         sp.add_argument("--seed", type=int)
 
     def render_flags(sp):
-        sp.add_argument("--method", choices=["rt"], default="rt")
+        sp.add_argument("--method", choices=["rt", "ilv"], default="rt")
+        sp.add_argument("--record-gather", type=int, nargs=2, metavar=("M", "N"),
+                        help="hemisphere cells of an ILV record's gather")
         sp.add_argument("--samples", type=int, help="pixel samples")
         sp.add_argument("--gather", type=int, nargs=2, metavar=("M", "N"), help="hemisphere cells (eq. 5)")
         sp.add_argument("--light-samples", type=int)

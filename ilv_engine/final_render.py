@@ -15,9 +15,13 @@ import traceback
 import numpy as np
 
 from .compat import pass_name
-from .integrator import COMPONENTS, PASSES, Cancelled, RenderContext, render_image
+from .integrator import COMPONENTS, PASSES, Cancelled, RenderContext
+from .methods import render
 
 log = logging.getLogger("ilv_preview")
+# The ILV cache of the last F12 render: kept while geometry, lights and materials do not change,
+# so a render after only the camera moved reuses its records.
+_LAST_CACHE = {"cache": None}
 POLL_SECONDS = 0.05
 
 
@@ -78,7 +82,7 @@ def _find_pass(layer, name):
 def render_final(engine, depsgraph):
     """Body of ``RenderEngine.render``: never raises into Blender."""
     from .export import export_scene, render_resolution  # noqa: PLC0415
-    from .properties import settings_from_properties  # noqa: PLC0415
+    from .properties import ilv_settings_from_properties, settings_from_properties  # noqa: PLC0415
 
     scene = depsgraph.scene
     width, height = render_resolution(scene)
@@ -100,11 +104,13 @@ def render_final(engine, depsgraph):
     elif len(model.lights) == 0 and not (model.materials.emission.max(initial=0) > 0) and model.world.max() <= 0:
         _report(engine, "WARNING", "the scene has no lights, no emissive materials and a black world: the image is black")
     props = getattr(scene, "ilv_preview", None)
-    st = settings_from_properties(props) if props is not None else None
-    if st is None:
+    if props is not None:
+        st, ilv, method = settings_from_properties(props), ilv_settings_from_properties(props), props.method.lower()
+    else:
+        from .ilv import ILVSettings  # noqa: PLC0415
         from .settings import RenderSettings  # noqa: PLC0415
 
-        st = RenderSettings()
+        st, ilv, method = RenderSettings(), ILVSettings(), "ilv"
 
     add_passes(engine, depsgraph.view_layer.name)
     engine.update_stats("", "ILV Preview | building the ray tracer")
@@ -118,7 +124,10 @@ def render_final(engine, depsgraph):
 
     def worker():
         try:
-            outcome["result"] = render_image(ctx, model.camera, st, progress=progress, cancel=cancel_flag.is_set)
+            outcome["result"], cache = render(ctx, model.camera, st, method, cache=_LAST_CACHE["cache"],
+                                              ilv_settings=ilv, progress=progress, cancel=cancel_flag.is_set)
+            if cache is not None:
+                _LAST_CACHE["cache"] = cache
         except Cancelled:
             outcome["cancelled"] = True
         except Exception as exc:  # noqa: BLE001
@@ -138,7 +147,8 @@ def render_final(engine, depsgraph):
         if last:
             done, total = last
             engine.update_progress(done / total)
-            engine.update_stats("", f"ILV Preview | RT | tile {done}/{total} | {time.perf_counter() - t0:.1f} s")
+            engine.update_stats("", f"ILV Preview | {method.upper()} | tile {done}/{total} | "
+                                    f"{time.perf_counter() - t0:.1f} s")
     if "error" in outcome:
         _report(engine, "ERROR", f"render failed: {outcome['error']}")
         print(outcome["trace"])
@@ -150,8 +160,12 @@ def render_final(engine, depsgraph):
     result = outcome["result"]
     _write_image(engine, width, height, result.passes, result.combined)
     stats = result.stats
-    engine.update_stats("", f"ILV Preview | RT | {stats['seconds']:.2f} s | {stats['rays'] / 1e6:.1f} M rays")
-    _report(engine, "INFO", f"rendered {width}x{height} in {stats['seconds']:.2f} s ({stats['rays']} rays)")
+    line = f"ILV Preview | {method.upper()} | {stats['seconds']:.2f} s | {stats['rays'] / 1e6:.1f} M rays"
+    if "records" in stats:
+        line += (f" | {stats['records']} records ({stats['records_created']} new) | "
+                 f"mean weight {stats['mean_weight']:.2f}")
+    engine.update_stats("", line)
+    _report(engine, "INFO", line.replace("ILV Preview | ", "rendered " + f"{width}x{height} "))
 
 
 def _write_black(engine, width, height):

@@ -4,9 +4,12 @@ The core never reads these: :func:`settings_from_properties` turns them into a
 :class:`settings.RenderSettings`.
 """
 
+from .ilv import Criteria, ILVSettings
 from .settings import RenderSettings
 
 _DEFAULTS = RenderSettings()
+_ILV = ILVSettings()
+_CRIT = Criteria()
 
 
 def settings_from_properties(props) -> RenderSettings:
@@ -24,11 +27,56 @@ def settings_from_properties(props) -> RenderSettings:
     )
 
 
+def ilv_settings_from_properties(props) -> ILVSettings:
+    return ILVSettings(
+        gather_m=int(props.record_gather_m), gather_n=int(props.record_gather_n),
+        criteria=Criteria(irradiance_change=float(props.irradiance_change), s_curv=float(props.s_curv),
+                          s_dir=float(props.s_dir), min_records=int(props.min_records)),
+        min_radius_pixels=float(props.min_radius_pixels), max_radius_pixels=float(props.max_radius_pixels),
+    )
+
+
 def _make_classes():
     import bpy  # noqa: PLC0415
-    from bpy.props import IntProperty  # noqa: PLC0415
+    from bpy.props import EnumProperty, FloatProperty, FloatVectorProperty, IntProperty  # noqa: PLC0415, F401
 
     class ILVPreviewSceneSettings(bpy.types.PropertyGroup):
+        method: EnumProperty(
+            name="Method", default="ILV",
+            items=[("ILV", "5D Light Vectors", "Indirect light from the 5D indirect light vector cache: far fewer "
+                    "gather rays, interpolation error where records are sparse", 0),
+                   ("RT", "Ray Tracing", "Every pixel gathers its own indirect light (the paper's RT): "
+                    "slow, the reference", 1)],
+            description="How F12 computes indirect light")
+        record_gather_m: IntProperty(
+            name="Record Zenith Cells", default=_ILV.gather_m, min=2, max=256,
+            description="Zenith cells of the gather that creates a light vector record: more makes "
+                        "records less noisy (fewer blotches) and each record dearer")
+        record_gather_n: IntProperty(
+            name="Record Azimuth Cells", default=_ILV.gather_n, min=2, max=512,
+            description="Azimuth cells of the gather that creates a light vector record")
+        irradiance_change: FloatProperty(
+            name="Accuracy (I)", default=_CRIT.irradiance_change, min=0.01, max=10.0,
+            description="Largest relative change of irradiance, predicted by a record's gradient, over which "
+                        "it may be interpolated: lower is more accurate and creates more records")
+        s_curv: FloatProperty(
+            name="Normal Threshold (S curv)", default=_CRIT.s_curv, min=0.0, max=0.9999,
+            description="Smallest cosine between the normals of a record and a point that uses it: higher "
+                        "follows curved surfaces better and creates more records")
+        s_dir: FloatProperty(
+            name="Direction Threshold (S dir)", default=_CRIT.s_dir, min=0.0, max=0.9999,
+            description="Glossy surfaces: smallest cosine between the view directions of a record and of "
+                        "its use: higher keeps highlights sharper and creates more records")
+        min_records: IntProperty(
+            name="Minimum Records", default=_CRIT.min_records, min=1, max=16,
+            description="A point with fewer valid records than this gets a record of its own: more "
+                        "smooths the interpolation at the cost of more records")
+        min_radius_pixels: FloatProperty(
+            name="Min Radius (px)", default=_ILV.min_radius_pixels, min=0.25, max=64.0,
+            description="Records cover at least this many pixels: larger is faster in corners, blurrier")
+        max_radius_pixels: FloatProperty(
+            name="Max Radius (px)", default=_ILV.max_radius_pixels, min=1.0, max=4096.0,
+            description="Records cover at most this many pixels: smaller limits blotches, more records")
         pixel_samples: IntProperty(
             name="Pixel Samples", default=_DEFAULTS.pixel_samples, min=1, max=1024,
             description="Camera rays per pixel, distributed by the pixel filter. More smooths edges and "

@@ -221,3 +221,26 @@ def clean_geometry(triangles, normals, *extra):
     nrm = np.where(bad[..., None], ng[:, None, :], nrm / np.where(bad, 1.0, length)[..., None])
     out = [tris, nrm.astype(np.float32)] + [np.asarray(e)[keep] for e in extra]
     return (*out, int((~finite).sum()), int((finite & ~nondegenerate).sum()))
+
+
+def fingerprint(scene: SceneModel, *extra) -> str:
+    """A digest of everything that light transport depends on except the camera.
+
+    Two scene models with the same fingerprint have the same geometry, materials,
+    lights and world, so caches of indirect light computed for one hold for the other.
+    ``extra`` adds settings that change what is cached (bounce limits, gather sizes ...).
+    """
+    import hashlib  # noqa: PLC0415
+
+    h = hashlib.blake2b(digest_size=16)
+    m, lt = scene.materials, scene.lights
+    arrays = [scene.triangles, scene.normals, scene.material_index, scene.world,
+              m.base_color, m.emission, m.roughness, m.metallic, m.specular, m.transmission, m.ior,
+              lt.kind, lt.position, lt.direction, lt.axis_u, lt.axis_v, lt.power, lt.radius, lt.size_u,
+              lt.size_v, lt.shape, lt.spot_size, lt.spot_blend, lt.angle, lt.soft_falloff]
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        h.update(str((a.dtype.str, a.shape)).encode())
+        h.update(a.tobytes())
+    h.update(repr(extra).encode())
+    return h.hexdigest()

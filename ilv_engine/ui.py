@@ -35,6 +35,31 @@ class ILVPREVIEW_PT_sampling(ILVPreviewPanel, bpy.types.Panel):
         layout.prop(props, "threads")
 
 
+class ILVPREVIEW_PT_light_vectors(ILVPreviewPanel, bpy.types.Panel):
+    bl_label = "Indirect Light Vectors"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        props = context.scene.ilv_preview
+        layout.prop(props, "method")
+        col = layout.column(align=True)
+        col.active = props.method == "ILV"
+        col.prop(props, "record_gather_m")
+        col.prop(props, "record_gather_n")
+        col = layout.column(align=True)
+        col.active = props.method == "ILV"
+        col.prop(props, "irradiance_change")
+        col.prop(props, "s_curv")
+        col.prop(props, "s_dir")
+        col.prop(props, "min_records")
+        col = layout.column(align=True)
+        col.active = props.method == "ILV"
+        col.prop(props, "min_radius_pixels")
+        col.prop(props, "max_radius_pixels")
+
+
 class ILVPREVIEW_PT_light_paths(ILVPreviewPanel, bpy.types.Panel):
     bl_label = "Light Paths"
     bl_options = {"DEFAULT_CLOSED"}
@@ -51,7 +76,7 @@ class ILVPREVIEW_PT_light_paths(ILVPreviewPanel, bpy.types.Panel):
         col.prop(props, "transmission_bounces", text="Transmission")
 
 
-classes = (ILVPREVIEW_PT_sampling, ILVPREVIEW_PT_light_paths)
+classes = (ILVPREVIEW_PT_sampling, ILVPREVIEW_PT_light_vectors, ILVPREVIEW_PT_light_paths)
 
 
 def register():

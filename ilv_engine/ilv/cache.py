@@ -54,6 +54,7 @@ class ILVSettings:
     split_threshold: int = 64      # records per icosahedron face before it splits into 4
     round_fraction: float = 0.02   # share of the uncovered points that become records in one round
     max_rounds: int = 40
+    use_gradient: bool = True      # extrapolate each record's irradiance with its gradient
     criteria: Criteria = field(default_factory=Criteria)
 
 
@@ -142,6 +143,10 @@ class ILVCache:
 
     def __len__(self):
         return len(self.records)
+
+    def rebind(self, ctx, rt_settings):
+        """Use the records with a new render context of the same scene (same fingerprint)."""
+        self.ctx, self.rt = ctx, rt_settings
 
     def set_camera(self, camera):
         """The camera whose pixels bound the records' radii (section 4.2.1's radius in screen space)."""
@@ -310,8 +315,9 @@ class ILVCache:
             keep = w > 0
             q, r, w = q[keep], r[keep], w[keep]
             delta = (s.p[q] - rec.position[r]).astype(np.float32)
-            e = rec.irradiance[r] + np.einsum("kcx,kx->kc", rec.gradient[r], delta)
-            e = np.maximum(e, 0.0)
+            e = rec.irradiance[r]
+            if self.settings.use_gradient:
+                e = np.maximum(e + np.einsum("kcx,kx->kc", rec.gradient[r], delta), 0.0)
             ec = rec.caustic[r]
             count = np.bincount(q, minlength=n)
             wsum = np.bincount(q, weights=w, minlength=n)

@@ -23,7 +23,7 @@ created               i32        frame (or render) number of creation
 uses                  i32        how many lookups used the record
 ====================  =========  ====================================================
 
-That is 136 bytes a record (``BYTES_PER_RECORD``).
+That is 144 bytes a record (``BYTES_PER_RECORD``).
 """
 from __future__ import annotations
 

@@ -43,9 +43,11 @@ def test_engine_is_registered(addon, factory):
     assert "ILV_PREVIEW" in bpy.types.RENDER_PT_format.COMPAT_ENGINES
 
 
-def test_f12_matches_cycles_at_low_resolution(addon, factory, tmp_path):
+@pytest.mark.parametrize("method", ["RT", "ILV"])
+def test_f12_matches_cycles_at_low_resolution(addon, factory, tmp_path, method):
     bpy = factory
     scene = _fast(sample_scenes.build("cornell_box_1", resolution=(32, 32)), m=8, n=16, samples=4)
+    scene.ilv_preview.method = method
     ours = read_rgb(_render_with_engine(bpy, scene, tmp_path / "ilv.exr"))
     scene = sample_scenes.build("cornell_box_1", resolution=(32, 32))
     render_cycles(scene, tmp_path / "cycles.exr", samples=256)

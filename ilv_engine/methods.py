@@ -1,0 +1,59 @@
+"""The rendering methods of the paper's table 1, for a whole image (F12, command line).
+
+* ``rt``:  the paper's ray tracer: every pixel gathers its own indirect light (eq. 5).
+* ``ilv``: the same image with the indirect component from the 5D ILV cache.
+
+(The render cache methods ``rc`` and ``ilv`` over frames are the viewport's, later.)
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .ilv import ILVCache, ILVSettings
+from .integrator import render_image
+from .scene import fingerprint
+
+METHODS = ("rt", "ilv")
+
+
+def cache_key(scene, st, ilv_settings):
+    """What an ILV cache's records depend on: the scene without its camera, and the settings of the gather."""
+    return fingerprint(scene, st.max_bounces, st.diffuse_bounces, st.glossy_bounces, st.transmission_bounces,
+                       ilv_settings.gather_m, ilv_settings.gather_n)
+
+
+def render(ctx, camera, st, method="rt", cache=None, ilv_settings=None, progress=None, cancel=None,
+           seed_fraction=0.005):
+    """Render ``camera`` with ``method``. Returns (RenderResult, cache or None).
+
+    For ``ilv`` pass the cache of an earlier render to reuse its records: it is used
+    only when its key matches this scene and these settings, else a new one is made.
+    """
+    if method == "rt":
+        return render_image(ctx, camera, st, progress=progress, cancel=cancel), None
+    if method != "ilv":
+        raise ValueError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
+    ilv_settings = ilv_settings or ILVSettings()
+    key = cache_key(ctx.scene, st, ilv_settings)
+    if cache is None or getattr(cache, "key", None) != key:
+        cache = ILVCache(ctx, st, ilv_settings)
+        cache.key = key
+    else:
+        cache.rebind(ctx, st)
+    cache.frame += 1
+    before = dict(cache.stats)
+    cache.set_camera(camera)
+    rng = np.random.default_rng([st.seed, 7, cache.frame])
+    cache.seed(camera, seed_fraction, rng, cancel)
+    result = render_image(ctx, camera, st, progress=progress, cancel=cancel, indirect=cache.indirect)
+    after = cache.stats
+    lookups = after["lookups"] - before["lookups"]
+    result.stats.update({
+        "records_created": after["records_created"] - before["records_created"],
+        "records_reused": after["records_reused"] - before["records_reused"],
+        "records": len(cache),
+        "mean_weight": (after["weight_sum"] - before["weight_sum"]) / max(lookups, 1),
+        "bytes_per_record": cache.summary()["bytes_per_record"],
+        "gather_rays": after["gather_rays"] - before["gather_rays"],
+    })
+    return result, cache
