@@ -4,6 +4,8 @@ Commands
   render SCENE --method rt --out OUT.exr [--resolution W H] [--json STATS.json]
   cycles SCENE --samples N --out OUT.exr [--resolution W H] [--json STATS.json] [--denoise]
   compare IMAGE.exr REFERENCE.exr [--json OUT.json]
+  bench-query [--records ...] [--directions ...] [--queries Q]
+      the 5D lookup cost table (paper section 3)
   accuracy SCENE [--resolution W H] [--reference-samples N] [render flags] [--json OUT.json]
       renders SCENE with the RT and compares it with a cached Cycles reference of the
       same .blend (relMSE with eps 0.01, HDR-FLIP, mean radiance ratio, times)
@@ -252,6 +254,13 @@ def main(argv=None):
     m.add_argument("--json")
     m.set_defaults(func=cmd_compare)
 
+    sub.add_parser("bench-query", help="the paper's section 3 experiment: 5D lookup cost (see its --help)",
+                   add_help=False)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "bench-query":
+        from .bench_query import main as bench_query  # noqa: PLC0415
+
+        return bench_query(argv[1:])
     args = p.parse_args(argv)
     args.func(args)
     return 0

@@ -137,9 +137,16 @@ class ILVCache:
         with self.lock:
             self.records = Records()
             self.spatial = SpatialIndex(self.diagonal / 4096, self.origin)
-            self.ico = Icosahedron(self.settings.split_threshold)
-            self.face = np.zeros(0, np.int64)          # leaf face of each record (-1: diffuse record)
-            self.face_index = {}                       # leaf face -> SpatialIndex of its glossy records
+            # leaves stay at least as wide as the S_dir cone (edge of a depth-d face ~ 63.4 / 2^d degrees)
+            cone = float(np.degrees(np.arccos(np.clip(self.settings.criteria.s_dir, -1, 1))))
+            depth = int(np.clip(np.floor(np.log2(63.43 / max(cone, 1e-3))), 0, 8))
+            self.ico = Icosahedron(self.settings.split_threshold, max_depth=depth)
+            self._sin_dir = float(np.sqrt(max(0.0, 1.0 - self.settings.criteria.s_dir ** 2)))
+            # glossy records: positions x icosahedron leaf faces (the face is the index's channel);
+            # (pair_rec, pair_face) lists which record is filed under which leaf
+            self.glossy_index = SpatialIndex(self.diagonal / 4096, self.origin)
+            self.pair_rec = np.zeros(0, np.int64)
+            self.pair_face = np.zeros(0, np.int64)
 
     def __len__(self):
         return len(self.records)
@@ -168,29 +175,46 @@ class ILVCache:
             ids = self.records.append(**fields)
             self.spatial.insert(ids, fields["position"], fields["radius"])
             glossy = self.ctx.materials.spec_on[fields["material"]]
-            face = np.full(len(ids), -1, np.int64)
-            self.face = np.concatenate([self.face, face])
             if glossy.any():
-                g = ids[glossy]
-                sigma = self.records.sigma
-                gl_all = np.nonzero(self.face >= 0)[0]
-                current = np.concatenate([self.face[gl_all], np.full(len(g), -1)])
-                members = np.concatenate([gl_all, g])
-                new_face, split = self.ico.assign(sigma[members], current)
-                self.face[members] = new_face
-                for f in split:
-                    self.face_index.pop(f, None)
-                rebuilt = set(int(x) for x in new_face[len(gl_all):])
-                rebuilt |= {int(self.face[m]) for m in members[np.isin(current, split)]} if split else set()
-                for f in rebuilt:
-                    self._rebuild_face(f)
+                self._file_glossy(ids[glossy])
             return ids
 
-    def _rebuild_face(self, f):
-        members = np.nonzero(self.face == f)[0]
-        index = SpatialIndex(self.diagonal / 4096, self.origin)
-        index.insert(members, self.records.position[members], self.records.radius[members])
-        self.face_index[f] = index
+    def _file_glossy(self, new_ids):
+        """File glossy records under every icosahedron leaf their S_dir cone may overlap.
+
+        A lookup then searches only the leaf of its own direction (section 4.2.2)
+        without missing records across a face edge. Leaves past the split threshold
+        split into four and their records are filed anew under the children.
+        """
+        new_ids = np.asarray(new_ids, np.int64)
+        r_idx, faces = self.ico.faces_near(self.records.sigma[new_ids], self._sin_dir)
+        self._add_pairs(new_ids[r_idx], faces)
+        self._split_full_leaves()
+
+    def _add_pairs(self, r_ids, faces):
+        self.pair_rec = np.concatenate([self.pair_rec, r_ids])
+        self.pair_face = np.concatenate([self.pair_face, faces])
+        np.add.at(self.ico.count, faces, 1)
+        rec = self.records
+        self.glossy_index.insert(r_ids, rec.position[r_ids], rec.radius[r_ids], faces)
+
+    def _split_full_leaves(self):
+        ico, rec = self.ico, self.records
+        while True:
+            full = np.nonzero((ico.count > ico.split_threshold) & (ico.children[:, 0] < 0)
+                              & (ico.depth < ico.max_depth))[0]
+            if len(full) == 0:
+                return
+            for f in full:
+                members = self.pair_rec[self.pair_face == f]
+                self.glossy_index.remove(members, channel=f)
+                keep = self.pair_face != f
+                self.pair_rec, self.pair_face = self.pair_rec[keep], self.pair_face[keep]
+                ico.count[f] = 0
+                kids = ico.split(f)
+                r_idx, near = ico.faces_near(rec.sigma[members], self._sin_dir)
+                mine = np.isin(near, kids)
+                self._add_pairs(members[r_idx[mine]], near[mine])
 
     # -- record creation: the hemisphere gather of equation (5) ----------------------------
     def create(self, s: Surface, rng, cancel=None):
@@ -308,7 +332,7 @@ class ILVCache:
         crit = self.settings.criteria
         rec = self.records
         with self.lock:
-            q, r = self.spatial.candidates(s.p)
+            q, r = self._inside(self.spatial.candidates(s.p), s.p)
             w = spatial_weight(crit, s.p[q], s.ns[q], rec.position[r], rec.normal[r], rec.radius[r],
                                rec.d_avg[r], np.linalg.norm(luminance_gradient(rec.gradient[r]), axis=1),
                                luminance(rec.irradiance[r]))
@@ -326,38 +350,41 @@ class ILVCache:
             safe = np.maximum(wsum, 1e-30)[:, None]
             result = Lookup(count, np.where(count > 0, wsum / np.maximum(count, 1), 0.0), E / safe, Ec / safe,
                             np.zeros(n, np.int64), np.zeros((n, 3), np.float32), np.zeros((n, 3), np.float32))
-            np.add.at(rec.uses, r, 1) if len(r) else None
+            rec.uses[:] += np.bincount(r, minlength=len(rec)).astype(np.int32)
             glossy = self.ctx.materials.spec_on[s.mat]
-            if glossy.any() and self.face_index:
+            if glossy.any() and len(self.glossy_index):
                 self._lookup_glossy(s, np.nonzero(glossy)[0], result)
         return result
+
+    def _inside(self, pairs, p):
+        """Keep the candidate pairs whose point lies inside the record's sphere (cheap test first)."""
+        q, r = pairs
+        d = p[q] - self.records.position[r]
+        inside = np.einsum("ij,ij->i", d, d) < self.records.radius[r] ** 2
+        return q[inside], r[inside]
 
     def _lookup_glossy(self, s, gi, result):
         crit = self.settings.criteria
         rec = self.records
         faces = self.ico.leaf_of(s.wo[gi])
-        for f in np.unique(faces):
-            index = self.face_index.get(int(f))
-            if index is None:
-                continue
-            sel = gi[faces == f]
-            q, r = index.candidates(s.p[sel])
-            same = rec.material[r] == s.mat[sel][q]
-            q, r = q[same], r[same]
-            w = spatial_weight(crit, s.p[sel][q], s.ns[sel][q], rec.position[r], rec.normal[r], rec.radius[r],
-                               rec.d_avg[r], np.linalg.norm(luminance_gradient(rec.gradient[r]), axis=1),
-                               luminance(rec.irradiance[r]))
-            w = w * directional_weight(crit, s.wo[sel][q], rec.sigma[r])
-            keep = w > 0
-            q, r, w = q[keep], r[keep], w[keep]
-            m = len(sel)
-            count = np.bincount(q, minlength=m)
-            wsum = np.maximum(np.bincount(q, weights=w, minlength=m), 1e-30)[:, None]
-            Mg = np.stack([np.bincount(q, weights=w * rec.glossy_magnitude[r, c], minlength=m) for c in range(3)], 1)
-            D = np.stack([np.bincount(q, weights=w * rec.light_vector[r, c], minlength=m) for c in range(3)], 1)
-            result.glossy_count[sel] = count
-            result.glossy_magnitude[sel] = Mg / wsum
-            result.light_vector[sel] = normalize(D)
+        q, r = self._inside(self.glossy_index.candidates(s.p[gi], faces), s.p[gi])
+        sel = gi[q]
+        same = rec.material[r] == s.mat[sel]
+        q, r, sel = q[same], r[same], sel[same]
+        w = spatial_weight(crit, s.p[sel], s.ns[sel], rec.position[r], rec.normal[r], rec.radius[r],
+                           rec.d_avg[r], np.linalg.norm(luminance_gradient(rec.gradient[r]), axis=1),
+                           luminance(rec.irradiance[r]))
+        w = w * directional_weight(crit, s.wo[sel], rec.sigma[r])
+        keep = w > 0
+        q, r, w = q[keep], r[keep], w[keep]
+        m = len(gi)
+        count = np.bincount(q, minlength=m)
+        wsum = np.maximum(np.bincount(q, weights=w, minlength=m), 1e-30)[:, None]
+        Mg = np.stack([np.bincount(q, weights=w * rec.glossy_magnitude[r, c], minlength=m) for c in range(3)], 1)
+        D = np.stack([np.bincount(q, weights=w * rec.light_vector[r, c], minlength=m) for c in range(3)], 1)
+        result.glossy_count[gi] = count
+        result.glossy_magnitude[gi] = Mg / wsum
+        result.light_vector[gi] = normalize(D)
 
     def covered(self, s: Surface, look: Lookup):
         need = self.settings.criteria.min_records

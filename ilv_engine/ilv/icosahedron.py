@@ -112,6 +112,30 @@ class Icosahedron:
         self.children[f] = ids
         return ids
 
+    def faces_near(self, directions, sin_alpha):
+        """Pairs (direction index, leaf face) for every leaf the cone (direction, alpha) may overlap.
+
+        A face is kept when the direction lies within angle alpha outside each of
+        its three edge planes (an inflated spherical triangle, a superset of the exact
+        overlap). Filing a record under every such leaf lets a lookup search the one
+        leaf of its own direction without missing records across an edge.
+        """
+        d = np.asarray(directions, np.float64)
+        d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+        edges = self._edges / np.maximum(np.linalg.norm(self._edges, axis=2, keepdims=True), 1e-300)
+        idx = np.repeat(np.arange(len(d)), 20)
+        face = np.tile(np.arange(20), len(d))
+        while True:
+            s = np.einsum("kej,kj->ke", edges[face], d[idx])
+            ok = (s >= -sin_alpha).all(axis=1)
+            idx, face = idx[ok], face[ok]
+            inner = self.children[face, 0] >= 0
+            if not inner.any():
+                return idx, face
+            kids = self.children[face[inner]]
+            idx = np.concatenate([idx[~inner], np.repeat(idx[inner], 4)])
+            face = np.concatenate([face[~inner], kids.ravel()])
+
     def assign(self, sigma, face):
         """Give records without a face (``face == -1``) their leaf and split the faces past the threshold.
 

@@ -3,7 +3,7 @@
 The paper stores positions in a 3d-tree. Here the records' validity spheres
 (centre x_B, radius r_B <= d_avg_B) go into a multi-level hashed grid: a
 record of radius r is entered, at the level whose cell size h_l = h_0 2^l is at
-least 2r, into the (at most 2 x 2 x 2) cells its sphere overlaps. A query point
+least r, into the (at most 3 x 3 x 3) cells its sphere overlaps. A query point
 then meets every record whose sphere may contain it by looking up *one* cell
 per level. All of it is sorted int64 keys and ``np.searchsorted``, so thousands
 of lookups cost a handful of numpy calls, and insertions go to a small sorted
@@ -16,15 +16,21 @@ from __future__ import annotations
 
 import numpy as np
 
-_BITS = 20
-_OFFSET = 1 << (_BITS - 1)
+# key = level (4 bits) | channel (21 bits) | i, j, k (13 bits each), as uint64. Cell indices wrap
+# modulo 2^13: distinct far-apart cells may share a key, which only adds candidates that the
+# exact distance test removes. The channel files records by a second, discrete coordinate:
+# the icosahedron face of their direction (the directional half of the 5D structure).
+_BITS = 13
 _MASK = (1 << _BITS) - 1
+_CHANNEL_BITS = 21
+MAX_CHANNEL = (1 << _CHANNEL_BITS) - 1
 
 
-def _pack(level, ijk):
-    ijk = (ijk + _OFFSET) & _MASK
-    return ((level.astype(np.int64) << (3 * _BITS)) | (ijk[:, 0] << (2 * _BITS)) | (ijk[:, 1] << _BITS)
-            | ijk[:, 2])
+def _pack(level, ijk, channel):
+    ijk = (ijk & _MASK).astype(np.uint64)
+    return ((level.astype(np.uint64) << np.uint64(3 * _BITS + _CHANNEL_BITS))
+            | (channel.astype(np.uint64) << np.uint64(3 * _BITS))
+            | (ijk[:, 0] << np.uint64(2 * _BITS)) | (ijk[:, 1] << np.uint64(_BITS)) | ijk[:, 2])
 
 
 class SpatialIndex:
@@ -34,9 +40,9 @@ class SpatialIndex:
         self.h0 = float(base_cell)
         self.origin = np.asarray(origin, np.float64)
         self.max_level = int(max_level)
-        self._keys = np.zeros(0, np.int64)
+        self._keys = np.zeros(0, np.uint64)
         self._ids = np.zeros(0, np.int64)
-        self._side_keys = np.zeros(0, np.int64)
+        self._side_keys = np.zeros(0, np.uint64)
         self._side_ids = np.zeros(0, np.int64)
         self.levels = set()
 
@@ -44,15 +50,19 @@ class SpatialIndex:
         return len(self._keys) + len(self._side_keys)
 
     def _level(self, radius):
-        # cell size >= the sphere's diameter, so the sphere overlaps at most 2 cells per axis
-        lvl = np.ceil(np.log2(np.maximum(2.0 * radius, 1e-30) / self.h0))
+        # cell size >= the sphere's radius, so the sphere overlaps at most 3 cells per axis
+        # (up to 27 entries a record, about 15 on average; a query meets ~30-60 N r^3 candidates)
+        lvl = np.ceil(np.log2(np.maximum(radius, 1e-30) / self.h0))
         return np.clip(lvl, 0, self.max_level).astype(np.int64)
 
-    def insert(self, ids, centres, radii):
-        """Enter records ``ids`` with validity spheres (centres (n, 3), radii (n,))."""
+    def insert(self, ids, centres, radii, channel=None):
+        """Enter records ``ids`` with validity spheres (centres (n, 3), radii (n,)), optionally in channels."""
         ids = np.asarray(ids, np.int64)
         if len(ids) == 0:
             return
+        channel = np.zeros(len(ids), np.int64) if channel is None else np.asarray(channel, np.int64)
+        if (channel < 0).any() or (channel > MAX_CHANNEL).any():
+            raise ValueError("channel out of range")
         c = np.asarray(centres, np.float64) - self.origin
         r = np.asarray(radii, np.float64)
         lvl = self._level(r)
@@ -60,53 +70,58 @@ class SpatialIndex:
         lo = np.floor((c - r[:, None]) / h).astype(np.int64)
         hi = np.floor((c + r[:, None]) / h).astype(np.int64)
         keys, owners = [], []
-        for dx in (0, 1):
-            for dy in (0, 1):
-                for dz in (0, 1):
+        for dx in (0, 1, 2):
+            for dy in (0, 1, 2):
+                for dz in (0, 1, 2):
                     ijk = lo + np.array([dx, dy, dz])
                     ok = (ijk <= hi).all(axis=1)
-                    keys.append(_pack(lvl[ok], ijk[ok]))
+                    keys.append(_pack(lvl[ok], ijk[ok], channel[ok]))
                     owners.append(ids[ok])
         self.levels.update(int(v) for v in np.unique(lvl))
         k = np.concatenate(keys)
         o = np.concatenate(owners)
-        k = np.concatenate([self._side_keys, k])
-        o = np.concatenate([self._side_ids, o])
         order = np.argsort(k, kind="stable")
-        self._side_keys, self._side_ids = k[order], o[order]
+        k, o = k[order], o[order]
+        at = np.searchsorted(self._side_keys, k, "right")
+        self._side_keys = np.insert(self._side_keys, at, k)
+        self._side_ids = np.insert(self._side_ids, at, o)
         if len(self._side_keys) > max(4096, len(self._keys) // 4):
             self._merge()
 
     def _merge(self):
-        k = np.concatenate([self._keys, self._side_keys])
-        o = np.concatenate([self._ids, self._side_ids])
-        order = np.argsort(k, kind="stable")
-        self._keys, self._ids = k[order], o[order]
-        self._side_keys = np.zeros(0, np.int64)
+        # both tables are sorted: insert the side table at its positions (linear, no full sort)
+        at = np.searchsorted(self._keys, self._side_keys, "right")
+        self._keys = np.insert(self._keys, at, self._side_keys)
+        self._ids = np.insert(self._ids, at, self._side_ids)
+        self._side_keys = np.zeros(0, np.uint64)
         self._side_ids = np.zeros(0, np.int64)
 
-    def remove(self, ids):
-        """Drop every entry of records ``ids``."""
+    def remove(self, ids, channel=None):
+        """Drop the entries of records ``ids`` (only those in ``channel`` when given)."""
         ids = np.asarray(ids, np.int64)
-        keep = ~np.isin(self._ids, ids)
-        self._keys, self._ids = self._keys[keep], self._ids[keep]
-        keep = ~np.isin(self._side_ids, ids)
-        self._side_keys, self._side_ids = self._side_keys[keep], self._side_ids[keep]
+        for k_name, i_name in (("_keys", "_ids"), ("_side_keys", "_side_ids")):
+            keys, owners = getattr(self, k_name), getattr(self, i_name)
+            drop = np.isin(owners, ids)
+            if channel is not None:
+                drop &= ((keys >> np.uint64(3 * _BITS)) & np.uint64(MAX_CHANNEL)) == np.uint64(channel)
+            setattr(self, k_name, keys[~drop])
+            setattr(self, i_name, owners[~drop])
 
     def clear(self):
         self.__init__(self.h0, self.origin, self.max_level)
 
-    def candidates(self, points):
+    def candidates(self, points, channel=None):
         """Pairs (query index, record id) for every record whose grid cells hold the point.
 
-        A superset of the records whose spheres contain the point: callers test the
-        exact distance (``criteria.spatial_weight`` does).
+        A superset of the records whose spheres contain the point (in the query's
+        channel): callers test the exact distance (``criteria.spatial_weight`` does).
         """
         p = np.asarray(points, np.float64) - self.origin
+        channel = np.zeros(len(p), np.int64) if channel is None else np.asarray(channel, np.int64)
         qs, rs = [], []
         for lvl in sorted(self.levels):
             ijk = np.floor(p / (self.h0 * 2.0 ** lvl)).astype(np.int64)
-            key = _pack(np.full(len(p), lvl), ijk)
+            key = _pack(np.full(len(p), lvl), ijk, channel)
             for keys, ids in ((self._keys, self._ids), (self._side_keys, self._side_ids)):
                 if len(keys) == 0:
                     continue
@@ -121,4 +136,6 @@ class SpatialIndex:
                 qs.append(q)
         if not qs:
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        # no pair comes twice: a record spans at most 3 cells per axis at its level, so two of
+        # its cells never wrap onto one key, and a query looks up one key per level
         return np.concatenate(qs), np.concatenate(rs)
