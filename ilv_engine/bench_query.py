@@ -46,6 +46,7 @@ def _cache(n_records, n_dirs, rng):
         "gradient": np.zeros((n, 3, 3), np.float32),
         "caustic": np.zeros((n, 3), np.float32),
         "glossy_magnitude": np.ones((n, 3), np.float32),
+        "wall": np.zeros((n, 4), np.float32),
         "d_avg": np.full(n, radius, np.float32),
         "radius": np.full(n, radius, np.float32),
         "curvature": np.zeros(n, np.float32),

@@ -189,6 +189,9 @@ def cmd_accuracy(args):
               "mean": mean_radiance(img), "reference_mean": mean_radiance(ref),
               "reference": {"renderer": "cycles", "samples": args.reference_samples,
                             "seconds": ref_stats.get("seconds")}, "image": out}
+    for key in ("records_created", "records_reused", "records", "mean_weight", "bytes_per_record", "gather_rays"):
+        if key in stats:
+            report[key] = stats[key]
     report["mean_ratio"] = report["mean"] / max(report["reference_mean"], 1e-12)
     try:
         report["flip"] = hdr_flip(img, ref)

@@ -171,13 +171,15 @@ def direct_light(ctx: RenderContext, s: Surface, rng, samples_per_light=1):
 
 
 # -- path continuation (the "further radiance" of each gather ray) ---------------------------
-def continue_paths(ctx: RenderContext, st: RenderSettings, o, d, rng, cancel, diffuse_done=1, first_hit=None):
+def continue_paths(ctx: RenderContext, st: RenderSettings, o, d, rng, cancel, diffuse_done=1, first_hit=None,
+                   first_prim=None):
     """Radiance arriving along rays (o, d) that leave a non-delta vertex.
 
     Returns (indirect, caustic): light that met another non-delta surface on the
     way, and light reached through delta events only. ``diffuse_done`` counts the
     non-delta bounces already taken (1 for a gather ray). ``first_hit``, an (n,)
-    array, receives the distance to the first surface (inf for misses).
+    array, receives the distance to the first surface (inf for misses); ``first_prim``
+    its triangle (-1 for misses).
     """
     n = len(o)
     ind = np.zeros((n, 3), np.float32)
@@ -200,6 +202,8 @@ def continue_paths(ctx: RenderContext, st: RenderSettings, o, d, rng, cancel, di
         hits = ctx.tracer.intersect(o, d)
         if depth == 0 and first_hit is not None:
             first_hit[:] = hits.t
+        if depth == 0 and first_prim is not None:
+            first_prim[:] = hits.prim
         # emitters seen after delta events
         if has_lights and prev_delta.any():
             pd = np.nonzero(prev_delta)[0]

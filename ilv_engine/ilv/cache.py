@@ -42,6 +42,9 @@ from .records import Records
 from .spatial import SpatialIndex
 
 
+NEAREST_HIT_MARGIN = 0.85  # a wall seen at a slant is nearer than the nearest gather hit on it
+
+
 @dataclass
 class ILVSettings:
     gather_m: int = 16             # zenith cells of a record's gather (eq. 5)
@@ -226,7 +229,7 @@ class ILVCache:
         if n == 0:
             return np.zeros(0, np.int64)
         out = {k: [] for k in ("irradiance", "caustic", "light_vector", "gradient", "d_avg", "d_min",
-                               "glossy_magnitude")}
+                               "glossy_magnitude", "wall")}
         step = max(1, self.rt.max_rays_per_batch // C)
         for a in range(0, n, step):
             b = min(n, a + step)
@@ -234,13 +237,18 @@ class ILVCache:
         d_avg = np.concatenate(out["d_avg"])
         d_min = np.concatenate(out["d_min"])
         kappa = curvature(self.ctx, s.prim)
-        radius = np.minimum(st.radius_scale * d_avg, d_min)
         with np.errstate(divide="ignore"):
             curv_limit = np.where(kappa > 0, np.arccos(st.criteria.s_curv) / kappa, np.inf)
-        radius = np.clip(np.minimum(radius, curv_limit), st.min_radius * self.diagonal, st.max_radius * self.diagonal)
+        radius = np.minimum(st.radius_scale * d_avg, curv_limit)
         px = self.pixel_footprint(s.p)
-        if np.isfinite(px).all():
-            radius = np.clip(radius, st.min_radius_pixels * px, st.max_radius_pixels * px)
+        lo = st.min_radius * self.diagonal + np.where(np.isfinite(px), st.min_radius_pixels * px, 0.0)
+        hi = np.minimum(st.max_radius * self.diagonal, np.where(np.isfinite(px), st.max_radius_pixels * px, np.inf))
+        radius = np.clip(radius, lo, hi)
+        # Never reach across the nearest surface the gather saw (thin walls): the radius stays
+        # within that distance (with a margin: a wall seen at a slant is nearer than its hit),
+        # except where the minimum radius wins; there the lookup's half-space test against the
+        # plane of the nearest surface (criteria.spatial_weight) keeps records on their side.
+        radius = np.minimum(radius, np.maximum(NEAREST_HIT_MARGIN * d_min, lo))
         d_avg = np.clip(np.where(np.isfinite(d_avg), d_avg, radius), radius, None)
         fields = {
             "position": s.p, "normal": s.ns, "sigma": s.wo,
@@ -249,6 +257,7 @@ class ILVCache:
             "gradient": np.concatenate(out["gradient"]),
             "caustic": np.concatenate(out["caustic"]),
             "glossy_magnitude": np.concatenate(out["glossy_magnitude"]),
+            "wall": np.concatenate(out["wall"]),
             "d_avg": d_avg, "radius": radius, "curvature": kappa, "material": s.mat,
             "created": np.full(n, self.frame, np.int32), "uses": np.zeros(n, np.int32),
         }
@@ -275,9 +284,12 @@ class ILVCache:
         Lc = np.zeros((k * C, 3), np.float32)
         R = np.full(k * C, np.inf, np.float32)
         first = np.empty(len(vi), np.float32)
+        first_prim = np.empty(len(vi), np.int32)
         li, lc = continue_paths(ctx, self.rt, offset_origin(p[rep[vi]], ng[rep[vi]], wi[vi]), wi[vi], rng, cancel,
-                                first_hit=first)
+                                first_hit=first, first_prim=first_prim)
         L[vi], Lc[vi], R[vi] = li, lc, first
+        P = np.full(k * C, -1, np.int32)
+        P[vi] = first_prim
         L4 = L.reshape(k, M, N, 3)
         E = np.pi * L4.mean(axis=(1, 2))
         Ec = np.pi * Lc.reshape(k, C, 3).mean(axis=1)
@@ -294,6 +306,14 @@ class ILVCache:
         cnt = hit.sum(axis=1)
         d_avg = np.where(cnt > 0, cnt / np.maximum(inv.sum(axis=1), 1e-30), np.inf)
         d_min = np.where(cnt > 0, np.where(hit, Rk, np.inf).min(axis=1), np.inf)
+        # the plane of the nearest surface seen, its normal turned towards B
+        near_cell = np.argmin(np.where(hit, Rk, np.inf), axis=1)
+        flat = np.arange(k) * C + near_cell
+        prim = P[flat]
+        n_w = np.where((prim >= 0)[:, None], ctx.tri_ng[np.maximum(prim, 0)], 0.0)
+        hit_pt = p + wi[flat] * np.where(cnt > 0, d_min, 0.0)[:, None]
+        n_w = n_w * np.where(dot(n_w, p - hit_pt) < 0, -1.0, 1.0)[:, None]
+        wall = np.concatenate([n_w, dot(n_w, hit_pt)[:, None]], axis=1)
         G = translational_gradient(L4.astype(np.float64), Rk.reshape(k, M, N).astype(np.float64), M, N, t, bt)
         Mg = np.zeros((k, 3), np.float32)
         glossy = self.ctx.materials.spec_on[mat]
@@ -306,6 +326,7 @@ class ILVCache:
         out["d_avg"].append(d_avg)
         out["d_min"].append(d_min)
         out["glossy_magnitude"].append(Mg)
+        out["wall"].append(wall.astype(np.float32))
 
     def _glossy_magnitude(self, s, a, gi, D, M, N, rng, cancel):
         """M of equation (3) for the glossy lobe: L_g(B, sigma) / (f_g(D -> sigma) cos(n, D))."""
@@ -335,7 +356,7 @@ class ILVCache:
             q, r = self._inside(self.spatial.candidates(s.p), s.p)
             w = spatial_weight(crit, s.p[q], s.ns[q], rec.position[r], rec.normal[r], rec.radius[r],
                                rec.d_avg[r], np.linalg.norm(luminance_gradient(rec.gradient[r]), axis=1),
-                               luminance(rec.irradiance[r]))
+                               luminance(rec.irradiance[r]), rec.wall[r])
             keep = w > 0
             q, r, w = q[keep], r[keep], w[keep]
             delta = (s.p[q] - rec.position[r]).astype(np.float32)
@@ -373,7 +394,7 @@ class ILVCache:
         q, r, sel = q[same], r[same], sel[same]
         w = spatial_weight(crit, s.p[sel], s.ns[sel], rec.position[r], rec.normal[r], rec.radius[r],
                            rec.d_avg[r], np.linalg.norm(luminance_gradient(rec.gradient[r]), axis=1),
-                           luminance(rec.irradiance[r]))
+                           luminance(rec.irradiance[r]), rec.wall[r])
         w = w * directional_weight(crit, s.wo[sel], rec.sigma[r])
         keep = w > 0
         q, r, w = q[keep], r[keep], w[keep]

@@ -36,14 +36,23 @@ class Criteria:
     front_tolerance: float = 0.05    # how far behind B's tangent plane (in units of r_B) A may lie
 
 
-def spatial_weight(crit: Criteria, a_pos, a_nrm, b_pos, b_nrm, b_radius, b_davg, b_grad_norm, b_e):
-    """w_B of each (A, B) pair (arrays of equal length); 0 where a criterion fails."""
+def spatial_weight(crit: Criteria, a_pos, a_nrm, b_pos, b_nrm, b_radius, b_davg, b_grad_norm, b_e,
+                   b_wall=None):
+    """w_B of each (A, B) pair (arrays of equal length); 0 where a criterion fails.
+
+    ``b_wall`` (optional, (k, 4)): the plane (n, n.P) of the nearest surface the record's
+    gather hit, n facing B; A behind that plane is refused, so a record never serves
+    points on the far side of a thin wall next to it.
+    """
     ab = a_pos - b_pos
     dist = np.sqrt(np.einsum("ij,ij->i", ab, ab))
     cos_n = np.einsum("ij,ij->i", a_nrm, b_nrm)
     change = dist * b_grad_norm / np.maximum(b_e, 1e-12)
     behind = np.einsum("ij,ij->i", ab, 0.5 * (a_nrm + b_nrm)) < -crit.front_tolerance * b_radius
     valid = (dist < b_radius) & (cos_n > crit.s_curv) & (change < crit.irradiance_change) & ~behind
+    if b_wall is not None:
+        side = np.einsum("ij,ij->i", a_pos, b_wall[:, :3]) - b_wall[:, 3]
+        valid &= side >= -1e-4 * np.maximum(b_radius, 1e-6)
     w = (1.0 - dist / np.maximum(b_radius, 1e-12)) / (1.0 + change) * (cos_n - crit.s_curv) / (1.0 - crit.s_curv)
     return np.where(valid & (w > 0), w, 0.0)
 

@@ -15,6 +15,8 @@ gradient              (3,3) f32  dE/dx: rows RGB, columns world x, y, z (Ward & 
                                  for the cosine-weighted cells)
 caustic               (3,) f32   irradiance reached through mirrors/glass only (Lcaust)
 glossy_magnitude      (3,) f32   M of equation (3) for the glossy lobe (0 for diffuse records)
+wall                  (4,) f32   plane (n, n.P) of the nearest surface the gather hit, n facing B:
+                                 a record is never used behind that plane (thin walls)
 d_avg                 f32        harmonic mean distance to the surfaces the gather saw
 radius                f32        validity radius: min(d_avg, nearest gather hit, curvature limit)
 curvature             f32        |dn/dx| of the surface at B (from the triangle's corner normals)
@@ -23,7 +25,7 @@ created               i32        frame (or render) number of creation
 uses                  i32        how many lookups used the record
 ====================  =========  ====================================================
 
-That is 144 bytes a record (``BYTES_PER_RECORD``).
+That is 160 bytes a record (``BYTES_PER_RECORD``).
 """
 from __future__ import annotations
 
@@ -38,6 +40,7 @@ FIELDS = {
     "gradient": ((3, 3), np.float32),
     "caustic": ((3,), np.float32),
     "glossy_magnitude": ((3,), np.float32),
+    "wall": ((4,), np.float32),
     "d_avg": ((), np.float32),
     "radius": ((), np.float32),
     "curvature": ((), np.float32),
@@ -87,6 +90,8 @@ class Records:
         return ids
 
     def clear(self):
+        for name in FIELDS:
+            getattr(self, "_" + name)[:self._n] = 0
         self._n = 0
 
     @property

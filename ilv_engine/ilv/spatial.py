@@ -70,6 +70,16 @@ class SpatialIndex:
         lo = np.floor((c - r[:, None]) / h).astype(np.int64)
         hi = np.floor((c + r[:, None]) / h).astype(np.int64)
         keys, owners = [], []
+        huge = ((hi - lo) > 2).any(axis=1)  # wider than 3 top-level cells: enter every cell it overlaps
+        for i in np.nonzero(huge)[0]:
+            g = np.stack(np.meshgrid(*[np.arange(lo[i, a], hi[i, a] + 1) for a in range(3)], indexing="ij"), -1)
+            g = g.reshape(-1, 3)
+            keys.append(_pack(np.full(len(g), lvl[i]), g, np.full(len(g), channel[i])))
+            owners.append(np.full(len(g), ids[i]))
+        self.levels.update(int(v) for v in np.unique(lvl))
+        if huge.any():
+            keep = ~huge
+            ids, lvl, lo, hi, channel = ids[keep], lvl[keep], lo[keep], hi[keep], channel[keep]
         for dx in (0, 1, 2):
             for dy in (0, 1, 2):
                 for dz in (0, 1, 2):

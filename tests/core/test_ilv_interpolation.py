@@ -242,6 +242,7 @@ def test_glossy_lookup_uses_valid_records_of_its_material(ctx, s_dir):
     look = cache.lookup(s)
 
     ws = brute_weights(cache, s)                                   # (m, n)
+    omega = s.wo.astype(np.float64)  # the float32 directions the cache sees (weights at S_dir are sharp)
     wd = directional_weight(cache.settings.criteria, np.repeat(omega, n, axis=0),
                             np.tile(cache.records.sigma.astype(np.float64), (m, 1))).reshape(m, n)
     glossy_r = ctx.materials.spec_on[mats]
@@ -261,10 +262,11 @@ def test_glossy_lookup_uses_valid_records_of_its_material(ctx, s_dir):
     wv = np.where(valid, w, 0.0)
     has = glossy_q & valid.any(axis=1)
     expected_mg = (wv @ mg) / wv.sum(axis=1, keepdims=True).clip(1e-300)
-    np.testing.assert_allclose(look.glossy_magnitude[has], expected_mg[has], rtol=1e-5)
+    # float32 cosines: w_sigma = (cos - S_dir) / (1 - S_dir) carries 1e-7 / (1 - S_dir) rounding
+    np.testing.assert_allclose(look.glossy_magnitude[has], expected_mg[has], rtol=1e-4)
     d = wv @ lv
     d /= np.linalg.norm(d, axis=1, keepdims=True).clip(1e-300)
-    np.testing.assert_allclose(look.light_vector[has], d[has], rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(look.light_vector[has], d[has], rtol=1e-4, atol=1e-4)
     # the diffuse part ignores direction and material: every record with a spatial weight
     np.testing.assert_array_equal(look.count, (ws > 0).sum(axis=1))
     # covered needs enough glossy records on glossy materials

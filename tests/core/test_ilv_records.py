@@ -5,7 +5,7 @@ from ilv_engine.ilv.records import BYTES_PER_RECORD, FIELDS, Records
 
 # by hand: position, normal, sigma, light_vector, irradiance, caustic, glossy_magnitude: 7 x 3 float32;
 # gradient 3 x 3 float32; d_avg, radius, curvature float32; material, created, uses int32
-HAND_BYTES = 7 * 3 * 4 + 9 * 4 + 3 * 4 + 3 * 4
+HAND_BYTES = 7 * 3 * 4 + 9 * 4 + 3 * 4 + 3 * 4 + 4 * 4  # ... + the nearest wall's plane
 
 
 def random_fields(rng, k):
@@ -19,7 +19,7 @@ def random_fields(rng, k):
 
 
 def test_bytes_per_record():
-    assert HAND_BYTES == 144
+    assert HAND_BYTES == 160
     assert BYTES_PER_RECORD <= 200
     rec = Records()
     # the sum of the sizes of the arrays actually allocated per record
@@ -27,9 +27,10 @@ def test_bytes_per_record():
     allocated = sum(getattr(rec, name)[0].nbytes for name in FIELDS)
     assert BYTES_PER_RECORD == allocated
     assert rec.nbytes == 3 * BYTES_PER_RECORD
-    # the fields documented in records.py, 144 bytes
+    # the fields documented in records.py, 160 bytes
     assert set(FIELDS) == {"position", "normal", "sigma", "light_vector", "irradiance", "gradient", "caustic",
-                           "glossy_magnitude", "d_avg", "radius", "curvature", "material", "created", "uses"}
+                           "glossy_magnitude", "wall", "d_avg", "radius", "curvature", "material", "created",
+                           "uses"}
     assert BYTES_PER_RECORD == HAND_BYTES
 
 
