@@ -116,9 +116,11 @@ def run_render(args):
     t_build = time.perf_counter()
     ctx = RenderContext.build(model)
     t_build = time.perf_counter() - t_build
-    result, _ = render(ctx, model.camera, st, args.method, ilv_settings=ilv_settings_for(scene, args))
+    result, _ = render(ctx, model.camera, st, args.method, ilv_settings=ilv_settings_for(scene, args),
+                       diagnostics=getattr(args, "diagnostics", False))
     layers = {"": result.combined}
     layers.update({PASSES[c]: img for c, img in result.passes.items()})
+    layers.update({name: img[..., None] for name, img in result.diagnostics.items()})
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     write_exr(args.out, layers)
     stats = {"method": args.method, "scene": args.scene, "width": model.camera.width, "height": model.camera.height,
@@ -229,6 +231,8 @@ def main(argv=None):
         sp.add_argument("--gather", type=int, nargs=2, metavar=("M", "N"), help="hemisphere cells (eq. 5)")
         sp.add_argument("--light-samples", type=int)
         sp.add_argument("--threads", type=int)
+        sp.add_argument("--diagnostics", action="store_true",
+                        help="ilv: add the layers 'ILV Weight' (W, section 4.4) and 'ILV Records' (record positions)")
 
     r = sub.add_parser("render", help="render a scene with ILV Preview")
     common(r)

@@ -487,6 +487,7 @@ def shade_pixels(ctx, st, camera, px, py, rng, cancel=None, indirect=None):
 class RenderResult:
     passes: dict                 # component -> (H, W, 3) float32
     stats: dict
+    diagnostics: dict = field(default_factory=dict)  # name -> (H, W) float32 (not radiance)
 
     @property
     def combined(self):

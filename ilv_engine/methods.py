@@ -23,11 +23,12 @@ def cache_key(scene, st, ilv_settings):
 
 
 def render(ctx, camera, st, method="rt", cache=None, ilv_settings=None, progress=None, cancel=None,
-           seed_fraction=0.005):
+           seed_fraction=0.005, diagnostics=False):
     """Render ``camera`` with ``method``. Returns (RenderResult, cache or None).
 
     For ``ilv`` pass the cache of an earlier render to reuse its records: it is used
     only when its key matches this scene and these settings, else a new one is made.
+    ``diagnostics`` adds ``result.diagnostics`` = {"ILV Weight": (H, W), "ILV Records": (H, W)}.
     """
     if method == "rt":
         return render_image(ctx, camera, st, progress=progress, cancel=cancel), None
@@ -56,4 +57,8 @@ def render(ctx, camera, st, method="rt", cache=None, ilv_settings=None, progress
         "bytes_per_record": cache.summary()["bytes_per_record"],
         "gather_rays": after["gather_rays"] - before["gather_rays"],
     })
+    if diagnostics:
+        from .ilv.diagnostics import record_image, weight_image  # noqa: PLC0415
+
+        result.diagnostics = {"ILV Weight": weight_image(cache, camera), "ILV Records": record_image(cache, camera)}
     return result, cache

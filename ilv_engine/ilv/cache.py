@@ -47,12 +47,12 @@ NEAREST_HIT_MARGIN = 0.85  # a wall seen at a slant is nearer than the nearest g
 
 @dataclass
 class ILVSettings:
-    gather_m: int = 16             # zenith cells of a record's gather (eq. 5)
-    gather_n: int = 32             # azimuth cells
+    gather_m: int = 32             # zenith cells of a record's gather (eq. 5)
+    gather_n: int = 64             # azimuth cells
     radius_scale: float = 1.0      # validity radius = radius_scale * d_avg (bounded, see records)
     min_radius: float = 0.002      # as a fraction of the scene's bounding-box diagonal
     max_radius: float = 0.25       # as a fraction of the scene's bounding-box diagonal
-    min_radius_pixels: float = 2.0  # the radius is at least this many pixels of the current camera
+    min_radius_pixels: float = 4.0  # the radius is at least this many pixels of the current camera
     max_radius_pixels: float = 96.0  # ... and at most this many (limits the size of blotches)
     split_threshold: int = 64      # records per icosahedron face before it splits into 4
     round_fraction: float = 0.02   # share of the uncovered points that become records in one round
