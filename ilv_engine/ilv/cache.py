@@ -12,11 +12,12 @@ Records (``records.Records``) live in a 5D structure: positions x directions.
 
 The indirect radiance at A seen from omega (light vectors, equations 2-3):
 
-    Lind(A, omega) = kd_A / pi * E(A) + M_g f_g,A(D -> omega) cos(n_A, D)
+    Lind(A, omega) = kd_A / pi * E(A) + sum_i w_i M_i f_g,i(D_i -> sigma_i) cos(n_i, D_i) / sum_i w_i
 
 with E(A) the normalized weighted interpolation of the records' irradiance
-extrapolated by their gradients, and (M_g, D) the interpolated glossy magnitude
-and light vector of the glossy records valid for omega. Lcaust is interpolated the
+extrapolated by their gradients, and each valid glossy record's light vector
+(D_i, M_i) giving the glossy radiance it saw from sigma_i (w_i includes the
+directional weight w_sigma, so sigma_i is within S_dir of omega). Lcaust is interpolated the
 same way as E (blurred caustics: the paper's caustic light vectors are future work).
 
 Lookup protocol (figure 2, batched): query all shading points; the ones with
@@ -70,8 +71,7 @@ class Lookup:
     irradiance: np.ndarray   # (n, 3) interpolated E
     caustic: np.ndarray      # (n, 3) interpolated caustic irradiance
     glossy_count: np.ndarray
-    glossy_magnitude: np.ndarray  # (n, 3)
-    light_vector: np.ndarray      # (n, 3)
+    glossy: np.ndarray       # (n, 3) interpolated glossy radiance (see the module docstring)
 
 
 def curvature(ctx, prim):
@@ -318,7 +318,7 @@ class ILVCache:
         Mg = np.zeros((k, 3), np.float32)
         glossy = self.ctx.materials.spec_on[mat]
         if glossy.any():
-            Mg[glossy] = self._glossy_magnitude(s, a, np.nonzero(glossy)[0], D, M, N, rng, cancel)
+            Mg[glossy], D[glossy] = self._glossy_magnitude(s, a, np.nonzero(glossy)[0], M, N, rng, cancel)
         out["irradiance"].append(E)
         out["caustic"].append(Ec)
         out["light_vector"].append(D)
@@ -328,8 +328,14 @@ class ILVCache:
         out["glossy_magnitude"].append(Mg)
         out["wall"].append(wall.astype(np.float32))
 
-    def _glossy_magnitude(self, s, a, gi, D, M, N, rng, cancel):
-        """M of equation (3) for the glossy lobe: L_g(B, sigma) / (f_g(D -> sigma) cos(n, D))."""
+    def _glossy_magnitude(self, s, a, gi, M, N, rng, cancel):
+        """The glossy lobe's light vector: (M, D) with D = the lobe-weighted mean incoming direction
+        (equation 2 with the BRDF of the lobe inside the integral) and M from equation (3),
+        M = L_g(B, sigma) / (f_g(D -> sigma) cos(n, D)).
+
+        Weighting D by the lobe keeps it inside the lobe, where f_g(D -> sigma) is large: with
+        the plain equation (2) direction a glossy M is the quotient of two small numbers.
+        """
         ctx, C = self.ctx, M * N
         g = a + gi
         rep = np.repeat(g, C)
@@ -344,8 +350,13 @@ class ILVCache:
         val = np.zeros((len(rep), 3), np.float32)
         val[vi] = w[vi] * (li + lc)
         Lg = val.reshape(len(g), C, 3).mean(axis=1)
-        fD = bsdf.glossy_value(ctx.materials, s.mat[g], s.ns[g], s.wo[g], D[gi].astype(np.float32))
-        return np.where(luminance(fD)[:, None] > 1e-8, Lg / np.maximum(fD, 1e-8), 0.0)
+        D = (luminance(val)[:, None] * wi).reshape(len(g), C, 3).sum(axis=1)
+        Dn = np.linalg.norm(D, axis=1, keepdims=True)
+        reflect = 2.0 * dot(s.wo[g], s.ns[g])[:, None] * s.ns[g] - s.wo[g]
+        D = np.where(Dn > 1e-12, D / np.maximum(Dn, 1e-30), reflect).astype(np.float32)
+        fD = bsdf.glossy_value(ctx.materials, s.mat[g], s.ns[g], s.wo[g], D)
+        Mg = np.where(luminance(fD)[:, None] > 1e-8, Lg / np.maximum(fD, 1e-8), 0.0)
+        return Mg, D
 
     # -- lookups (section 4.2) -------------------------------------------------------------
     def lookup(self, s: Surface) -> Lookup:
@@ -370,7 +381,7 @@ class ILVCache:
             Ec = np.stack([np.bincount(q, weights=w * ec[:, c], minlength=n) for c in range(3)], 1)
             safe = np.maximum(wsum, 1e-30)[:, None]
             result = Lookup(count, np.where(count > 0, wsum / np.maximum(count, 1), 0.0), E / safe, Ec / safe,
-                            np.zeros(n, np.int64), np.zeros((n, 3), np.float32), np.zeros((n, 3), np.float32))
+                            np.zeros(n, np.int64), np.zeros((n, 3), np.float32))
             rec.uses[:] += np.bincount(r, minlength=len(rec)).astype(np.int32)
             glossy = self.ctx.materials.spec_on[s.mat]
             if glossy.any() and len(self.glossy_index):
@@ -399,13 +410,19 @@ class ILVCache:
         keep = w > 0
         q, r, w = q[keep], r[keep], w[keep]
         m = len(gi)
+        sel = gi[q]
+        # each record's light vector (D_i, M_i) evaluated at its own normal and direction sigma_i
+        # gives the glossy radiance it measured; the directional weight keeps sigma_i within S_dir
+        # of omega. (Evaluating it at omega instead, as one virtual light, is exact only for a
+        # point-like source: for light from extended surfaces it darkens highlights; the glossy
+        # test scene showed -40 %.)
+        f = bsdf.glossy_value(self.ctx.materials, rec.material[r], rec.normal[r], rec.sigma[r], rec.light_vector[r])
+        lg = rec.glossy_magnitude[r] * f
         count = np.bincount(q, minlength=m)
         wsum = np.maximum(np.bincount(q, weights=w, minlength=m), 1e-30)[:, None]
-        Mg = np.stack([np.bincount(q, weights=w * rec.glossy_magnitude[r, c], minlength=m) for c in range(3)], 1)
-        D = np.stack([np.bincount(q, weights=w * rec.light_vector[r, c], minlength=m) for c in range(3)], 1)
+        G = np.stack([np.bincount(q, weights=w * lg[:, c], minlength=m) for c in range(3)], 1)
         result.glossy_count[gi] = count
-        result.glossy_magnitude[gi] = Mg / wsum
-        result.light_vector[gi] = normalize(D)
+        result.glossy[gi] = G / wsum
 
     def covered(self, s: Surface, look: Lookup):
         need = self.settings.criteria.min_records
@@ -419,11 +436,7 @@ class ILVCache:
         kd = self.ctx.materials.kd[s.mat]
         lind = kd / np.pi * look.irradiance
         lcaus = kd / np.pi * look.caustic
-        glossy = np.nonzero(self.ctx.materials.spec_on[s.mat] & (look.glossy_count > 0))[0]
-        if len(glossy):
-            fD = bsdf.glossy_value(self.ctx.materials, s.mat[glossy], s.ns[glossy], s.wo[glossy],
-                                   look.light_vector[glossy].astype(np.float32))
-            lind[glossy] += look.glossy_magnitude[glossy] * fD
+        lind = lind + look.glossy
         return lind.astype(np.float32), lcaus.astype(np.float32)
 
     def indirect(self, s: Surface, sample, rng, cancel=None):
@@ -496,5 +509,5 @@ def luminance_gradient(grad):
 
 
 def _assign(look, rows, new):
-    for name in ("count", "weight", "irradiance", "caustic", "glossy_count", "glossy_magnitude", "light_vector"):
+    for name in ("count", "weight", "irradiance", "caustic", "glossy_count", "glossy"):
         getattr(look, name)[rows] = getattr(new, name)

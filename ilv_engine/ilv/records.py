@@ -8,7 +8,8 @@ field                 shape      meaning
 position              (3,) f32   x_B
 normal                (3,) f32   n_B (shading normal, facing the viewer)
 sigma                 (3,) f32   the incoming view direction (towards the viewer)
-light_vector          (3,) f32   D of equation (2), unit length (luminance-weighted)
+light_vector          (3,) f32   D of equation (2), unit length (luminance-weighted; for glossy
+                                 records weighted by the glossy lobe too, see cache)
 irradiance            (3,) f32   E_B = integral of L_i cos (RGB), indirect light only
 gradient              (3,3) f32  dE/dx: rows RGB, columns world x, y, z (Ward & Heckbert's
                                  translational gradient, the paper's equation (6) made exact

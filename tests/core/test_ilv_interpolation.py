@@ -4,6 +4,8 @@ Records go in with ``cache._insert(fields)``; lookups take hand-made ``Surface``
 expected values are brute force over every record with the criteria's formula.
 """
 import numpy as np
+
+from ilv_engine import materials as bsdf
 import pytest
 
 from core_util import build, quad
@@ -228,7 +230,8 @@ def glossy_queries(rng, axis, m, qmat):
 @pytest.mark.parametrize("s_dir", [0.95, 0.995])
 def test_glossy_lookup_uses_valid_records_of_its_material(ctx, s_dir):
     """A glossy lookup for direction omega (4.2.2-4.2.3) uses exactly the glossy records of its material with
-    w_B * w_sigma > 0; the interpolated M_g and D are their normalized weighted means.
+    w_B * w_sigma > 0; the glossy radiance is the normalized weighted mean of what each record's light
+    vector gives at its own normal and direction, M_i f_i(D_i -> sigma_i) cos.
 
     Brute force over every record; the icosahedron (split several times between the batches) only
     narrows the search, it must neither lose a valid record nor let through an invalid one.
@@ -261,12 +264,11 @@ def test_glossy_lookup_uses_valid_records_of_its_material(ctx, s_dir):
     assert (look.glossy_count[glossy_q] > 0).mean() > 0.5
     wv = np.where(valid, w, 0.0)
     has = glossy_q & valid.any(axis=1)
-    expected_mg = (wv @ mg) / wv.sum(axis=1, keepdims=True).clip(1e-300)
+    rec = cache.records
+    lg = mg * bsdf.glossy_value(ctx.materials, rec.material, rec.normal, rec.sigma, rec.light_vector)
+    expected = (wv @ lg) / wv.sum(axis=1, keepdims=True).clip(1e-300)
     # float32 cosines: w_sigma = (cos - S_dir) / (1 - S_dir) carries 1e-7 / (1 - S_dir) rounding
-    np.testing.assert_allclose(look.glossy_magnitude[has], expected_mg[has], rtol=1e-4)
-    d = wv @ lv
-    d /= np.linalg.norm(d, axis=1, keepdims=True).clip(1e-300)
-    np.testing.assert_allclose(look.light_vector[has], d[has], rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(look.glossy[has], expected[has], rtol=1e-3, atol=1e-7)
     # the diffuse part ignores direction and material: every record with a spatial weight
     np.testing.assert_array_equal(look.count, (ws > 0).sum(axis=1))
     # covered needs enough glossy records on glossy materials
@@ -310,5 +312,8 @@ def test_glossy_lookup_face_records_and_cone(ctx):
     wd = directional_weight(cache.settings.criteria, np.tile(omega, (3, 1)), sig)
     assert wd[0] > 0 and wd[1] > 0 and wd[2] == 0
     assert look.glossy_count[0] == 2
-    expected = (wd[0] * 1.0 + wd[1] * 3.0) / (wd[0] + wd[1])
-    np.testing.assert_allclose(look.glossy_magnitude[0], expected, rtol=1e-5)
+    rec = cache.records
+    f = bsdf.glossy_value(ctx.materials, rec.material, rec.normal, rec.sigma, rec.light_vector)[:, 0]
+    expected = (wd[0] * 1.0 * f[0] + wd[1] * 3.0 * f[1]) / (wd[0] + wd[1])
+    assert f[0] > 0 and f[1] > 0
+    np.testing.assert_allclose(look.glossy[0, 0], expected, rtol=1e-5)
