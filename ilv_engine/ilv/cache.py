@@ -364,7 +364,7 @@ class ILVCache:
         crit = self.settings.criteria
         rec = self.records
         with self.lock:
-            q, r = self._inside(self.spatial.candidates(s.p), s.p)
+            q, r = self.spatial.contains(s.p)
             w = spatial_weight(crit, s.p[q], s.ns[q], rec.position[r], rec.normal[r], rec.radius[r],
                                rec.d_avg[r], np.linalg.norm(luminance_gradient(rec.gradient[r]), axis=1),
                                luminance(rec.irradiance[r]), rec.wall[r])
@@ -388,18 +388,11 @@ class ILVCache:
                 self._lookup_glossy(s, np.nonzero(glossy)[0], result)
         return result
 
-    def _inside(self, pairs, p):
-        """Keep the candidate pairs whose point lies inside the record's sphere (cheap test first)."""
-        q, r = pairs
-        d = p[q] - self.records.position[r]
-        inside = np.einsum("ij,ij->i", d, d) < self.records.radius[r] ** 2
-        return q[inside], r[inside]
-
     def _lookup_glossy(self, s, gi, result):
         crit = self.settings.criteria
         rec = self.records
         faces = self.ico.leaf_of(s.wo[gi])
-        q, r = self._inside(self.glossy_index.candidates(s.p[gi], faces), s.p[gi])
+        q, r = self.glossy_index.contains(s.p[gi], faces)
         sel = gi[q]
         same = rec.material[r] == s.mat[sel]
         q, r, sel = q[same], r[same], sel[same]

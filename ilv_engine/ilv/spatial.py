@@ -33,6 +33,28 @@ def _pack(level, ijk, channel):
             | (ijk[:, 0] << np.uint64(2 * _BITS)) | (ijk[:, 1] << np.uint64(_BITS)) | ijk[:, 2])
 
 
+class _Table:
+    """Entries sorted by key: the owner id and the owner's sphere (x, y, z, r^2) beside each key,
+    so a lookup reads candidates' spheres from contiguous memory."""
+
+    def __init__(self):
+        self.keys = np.zeros(0, np.uint64)
+        self.ids = np.zeros(0, np.int64)
+        self.sphere = np.zeros((0, 4), np.float32)
+
+    def __len__(self):
+        return len(self.keys)
+
+    def add_sorted(self, keys, ids, sphere):
+        at = np.searchsorted(self.keys, keys, "right")
+        self.keys = np.insert(self.keys, at, keys)
+        self.ids = np.insert(self.ids, at, ids)
+        self.sphere = np.insert(self.sphere, at, sphere, axis=0)
+
+    def keep(self, mask):
+        self.keys, self.ids, self.sphere = self.keys[mask], self.ids[mask], self.sphere[mask]
+
+
 class SpatialIndex:
     """Records (centre, radius) in a multi-level grid; batched containment queries."""
 
@@ -40,14 +62,12 @@ class SpatialIndex:
         self.h0 = float(base_cell)
         self.origin = np.asarray(origin, np.float64)
         self.max_level = int(max_level)
-        self._keys = np.zeros(0, np.uint64)
-        self._ids = np.zeros(0, np.int64)
-        self._side_keys = np.zeros(0, np.uint64)
-        self._side_ids = np.zeros(0, np.int64)
+        self._main = _Table()
+        self._side = _Table()
         self.levels = set()
 
     def __len__(self):
-        return len(self._keys) + len(self._side_keys)
+        return len(self._main) + len(self._side)
 
     def _level(self, radius):
         # cell size >= the sphere's radius, so the sphere overlaps at most 3 cells per axis
@@ -65,87 +85,95 @@ class SpatialIndex:
             raise ValueError("channel out of range")
         c = np.asarray(centres, np.float64) - self.origin
         r = np.asarray(radii, np.float64)
+        sph = np.concatenate([c, (r * r)[:, None]], axis=1).astype(np.float32)
         lvl = self._level(r)
         h = self.h0 * np.exp2(lvl)[:, None]
         lo = np.floor((c - r[:, None]) / h).astype(np.int64)
         hi = np.floor((c + r[:, None]) / h).astype(np.int64)
-        keys, owners = [], []
+        self.levels.update(int(v) for v in np.unique(lvl))
+        keys, rows = [], []
         huge = ((hi - lo) > 2).any(axis=1)  # wider than 3 top-level cells: enter every cell it overlaps
         for i in np.nonzero(huge)[0]:
             g = np.stack(np.meshgrid(*[np.arange(lo[i, a], hi[i, a] + 1) for a in range(3)], indexing="ij"), -1)
             g = g.reshape(-1, 3)
             keys.append(_pack(np.full(len(g), lvl[i]), g, np.full(len(g), channel[i])))
-            owners.append(np.full(len(g), ids[i]))
-        self.levels.update(int(v) for v in np.unique(lvl))
-        if huge.any():
-            keep = ~huge
-            ids, lvl, lo, hi, channel = ids[keep], lvl[keep], lo[keep], hi[keep], channel[keep]
+            rows.append(np.full(len(g), i))
+        small = np.nonzero(~huge)[0]
         for dx in (0, 1, 2):
             for dy in (0, 1, 2):
                 for dz in (0, 1, 2):
-                    ijk = lo + np.array([dx, dy, dz])
-                    ok = (ijk <= hi).all(axis=1)
-                    keys.append(_pack(lvl[ok], ijk[ok], channel[ok]))
-                    owners.append(ids[ok])
-        self.levels.update(int(v) for v in np.unique(lvl))
+                    ijk = lo[small] + np.array([dx, dy, dz])
+                    ok = (ijk <= hi[small]).all(axis=1)
+                    keys.append(_pack(lvl[small][ok], ijk[ok], channel[small][ok]))
+                    rows.append(small[ok])
         k = np.concatenate(keys)
-        o = np.concatenate(owners)
+        row = np.concatenate(rows)
         order = np.argsort(k, kind="stable")
-        k, o = k[order], o[order]
-        at = np.searchsorted(self._side_keys, k, "right")
-        self._side_keys = np.insert(self._side_keys, at, k)
-        self._side_ids = np.insert(self._side_ids, at, o)
-        if len(self._side_keys) > max(4096, len(self._keys) // 4):
+        k, row = k[order], row[order]
+        self._side.add_sorted(k, ids[row], sph[row])
+        if len(self._side) > max(4096, len(self._main) // 4):
             self._merge()
 
     def _merge(self):
         # both tables are sorted: insert the side table at its positions (linear, no full sort)
-        at = np.searchsorted(self._keys, self._side_keys, "right")
-        self._keys = np.insert(self._keys, at, self._side_keys)
-        self._ids = np.insert(self._ids, at, self._side_ids)
-        self._side_keys = np.zeros(0, np.uint64)
-        self._side_ids = np.zeros(0, np.int64)
+        self._main.add_sorted(self._side.keys, self._side.ids, self._side.sphere)
+        self._side = _Table()
 
     def remove(self, ids, channel=None):
         """Drop the entries of records ``ids`` (only those in ``channel`` when given)."""
         ids = np.asarray(ids, np.int64)
-        for k_name, i_name in (("_keys", "_ids"), ("_side_keys", "_side_ids")):
-            keys, owners = getattr(self, k_name), getattr(self, i_name)
-            drop = np.isin(owners, ids)
+        for table in (self._main, self._side):
+            drop = np.isin(table.ids, ids)
             if channel is not None:
-                drop &= ((keys >> np.uint64(3 * _BITS)) & np.uint64(MAX_CHANNEL)) == np.uint64(channel)
-            setattr(self, k_name, keys[~drop])
-            setattr(self, i_name, owners[~drop])
+                drop &= ((table.keys >> np.uint64(3 * _BITS)) & np.uint64(MAX_CHANNEL)) == np.uint64(channel)
+            table.keep(~drop)
 
     def clear(self):
         self.__init__(self.h0, self.origin, self.max_level)
+
+    def _ranges(self, points, channel):
+        p = np.asarray(points, np.float64) - self.origin
+        p32 = p.astype(np.float32)
+        channel = np.zeros(len(p), np.int64) if channel is None else np.asarray(channel, np.int64)
+        for lvl in sorted(self.levels):
+            ijk = np.floor(p / (self.h0 * 2.0 ** lvl)).astype(np.int64)
+            key = _pack(np.full(len(p), lvl), ijk, channel)
+            for table in (self._main, self._side):
+                if len(table) == 0:
+                    continue
+                a = np.searchsorted(table.keys, key, "left")
+                n = np.searchsorted(table.keys, key, "right") - a
+                if not n.any():
+                    continue
+                q = np.repeat(np.arange(len(p)), n)
+                entry = np.repeat(a - np.cumsum(n) + n, n) + np.arange(len(q))
+                yield table, q, entry, p32
 
     def candidates(self, points, channel=None):
         """Pairs (query index, record id) for every record whose grid cells hold the point.
 
         A superset of the records whose spheres contain the point (in the query's
-        channel): callers test the exact distance (``criteria.spatial_weight`` does).
+        channel); :meth:`contains` keeps only those that do.
         """
-        p = np.asarray(points, np.float64) - self.origin
-        channel = np.zeros(len(p), np.int64) if channel is None else np.asarray(channel, np.int64)
         qs, rs = [], []
-        for lvl in sorted(self.levels):
-            ijk = np.floor(p / (self.h0 * 2.0 ** lvl)).astype(np.int64)
-            key = _pack(np.full(len(p), lvl), ijk, channel)
-            for keys, ids in ((self._keys, self._ids), (self._side_keys, self._side_ids)):
-                if len(keys) == 0:
-                    continue
-                a = np.searchsorted(keys, key, "left")
-                b = np.searchsorted(keys, key, "right")
-                n = b - a
-                if not n.any():
-                    continue
-                q = np.repeat(np.arange(len(p)), n)
-                start = np.repeat(a - np.cumsum(n) + n, n)
-                rs.append(ids[start + np.arange(len(q))])
-                qs.append(q)
+        for table, q, entry, _ in self._ranges(points, channel):
+            qs.append(q)
+            rs.append(table.ids[entry])
         if not qs:
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
         # no pair comes twice: a record spans at most 3 cells per axis at its level, so two of
         # its cells never wrap onto one key, and a query looks up one key per level
+        return np.concatenate(qs), np.concatenate(rs)
+
+    def contains(self, points, channel=None):
+        """Pairs (query index, record id) of the records whose spheres contain the point."""
+        qs, rs = [], []
+        for table, q, entry, p in self._ranges(points, channel):
+            sph = table.sphere[entry]
+            d = p[q] - sph[:, :3]
+            inside = np.einsum("ij,ij->i", d, d) < sph[:, 3]
+            qs.append(q[inside])
+            rs.append(table.ids[entry[inside]])
+        if not qs:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
         return np.concatenate(qs), np.concatenate(rs)

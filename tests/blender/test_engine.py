@@ -193,3 +193,23 @@ def test_final_render_without_camera_reports_and_writes_black(addon, factory):
     final_render.render_final(engine, bpy.context.evaluated_depsgraph_get())
     assert any("camera" in m for _, m in engine.reports)
     assert engine.results and engine.results[0].layers[0].passes["Combined"].rect[:, :3].max() == 0
+
+
+def test_second_f12_after_a_camera_move_reuses_the_ilv_cache(addon, factory):
+    bpy = factory
+    scene = _fast(sample_scenes.build("cornell_box_1", resolution=(24, 24)))
+    scene.ilv_preview.method = "ILV"
+    final_render._LAST_CACHE["cache"] = None
+    final_render.render_final(StandInEngine(), bpy.context.evaluated_depsgraph_get())
+    cache = final_render._LAST_CACHE["cache"]
+    first = cache.stats["records_created"]
+    assert first > 0
+    scene.camera.location.x += 0.05  # only the camera moves
+    final_render.render_final(StandInEngine(), bpy.context.evaluated_depsgraph_get())
+    assert final_render._LAST_CACHE["cache"] is cache
+    assert cache.stats["records_created"] - first < 0.25 * first
+    # a material edit changes the scene: a new cache
+    bpy.data.materials["White"].node_tree.nodes["Principled BSDF"].inputs["Base Color"].default_value = (0.5, 0.5,
+                                                                                                      0.5, 1)
+    final_render.render_final(StandInEngine(), bpy.context.evaluated_depsgraph_get())
+    assert final_render._LAST_CACHE["cache"] is not cache
