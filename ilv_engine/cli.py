@@ -128,9 +128,7 @@ def run_render(args):
              "export_seconds": t_export, "build_seconds": t_build, "rays": result.stats["rays"],
              "triangles": model.triangle_count, "settings": st.as_dict(),
              "mean_radiance": float(result.combined.mean())}
-    for key in ("records_created", "records_reused", "records", "mean_weight", "bytes_per_record", "gather_rays"):
-        if key in result.stats:
-            stats[key] = result.stats[key]
+    stats.update({key: result.stats[key] for key in ILV_STAT_KEYS if key in result.stats})
     return stats
 
 
@@ -159,11 +157,13 @@ def cmd_cycles(args):
     _emit(stats, args.json)
 
 
-def cmd_compare(args):
-    from .imageio import read_rgb  # noqa: PLC0415
+ILV_STAT_KEYS = ("records_created", "records_reused", "records", "mean_weight", "bytes_per_record", "gather_rays")
+
+
+def errors(img, ref):
+    """relMSE (eps 0.01), HDR-FLIP (when flip-evaluator is installed) and means of an image against a reference."""
     from .metrics import hdr_flip, mean_radiance, relmse  # noqa: PLC0415
 
-    img, ref = read_rgb(args.image), read_rgb(args.reference)
     out = {"relmse": relmse(img, ref), "relmse_eps": 0.01, "mean": mean_radiance(img),
            "reference_mean": mean_radiance(ref)}
     out["mean_ratio"] = out["mean"] / max(out["reference_mean"], 1e-12)
@@ -171,12 +171,17 @@ def cmd_compare(args):
         out["flip"] = hdr_flip(img, ref)
     except ImportError:
         pass
-    _emit(out, args.json)
+    return out
+
+
+def cmd_compare(args):
+    from .imageio import read_rgb  # noqa: PLC0415
+
+    _emit(errors(read_rgb(args.image), read_rgb(args.reference)), args.json)
 
 
 def cmd_accuracy(args):
     from .imageio import read_rgb  # noqa: PLC0415
-    from .metrics import hdr_flip, mean_radiance, relmse  # noqa: PLC0415
     from .reference import cached_reference  # noqa: PLC0415
 
     res = tuple(args.resolution or (512, 512))
@@ -184,21 +189,13 @@ def cmd_accuracy(args):
     out = args.out or os.path.join(ROOT, "out", f"{scene_name(args.scene)}_{args.method}_{res[0]}x{res[1]}.exr")
     args.out = out
     stats = run_render(args)
-    img = read_rgb(out)
     report = {"scene": args.scene, "method": args.method, "width": res[0], "height": res[1],
               "seconds": stats["seconds"], "render_seconds": stats["render_seconds"], "rays": stats["rays"],
-              "settings": stats["settings"], "relmse": relmse(img, ref), "relmse_eps": 0.01,
-              "mean": mean_radiance(img), "reference_mean": mean_radiance(ref),
+              "settings": stats["settings"],
               "reference": {"renderer": "cycles", "samples": args.reference_samples,
                             "seconds": ref_stats.get("seconds")}, "image": out}
-    for key in ("records_created", "records_reused", "records", "mean_weight", "bytes_per_record", "gather_rays"):
-        if key in stats:
-            report[key] = stats[key]
-    report["mean_ratio"] = report["mean"] / max(report["reference_mean"], 1e-12)
-    try:
-        report["flip"] = hdr_flip(img, ref)
-    except ImportError:
-        pass
+    report.update(errors(read_rgb(out), ref))
+    report.update({key: stats[key] for key in ILV_STAT_KEYS if key in stats})
     _emit(report, args.json)
 
 

@@ -50,7 +50,10 @@ def _report(engine, level, message):
         print("ILV Preview:", message)
 
 
-def _write_image(engine, width, height, passes=None, combined=None):
+DIAGNOSTIC_PASSES = ("ILV Weight", "ILV Records")
+
+
+def _write_image(engine, width, height, passes=None, combined=None, diagnostics=None):
     """Write the image and its passes (core rows are top-down, Blender's bottom-up)."""
     result = engine.begin_result(0, 0, width, height)
     try:
@@ -64,6 +67,10 @@ def _write_image(engine, width, height, passes=None, combined=None):
             render_pass = _find_pass(layer, pass_name(PASSES[comp]))
             if render_pass is not None:
                 render_pass.rect = _rows_up(passes[comp])
+        for name, image in (diagnostics or {}).items():
+            render_pass = _find_pass(layer, name)
+            if render_pass is not None:
+                render_pass.rect = _rows_up(image[..., None])
     finally:
         engine.end_result(result)
 
@@ -113,6 +120,10 @@ def render_final(engine, depsgraph):
         st, ilv, method = RenderSettings(), ILVSettings(), "ilv"
 
     add_passes(engine, depsgraph.view_layer.name)
+    diagnostics = bool(getattr(props, "diagnostics", False)) and method == "ilv"
+    if diagnostics:
+        for name in DIAGNOSTIC_PASSES:
+            engine.add_pass(name, 1, "X", layer=depsgraph.view_layer.name)
     engine.update_stats("", "ILV Preview | building the ray tracer")
     ctx = RenderContext.build(model)
     done_tiles = queue.Queue()
@@ -125,7 +136,8 @@ def render_final(engine, depsgraph):
     def worker():
         try:
             outcome["result"], cache = render(ctx, model.camera, st, method, cache=_LAST_CACHE["cache"],
-                                              ilv_settings=ilv, progress=progress, cancel=cancel_flag.is_set)
+                                              ilv_settings=ilv, progress=progress, cancel=cancel_flag.is_set,
+                                              diagnostics=diagnostics)
             if cache is not None:
                 _LAST_CACHE["cache"] = cache
         except Cancelled:
@@ -158,7 +170,7 @@ def render_final(engine, depsgraph):
         _report(engine, "INFO", "render cancelled")
         return
     result = outcome["result"]
-    _write_image(engine, width, height, result.passes, result.combined)
+    _write_image(engine, width, height, result.passes, result.combined, result.diagnostics)
     stats = result.stats
     line = f"ILV Preview | {method.upper()} | {stats['seconds']:.2f} s | {stats['rays'] / 1e6:.1f} M rays"
     if "records" in stats:

@@ -23,7 +23,7 @@ def cache_key(scene, st, ilv_settings):
 
 
 def render(ctx, camera, st, method="rt", cache=None, ilv_settings=None, progress=None, cancel=None,
-           seed_fraction=0.005, diagnostics=False):
+           diagnostics=False):
     """Render ``camera`` with ``method``. Returns (RenderResult, cache or None).
 
     For ``ilv`` pass the cache of an earlier render to reuse its records: it is used
@@ -45,7 +45,7 @@ def render(ctx, camera, st, method="rt", cache=None, ilv_settings=None, progress
     before = dict(cache.stats)
     cache.set_camera(camera)
     rng = np.random.default_rng([st.seed, 7, cache.frame])
-    cache.seed(camera, seed_fraction, rng, cancel)
+    cache.seed(camera, ilv_settings.seed_fraction, rng, cancel)
     result = render_image(ctx, camera, st, progress=progress, cancel=cancel, indirect=cache.indirect)
     after = cache.stats
     lookups = after["lookups"] - before["lookups"]

@@ -33,6 +33,7 @@ def ilv_settings_from_properties(props) -> ILVSettings:
         criteria=Criteria(irradiance_change=float(props.irradiance_change), s_curv=float(props.s_curv),
                           s_dir=float(props.s_dir), min_records=int(props.min_records)),
         min_radius_pixels=float(props.min_radius_pixels), max_radius_pixels=float(props.max_radius_pixels),
+        seed_fraction=float(props.seed_fraction),
     )
 
 
@@ -74,6 +75,14 @@ def _make_classes():
         min_radius_pixels: FloatProperty(
             name="Min Radius (px)", default=_ILV.min_radius_pixels, min=0.25, max=64.0,
             description="Records cover at least this many pixels: larger is faster in corners, blurrier")
+        diagnostics: bpy.props.BoolProperty(
+            name="Diagnostic Passes", default=False,
+            description="Add the passes 'ILV Weight' (the interpolation weight W of each pixel, section 4.4; "
+                        "0 where no record is valid) and 'ILV Records' (where the light vector records are)")
+        seed_fraction: FloatProperty(
+            name="Seed", default=_ILV.seed_fraction, min=0.0, max=0.2, subtype="FACTOR",
+            description="Share of pixels, chosen at random, that get records before the image is computed "
+                        "(paper 2.1.2): avoids a scan-line order bias; more costs time up front")
         max_radius_pixels: FloatProperty(
             name="Max Radius (px)", default=_ILV.max_radius_pixels, min=1.0, max=4096.0,
             description="Records cover at most this many pixels: smaller limits blotches, more records")

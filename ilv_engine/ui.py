@@ -58,6 +58,8 @@ class ILVPREVIEW_PT_light_vectors(ILVPreviewPanel, bpy.types.Panel):
         col.active = props.method == "ILV"
         col.prop(props, "min_radius_pixels")
         col.prop(props, "max_radius_pixels")
+        col.prop(props, "seed_fraction")
+        layout.prop(props, "diagnostics")
 
 
 class ILVPREVIEW_PT_light_paths(ILVPreviewPanel, bpy.types.Panel):

@@ -56,6 +56,7 @@ class ILVSettings:
     min_radius_pixels: float = 4.0  # the radius is at least this many pixels of the current camera
     max_radius_pixels: float = 96.0  # ... and at most this many (limits the size of blotches)
     split_threshold: int = 64      # records per icosahedron face before it splits into 4
+    seed_fraction: float = 0.005   # records at this share of random pixels before an image (section 2.1.2)
     round_fraction: float = 0.02   # share of the uncovered points that become records in one round
     max_rounds: int = 40
     use_gradient: bool = True      # extrapolate each record's irradiance with its gradient

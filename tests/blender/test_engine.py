@@ -73,6 +73,21 @@ def test_f12_writes_component_passes_that_add_up(addon, factory, tmp_path):
     assert direct.mean() > 0.01
 
 
+def test_f12_diagnostic_passes(addon, factory, tmp_path):
+    bpy = factory
+    scene = _fast(sample_scenes.build("cornell_box_1", resolution=(16, 16)))
+    scene.ilv_preview.method = "ILV"
+    scene.ilv_preview.diagnostics = True
+    ch = read_exr(_render_with_engine(bpy, scene, tmp_path / "diag.exr", multilayer=True))
+    layer = scene.view_layers[0].name
+    weight = [k for k in ch if k.startswith(f"{layer}.ILV Weight.")]
+    records = [k for k in ch if k.startswith(f"{layer}.ILV Records.")]
+    assert weight and records, sorted(ch)
+    w = ch[weight[0]]
+    assert 0 < w.mean() <= 1 and w.max() <= 1
+    assert ch[records[0]].max() == 1.0
+
+
 def test_background_render_of_bad_scenes_never_raises(addon, factory, tmp_path):
     bpy = factory
     scene = bpy.context.scene
