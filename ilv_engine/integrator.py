@@ -245,16 +245,16 @@ def continue_paths(ctx: RenderContext, st: RenderSettings, o, d, rng, cancel, di
         if len(nl):
             g = sel[nl]
             chain[g] = False
-            sn = _subset(s, nl)
+            sn = subset_of(s, nl)
             can_nee = nd[g] <= st.diffuse_bounces
             if can_nee.any():
                 ci = np.nonzero(can_nee)[0]
-                ldir = direct_light(ctx, _subset(sn, ci), rng, 1)
+                ldir = direct_light(ctx, subset_of(sn, ci), rng, 1)
                 ind[idx[g[ci]]] += beta[g[ci]] * ldir
             can_bounce = (nd[g] < st.diffuse_bounces) & (depth < st.max_bounces)
             bi = np.nonzero(can_bounce)[0]
             if len(bi):
-                sb = _subset(sn, bi)
+                sb = subset_of(sn, bi)
                 k = len(bi)
                 wi, w, valid = bsdf.sample(ctx.materials, sb.mat, sb.ns, sb.wo, rng.random(k), rng.random(k),
                                            rng.random(k))
@@ -294,7 +294,7 @@ def _accumulate(ind, caus, rows, value, chain):
         ind[rows[~chain]] += value[~chain]
 
 
-def _subset(s: Surface, i):
+def subset_of(s: Surface, i):
     """The interactions ``i`` of ``s`` (``s`` itself when ``i`` selects all of them in order)."""
     if len(i) == len(s.p) and (len(i) == 0 or (i[0] == 0 and i[-1] == len(i) - 1)):
         return s
@@ -396,7 +396,7 @@ def camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel):
         nl = np.nonzero(~is_delta)[0]
         if len(nl):
             g = sel[nl]
-            found.append(ShadingPoints(_subset(s, nl), beta[g], pixel[g], sample[g], tag[g]))
+            found.append(ShadingPoints(subset_of(s, nl), beta[g], pixel[g], sample[g], tag[g]))
         dl = np.nonzero(is_delta)[0]
         if len(dl) == 0:
             break

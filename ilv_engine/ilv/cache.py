@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import materials as bsdf
-from ..integrator import Cancelled, Surface, continue_paths
+from ..integrator import Cancelled, Surface, subset_of, continue_paths
 from ..sampling import cosine_hemisphere, dot, luminance, normalize, orthonormal_basis
 from ..tracer import offset_origin
 from .criteria import Criteria, directional_weight, spatial_weight
@@ -449,20 +449,15 @@ class ILVCache:
             else:
                 k = max(8, int(np.ceil(st.round_fraction * len(todo))))
                 pick = rng.permutation(todo)[:k]
-            from ..integrator import _subset  # noqa: PLC0415
-
-            self.create(_subset(s, np.sort(pick)), rng, cancel)
-            sub = _subset(s, todo)
+            self.create(subset_of(s, np.sort(pick)), rng, cancel)
+            sub = subset_of(s, todo)
             new_look = self.lookup(sub)
             _assign(look, todo, new_look)
             todo = todo[~self.covered(sub, new_look)]
-            if _DEBUG:
-                print("round", rounds, "picked", len(pick), "left", len(todo))
         with self.lock:
             self.stats["lookups"] += n
             self.stats["records_reused"] += int((look.count > 0).sum())
             self.stats["weight_sum"] += float(look.weight.sum())
-        self.last_weight = look.weight
         return self.radiance(s, look)
 
     def seed(self, camera, fraction, rng, cancel=None):
@@ -481,9 +476,7 @@ class ILVCache:
             look = self.lookup(sp.surface)
             need = np.nonzero(~self.covered(sp.surface, look))[0]
             if len(need):
-                from ..integrator import _subset  # noqa: PLC0415
-
-                self.create(_subset(sp.surface, need), rng, cancel)
+                self.create(subset_of(sp.surface, need), rng, cancel)
 
     def summary(self):
         st = dict(self.stats)
@@ -492,9 +485,6 @@ class ILVCache:
         st["mean_weight"] = st["weight_sum"] / max(st["lookups"], 1)
         st["icosahedron_faces"] = self.ico.face_count
         return st
-
-
-_DEBUG = False
 
 
 def luminance_gradient(grad):

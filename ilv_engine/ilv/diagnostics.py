@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..camera import generate_rays, project
-from ..integrator import COMPONENTS, camera_chain
+from ..integrator import COMPONENTS, camera_chain, subset_of
 
 
 def _first_shading_points(cache, camera):
@@ -32,9 +32,7 @@ def weight_image(cache, camera):
     if len(sp.pixel):
         # keep one shading point per pixel (a pixel seen through glass may have several)
         _, first = np.unique(sp.pixel, return_index=True)
-        from ..integrator import _subset  # noqa: PLC0415
-
-        look = cache.lookup(_subset(sp.surface, first))
+        look = cache.lookup(subset_of(sp.surface, first))
         out[sp.pixel[first]] = look.weight
     return out.reshape(camera.height, camera.width)
 
