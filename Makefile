@@ -4,6 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' blender_manifest.toml)
 OUT ?= out
+METHOD ?= ilv
 
 .PHONY: setup demo test extension clean
 
@@ -16,10 +17,11 @@ $(VENV)/.installed: requirements-dev.txt
 
 setup: $(VENV)/.installed
 
-# The main job: Cornell Box 1 rendered by the engine; image and timing into $(OUT)/.
+# The main job: Cornell Box 1 rendered by the engine (F12's default method, 5D light vectors;
+# METHOD=rt for the paper's ray tracer); image, passes and timing into $(OUT)/.
 demo: setup
-	$(PY) -m ilv_engine render cornell_box_1 --method rt --resolution 512 512 \
-	    --out $(OUT)/cornell_box_1_rt.exr --json $(OUT)/cornell_box_1_rt.json
+	$(PY) -m ilv_engine render cornell_box_1 --method $(METHOD) --resolution 512 512 --diagnostics \
+	    --out $(OUT)/cornell_box_1_$(METHOD).exr --json $(OUT)/cornell_box_1_$(METHOD).json
 
 test: setup
 	$(PY) -m pytest -q tests
