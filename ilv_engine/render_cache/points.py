@@ -1,0 +1,66 @@
+"""The render cache's points (Walter, Drettakis, Parker 1999, section 3): shaded world-space samples.
+
+Each point keeps its world position, its radiance, its age (one byte, 0 when
+just computed; evicted at 255), the ILV interpolation weight W it was shaded with
+(paper section 4.4: low W raises the pixel's priority) and the object it lies on.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+MAX_AGE = 255
+
+
+class PointCache:
+    """A fixed-capacity struct of arrays; when full, the oldest points make room."""
+
+    def __init__(self, capacity):
+        self.capacity = int(capacity)
+        self.position = np.zeros((self.capacity, 3), np.float32)
+        self.radiance = np.zeros((self.capacity, 3), np.float32)
+        self.age = np.full(self.capacity, MAX_AGE, np.uint8)
+        self.weight = np.zeros(self.capacity, np.float32)
+        self.object = np.full(self.capacity, -1, np.int32)
+        self.alive = np.zeros(self.capacity, bool)
+
+    def __len__(self):
+        return int(self.alive.sum())
+
+    def add(self, position, radiance, weight=None, obj=None):
+        """Store new points (age 0); they replace dead points first, then the oldest. Returns their slots."""
+        n = len(position)
+        if n == 0:
+            return np.zeros(0, np.int64)
+        if n > self.capacity:
+            position, radiance = position[-self.capacity:], radiance[-self.capacity:]
+            weight = None if weight is None else weight[-self.capacity:]
+            obj = None if obj is None else obj[-self.capacity:]
+            n = self.capacity
+        free = np.nonzero(~self.alive)[0]
+        if len(free) >= n:
+            slots = free[:n]
+        else:
+            alive = np.nonzero(self.alive)[0]
+            oldest = alive[np.argsort(-self.age[alive].astype(np.int16), kind="stable")[:n - len(free)]]
+            slots = np.concatenate([free, oldest])
+        self.position[slots] = position
+        self.radiance[slots] = radiance
+        self.age[slots] = 0
+        self.weight[slots] = 1.0 if weight is None else weight
+        self.object[slots] = -1 if obj is None else obj
+        self.alive[slots] = True
+        return slots
+
+    def grow_older(self, slots=None, amount=1):
+        """Age points (all live ones, or ``slots``); those reaching MAX_AGE are evicted."""
+        idx = np.nonzero(self.alive)[0] if slots is None else np.asarray(slots)
+        a = self.age[idx].astype(np.int16) + int(amount)
+        self.age[idx] = np.minimum(a, MAX_AGE).astype(np.uint8)
+        self.alive[idx[a >= MAX_AGE]] = False
+
+    def invalidate(self, mask):
+        """Drop points (e.g. those on an edited object, or near an edit)."""
+        self.alive &= ~np.asarray(mask, bool)
+
+    def clear(self):
+        self.alive[:] = False

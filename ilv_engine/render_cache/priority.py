@@ -1,0 +1,71 @@
+"""The priority image and the choice of pixels to recompute (Walter et al. 1999, section 5; paper 4.1, 4.4).
+
+Priority of a pixel, in [0, 1]:
+
+* its point's age / 255 (older points are more likely wrong),
+* raised where few points reprojected into its 3x3 neighbourhood (density):
+  a pixel without a point has the maximum priority,
+* divided by the ILV weight W its point was shaded with (section 4.4: a low W means
+  the indirect light was interpolated from few or distant records); W = 0 gives the
+  maximum priority.
+
+The requested number of samples is then chosen by Floyd-Steinberg error diffusion
+of the priority image scaled to that total (``dither.error_diffusion``), so samples
+spread out in proportion to priority with no clumps.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .points import MAX_AGE
+from .reproject import _neighbour_sum
+
+
+def priority_image(frame, use_weight=True):
+    has = ~frame.empty
+    p = frame.age.astype(np.float32) / MAX_AGE
+    box = ((1, 1, 1), (1, 1, 1), (1, 1, 1))
+    inside = _neighbour_sum(np.ones(has.shape, np.float32), box)  # fewer neighbours at the border
+    density = _neighbour_sum(has.astype(np.float32), box) / inside
+    p = np.maximum(p, 1.0 - density)
+    if use_weight:
+        w = frame.weight
+        p = np.where(w > 0, p / np.maximum(w, 1e-6), 1.0)
+    p = np.where(has, p, 1.0)
+    return np.clip(p, 0.0, 1.0).astype(np.float32)
+
+
+def choose_samples(priority, count, rng=None):
+    """Pixel indices (flat) of ``count`` samples distributed by error diffusion of ``priority``."""
+    from .dither import error_diffusion  # noqa: PLC0415
+
+    H, W = priority.shape
+    count = int(min(max(count, 0), H * W))
+    if count == 0:
+        return np.zeros(0, np.int64)
+    p = priority.astype(np.float64)
+    total = p.sum()
+    if total <= 0:
+        p = np.ones_like(p)
+        total = p.sum()
+    # scale to the requested total; values above 1 saturate, so rescale the rest until it adds up
+    scale = count / total
+    for _ in range(8):
+        s = np.minimum(p * scale, 1.0)
+        got = s.sum()
+        if got >= count * 0.999 or got >= (p > 0).sum():
+            break
+        scale *= count / max(got, 1e-12)
+    chosen = error_diffusion(np.minimum(p * scale, 1.0))
+    idx = np.nonzero(chosen.ravel())[0]
+    flat = p.ravel()
+    # error diffusion loses the error pushed past the image border, so the count is off by a few
+    # per cent at low densities: add (or drop) samples at random in proportion to priority
+    rng = rng if rng is not None else np.random.default_rng(0)
+    if len(idx) > count:
+        idx = rng.choice(idx, count, replace=False)
+    elif len(idx) < count:
+        rest = np.setdiff1d(np.arange(H * W), idx, assume_unique=True)
+        w = flat[rest] + 1e-12
+        idx = np.concatenate([idx, rng.choice(rest, count - len(idx), replace=False, p=w / w.sum())])
+    return np.sort(idx)

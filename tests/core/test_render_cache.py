@@ -1,0 +1,154 @@
+"""Render cache building blocks (Walter et al. 1999/2002): points, reprojection, culling, filling, priority, dithering."""
+import numpy as np
+import pytest
+
+from ilv_engine.camera import generate_rays, project
+from ilv_engine.render_cache.dither import error_diffusion
+from ilv_engine.render_cache.points import MAX_AGE, PointCache
+from ilv_engine.render_cache.priority import choose_samples, priority_image
+from ilv_engine.render_cache.reproject import fill_holes, reproject
+from ilv_engine.scene import Camera
+
+
+def classic_floyd_steinberg(v, threshold=0.5):
+    v = v.astype(np.float64).copy()
+    H, W = v.shape
+    out = np.zeros((H, W), bool)
+    for y in range(H):
+        for x in range(W):
+            on = v[y, x] >= threshold
+            out[y, x] = on
+            e = v[y, x] - on
+            if x + 1 < W:
+                v[y, x + 1] += e * 7 / 16
+            if y + 1 < H:
+                if x > 0:
+                    v[y + 1, x - 1] += e * 3 / 16
+                v[y + 1, x] += e * 5 / 16
+                if x + 1 < W:
+                    v[y + 1, x + 1] += e * 1 / 16
+    return out
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (5, 9), (13, 17), (32, 8)])
+def test_wavefront_diffusion_equals_the_classic_loop(shape, rng):
+    v = rng.random(shape)
+    np.testing.assert_array_equal(error_diffusion(v), classic_floyd_steinberg(v))
+
+
+def test_choose_samples_gives_the_count_and_the_density(rng):
+    p = np.full((64, 64), 0.25, np.float32)
+    p[:, :32] = 1.0
+    for count in (1, 100, 800, 4096):
+        idx = choose_samples(p, count)
+        assert len(idx) == count == len(np.unique(idx))
+    idx = choose_samples(p, 800)
+    left = (idx % 64 < 32).sum()
+    assert left / (800 - left) == pytest.approx(4.0, rel=0.1)
+    # spread: no two chosen pixels adjacent in a flat low-priority region
+    idx = choose_samples(np.full((32, 32), 0.2, np.float32), 100)
+    img = np.zeros(32 * 32, bool)
+    img[idx] = True
+    img = img.reshape(32, 32)
+    assert not (img[:, 1:] & img[:, :-1]).any()
+
+
+def plane_points(camera, z=0.0):
+    """Points of the plane z = z seen through every pixel centre of ``camera``; (H*W, 3) and pixel ids."""
+    H, W = camera.height, camera.width
+    yy, xx = np.mgrid[0:H, 0:W]
+    o, d = generate_rays(camera, xx.ravel() + 0.5, yy.ravel() + 0.5)
+    t = (z - o[:, 2]) / d[:, 2]
+    return (o + d * t[:, None]).astype(np.float32), np.arange(H * W)
+
+
+def test_still_camera_maps_every_point_to_its_own_pixel():
+    cam = Camera.look_at((0, -3, 2), (0, 0, 0), width=24, height=16, fov_deg=50)
+    pts, pix = plane_points(cam)
+    cache = PointCache(1000)
+    slots = cache.add(pts, np.ones((len(pts), 3), np.float32))
+    f = reproject(cache, cam)
+    np.testing.assert_array_equal(f.point.ravel(), slots)
+    assert not f.empty.any() and (f.count == 1).all()
+
+
+def test_a_known_rotation_sends_a_known_point_to_a_known_pixel():
+    cam = Camera.look_at((0, -4, 0), (0, 0, 0), up=(0, 0, 1), width=21, height=21, fov_deg=60)
+    # rotate the eye 90 degrees about +Z: now at (4, 0, 0) looking at the origin
+    cam2 = Camera.look_at((4, 0, 0), (0, 0, 0), up=(0, 0, 1), width=21, height=21, fov_deg=60)
+    cache = PointCache(4)
+    cache.add(np.array([[0, 0, 0], [0, -1, 0]], np.float32), np.ones((2, 3), np.float32))
+    f = reproject(cache, cam2)
+    assert f.point[10, 10] == 0  # the origin stays at the centre
+    # (0, -1, 0) is 1 unit to the left of the centre seen from +X: x pixel = 10.5 - 10.5 tan / tan(30)
+    px = 10.5 - 10.5 * (1 / 4) / np.tan(np.radians(30))
+    assert f.point[10, int(np.floor(px))] == 1
+
+
+def test_depth_culling_drops_far_points_seen_through_gaps():
+    cam = Camera.look_at((0, 0, 5), (0, 0, 0), up=(0, 1, 0), width=16, height=16, fov_deg=40)
+    near, _ = plane_points(cam, z=1.0)
+    far, _ = plane_points(cam, z=-3.0)
+    keep = np.ones(len(near), bool)
+    keep[8 * 16 + 8] = False  # a one-pixel gap in the near layer
+    cache = PointCache(1000)
+    cache.add(near[keep], np.ones((keep.sum(), 3), np.float32))
+    far_slot = cache.add(far[8 * 16 + 8:8 * 16 + 9], np.zeros((1, 3), np.float32))
+    f = reproject(cache, cam)
+    assert f.point[8, 8] == -1 and far_slot[0] not in f.point
+    f = fill_holes(f)
+    np.testing.assert_allclose(f.color[8, 8], 1.0)  # filled from its near neighbours
+
+
+def test_hole_filling_weights_and_prefilter():
+    cam = Camera.look_at((0, 0, 5), (0, 0, 0), up=(0, 1, 0), width=9, height=9, fov_deg=40)
+    pts, _ = plane_points(cam)
+    value = np.arange(81, dtype=np.float32)
+    cache = PointCache(100)
+    keep = np.ones(81, bool)
+    keep[4 * 9 + 4] = False
+    cache.add(pts[keep], np.repeat(value[keep, None], 3, 1))
+    f = fill_holes(reproject(cache, cam))
+    nb = value.reshape(9, 9)[3:6, 3:6]
+    w = np.array([[1, 2, 1], [2, 4, 2], [1, 2, 1]], np.float32)
+    w[1, 1] = 0
+    np.testing.assert_allclose(f.color[4, 4, 0], (nb * w).sum() / w.sum(), rtol=1e-6)
+    # a 3x3 hole: its centre has no 3x3 neighbour, the 7x7 prefilter fills it
+    keep = np.ones(81, bool)
+    keep[[r * 9 + c for r in (3, 4, 5) for c in (3, 4, 5)]] = False
+    cache = PointCache(100)
+    cache.add(pts[keep], np.ones((keep.sum(), 3), np.float32))
+    f = fill_holes(reproject(cache, cam))
+    np.testing.assert_allclose(f.color[4, 4], 1.0)
+
+
+def test_aging_and_eviction():
+    cache = PointCache(4)
+    s = cache.add(np.zeros((3, 3), np.float32), np.ones((3, 3), np.float32))
+    cache.grow_older(amount=100)
+    cache.grow_older(s[:1], amount=200)
+    assert len(cache) == 2 and not cache.alive[s[0]]
+    assert (cache.age[s[1:]] == 100).all()
+    # full: new points replace free slots, then the oldest
+    cache.add(np.zeros((3, 3), np.float32), np.ones((3, 3), np.float32))
+    assert len(cache) == 4
+    assert (cache.age[cache.alive] == 0).sum() == 3
+
+
+def test_priority_from_age_density_and_weight():
+    cam = Camera.look_at((0, 0, 5), (0, 0, 0), up=(0, 1, 0), width=8, height=8, fov_deg=40)
+    pts, _ = plane_points(cam)
+    cache = PointCache(100)
+    w = np.ones(64, np.float32)
+    w[0] = 0.5
+    w[1] = 0.0
+    cache.add(pts, np.ones((64, 3), np.float32), weight=w)
+    cache.grow_older(amount=51)  # age 0.2
+    f = reproject(cache, cam)
+    f.point[7, 7] = -1  # one empty pixel
+    p = priority_image(f)
+    assert p[7, 7] == 1.0                           # no point: maximum
+    assert p[0, 1] == 1.0                           # W = 0: maximum
+    assert p[0, 0] == pytest.approx(0.4, rel=1e-5)  # age 0.2 / W 0.5
+    assert p[3, 3] == pytest.approx(0.2, rel=1e-5)
+    assert MAX_AGE == 255
