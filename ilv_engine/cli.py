@@ -4,6 +4,8 @@ Commands
   render SCENE --method rt --out OUT.exr [--resolution W H] [--json STATS.json]
   cycles SCENE --samples N --out OUT.exr [--resolution W H] [--json STATS.json] [--denoise]
   compare IMAGE.exr REFERENCE.exr [--json OUT.json]
+  orbit SCENE --method rt|rc|ilv --frames N --degrees D --out DIR [--json STATS.json]
+        [--fraction F | --budget-ms T]
   bench-query [--records ...] [--directions ...] [--queries Q]
       the 5D lookup cost table (paper section 3)
   accuracy SCENE [--resolution W H] [--reference-samples N] [render flags] [--json OUT.json]
@@ -21,6 +23,8 @@ import json
 import os
 import sys
 import time
+
+import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -199,6 +203,38 @@ def cmd_accuracy(args):
     _emit(report, args.json)
 
 
+def cmd_orbit(args):
+    """Frames of an orbit through the viewport session (the same code the viewport uses)."""
+    from .export import export_scene  # noqa: PLC0415
+    from .imageio import write_exr  # noqa: PLC0415
+    from .session import ViewportSession, orbit_cameras  # noqa: PLC0415
+
+    bpy = _import_bpy()
+    scene = load_scene(args.scene, args.resolution)
+    st = settings_for(scene, args)
+    model = export_scene(bpy.context.evaluated_depsgraph_get())
+    for m in model.messages:
+        print("ILV Preview:", m, file=sys.stderr)
+    if model.camera is None:
+        raise SystemExit("the scene has no camera")
+    session = ViewportSession(model, st, args.method, ilv_settings_for(scene, args),
+                              fraction=args.fraction if args.fraction is not None else 0.08,
+                              budget_ms=args.budget_ms, seed=args.seed or 0)
+    os.makedirs(args.out, exist_ok=True)
+    frames = []
+    t0 = time.perf_counter()
+    for k, cam in enumerate(orbit_cameras(model.camera, model, args.frames, args.degrees)):
+        res = session.step(cam)
+        write_exr(os.path.join(args.out, f"frame_{k:04d}.exr"), res.image)
+        frames.append(res.stats)
+        print(f"frame {k}: {res.stats['ms']:.0f} ms, {res.stats['pixels']} pixels", file=sys.stderr)
+    ms = [f["ms"] for f in frames]
+    _emit({"method": args.method, "scene": args.scene, "width": model.camera.width, "height": model.camera.height,
+           "degrees": args.degrees, "fraction": args.fraction, "budget_ms": args.budget_ms,
+           "seconds": time.perf_counter() - t0, "median_ms_after_first": float(np.median(ms[1:])) if len(ms) > 1
+           else None, "first_ms": ms[0], "frames": frames}, args.json)
+
+
 def _emit(stats, path):
     text = json.dumps(stats, indent=2)
     print(text)
@@ -235,6 +271,25 @@ def main(argv=None):
     common(r)
     render_flags(r)
     r.set_defaults(func=cmd_render)
+
+    o = sub.add_parser("orbit", help="frames of a camera orbit through the viewport session")
+    o.add_argument("scene")
+    o.add_argument("--out", required=True, help="folder for frame_0000.exr ...")
+    o.add_argument("--resolution", type=int, nargs=2, metavar=("W", "H"))
+    o.add_argument("--json")
+    o.add_argument("--seed", type=int)
+    o.add_argument("--method", choices=["rt", "rc", "ilv"], default="ilv")
+    o.add_argument("--frames", type=int, default=40)
+    o.add_argument("--degrees", type=float, default=20.0)
+    o.add_argument("--record-gather", type=int, nargs=2, metavar=("M", "N"))
+    o.add_argument("--samples", type=int, help="pixel samples of the rt method")
+    o.add_argument("--gather", type=int, nargs=2, metavar=("M", "N"))
+    o.add_argument("--light-samples", type=int)
+    o.add_argument("--threads", type=int)
+    budget = o.add_mutually_exclusive_group()
+    budget.add_argument("--fraction", type=float, help="share of pixels recomputed per frame (default 0.08)")
+    budget.add_argument("--budget-ms", type=float, help="frame-time target in milliseconds")
+    o.set_defaults(func=cmd_orbit)
 
     a = sub.add_parser("accuracy", help="render with ILV Preview and compare with a cached Cycles reference")
     a.add_argument("scene")

@@ -441,11 +441,12 @@ def _to_passes(out, pixel, tag, value, component):
             out[target][:, c] += np.bincount(pixel[m], weights=value[m, c], minlength=npx)[:npx]
 
 
-def shade_pixels(ctx, st, camera, px, py, rng, cancel=None, indirect=None):
+def shade_pixels(ctx, st, camera, px, py, rng, cancel=None, indirect=None, weights=None):
     """Render pixels (integer arrays px, py) with the RT. Returns component -> (n, 3) float32.
 
     ``indirect`` optionally replaces the gather: a callable
-    ``indirect(surface, sample_index, rng, cancel) -> (Lind, Lcaust)`` (the ILV cache plugs in here).
+    ``indirect(surface, sample_index, rng, cancel) -> (Lind, Lcaust, W or None)`` (the ILV cache
+    plugs in here); ``weights``, an (n,) array, then receives each pixel's W.
     """
     n = len(px)
     out = {c: np.zeros((n, 3), np.float64) for c in COMPONENTS}
@@ -475,7 +476,12 @@ def shade_pixels(ctx, st, camera, px, py, rng, cancel=None, indirect=None):
             u1, u2 = gather_cells(st, sp.sample, S, rng)
             lind, lcaus = indirect_gather(ctx, st, s, u1, u2, rng, cancel)
         else:
-            lind, lcaus = indirect(s, sp.sample, rng, cancel)
+            lind, lcaus, weight = indirect(s, sp.sample, rng, cancel)
+            if weight is not None and weights is not None:
+                # the ILV weight W of each pixel (section 4.4): mean over its shading points
+                num = np.bincount(sp.pixel, weights=weight, minlength=n)[:n]
+                den = np.bincount(sp.pixel, minlength=n)[:n]
+                weights[:] = np.where(den > 0, num / np.maximum(den, 1), 1.0)
         _to_passes(out, sp.pixel, sp.tag, w * ldir, "direct")
         _to_passes(out, sp.pixel, sp.tag, w * lind, "indirect")
         _to_passes(out, sp.pixel, sp.tag, w * lcaus, "caustics")

@@ -434,7 +434,7 @@ class ILVCache:
         return lind.astype(np.float32), lcaus.astype(np.float32)
 
     def indirect(self, s: Surface, sample, rng, cancel=None):
-        """Lind and Lcaust for shading points, creating records where too few are valid (figure 2)."""
+        """(Lind, Lcaust, W) for shading points, creating records where too few are valid (figure 2)."""
         st = self.settings
         n = len(s.p)
         look = self.lookup(s)
@@ -458,7 +458,7 @@ class ILVCache:
             self.stats["lookups"] += n
             self.stats["records_reused"] += int((look.count > 0).sum())
             self.stats["weight_sum"] += float(look.weight.sum())
-        return self.radiance(s, look)
+        return (*self.radiance(s, look), look.weight)
 
     def seed(self, camera, fraction, rng, cancel=None):
         """Section 2.1.2: records at a random set of pixels before the image, so no scan-line bias."""

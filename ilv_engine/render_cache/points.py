@@ -21,12 +21,14 @@ class PointCache:
         self.age = np.full(self.capacity, MAX_AGE, np.uint8)
         self.weight = np.zeros(self.capacity, np.float32)
         self.object = np.full(self.capacity, -1, np.int32)
+        self.samples = np.zeros(self.capacity, np.int32)  # samples averaged into the point (still camera)
+        self.view = np.full(self.capacity, -1, np.int64)   # id of the camera view the point was computed for
         self.alive = np.zeros(self.capacity, bool)
 
     def __len__(self):
         return int(self.alive.sum())
 
-    def add(self, position, radiance, weight=None, obj=None):
+    def add(self, position, radiance, weight=None, obj=None, view=-1):
         """Store new points (age 0); they replace dead points first, then the oldest. Returns their slots."""
         n = len(position)
         if n == 0:
@@ -48,6 +50,8 @@ class PointCache:
         self.age[slots] = 0
         self.weight[slots] = 1.0 if weight is None else weight
         self.object[slots] = -1 if obj is None else obj
+        self.samples[slots] = 1
+        self.view[slots] = view
         self.alive[slots] = True
         return slots
 

@@ -3,7 +3,9 @@
 Each frame every cached point is projected with the new camera and z-buffered
 (the nearest point wins a pixel). A point that won its pixel but lies much
 farther than the average depth of its 3x3 neighbourhood is an occluded point seen
-through a gap between nearer points, and is culled. Pixels left without a point
+through a gap between nearer points, and is culled (unless it was computed for the
+last frame or for the current view: those are right by construction, silhouettes
+included, where the average mixes near and far depths). Pixels left without a point
 are filled from their neighbours: a 3x3 filter with weights 4 (centre), 2 (edges)
 and 1 (corners) over the pixels that have points, and where the 3x3 finds none a
 7x7 box prefilter (Walter, Drettakis, Greenberg 2002).
@@ -47,8 +49,11 @@ def _neighbour_sum(a, weights):
     return out
 
 
-def reproject(points, camera, depth_tolerance=0.1):
-    """Project the live points of ``points`` (a PointCache) into ``camera``; z-buffer and depth-cull them."""
+def reproject(points, camera, depth_tolerance=0.1, view=None):
+    """Project the live points of ``points`` (a PointCache) into ``camera``; z-buffer and depth-cull them.
+
+    ``view``: the id of the current camera view; points computed for it are never culled.
+    """
     H, W = camera.height, camera.width
     npx = H * W
     slots = np.nonzero(points.alive)[0]
@@ -62,11 +67,16 @@ def reproject(points, camera, depth_tolerance=0.1):
         ok = (ix >= 0) & (ix < W) & (iy >= 0) & (iy < H) & (depth > near) & np.isfinite(depth)
         slots, pix, depth = slots[ok], (iy * W + ix)[ok], depth[ok].astype(np.float32)
         count = np.bincount(pix, minlength=npx).astype(np.int32)
-        np.minimum.at(depth_img, pix, depth)
-        win = depth <= depth_img[pix]
-        # ties: the first point of the pixel
-        upix, first = np.unique(pix[win], return_index=True)
-        point_img[upix] = slots[win][first]
+        # a point computed for the current view was hit by its own pixel's ray: it wins that pixel
+        zkey = depth if view is None else np.where(points.view[slots] == view, -1.0, depth).astype(np.float32)
+        zbuf = np.full(npx, np.inf, np.float32)
+        np.minimum.at(zbuf, pix, zkey)
+        win = np.nonzero(zkey <= zbuf[pix])[0]
+        np.minimum.at(depth_img, pix[win], depth[win])
+        # ties (equal depth): the youngest point of the pixel
+        order = win[np.lexsort((points.age[slots[win]], pix[win]))]
+        upix, first = np.unique(pix[order], return_index=True)
+        point_img[upix] = slots[order[first]]
     depth2 = depth_img.reshape(H, W)
     point2 = point_img.reshape(H, W)
     # depth culling: farther than the 3x3 neighbourhood's average depth by more than the tolerance
@@ -74,7 +84,12 @@ def reproject(points, camera, depth_tolerance=0.1):
     dsum = _neighbour_sum(np.where(has, depth2, 0.0).astype(np.float32), ((1, 1, 1), (1, 1, 1), (1, 1, 1)))
     dcnt = _neighbour_sum(has.astype(np.float32), ((1, 1, 1), (1, 1, 1), (1, 1, 1)))
     avg = dsum / np.maximum(dcnt, 1)
-    culled = has & (depth2 > avg * (1.0 + depth_tolerance)) & (dcnt >= 3)
+    # points computed for the previous frame (age 0) are exempt: shot through their own pixel, they
+    # are right at silhouettes, where the average mixes near and far depths (else they would be
+    # culled and recomputed forever there)
+    slot = np.where(has, point2, 0)
+    fresh = has & ((points.age[slot] == 0) | ((points.view[slot] == view) if view is not None else False))
+    culled = has & ~fresh & (depth2 > avg * (1.0 + depth_tolerance)) & (dcnt >= 3)
     point2 = np.where(culled, -1, point2)
     depth2 = np.where(culled, np.inf, depth2).astype(np.float32)
     has = point2 >= 0

@@ -96,7 +96,7 @@ def test_render_dark_side_near_the_wall(ctx):
     _, cache = methods.render(ctx, cam, st, "ilv", ilv_settings=ILVSettings(gather_m=16, gather_n=32))
     pts = dark_points()
     lit, where, s = leaking_records(cache, pts)
-    lind, _ = cache.indirect(s, np.zeros(len(pts), np.int64), np.random.default_rng(9))
+    lind, _, _ = cache.indirect(s, np.zeros(len(pts), np.int64), np.random.default_rng(9))
     lit_level = rt_indirect(ctx, pts[::7] * [-1, 1, 1]).mean()
     worst = np.abs(lind).max()
     assert len(lit) == 0 and worst <= 0.02 * lit_level, (

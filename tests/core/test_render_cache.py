@@ -94,6 +94,7 @@ def test_depth_culling_drops_far_points_seen_through_gaps():
     cache = PointCache(1000)
     cache.add(near[keep], np.ones((keep.sum(), 3), np.float32))
     far_slot = cache.add(far[8 * 16 + 8:8 * 16 + 9], np.zeros((1, 3), np.float32))
+    cache.grow_older()  # reprojected from an earlier frame (points of the last frame are never culled)
     f = reproject(cache, cam)
     assert f.point[8, 8] == -1 and far_slot[0] not in f.point
     f = fill_holes(f)

@@ -1,0 +1,183 @@
+"""The viewport session: scene, tracer, ILV cache and render cache behind one ``step(camera)``.
+
+A plain Python object (tests and the ``orbit`` command create it without Blender's
+window). Each ``step`` takes a camera and a budget and returns the next image:
+
+* ``rt``:  the paper's ray tracer re-renders every pixel every frame;
+* ``rc``:  the render cache over RT samples: reproject the last frame's points,
+  fill holes, recompute only the pixels chosen by priority + error diffusion;
+* ``ilv``: the same render cache, the samples shaded with the 5D ILV cache.
+
+While the camera stays still the render cache keeps refining: the chosen pixels
+(oldest first) get new samples that are averaged into their points, so the image
+converges to the F12 image of that view.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .camera import generate_rays
+from .ilv import ILVCache, ILVSettings
+from .integrator import COMPONENTS, RenderContext, render_image, shade_pixels
+from .methods import cache_key
+from .render_cache.points import PointCache
+from .render_cache.priority import choose_samples, priority_image
+from .render_cache.reproject import fill_holes, reproject
+from .settings import RenderSettings
+
+METHODS = ("rt", "rc", "ilv")
+
+
+@dataclass
+class FrameResult:
+    image: np.ndarray                  # (H, W, 3) float32 linear radiance
+    stats: dict = field(default_factory=dict)
+
+
+def _same_camera(a, b):
+    return (a is not None and b is not None and a.width == b.width and a.height == b.height
+            and np.array_equal(a.view_matrix, b.view_matrix)
+            and np.array_equal(a.projection_matrix, b.projection_matrix))
+
+
+class ViewportSession:
+    def __init__(self, scene, settings: RenderSettings | None = None, method="ilv",
+                 ilv_settings: ILVSettings | None = None, fraction=0.08, budget_ms=None, seed=0):
+        if method not in METHODS:
+            raise ValueError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
+        self.method = method
+        self.settings = (settings or RenderSettings()).with_(seed=seed)
+        self.sample_settings = self.settings.with_(pixel_samples=1)
+        self.ilv_settings = ilv_settings or ILVSettings()
+        self.fraction = fraction
+        self.budget_ms = budget_ms
+        self.rng = np.random.default_rng([seed, 11])
+        self.frame_index = 0
+        self.view_id = 0       # changes whenever the camera does
+        self._camera = None
+        self._sec_per_pixel = None
+        self.points = None
+        self.set_scene(scene)
+
+    # -- scene changes -------------------------------------------------------------------
+    def set_scene(self, scene):
+        """A new scene model (geometry, materials, lights or world changed): every cache is rebuilt."""
+        self.scene = scene
+        self.ctx = RenderContext.build(scene, tracer_threads=2)
+        self.cache = None
+        if self.method == "ilv":
+            self.cache = ILVCache(self.ctx, self.sample_settings, self.ilv_settings)
+            self.cache.key = cache_key(scene, self.sample_settings, self.ilv_settings)
+        if self.points is not None:
+            self.points.clear()
+
+    # -- one frame ------------------------------------------------------------------------
+    def step(self, camera, fraction=None, budget_ms=None):
+        t0 = time.perf_counter()
+        fraction = self.fraction if fraction is None else fraction
+        budget_ms = self.budget_ms if budget_ms is None else budget_ms
+        before = dict(self.cache.stats) if self.cache is not None else None
+        if self.method == "rt":
+            result = render_image(self.ctx, camera, self.settings.with_(seed=self.settings.seed + self.frame_index))
+            image, pixels = result.combined, camera.width * camera.height
+        else:
+            image, pixels = self._render_cache_step(camera, fraction, budget_ms)
+        self._camera = camera
+        self.frame_index += 1
+        stats = {"ms": 1000 * (time.perf_counter() - t0), "pixels": int(pixels), "frame": self.frame_index - 1}
+        if self.cache is not None:
+            after = self.cache.stats
+            stats["records_created"] = after["records_created"] - before["records_created"]
+            stats["records_reused"] = after["records_reused"] - before["records_reused"]
+            stats["records"] = len(self.cache)
+        return FrameResult(image, stats)
+
+    def _render_cache_step(self, camera, fraction, budget_ms):
+        H, W = camera.height, camera.width
+        npx = H * W
+        if self.points is None or self.points.capacity < 2 * npx:
+            old = self.points
+            self.points = PointCache(4 * npx)
+            if old is not None:  # keep what we had across a resize
+                keep = np.nonzero(old.alive)[0]
+                self.points.add(old.position[keep], old.radiance[keep], old.weight[keep], old.object[keep])
+        still = _same_camera(camera, self._camera)
+        if not still:
+            self.view_id += 1
+        if self.cache is not None:
+            self.cache.set_camera(camera)
+        frame = fill_holes(reproject(self.points, camera, view=self.view_id))
+        if not (~frame.empty).any():
+            idx = np.arange(npx)  # the first picture: every pixel
+        else:
+            count = self._sample_count(npx, fraction, budget_ms)
+            idx = choose_samples(priority_image(frame, use_weight=self.cache is not None), count, self.rng)
+        t_shade = time.perf_counter()
+        radiance, position, weight = self._shade(camera, idx)
+        if len(idx):
+            self._sec_per_pixel = (time.perf_counter() - t_shade) / len(idx)
+        image = frame.color
+        self.points.grow_older()  # every point ages a frame; the ones computed now start at 0
+        # progressive refinement while the camera stays: average into the pixel's own point
+        slot = frame.point.ravel()[idx]
+        refine = still & (slot >= 0) if still else np.zeros(len(idx), bool)
+        if refine.any():
+            s = slot[refine]
+            n = self.points.samples[s].astype(np.float32)
+            self.points.radiance[s] = (self.points.radiance[s] * n[:, None] + radiance[refine]) / (n + 1)[:, None]
+            self.points.samples[s] = np.minimum(self.points.samples[s].astype(np.int64) + 1, 2 ** 31 - 1)
+            self.points.age[s] = 0
+            self.points.weight[s] = weight[refine]
+            radiance = radiance.copy()
+            radiance[refine] = self.points.radiance[s]
+        new = ~refine
+        self.points.add(position[new], radiance[new], weight[new], view=self.view_id)
+        flat = image.reshape(-1, 3)
+        flat[idx] = radiance
+        return flat.reshape(H, W, 3), len(idx)
+
+    def _sample_count(self, npx, fraction, budget_ms):
+        if budget_ms is not None and self._sec_per_pixel:
+            return int(np.clip(budget_ms / 1000.0 / self._sec_per_pixel, 16, npx))
+        return int(np.clip(round(fraction * npx), 1, npx))
+
+    def _shade(self, camera, idx):
+        """Radiance, reprojection position and ILV weight W of the pixels ``idx`` (one sample each)."""
+        W = camera.width
+        px, py = idx % W, idx // W
+        weights = np.ones(len(idx))
+        indirect = self.cache.indirect if self.cache is not None else None
+        res = shade_pixels(self.ctx, self.sample_settings, camera, px, py, self.rng, indirect=indirect,
+                           weights=weights)
+        radiance = sum(res[c] for c in COMPONENTS).astype(np.float32)
+        o, d = generate_rays(camera, px + 0.5, py + 0.5)
+        hits = self.ctx.tracer.intersect(o, d)
+        far = 1e4 * max(float(np.ptp(self.scene.triangles.reshape(-1, 3), axis=0).max()), 1.0) \
+            if self.scene.triangle_count else 1e4
+        t = np.where(hits.hit, hits.t, far)
+        position = (o + d * t[:, None]).astype(np.float32)
+        return radiance, position, weights.astype(np.float32)
+
+
+def orbit_cameras(camera, scene, frames, degrees):
+    """Frame k: ``camera`` rotated about the world Z axis through the centre of the bounding box of the
+    mesh geometry by degrees * k / (frames - 1), counter-clockwise seen from +Z."""
+    from .scene import Camera  # noqa: PLC0415
+
+    b = scene.bounds()
+    centre = np.zeros(3) if b is None else 0.5 * (np.asarray(b[0], np.float64) + np.asarray(b[1], np.float64))
+    cam_to_world = np.linalg.inv(camera.view_matrix)
+    out = []
+    for k in range(frames):
+        a = np.radians(degrees * k / max(frames - 1, 1))
+        rz = np.eye(4)
+        rz[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+        t, ti = np.eye(4), np.eye(4)
+        t[:3, 3], ti[:3, 3] = centre, -centre
+        m = t @ rz @ ti @ cam_to_world
+        out.append(Camera(np.linalg.inv(m), camera.projection_matrix.copy(), camera.width, camera.height,
+                          camera.is_ortho))
+    return out

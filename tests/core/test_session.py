@@ -1,0 +1,108 @@
+"""The viewport session (render cache + ILV cache behind step(camera)), driven without Blender."""
+import numpy as np
+import pytest
+
+from core_util import box
+from ilv_engine.ilv import ILVSettings
+from ilv_engine.methods import render
+from ilv_engine.scene import POINT, Camera, SceneModel
+from ilv_engine.session import ViewportSession, orbit_cameras
+from ilv_engine.settings import RenderSettings
+
+
+def room():
+    sc = SceneModel()
+    w = sc.materials.add("wall", base_color=(0.7, 0.7, 0.7), specular=0.0)
+    r = sc.materials.add("red", base_color=(0.8, 0.2, 0.2), specular=0.0)
+    sc.add_mesh(box((-1, -1, 0), (1, 1, 2)), w, name="Room")
+    sc.add_mesh(box((-0.4, -0.2, 0), (0.1, 0.3, 0.7)), r, name="Block")
+    sc.lights.add(POINT, position=(0.3, -0.2, 1.7), power=(60.0,) * 3, radius=0.05)
+    return sc
+
+
+def cam(w=24, h=20):
+    return Camera.look_at((0.0, -0.95, 1.0), (0.0, 1.0, 0.7), fov_deg=70, width=w, height=h)
+
+
+SETTINGS = RenderSettings(light_samples=2, gather_m=8, gather_n=16, threads=1)
+ILV = ILVSettings(gather_m=8, gather_n=16)
+
+
+@pytest.mark.parametrize("method", ["rc", "ilv"])
+def test_budget_and_fraction(method):
+    s = ViewportSession(room(), SETTINGS, method, ILV, fraction=0.1)
+    c = cam()
+    first = s.step(c)
+    assert first.stats["pixels"] == 24 * 20  # the first picture computes every pixel
+    assert np.isfinite(first.image).all() and first.image.mean() > 0
+    nxt = s.step(orbit_cameras(c, s.scene, 3, 4.0)[1])
+    assert nxt.stats["pixels"] == round(0.1 * 24 * 20)
+    assert nxt.stats["ms"] > 0
+
+
+def test_a_still_camera_converges_to_the_f12_image():
+    sc = room()
+    c = cam(16, 12)
+    s = ViewportSession(sc, SETTINGS, "rc", fraction=0.25, seed=3)
+    for _ in range(120):
+        img = s.step(c).image
+    from ilv_engine.render_cache.reproject import reproject
+
+    shown = reproject(s.points, c, view=s.view_id).point
+    assert (shown >= 0).all()
+    assert (s.points.samples[shown] > 1).mean() > 0.9  # refined, not just replaced
+    from ilv_engine.integrator import RenderContext
+
+    ref, _ = render(RenderContext.build(sc), c, SETTINGS.with_(pixel_samples=16, gather_m=16, gather_n=32), "rt")
+    assert img.mean() == pytest.approx(ref.combined.mean(), rel=0.05)
+    err = np.abs(img - ref.combined).mean() / ref.combined.mean()
+    assert err < 0.25
+
+
+def test_determinism_under_a_fixed_seed():
+    a = ViewportSession(room(), SETTINGS, "ilv", ILV, seed=5)
+    b = ViewportSession(room(), SETTINGS, "ilv", ILV, seed=5)
+    cams = orbit_cameras(cam(), a.scene, 3, 6.0)
+    for c in cams:
+        ia, ib = a.step(c).image, b.step(c).image
+    np.testing.assert_array_equal(ia, ib)
+
+
+def test_resize_keeps_working_and_scene_edit_invalidates():
+    s = ViewportSession(room(), SETTINGS, "ilv", ILV)
+    s.step(cam(24, 20))
+    img = s.step(cam(32, 16)).image
+    assert img.shape == (16, 32, 3) and np.isfinite(img).all()
+    assert len(s.cache) > 0
+    edited = room()
+    edited.materials.base_color[1] = (0.2, 0.2, 0.8)
+    s.set_scene(edited)
+    assert len(s.cache) == 0 and len(s.points) == 0
+    assert s.step(cam(32, 16)).stats["pixels"] == 32 * 16
+
+
+def test_fast_orbit_leaves_no_holes_after_refinement():
+    s = ViewportSession(room(), SETTINGS, "rc", fraction=0.15)
+    c = cam()
+    cams = orbit_cameras(c, s.scene, 2, 25.0)  # a big jump: disocclusions
+    s.step(cams[0])
+    res = s.step(cams[1])
+    for _ in range(12):
+        res = s.step(cams[1])
+    from ilv_engine.render_cache.reproject import reproject
+
+    frame = reproject(s.points, cams[1], view=s.view_id)
+    assert frame.empty.mean() < 0.01
+    assert np.isfinite(res.image).all()
+
+
+def test_orbit_cameras_rotate_about_the_bounding_box_centre():
+    sc = room()
+    c = cam()
+    cams = orbit_cameras(c, sc, 5, 90.0)
+    eye0, eye4 = cams[0].position, cams[-1].position
+    centre = np.array([0.0, 0.0, 1.0])
+    np.testing.assert_allclose(eye0, c.position, atol=1e-9)
+    # counter-clockwise seen from +Z by 90 degrees: (x, y) -> (-y, x) about the centre
+    rel = eye0 - centre
+    np.testing.assert_allclose(eye4 - centre, [-rel[1], rel[0], rel[2]], atol=1e-9)
