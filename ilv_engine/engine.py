@@ -4,6 +4,7 @@ from __future__ import annotations
 import bpy
 
 from . import final_render
+from .viewport import ViewportController
 
 
 class ILVPreviewRenderEngine(bpy.types.RenderEngine):
@@ -14,8 +15,34 @@ class ILVPreviewRenderEngine(bpy.types.RenderEngine):
     bl_use_shading_nodes_custom = False  # edit materials with Blender's shader nodes (Principled BSDF ...)
     bl_use_gpu_context = True  # the viewport draws a float texture (later issue)
 
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.viewport = None
+
+    def __del__(self):
+        viewport = getattr(self, "viewport", None)
+        if viewport is not None:
+            viewport.free()
+
     def render(self, depsgraph):
         final_render.render_final(self, depsgraph)
+
+    # Viewport "Rendered" mode: view_update reads what changed (main thread), view_draw only draws.
+    def view_update(self, context, depsgraph):
+        if self.viewport is None:
+            self.viewport = ViewportController()
+        try:
+            self.viewport.view_update(self, context, depsgraph)
+        except Exception as exc:  # never a traceback into the user's session
+            self.report({"ERROR"}, f"ILV Preview: viewport update failed: {exc}")
+
+    def view_draw(self, context, depsgraph):
+        if self.viewport is None:
+            return
+        try:
+            self.viewport.view_draw(self, context, depsgraph)
+        except Exception as exc:  # noqa: BLE001
+            self.update_stats("", f"ILV Preview | draw failed: {exc}")
 
     def update_render_passes(self, scene=None, renderlayer=None):
         final_render.register_passes(self, scene, renderlayer)

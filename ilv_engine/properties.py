@@ -79,6 +79,23 @@ def _make_classes():
             name="Diagnostic Passes", default=False,
             description="Add the passes 'ILV Weight' (the interpolation weight W of each pixel, section 4.4; "
                         "0 where no record is valid) and 'ILV Records' (where the light vector records are)")
+        viewport_budget: EnumProperty(
+            name="Viewport Budget", default="FRACTION",
+            items=[("FRACTION", "Share of Pixels", "Recompute a fixed share of the pixels each frame", 0),
+                   ("TIME", "Frame Time", "Recompute as many pixels as fit in a frame-time target", 1)],
+            description="How many pixels the render cache recomputes per viewport frame")
+        viewport_fraction: FloatProperty(
+            name="Pixels per Frame", default=0.08, min=0.001, max=1.0, subtype="FACTOR",
+            description="Share of the viewport's pixels recomputed each frame (the paper: 8 %); more is "
+                        "sharper while orbiting and slower")
+        viewport_budget_ms: FloatProperty(
+            name="Frame Time (ms)", default=33.0, min=1.0, max=10000.0,
+            description="Target time of a viewport frame; the render cache recomputes as many pixels as fit")
+        viewport_pixel_size: IntProperty(
+            name="Pixel Size", default=1, min=1, max=16,
+            description="Render the viewport at 1/N of its resolution (faster for large regions, blockier)")
+        viewport_pause: bpy.props.BoolProperty(
+            name="Pause", default=False, description="Stop refining the viewport image (keeps what is shown)")
         seed_fraction: FloatProperty(
             name="Seed", default=_ILV.seed_fraction, min=0.0, max=0.2, subtype="FACTOR",
             description="Share of pixels, chosen at random, that get records before the image is computed "

@@ -62,6 +62,23 @@ class ILVPREVIEW_PT_light_vectors(ILVPreviewPanel, bpy.types.Panel):
         layout.prop(props, "diagnostics")
 
 
+class ILVPREVIEW_PT_viewport(ILVPreviewPanel, bpy.types.Panel):
+    bl_label = "Viewport"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        props = context.scene.ilv_preview
+        layout.prop(props, "viewport_budget")
+        if props.viewport_budget == "FRACTION":
+            layout.prop(props, "viewport_fraction")
+        else:
+            layout.prop(props, "viewport_budget_ms")
+        layout.prop(props, "viewport_pixel_size")
+        layout.prop(props, "viewport_pause")
+
+
 class ILVPREVIEW_PT_light_paths(ILVPreviewPanel, bpy.types.Panel):
     bl_label = "Light Paths"
     bl_options = {"DEFAULT_CLOSED"}
@@ -78,7 +95,7 @@ class ILVPREVIEW_PT_light_paths(ILVPreviewPanel, bpy.types.Panel):
         col.prop(props, "transmission_bounces", text="Transmission")
 
 
-classes = (ILVPREVIEW_PT_sampling, ILVPREVIEW_PT_light_vectors, ILVPREVIEW_PT_light_paths)
+classes = (ILVPREVIEW_PT_sampling, ILVPREVIEW_PT_light_vectors, ILVPREVIEW_PT_viewport, ILVPREVIEW_PT_light_paths)
 
 
 def register():

@@ -1,0 +1,202 @@
+"""The viewport's Rendered mode: a worker thread drives the ViewportSession; view_draw never waits.
+
+* ``ViewportWorker`` (plain Python, tested headless): takes the latest camera and
+  scene model, runs ``ViewportSession.step`` in its own thread (it never touches
+  bpy or the depsgraph) and publishes the newest image with a version number.
+* ``ViewportController`` (the Blender side, one per RenderEngine instance):
+  ``view_update`` exports what changed on the main thread and hands a new scene
+  model to the worker; ``view_draw`` builds the camera from the region, posts it,
+  draws the latest image as a float texture and asks for redraws while work remains.
+"""
+from __future__ import annotations
+
+import logging
+import threading
+import time
+import traceback
+
+log = logging.getLogger("ilv_preview")
+
+
+class ViewportWorker:
+    def __init__(self, make_session):
+        self._make_session = make_session
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._camera = None
+        self._scene = None
+        self._options = {}
+        self.session = None
+        self.image = None
+        self.version = 0
+        self.stats = {}
+        self.error = None
+        self.paused = False
+        self.idle = True          # nothing left to do for the current camera
+        self._last_camera = None
+        self._still_frames = 0
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, name="ilv-viewport", daemon=True)
+        self._thread.start()
+
+    # -- main thread -------------------------------------------------------------------
+    def post(self, camera=None, scene=None, **options):
+        """Hand over the newest camera and/or scene model (the latest wins); never blocks on rendering."""
+        with self._lock:
+            if camera is not None:
+                self._camera = camera
+            if scene is not None:
+                self._scene = scene
+            self._options.update(options)
+            self.idle = False
+        self._wake.set()
+
+    def latest(self):
+        with self._lock:
+            return self.image, self.version, dict(self.stats)
+
+    def stop(self, timeout=2.0):
+        self._stop = True
+        self._wake.set()
+        self._thread.join(timeout)
+
+    # -- worker thread -----------------------------------------------------------------
+    def _run(self):
+        while not self._stop:
+            if not self._wake.wait(0.1):
+                continue  # nothing new and nothing left to refine
+            if self._stop:
+                return
+            with self._lock:
+                camera, scene, options = self._camera, self._scene, dict(self._options)
+                self._scene = None
+                self._wake.clear()
+            if camera is None or self.paused:
+                continue
+            try:
+                if scene is not None:
+                    if self.session is None:
+                        self.session = self._make_session(scene)
+                    else:
+                        self.session.set_scene(scene)
+                if self.session is None:
+                    continue
+                res = self.session.step(camera, **options)
+            except Exception as exc:  # never let the worker die silently
+                self.error = f"{type(exc).__name__}: {exc}"
+                log.error("ILV Preview viewport: %s\n%s", self.error, traceback.format_exc())
+                time.sleep(0.2)
+                continue
+            same = camera is self._last_camera
+            self._still_frames = self._still_frames + 1 if same else 0
+            self._last_camera = camera
+            with self._lock:
+                self.image = res.image
+                self.version += 1
+                self.stats = res.stats
+                # keep refining a still view until every pixel got several samples
+                converged = same and self._still_frames >= self._refine_frames(options)
+                self.idle = converged and self._camera is camera
+            if not self.idle:
+                self._wake.set()
+
+    @staticmethod
+    def _refine_frames(options):
+        fraction = options.get("fraction") or 0.08
+        return int(16 / max(fraction, 1e-3))  # about 16 samples a pixel
+
+
+class ViewportController:
+    """Blender glue for one viewport engine instance."""
+
+    def __init__(self):
+        self.worker = None
+        self.texture = None
+        self.messages = []
+
+    def free(self):
+        if self.worker is not None:
+            self.worker.stop()
+        self.worker = None
+        if self.texture is not None:
+            self.texture.free()
+
+    def view_update(self, engine, context, depsgraph):
+        from .export import export_scene  # noqa: PLC0415
+        from .properties import ilv_settings_from_properties, settings_from_properties  # noqa: PLC0415
+        from .session import ViewportSession  # noqa: PLC0415
+
+        props = depsgraph.scene.ilv_preview
+        if self.worker is None:
+            st, ilv = settings_from_properties(props), ilv_settings_from_properties(props)
+            method = "ilv" if props.method == "ILV" else "rc"
+            self.worker = ViewportWorker(lambda scene: ViewportSession(scene, st, method, ilv))
+            changed = True
+        else:
+            changed = any(_affects_light_transport(u) for u in depsgraph.updates)
+        self.worker.paused = bool(props.viewport_pause)
+        if changed:
+            try:
+                model = export_scene(depsgraph, camera=False)
+            except Exception as exc:  # noqa: BLE001
+                engine.report({"ERROR"}, f"ILV Preview: scene export failed: {exc}")
+                return
+            for m in model.messages:
+                if m not in self.messages:
+                    self.messages.append(m)
+                    engine.report({"WARNING"}, "ILV Preview: " + m)
+            self.worker.post(scene=model)
+
+    def view_draw(self, engine, context, depsgraph):
+        from .draw import ImageTexture  # noqa: PLC0415
+        from .export import camera_from_view  # noqa: PLC0415
+
+        if self.worker is None:
+            return
+        region, rv3d = context.region, context.region_data
+        props = depsgraph.scene.ilv_preview
+        ps = max(1, int(props.viewport_pixel_size))
+        w, h = max(1, region.width // ps), max(1, region.height // ps)
+        camera = camera_from_view(rv3d.view_matrix, rv3d.window_matrix, w, h, rv3d.is_perspective)
+        options = {"fraction": props.viewport_fraction if props.viewport_budget == "FRACTION" else None,
+                   "budget_ms": props.viewport_budget_ms if props.viewport_budget == "TIME" else None}
+        last = getattr(self, "_posted", None)
+        if last is None or not _same(last, camera):
+            self.worker.post(camera=camera, **options)
+            self._posted = camera
+        image, version, stats = self.worker.latest()
+        if image is not None:
+            if self.texture is None:
+                self.texture = ImageTexture()
+            self.texture.update(image, version)
+            engine.bind_display_space_shader(depsgraph.scene)
+            self.texture.draw(0, 0, region.width, region.height)
+            engine.unbind_display_space_shader()
+        if stats:
+            state = "paused" if self.worker.paused else ("converged" if self.worker.idle else "refining")
+            engine.update_stats("", f"ILV Preview | {stats.get('ms', 0):.0f} ms | {stats.get('pixels', 0)} px | "
+                                    f"{stats.get('records', 0)} records | {state}")
+        if self.worker.error:
+            engine.update_stats("", "ILV Preview | error: " + self.worker.error)
+        if not self.worker.idle and not self.worker.paused:
+            engine.tag_redraw()
+
+
+def _same(a, b):
+    import numpy as np  # noqa: PLC0415
+
+    return (a.width == b.width and a.height == b.height and np.array_equal(a.view_matrix, b.view_matrix)
+            and np.array_equal(a.projection_matrix, b.projection_matrix))
+
+
+def _affects_light_transport(update):
+    """Whether a depsgraph update changes what is lit (a camera-only change keeps every cache)."""
+    import bpy  # noqa: PLC0415
+
+    id_ = update.id
+    if isinstance(id_, bpy.types.Object):
+        return id_.type != "CAMERA" and (update.is_updated_geometry or update.is_updated_transform
+                                         or update.is_updated_shading)
+    if isinstance(id_, (bpy.types.Camera, bpy.types.Scene, bpy.types.Collection, bpy.types.ViewLayer)):
+        return isinstance(id_, bpy.types.Collection)
+    return True  # meshes, materials, lights, worlds, node trees, images ...

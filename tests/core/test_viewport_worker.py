@@ -1,0 +1,53 @@
+"""The viewport worker: latest camera wins, images come with versions, it refines a still view then idles."""
+import time
+
+import numpy as np
+
+from test_session import ILV, SETTINGS, cam, room
+from ilv_engine.session import ViewportSession, orbit_cameras
+from ilv_engine.viewport import ViewportWorker
+
+
+def wait(cond, timeout=30.0):
+    t0 = time.perf_counter()
+    while not cond():
+        if time.perf_counter() - t0 > timeout:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+def test_worker_renders_the_latest_camera_and_goes_idle():
+    worker = ViewportWorker(lambda scene: ViewportSession(scene, SETTINGS, "ilv", ILV))
+    try:
+        c = cam(16, 12)
+        worker.post(camera=c, scene=room(), fraction=0.5)
+        assert wait(lambda: worker.latest()[1] > 0)
+        image, version, stats = worker.latest()
+        assert image.shape == (12, 16, 3) and np.isfinite(image).all()
+        # many cameras in a row: the worker skips to the newest
+        cams = orbit_cameras(c, room(), 6, 10.0)
+        for k in cams:
+            worker.post(camera=k, fraction=0.5)
+        assert wait(lambda: worker.session._camera is cams[-1])
+        # a still view converges and the worker goes idle (no busy loop)
+        assert wait(lambda: worker.idle, timeout=60)
+        v = worker.latest()[1]
+        time.sleep(0.3)
+        assert worker.latest()[1] == v
+        assert worker.error is None
+    finally:
+        worker.stop()
+
+
+def test_worker_reports_errors_instead_of_dying():
+    def broken(scene):
+        raise RuntimeError("boom")
+
+    worker = ViewportWorker(broken)
+    try:
+        worker.post(camera=cam(8, 8), scene=room())
+        assert wait(lambda: worker.error is not None)
+        assert "boom" in worker.error and worker._thread.is_alive()
+    finally:
+        worker.stop()
