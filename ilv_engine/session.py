@@ -15,6 +15,7 @@ converges to the F12 image of that view.
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -60,13 +61,14 @@ class ViewportSession:
         self._camera = None
         self._sec_per_pixel = None
         self.points = None
+        self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="ilv-shade")
         self.set_scene(scene)
 
     # -- scene changes -------------------------------------------------------------------
     def set_scene(self, scene):
         """A new scene model (geometry, materials, lights or world changed): every cache is rebuilt."""
         self.scene = scene
-        self.ctx = RenderContext.build(scene, tracer_threads=2)
+        self.ctx = RenderContext.build(scene, tracer_threads=1)
         self.cache = None
         if self.method == "ilv":
             self.cache = ILVCache(self.ctx, self.sample_settings, self.ilv_settings)
@@ -145,14 +147,34 @@ class ViewportSession:
         return int(np.clip(round(fraction * npx), 1, npx))
 
     def _shade(self, camera, idx):
-        """Radiance, reprojection position and ILV weight W of the pixels ``idx`` (one sample each)."""
+        """Radiance, reprojection position and ILV weight W of the pixels ``idx`` (one sample each).
+
+        The pixels are shaded in two halves on two threads (embree and numpy's large array
+        operations release the GIL), each with its own random stream.
+        """
         W = camera.width
         px, py = idx % W, idx // W
         weights = np.ones(len(idx))
+        radiance = np.zeros((len(idx), 3), np.float32)
         indirect = self.cache.indirect if self.cache is not None else None
-        res = shade_pixels(self.ctx, self.sample_settings, camera, px, py, self.rng, indirect=indirect,
-                           weights=weights)
-        radiance = sum(res[c] for c in COMPONENTS).astype(np.float32)
+        # two threads unless settings.threads == 1 (then the ILV cache is filled in a fixed order
+        # and a fixed seed gives the same frames)
+        halves = 2 if self.settings.threads >= 2 and len(idx) >= 512 else 1
+        parts = np.array_split(np.arange(len(idx)), halves)
+        seeds = self.rng.integers(0, 2 ** 63, len(parts))
+
+        def work(k):
+            part = parts[k]
+            w = np.ones(len(part))
+            res = shade_pixels(self.ctx, self.sample_settings, camera, px[part], py[part],
+                               np.random.default_rng(seeds[k]), indirect=indirect, weights=w)
+            radiance[part] = sum(res[c] for c in COMPONENTS)
+            weights[part] = w
+
+        if len(parts) == 1:
+            work(0)
+        else:
+            list(self._pool.map(work, range(len(parts))))
         o, d = generate_rays(camera, px + 0.5, py + 0.5)
         hits = self.ctx.tracer.intersect(o, d)
         far = 1e4 * max(float(np.ptp(self.scene.triangles.reshape(-1, 3), axis=0).max()), 1.0) \
