@@ -106,3 +106,14 @@ def test_orbit_cameras_rotate_about_the_bounding_box_centre():
     # counter-clockwise seen from +Z by 90 degrees: (x, y) -> (-y, x) about the centre
     rel = eye0 - centre
     np.testing.assert_allclose(eye4 - centre, [-rel[1], rel[0], rel[2]], atol=1e-9)
+
+
+def test_a_frame_time_budget_sets_the_sample_count():
+    s = ViewportSession(room(), SETTINGS, "rc", fraction=0.05)
+    cams = orbit_cameras(cam(32, 24), s.scene, 4, 6.0)
+    s.step(cams[0])
+    s.step(cams[1])  # measures the cost of a sample
+    small = s.step(cams[2], budget_ms=1.0).stats["pixels"]
+    large = s.step(cams[3], budget_ms=10_000.0).stats["pixels"]
+    assert small < large == 32 * 24
+    assert small >= 16
