@@ -202,8 +202,9 @@ def fresnel_dielectric(cos_i, eta):
     sin2_t = (1.0 - cos_i * cos_i) / (eta * eta)
     tir = sin2_t >= 1.0
     cos_t = np.sqrt(np.clip(1.0 - sin2_t, 0.0, 1.0))
-    rs = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
-    rp = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
+    with np.errstate(invalid="ignore", divide="ignore"):  # 0/0 only under total internal reflection
+        rs = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
+        rp = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
     f = 0.5 * (rs * rs + rp * rp)
     return np.where(tir, 1.0, f), cos_t
 
