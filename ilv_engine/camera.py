@@ -29,11 +29,17 @@ def generate_rays(camera, px, py):
 
 
 def project(camera, points):
-    """World points (n, 3) -> (px, py, depth): continuous pixel coordinates and view-space distance along -Z."""
-    p = np.concatenate([np.asarray(points, np.float64), np.ones((len(points), 1))], axis=1)
-    view = p @ camera.view_matrix.T
-    clip = view @ camera.projection_matrix.T
-    w = np.where(np.abs(clip[:, 3]) > 1e-12, clip[:, 3], 1e-12)
-    px = (clip[:, 0] / w + 1.0) * 0.5 * camera.width
-    py = (1.0 - clip[:, 1] / w) * 0.5 * camera.height
-    return px, py, -view[:, 2]
+    """World points (n, 3) -> (px, py, depth): continuous pixel coordinates and view-space distance along -Z.
+
+    float32 with the view and projection fused into one 4x4 product (the render cache projects
+    every cached point each frame).
+    """
+    pts = np.asarray(points, np.float32)
+    m = (camera.projection_matrix @ camera.view_matrix).astype(np.float32)
+    clip = pts @ m[:3, :3].T + m[:3, 3]
+    w = pts @ m[3, :3] + m[3, 3]
+    view_z = pts @ camera.view_matrix[2, :3].astype(np.float32) + np.float32(camera.view_matrix[2, 3])
+    w = np.where(np.abs(w) > 1e-12, w, np.float32(1e-12))
+    px = (clip[:, 0] / w + 1.0) * (0.5 * camera.width)
+    py = (1.0 - clip[:, 1] / w) * (0.5 * camera.height)
+    return px, py, -view_z
