@@ -1,0 +1,36 @@
+"""The command line end to end on a sample scene (tiny sizes)."""
+import json
+
+import numpy as np
+
+from ilv_engine.cli import main
+from ilv_engine.imageio import read_exr, read_rgb
+
+
+def test_render_writes_exr_passes_and_stats(factory, tmp_path):
+    out, js = tmp_path / "cb1.exr", tmp_path / "cb1.json"
+    main(["render", "cornell_box_1", "--method", "ilv", "--resolution", "16", "16", "--out", str(out),
+          "--json", str(js), "--record-gather", "8", "16", "--diagnostics"])
+    stats = json.loads(js.read_text())
+    for key in ("seconds", "method", "width", "height", "rays", "records_created", "records_reused",
+                "mean_weight", "bytes_per_record"):
+        assert key in stats
+    assert stats["method"] == "ilv" and stats["width"] == stats["height"] == 16 and stats["rays"] > 0
+    ch = read_exr(out)
+    assert {"R", "G", "B", "Diffuse Direct.R", "Diffuse Indirect.R", "ILV Weight.R", "ILV Records.R"} <= set(ch)
+    img = read_rgb(out)
+    assert np.isfinite(img).all() and img.mean() > 0.05
+
+
+def test_orbit_writes_frames_and_per_frame_stats(factory, tmp_path):
+    js = tmp_path / "orbit.json"
+    main(["orbit", "cornell_box_1", "--method", "ilv", "--frames", "3", "--degrees", "4", "--resolution", "16",
+          "16", "--out", str(tmp_path / "frames"), "--json", str(js), "--fraction", "0.2",
+          "--record-gather", "8", "16"])
+    stats = json.loads(js.read_text())
+    assert len(stats["frames"]) == 3
+    for f in stats["frames"]:
+        assert {"ms", "pixels", "records_created", "records_reused"} <= set(f)
+    assert stats["frames"][0]["pixels"] == 256 and stats["frames"][1]["pixels"] == round(0.2 * 256)
+    for k in range(3):
+        assert read_rgb(tmp_path / "frames" / f"frame_{k:04d}.exr").shape == (16, 16, 3)
