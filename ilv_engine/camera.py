@@ -36,10 +36,14 @@ def project(camera, points):
     """
     pts = np.asarray(points, np.float32)
     m = (camera.projection_matrix @ camera.view_matrix).astype(np.float32)
-    clip = pts @ m[:3, :3].T + m[:3, 3]
-    w = pts @ m[3, :3] + m[3, 3]
-    view_z = pts @ camera.view_matrix[2, :3].astype(np.float32) + np.float32(camera.view_matrix[2, 3])
+    v = camera.view_matrix.astype(np.float32)
+    x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
+    # explicit multiply-adds: much faster than a (n, 3) @ (3, 3) matmul
+    cx = x * m[0, 0] + y * m[0, 1] + z * m[0, 2] + m[0, 3]
+    cy = x * m[1, 0] + y * m[1, 1] + z * m[1, 2] + m[1, 3]
+    w = x * m[3, 0] + y * m[3, 1] + z * m[3, 2] + m[3, 3]
+    view_z = x * v[2, 0] + y * v[2, 1] + z * v[2, 2] + v[2, 3]
     w = np.where(np.abs(w) > 1e-12, w, np.float32(1e-12))
-    px = (clip[:, 0] / w + 1.0) * (0.5 * camera.width)
-    py = (1.0 - clip[:, 1] / w) * (0.5 * camera.height)
+    px = (cx / w + 1.0) * (0.5 * camera.width)
+    py = (1.0 - cy / w) * (0.5 * camera.height)
     return px, py, -view_z
