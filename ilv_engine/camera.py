@@ -20,11 +20,12 @@ def generate_rays(camera, px, py):
     inv = np.linalg.inv(camera.projection_matrix @ camera.view_matrix)
     x = 2.0 * np.asarray(px, np.float64) / camera.width - 1.0
     y = 1.0 - 2.0 * np.asarray(py, np.float64) / camera.height
-    n = x.shape[0]
-    near = np.stack([x, y, -np.ones(n), np.ones(n)], axis=1) @ inv.T
-    far = np.stack([x, y, np.ones(n), np.ones(n)], axis=1) @ inv.T
-    near = near[:, :3] / near[:, 3:4]
-    far = far[:, :3] / far[:, 3:4]
+
+    def unproject(z):  # inv @ (x, y, z, 1), written out (faster than an (n, 4) @ (4, 4) matmul)
+        h = [x * inv[i, 0] + y * inv[i, 1] + (z * inv[i, 2] + inv[i, 3]) for i in range(4)]
+        return np.stack([h[0] / h[3], h[1] / h[3], h[2] / h[3]], axis=1)
+
+    near, far = unproject(-1.0), unproject(1.0)
     return near.astype(np.float32), normalize(far - near).astype(np.float32)
 
 
