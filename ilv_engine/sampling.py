@@ -19,7 +19,8 @@ def normalize(v):
 
 
 def luminance(rgb):
-    return rgb @ np.array([0.2126, 0.7152, 0.0722], dtype=rgb.dtype)
+    rgb = np.asarray(rgb)
+    return rgb[..., 0] * 0.2126 + rgb[..., 1] * 0.7152 + rgb[..., 2] * 0.0722
 
 
 def orthonormal_basis(n):
