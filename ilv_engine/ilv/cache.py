@@ -364,30 +364,38 @@ class ILVCache:
         n = len(s.p)
         crit = self.settings.criteria
         rec = self.records
+        result = Lookup(np.zeros(n, np.int64), np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3)),
+                        np.zeros(n, np.int64), np.zeros((n, 3), np.float32))
+        # irradiance only where the material has a diffuse lobe (a pure metal needs only the 5D lookup)
+        di = np.nonzero(self._needs_irradiance(s.mat))[0]
         with self.lock:
-            q, r = self.spatial.contains(s.p)
-            w = spatial_weight(crit, s.p[q], s.ns[q], rec.position[r], rec.normal[r], rec.radius[r],
+            q, r = self.spatial.contains(s.p[di])
+            qi = di[q]
+            w = spatial_weight(crit, s.p[qi], s.ns[qi], rec.position[r], rec.normal[r], rec.radius[r],
                                rec.d_avg[r], np.linalg.norm(luminance_gradient(rec.gradient[r]), axis=1),
                                luminance(rec.irradiance[r]), rec.wall[r])
             keep = w > 0
-            q, r, w = q[keep], r[keep], w[keep]
-            delta = (s.p[q] - rec.position[r]).astype(np.float32)
+            qi, r, w = qi[keep], r[keep], w[keep]
             e = rec.irradiance[r]
             if self.settings.use_gradient:
+                delta = (s.p[qi] - rec.position[r]).astype(np.float32)
                 e = np.maximum(e + np.einsum("kcx,kx->kc", rec.gradient[r], delta), 0.0)
             ec = rec.caustic[r]
-            count = np.bincount(q, minlength=n)
-            wsum = np.bincount(q, weights=w, minlength=n)
-            E = np.stack([np.bincount(q, weights=w * e[:, c], minlength=n) for c in range(3)], 1)
-            Ec = np.stack([np.bincount(q, weights=w * ec[:, c], minlength=n) for c in range(3)], 1)
+            count = np.bincount(qi, minlength=n)
+            wsum = np.bincount(qi, weights=w, minlength=n)
             safe = np.maximum(wsum, 1e-30)[:, None]
-            result = Lookup(count, np.where(count > 0, wsum / np.maximum(count, 1), 0.0), E / safe, Ec / safe,
-                            np.zeros(n, np.int64), np.zeros((n, 3), np.float32))
+            result.irradiance = np.stack([np.bincount(qi, weights=w * e[:, c], minlength=n) for c in range(3)], 1) / safe
+            result.caustic = np.stack([np.bincount(qi, weights=w * ec[:, c], minlength=n) for c in range(3)], 1) / safe
+            result.count = count
+            result.weight = np.where(count > 0, wsum / np.maximum(count, 1), 0.0)
             rec.uses[:] += np.bincount(r, minlength=len(rec)).astype(np.int32)
             glossy = self.ctx.materials.spec_on[s.mat]
             if glossy.any() and len(self.glossy_index):
                 self._lookup_glossy(s, np.nonzero(glossy)[0], result)
         return result
+
+    def _needs_irradiance(self, mat):
+        return luminance(self.ctx.materials.kd[mat]) > 0
 
     def _lookup_glossy(self, s, gi, result):
         crit = self.settings.criteria
@@ -417,10 +425,14 @@ class ILVCache:
         G = np.stack([np.bincount(q, weights=w * lg[:, c], minlength=m) for c in range(3)], 1)
         result.glossy_count[gi] = count
         result.glossy[gi] = G / wsum
+        only = ~self._needs_irradiance(s.mat[gi])  # W of pure glossy points: their glossy records' weight
+        if only.any():
+            g_only = gi[only]
+            result.weight[g_only] = np.where(count[only] > 0, wsum[only, 0] / np.maximum(count[only], 1), 0.0)
 
     def covered(self, s: Surface, look: Lookup):
         need = self.settings.criteria.min_records
-        ok = look.count >= need
+        ok = (look.count >= need) | ~self._needs_irradiance(s.mat)
         glossy = self.ctx.materials.spec_on[s.mat]
         return ok & (~glossy | (look.glossy_count >= need))
 

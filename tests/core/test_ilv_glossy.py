@@ -73,7 +73,7 @@ def test_glossy_records_are_not_reused_for_a_distant_direction(ctx):
     assert float(far_dir[0] @ rec.sigma[i]) < cache.settings.criteria.s_dir
     s = Surface(p, n, n, n, n, rec.material[i:i + 1], far_dir, np.zeros(1, np.int32))
     look = cache.lookup(s)
-    assert look.count[0] >= 1                 # the diffuse part (irradiance) is shared by all directions
+    assert look.count[0] == 0                 # a pure metal needs no irradiance: only the 5D lookup runs
     near = cache.lookup(Surface(p, n, n, n, n, rec.material[i:i + 1], rec.sigma[i:i + 1], np.zeros(1, np.int32)))
     assert near.glossy_count[0] >= 1          # its own direction finds it
     sel = rec.sigma[glossy] @ far_dir[0] > cache.settings.criteria.s_dir

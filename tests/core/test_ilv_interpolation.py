@@ -269,12 +269,16 @@ def test_glossy_lookup_uses_valid_records_of_its_material(ctx, s_dir):
     expected = (wv @ lg) / wv.sum(axis=1, keepdims=True).clip(1e-300)
     # float32 cosines: w_sigma = (cos - S_dir) / (1 - S_dir) carries 1e-7 / (1 - S_dir) rounding
     np.testing.assert_allclose(look.glossy[has], expected[has], rtol=1e-3, atol=1e-7)
-    # the diffuse part ignores direction and material: every record with a spatial weight
-    np.testing.assert_array_equal(look.count, (ws > 0).sum(axis=1))
+    # the diffuse part ignores direction and material: every record with a spatial weight, for the
+    # queries whose material has a diffuse lobe (a pure metal skips the irradiance lookup)
+    has_kd = ctx.materials.kd[qmat].max(axis=1) > 0
+    np.testing.assert_array_equal(look.count[has_kd], (ws > 0).sum(axis=1)[has_kd])
+    np.testing.assert_array_equal(look.count[~has_kd], 0)
+    assert (~has_kd).any() and has_kd.any()
     # covered needs enough glossy records on glossy materials
     need = cache.settings.criteria.min_records
     np.testing.assert_array_equal(cache.covered(s, look),
-                                  (look.count >= need) & (~glossy_q | (look.glossy_count >= need)))
+                                  ((look.count >= need) | ~has_kd) & (~glossy_q | (look.glossy_count >= need)))
 
 
 def test_glossy_lookup_face_records_and_cone(ctx):
