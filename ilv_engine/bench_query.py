@@ -3,9 +3,10 @@
     python -m ilv_engine bench-query [--records 1000 10000 100000 1000000] [--directions 1 10 100 1000]
                                      [--queries 100000] [--json OUT.json]
 
-Records sit at random points of a unit cube on a glossy material, each computed for
-one of D view directions (so the directional half of the structure matters); radii
-are set so that a point is inside about 8 records' spheres whatever their number.
+Records sit at random points of a unit cube, each computed for one of D view
+directions; radii are set so that a point is inside about 8 records' spheres whatever
+their number. On a glossy metal a lookup is the 5D one (position x direction); on a
+diffuse material the directional half collapses and only positions are searched.
 Each query is a point with a direction near one of the D directions; one batched
 ``ILVCache.lookup`` answers all of them (spatial candidates, icosahedron face,
 criteria, weights, interpolation). The paper measured 10-15 ms per query, nearly
@@ -20,14 +21,17 @@ import time
 import numpy as np
 
 
-def _cache(n_records, n_dirs, rng):
+def _cache(n_records, n_dirs, rng, kind="glossy"):
     from .ilv import ILVCache, ILVSettings  # noqa: PLC0415
     from .integrator import RenderContext  # noqa: PLC0415
     from .scene import SceneModel  # noqa: PLC0415
     from .settings import RenderSettings  # noqa: PLC0415
 
     scene = SceneModel()
-    mat = scene.materials.add("glossy", base_color=(0.8, 0.8, 0.8), metallic=1.0, roughness=0.3)
+    if kind == "glossy":  # a rough metal: view-dependent, only the 5D (position x direction) lookup
+        mat = scene.materials.add("glossy", base_color=(0.8, 0.8, 0.8), metallic=1.0, roughness=0.3)
+    else:  # Lambertian: the directional half collapses, only the spatial lookup
+        mat = scene.materials.add("diffuse", base_color=(0.8, 0.8, 0.8), specular=0.0)
     scene.add_mesh(np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[1, 1, 1], [0, 1, 1], [1, 0, 1]]]), mat)
     ctx = RenderContext.build(scene)
     cache = ILVCache(ctx, RenderSettings(), ILVSettings())
@@ -61,27 +65,27 @@ def _cache(n_records, n_dirs, rng):
     return cache, dirs, time.perf_counter() - t0
 
 
-def run(records=(1000, 10000, 100000, 1000000), directions=(1, 10, 100, 1000), queries=100_000, seed=0):
+def run(records=(1000, 10000, 100000, 1000000), directions=(1, 10, 100, 1000), queries=100_000, seed=0,
+        kinds=("glossy", "diffuse")):
     from .integrator import Surface  # noqa: PLC0415
 
     rng = np.random.default_rng(seed)
     rows = []
-    for n in records:
-        for d in directions:
-            cache, dirs, t_insert = _cache(n, d, rng)
-            pts = rng.random((queries, 3)).astype(np.float32)
-            wo = dirs[rng.integers(0, d, queries)] + rng.normal(scale=0.02, size=(queries, 3))
-            wo = (wo / np.linalg.norm(wo, axis=1, keepdims=True)).astype(np.float32)
-            nrm = np.tile(np.float32([0, 0, 1]), (queries, 1))
-            s = Surface(pts, nrm, nrm, nrm, nrm, np.zeros(queries, np.int32), wo, np.zeros(queries, np.int32))
-            t0 = time.perf_counter()
-            look = cache.lookup(s)
-            t = time.perf_counter() - t0
-            rows.append({"records": n, "directions": d, "queries": queries, "seconds": t,
-                         "us_per_query": 1e6 * t / queries, "insert_seconds": t_insert,
-                         "mean_valid_diffuse": float(look.count.mean()),
-                         "mean_valid_glossy": float(look.glossy_count.mean()),
-                         "icosahedron_faces": cache.ico.face_count})
+    for kind, n, d in ((k, n, d) for k in kinds for n in records for d in (directions if k == "glossy" else [1])):
+        cache, dirs, t_insert = _cache(n, d, rng, kind)
+        pts = rng.random((queries, 3)).astype(np.float32)
+        wo = dirs[rng.integers(0, d, queries)] + rng.normal(scale=0.02, size=(queries, 3))
+        wo = (wo / np.linalg.norm(wo, axis=1, keepdims=True)).astype(np.float32)
+        nrm = np.tile(np.float32([0, 0, 1]), (queries, 1))
+        s = Surface(pts, nrm, nrm, nrm, nrm, np.zeros(queries, np.int32), wo, np.zeros(queries, np.int32))
+        t0 = time.perf_counter()
+        look = cache.lookup(s)
+        t = time.perf_counter() - t0
+        rows.append({"kind": kind, "records": n, "directions": d, "queries": queries, "seconds": t,
+                     "us_per_query": 1e6 * t / queries, "insert_seconds": t_insert,
+                     "mean_valid_diffuse": float(look.count.mean()),
+                     "mean_valid_glossy": float(look.glossy_count.mean()),
+                     "icosahedron_faces": cache.ico.face_count})
     return rows
 
 
@@ -120,10 +124,10 @@ def main(argv=None):
     p.add_argument("--json")
     args = p.parse_args(argv)
     rows = run(args.records, args.directions, args.queries)
-    print("| records | directions | us / query | valid (diffuse / glossy) | faces | insert s |")
-    print("|---|---|---|---|---|---|")
+    print("| material | records | directions | us / query | valid (diffuse / glossy) | faces | insert s |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['records']} | {r['directions']} | {r['us_per_query']:.2f} | "
+        print(f"| {r['kind']} | {r['records']} | {r['directions']} | {r['us_per_query']:.2f} | "
               f"{r['mean_valid_diffuse']:.1f} / {r['mean_valid_glossy']:.1f} | {r['icosahedron_faces']} | "
               f"{r['insert_seconds']:.2f} |")
     base = mathutils_kdtree_baseline()

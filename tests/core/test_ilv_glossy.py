@@ -79,3 +79,15 @@ def test_glossy_records_are_not_reused_for_a_distant_direction(ctx):
     sel = rec.sigma[glossy] @ far_dir[0] > cache.settings.criteria.s_dir
     if not sel.any():
         assert look.glossy_count[0] == 0      # no glossy record was computed for that direction
+
+
+def test_the_query_benchmark_runs_both_kinds():
+    from ilv_engine.bench_query import run
+
+    rows = run(records=(300,), directions=(1, 8), queries=500)
+    kinds = [(r["kind"], r["directions"]) for r in rows]
+    assert kinds == [("glossy", 1), ("glossy", 8), ("diffuse", 1)]
+    glossy1, _, diffuse = rows
+    assert glossy1["mean_valid_glossy"] > 1 and glossy1["mean_valid_diffuse"] == 0
+    assert diffuse["mean_valid_diffuse"] > 1 and diffuse["mean_valid_glossy"] == 0
+    assert all(r["us_per_query"] > 0 for r in rows)
