@@ -16,15 +16,19 @@ class ILVPreviewPanel:
     def poll(cls, context):
         return context.engine in cls.COMPAT_ENGINES
 
+    def begin(self, context):
+        """Blender's property-split layout; returns (layout, the scene's ILV Preview settings)."""
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        return layout, context.scene.ilv_preview
+
 
 class ILVPREVIEW_PT_sampling(ILVPreviewPanel, bpy.types.Panel):
     bl_label = "Sampling"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        props = context.scene.ilv_preview
+        layout, props = self.begin(context)
         col = layout.column(align=True)
         col.prop(props, "pixel_samples")
         col.prop(props, "light_samples")
@@ -39,10 +43,7 @@ class ILVPREVIEW_PT_light_vectors(ILVPreviewPanel, bpy.types.Panel):
     bl_label = "Indirect Light Vectors"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        props = context.scene.ilv_preview
+        layout, props = self.begin(context)
         layout.prop(props, "method")
         col = layout.column(align=True)
         col.active = props.method == "ILV"
@@ -66,10 +67,7 @@ class ILVPREVIEW_PT_viewport(ILVPreviewPanel, bpy.types.Panel):
     bl_label = "Viewport"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        props = context.scene.ilv_preview
+        layout, props = self.begin(context)
         layout.prop(props, "viewport_budget")
         if props.viewport_budget == "FRACTION":
             layout.prop(props, "viewport_fraction")
@@ -84,10 +82,7 @@ class ILVPREVIEW_PT_light_paths(ILVPreviewPanel, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
-        props = context.scene.ilv_preview
+        layout, props = self.begin(context)
         col = layout.column(align=True)
         col.prop(props, "max_bounces", text="Total")
         col.prop(props, "diffuse_bounces", text="Diffuse")
