@@ -418,12 +418,12 @@ def camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel):
         empty = Surface(*(np.zeros((0, 3), np.float32) for _ in range(5)), np.zeros(0, np.int32),
                         np.zeros((0, 3), np.float32), np.zeros(0, np.int32))
         return ShadingPoints(empty, np.zeros((0, 3), np.float32), np.zeros(0, np.int64), np.zeros(0, np.int64),
-                             np.zeros(0, np.int8)), np.zeros(0, np.float32)
+                             np.zeros(0, np.int8))
     cat = lambda name: np.concatenate([getattr(f.surface, name) for f in found])  # noqa: E731
     surf = Surface(cat("p"), cat("ng"), cat("ns"), cat("ng_raw"), cat("ns_raw"), cat("mat"), cat("wo"), cat("prim"))
     sp = ShadingPoints(surf, np.concatenate([f.beta for f in found]), np.concatenate([f.pixel for f in found]),
                        np.concatenate([f.sample for f in found]), np.concatenate([f.tag for f in found]))
-    return sp, None
+    return sp
 
 
 _TAG_TARGET = {_TAG_REFLECT: "specular", _TAG_REFRACT: "transmission"}
@@ -465,7 +465,7 @@ def shade_pixels(ctx, st, camera, px, py, rng, cancel=None, indirect=None, weigh
     fy = py[pixel] + 0.5 + sample_filter(table, uy)
     o, d = generate_rays(camera, fx, fy)
     weight = np.full(n * S, 1.0 / S, np.float32)
-    sp, _ = camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel)
+    sp = camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel)
     if len(sp.pixel):
         s = sp.surface
         w = sp.beta / S

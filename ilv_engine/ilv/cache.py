@@ -482,7 +482,7 @@ class ILVCache:
         py = rng.integers(0, camera.height, n)
         o, d = generate_rays(camera, px + rng.random(n), py + rng.random(n))
         scratch = {c: np.zeros((n, 3)) for c in COMPONENTS}
-        sp, _ = camera_chain(self.ctx, self.rt, o, d, np.arange(n), np.zeros(n, np.int64),
+        sp = camera_chain(self.ctx, self.rt, o, d, np.arange(n), np.zeros(n, np.int64),
                              np.ones(n, np.float32), scratch, rng, cancel)
         if len(sp.pixel):
             look = self.lookup(sp.surface)

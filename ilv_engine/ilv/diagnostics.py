@@ -20,7 +20,7 @@ def _first_shading_points(cache, camera):
     o, d = generate_rays(camera, px + 0.5, py + 0.5)
     n = len(px)
     scratch = {c: np.zeros((n, 3)) for c in COMPONENTS}
-    sp, _ = camera_chain(cache.ctx, cache.rt, o, d, np.arange(n), np.zeros(n, np.int64), np.ones(n, np.float32),
+    sp = camera_chain(cache.ctx, cache.rt, o, d, np.arange(n), np.zeros(n, np.int64), np.ones(n, np.float32),
                          scratch, np.random.default_rng(0), None)
     return sp
 
