@@ -203,22 +203,28 @@ class ILVCache:
         self.glossy_index.insert(r_ids, rec.position[r_ids], rec.radius[r_ids], faces)
 
     def _split_full_leaves(self):
+        """Split every full leaf, all of one round at once (one pass over the index per round)."""
         ico, rec = self.ico, self.records
         while True:
             full = np.nonzero((ico.count > ico.split_threshold) & (ico.children[:, 0] < 0)
                               & (ico.depth < ico.max_depth))[0]
             if len(full) == 0:
                 return
-            for f in full:
-                members = self.pair_rec[self.pair_face == f]
-                self.glossy_index.remove(members, channel=f)
-                keep = self.pair_face != f
-                self.pair_rec, self.pair_face = self.pair_rec[keep], self.pair_face[keep]
-                ico.count[f] = 0
-                kids = ico.split(f)
-                r_idx, near = ico.faces_near(rec.sigma[members], self._sin_dir)
-                mine = np.isin(near, kids)
-                self._add_pairs(members[r_idx[mine]], near[mine])
+            moving = np.isin(self.pair_face, full)
+            members, old_face = self.pair_rec[moving], self.pair_face[moving]
+            self.glossy_index.remove_pairs(members, old_face)
+            self.pair_rec, self.pair_face = self.pair_rec[~moving], self.pair_face[~moving]
+            ico.count[full] = 0
+            kids = np.concatenate([ico.split(f) for f in full])
+            uniq = np.unique(members)
+            r_idx, near = ico.faces_near(rec.sigma[uniq], self._sin_dir)
+            # file each moved record under the children of the faces it was in
+            parent_ok = np.isin(near, kids)
+            r_ids, near = uniq[r_idx[parent_ok]], near[parent_ok]
+            was_in = set(zip(members.tolist(), old_face.tolist()))
+            keep = np.fromiter(((int(r), int(ico.parent[f])) in was_in for r, f in zip(r_ids, near)), bool,
+                               count=len(r_ids))
+            self._add_pairs(r_ids[keep], near[keep])
 
     # -- record creation: the hemisphere gather of equation (5) ----------------------------
     def create(self, s: Surface, rng, cancel=None):

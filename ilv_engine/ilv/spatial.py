@@ -108,7 +108,7 @@ class SpatialIndex:
                     rows.append(small[ok])
         k = np.concatenate(keys)
         row = np.concatenate(rows)
-        order = np.argsort(k, kind="stable")
+        order = np.argsort(k)  # entries with equal keys may come in any order
         k, row = k[order], row[order]
         self._side.add_sorted(k, ids[row], sph[row])
         if len(self._side) > max(4096, len(self._main) // 4):
@@ -127,6 +127,20 @@ class SpatialIndex:
             if channel is not None:
                 drop &= ((table.keys >> np.uint64(3 * _BITS)) & np.uint64(MAX_CHANNEL)) == np.uint64(channel)
             table.keep(~drop)
+
+    def remove_pairs(self, ids, channels):
+        """Drop the entries of (record, channel) pairs, all in one pass."""
+        if len(ids) == 0:
+            return
+        ids = np.asarray(ids, np.int64)
+        channels = np.asarray(channels, np.int64)
+        span = int(max(ids.max(), 0)) + 1
+        drop_keys = np.unique(channels * span + ids)
+        for table in (self._main, self._side):
+            ch = ((table.keys >> np.uint64(3 * _BITS)) & np.uint64(MAX_CHANNEL)).astype(np.int64)
+            inside = table.ids < span
+            key = ch * span + np.where(inside, table.ids, 0)
+            table.keep(~(inside & np.isin(key, drop_keys)))
 
     def clear(self):
         self.__init__(self.h0, self.origin, self.max_level)
