@@ -1,0 +1,43 @@
+"""Which depsgraph updates make the viewport re-export (a camera-only change keeps every cache)."""
+import pytest
+
+import sample_scenes
+from ilv_engine.viewport import _affects_light_transport
+
+
+@pytest.fixture
+def captured(factory):
+    bpy = factory
+    sample_scenes.build("cornell_box_1", resolution=(16, 16))
+    seen = []
+
+    def handler(scene, depsgraph):
+        seen.append([_affects_light_transport(u) for u in depsgraph.updates])
+
+    bpy.app.handlers.depsgraph_update_post.append(handler)
+    bpy.context.evaluated_depsgraph_get()
+    seen.clear()
+    yield bpy, seen
+    bpy.app.handlers.depsgraph_update_post.remove(handler)
+
+
+def changes(bpy, seen, edit):
+    seen.clear()
+    edit()
+    bpy.context.view_layer.update()
+    return [flag for batch in seen for flag in batch]
+
+
+def test_moving_the_camera_keeps_the_caches(captured):
+    bpy, seen = captured
+    flags = changes(bpy, seen, lambda: setattr(bpy.context.scene.camera.location, "x", 0.3))
+    assert flags and not any(flags)
+
+
+def test_moving_a_mesh_or_editing_a_material_or_light_re_exports(captured):
+    bpy, seen = captured
+    assert any(changes(bpy, seen, lambda: setattr(bpy.data.objects["Short Block"].location, "z", 0.1)))
+    white = bpy.data.materials["White"].node_tree.nodes["Principled BSDF"].inputs["Base Color"]
+    assert any(changes(bpy, seen, lambda: setattr(white, "default_value", (0.5, 0.5, 0.5, 1.0))))
+    light = next(o for o in bpy.data.objects if o.type == "LIGHT")
+    assert any(changes(bpy, seen, lambda: setattr(light.data, "energy", 100.0)))
