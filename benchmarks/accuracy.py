@@ -42,7 +42,7 @@ def main():
         subprocess.run(cmd, cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
         with open(path) as f:
             rows.append(json.load(f))
-    print(f"\n| scene | RT settings | RT seconds | Cycles spp (seconds) | relMSE (eps 0.01) | HDR-FLIP | mean / Cycles |")
+    print("\n| scene | RT settings | RT seconds | Cycles spp (seconds) | relMSE (eps 0.01) | HDR-FLIP | mean / Cycles |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
         st = r["settings"]

@@ -155,7 +155,6 @@ class LightSet:
         raise ValueError(f"unknown light kind {kind}")
 
     def _sample_mesh(self, p, u1, u2):
-        n = len(p)
         # Pick a triangle with u1 (rescaled so the remainder stays uniform), a point with (u1', u2).
         idx = np.minimum(np.searchsorted(self.mesh_cdf, u1, side="right"), len(self.mesh_cdf) - 1)
         lo = np.where(idx > 0, self.mesh_cdf[np.maximum(idx - 1, 0)], 0.0)

@@ -39,7 +39,7 @@ def ilv_settings_from_properties(props) -> ILVSettings:
 
 def _make_classes():
     import bpy  # noqa: PLC0415
-    from bpy.props import EnumProperty, FloatProperty, FloatVectorProperty, IntProperty  # noqa: PLC0415, F401
+    from bpy.props import EnumProperty, FloatProperty, IntProperty  # noqa: PLC0415
 
     class ILVPreviewSceneSettings(bpy.types.PropertyGroup):
         method: EnumProperty(

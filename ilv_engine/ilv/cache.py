@@ -35,7 +35,7 @@ import numpy as np
 
 from .. import materials as bsdf
 from ..integrator import Cancelled, Surface, subset_of, continue_paths
-from ..sampling import cosine_hemisphere, dot, luminance, normalize, orthonormal_basis
+from ..sampling import cosine_hemisphere, dot, luminance, orthonormal_basis
 from ..tracer import offset_origin
 from .criteria import Criteria, directional_weight, spatial_weight
 from .icosahedron import Icosahedron
@@ -276,7 +276,7 @@ class ILVCache:
 
     def _gather_batch(self, s, a, b, M, N, rng, cancel, out):
         ctx, C, k = self.ctx, M * N, b - a
-        ns, ng, p, wo, mat = s.ns[a:b], s.ng[a:b], s.p[a:b], s.wo[a:b], s.mat[a:b]
+        ns, ng, p, mat = s.ns[a:b], s.ng[a:b], s.p[a:b], s.mat[a:b]
         t, bt = orthonormal_basis(ns)
         j = np.repeat(np.arange(M), N)[None, :]
         kk = np.tile(np.arange(N), M)[None, :]

@@ -1,6 +1,4 @@
 """The RenderEngine through Blender's own render operator, and the F12 session with a stand-in engine."""
-import os
-import threading
 import time
 
 import numpy as np

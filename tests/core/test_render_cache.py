@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from ilv_engine.camera import generate_rays, project
+from ilv_engine.camera import generate_rays
 from ilv_engine.render_cache.dither import error_diffusion
 from ilv_engine.render_cache.points import MAX_AGE, PointCache
 from ilv_engine.render_cache.priority import choose_samples, priority_image
@@ -78,6 +78,7 @@ def test_a_known_rotation_sends_a_known_point_to_a_known_pixel():
     cam2 = Camera.look_at((4, 0, 0), (0, 0, 0), up=(0, 0, 1), width=21, height=21, fov_deg=60)
     cache = PointCache(4)
     cache.add(np.array([[0, 0, 0], [0, -1, 0]], np.float32), np.ones((2, 3), np.float32))
+    assert reproject(cache, cam).point[10, 10] == 0  # before: the origin at the centre
     f = reproject(cache, cam2)
     assert f.point[10, 10] == 0  # the origin stays at the centre
     # (0, -1, 0) is 1 unit to the left of the centre seen from +X: x pixel = 10.5 - 10.5 tan / tan(30)
