@@ -78,7 +78,8 @@ def test_a_known_rotation_sends_a_known_point_to_a_known_pixel():
     cam2 = Camera.look_at((4, 0, 0), (0, 0, 0), up=(0, 0, 1), width=21, height=21, fov_deg=60)
     cache = PointCache(4)
     cache.add(np.array([[0, 0, 0], [0, -1, 0]], np.float32), np.ones((2, 3), np.float32))
-    assert reproject(cache, cam).point[10, 10] == 0  # before: the origin at the centre
+    # before the rotation both lie on the view axis: the nearer one, (0, -1, 0), wins the centre pixel
+    assert reproject(cache, cam).point[10, 10] == 1
     f = reproject(cache, cam2)
     assert f.point[10, 10] == 0  # the origin stays at the centre
     # (0, -1, 0) is 1 unit to the left of the centre seen from +X: x pixel = 10.5 - 10.5 tan / tan(30)
