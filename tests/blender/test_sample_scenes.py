@@ -42,15 +42,21 @@ def _normals(tris):
     return np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
 
 
-def _open_edges_on_floor(obj):
-    """Every edge used by one face only lies on the floor (z = 0)."""
+def _edge_use(obj):
+    """The mesh's distinct edges (k, 2) and how many triangles use each."""
     mesh = obj.data
     mesh.calc_loop_triangles()
     idx = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int64)
     mesh.loop_triangles.foreach_get("vertices", idx)
     t = idx.reshape(-1, 3)
     edges = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
-    uniq, counts = np.unique(edges, axis=0, return_counts=True)
+    return np.unique(edges, axis=0, return_counts=True)
+
+
+def _open_edges_on_floor(obj):
+    """Every edge used by one face only lies on the floor (z = 0)."""
+    uniq, counts = _edge_use(obj)
+    mesh = obj.data
     co = np.empty(len(mesh.vertices) * 3)
     mesh.vertices.foreach_get("co", co)
     z = (np.asarray(obj.matrix_world) @ np.c_[co.reshape(-1, 3), np.ones(len(mesh.vertices))].T)[2]
@@ -60,13 +66,7 @@ def _open_edges_on_floor(obj):
 
 def _is_closed(obj):
     """Every edge of the mesh is shared by exactly two faces."""
-    mesh = obj.data
-    mesh.calc_loop_triangles()
-    idx = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int64)
-    mesh.loop_triangles.foreach_get("vertices", idx)
-    t = idx.reshape(-1, 3)
-    edges = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
-    _, counts = np.unique(edges, axis=0, return_counts=True)
+    _, counts = _edge_use(obj)
     return bool(np.all(counts == 2))
 
 
