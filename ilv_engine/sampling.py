@@ -4,6 +4,8 @@ Everything works on batches: (n, 3) directions, (n,) random numbers.
 """
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 TWO_PI = 2.0 * np.pi
@@ -96,6 +98,7 @@ def _blackman_harris(x, width):
     return 0.35875 + 0.48829 * np.cos(t) + 0.14128 * np.cos(2 * t) + 0.01168 * np.cos(3 * t)
 
 
+@lru_cache(maxsize=8)
 def filter_table(width=1.5, filter_type="BLACKMAN_HARRIS", size=1024):
     """Inverse CDF of the 1D pixel filter, sampled separably in x and y as Cycles does.
 
@@ -113,7 +116,9 @@ def filter_table(width=1.5, filter_type="BLACKMAN_HARRIS", size=1024):
     cdf = np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(x))])
     cdf /= cdf[-1]
     targets = (np.arange(size) + 0.5) / size
-    return np.interp(targets, cdf, x).astype(np.float32)
+    table = np.interp(targets, cdf, x).astype(np.float32)
+    table.flags.writeable = False  # cached and shared: read only
+    return table
 
 
 def sample_filter(table, u):

@@ -68,6 +68,9 @@ class ViewportSession:
     def set_scene(self, scene):
         """A new scene model (geometry, materials, lights or world changed): every cache is rebuilt."""
         self.scene = scene
+        b = scene.bounds()
+        extent = 1.0 if b is None else max(float(np.max(np.asarray(b[1]) - np.asarray(b[0]))), 1.0)
+        self._background_distance = 1e4 * extent  # where points of pixels that see the background sit
         self.ctx = RenderContext.build(scene, tracer_threads=1)
         self.cache = None
         if self.method == "ilv":
@@ -177,9 +180,7 @@ class ViewportSession:
             list(self._pool.map(work, range(len(parts))))
         o, d = generate_rays(camera, px + 0.5, py + 0.5)
         hits = self.ctx.tracer.intersect(o, d)
-        far = 1e4 * max(float(np.ptp(self.scene.triangles.reshape(-1, 3), axis=0).max()), 1.0) \
-            if self.scene.triangle_count else 1e4
-        t = np.where(hits.hit, hits.t, far)
+        t = np.where(hits.hit, hits.t, self._background_distance)
         position = (o + d * t[:, None]).astype(np.float32)
         return radiance, position, weights.astype(np.float32)
 
