@@ -108,7 +108,8 @@ class ViewportSession:
             self.points = PointCache(4 * npx)
             if old is not None:  # keep what we had across a resize
                 keep = np.nonzero(old.alive)[0]
-                self.points.add(old.position[keep], old.radiance[keep], old.weight[keep], old.object[keep])
+                self.points.add(old.position[keep], old.radiance[keep], old.weight[keep], old.object[keep],
+                                normal=old.normal[keep])
         still = _same_camera(camera, self._camera)
         if not still:
             self.view_id += 1
@@ -121,7 +122,7 @@ class ViewportSession:
             count = self._sample_count(npx, fraction, budget_ms)
             idx = choose_samples(priority_image(frame, use_weight=self.cache is not None), count, self.rng)
         t_shade = time.perf_counter()
-        radiance, position, weight = self._shade(camera, idx)
+        radiance, position, weight, normal = self._shade(camera, idx)
         if len(idx):
             self._sec_per_pixel = (time.perf_counter() - t_shade) / len(idx)
         image = frame.color
@@ -139,7 +140,7 @@ class ViewportSession:
             radiance = radiance.copy()
             radiance[refine] = self.points.radiance[s]
         new = ~refine
-        self.points.add(position[new], radiance[new], weight[new], view=self.view_id)
+        self.points.add(position[new], radiance[new], weight[new], view=self.view_id, normal=normal[new])
         flat = image.reshape(-1, 3)
         flat[idx] = radiance
         return flat.reshape(H, W, 3), len(idx)
@@ -150,7 +151,8 @@ class ViewportSession:
         return int(np.clip(round(fraction * npx), 1, npx))
 
     def _shade(self, camera, idx):
-        """Radiance, reprojection position and ILV weight W of the pixels ``idx`` (one sample each).
+        """Radiance, reprojection position, ILV weight W and the seen side's geometric normal of the
+        pixels ``idx`` (one sample each; background pixels get a zero normal).
 
         The pixels are shaded in two halves on two threads (embree and numpy's large array
         operations release the GIL), each with its own random stream.
@@ -182,7 +184,12 @@ class ViewportSession:
         hits = self.ctx.tracer.intersect(o, d)
         t = np.where(hits.hit, hits.t, self._background_distance)
         position = (o + d * t[:, None]).astype(np.float32)
-        return radiance, position, weights.astype(np.float32)
+        normal = np.zeros((len(idx), 3), np.float32)
+        hit = hits.hit
+        if hit.any():
+            ng = self.ctx.tri_ng[hits.prim[hit]]
+            normal[hit] = np.where((np.einsum("ij,ij->i", ng, d[hit]) > 0)[:, None], -ng, ng)
+        return radiance, position, weights.astype(np.float32), normal
 
 
 def orbit_cameras(camera, scene, frames, degrees):

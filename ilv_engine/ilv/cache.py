@@ -57,8 +57,13 @@ class ILVSettings:
     max_radius_pixels: float = 96.0  # ... and at most this many (limits the size of blotches)
     split_threshold: int = 64      # records per icosahedron face before it splits into 4
     seed_fraction: float = 0.005   # records at this share of random pixels before an image (section 2.1.2)
-    round_fraction: float = 0.02   # share of the uncovered points that become records in one round
+    round_fraction: float = 0.02   # share of the uncovered points that become records in a late round
     max_rounds: int = 40
+    # Early rounds spread new records out: at most one per cell of a world grid whose cell size
+    # starts at stratify_start * max_radius * diagonal and halves every round down to the smallest
+    # radius (then rounds take round_fraction of what is left). Records placed at random without
+    # this pile up: a round of 2 % of 262,144 pixels made records that overlapped 30-fold.
+    stratify_start: float = 0.5
     use_gradient: bool = True      # extrapolate each record's irradiance with its gradient
     criteria: Criteria = field(default_factory=Criteria)
 
@@ -465,8 +470,7 @@ class ILVCache:
             if rounds >= st.max_rounds:
                 pick = todo
             else:
-                k = max(8, int(np.ceil(st.round_fraction * len(todo))))
-                pick = rng.permutation(todo)[:k]
+                pick = self._pick_round(s.p, todo, rounds - 1, rng)
             self.create(subset_of(s, np.sort(pick)), rng, cancel)
             sub = subset_of(s, todo)
             new_look = self.lookup(sub)
@@ -477,6 +481,20 @@ class ILVCache:
             self.stats["records_reused"] += int((look.count > 0).sum())
             self.stats["weight_sum"] += float(look.weight.sum())
         return (*self.radiance(s, look), look.weight)
+
+    def _pick_round(self, p, todo, round_index, rng):
+        """The uncovered points ``todo`` that become records in round ``round_index``.
+
+        Early rounds: one random point per occupied cell of a world grid (cell size halving
+        each round), so that records made in one batch do not pile onto each other before
+        the coverage test can see them. Late rounds: a random share of what is left.
+        """
+        st = self.settings
+        h = st.stratify_start * st.max_radius * self.diagonal * 0.5 ** round_index
+        if h < st.min_radius * self.diagonal:
+            k = max(8, int(np.ceil(st.round_fraction * len(todo))))
+            return rng.permutation(todo)[:k]
+        return _one_per_cell(p[todo] - self.origin, h, rng, todo)
 
     def seed(self, camera, fraction, rng, cancel=None):
         """Section 2.1.2: records at a random set of pixels before the image, so no scan-line bias."""
@@ -493,7 +511,8 @@ class ILVCache:
         if len(sp.pixel):
             look = self.lookup(sp.surface)
             need = np.nonzero(~self.covered(sp.surface, look))[0]
-            if len(need):
+            if len(need):  # spread out like a first round (see _pick_round)
+                need = np.sort(self._pick_round(sp.surface.p, need, 0, rng))
                 self.create(subset_of(sp.surface, need), rng, cancel)
 
     def summary(self):
@@ -508,6 +527,15 @@ class ILVCache:
 def luminance_gradient(grad):
     """(k, 3, 3) RGB x xyz gradients -> (k, 3) luminance gradients."""
     return np.einsum("c,kcx->kx", np.array([0.2126, 0.7152, 0.0722], grad.dtype), grad)
+
+
+def _one_per_cell(p, h, rng, ids):
+    """``ids`` of one random point per occupied cell of size ``h`` (points p relative to the grid origin)."""
+    ijk = np.floor(np.asarray(p, np.float64) / h).astype(np.int64) & ((1 << 21) - 1)
+    key = (ijk[:, 0] << 42) | (ijk[:, 1] << 21) | ijk[:, 2]
+    order = rng.permutation(len(ids))
+    _, first = np.unique(key[order], return_index=True)
+    return np.asarray(ids)[order[first]]
 
 
 def _assign(look, rows, new):

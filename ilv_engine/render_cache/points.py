@@ -2,7 +2,9 @@
 
 Each point keeps its world position, its radiance, its age (one byte, 0 when
 just computed; evicted at 255), the ILV interpolation weight W it was shaded with
-(paper section 4.4: low W raises the pixel's priority) and the object it lies on.
+(paper section 4.4: low W raises the pixel's priority), the object it lies on, and
+the geometric normal of the side it was seen from (a point seen later from behind
+its surface is the other side of a thin wall: reprojection drops it).
 """
 from __future__ import annotations
 
@@ -21,6 +23,7 @@ class PointCache:
         self.age = np.full(self.capacity, MAX_AGE, np.uint8)
         self.weight = np.zeros(self.capacity, np.float32)
         self.object = np.full(self.capacity, -1, np.int32)
+        self.normal = np.zeros((self.capacity, 3), np.float32)  # 0: no side (background points)
         self.samples = np.zeros(self.capacity, np.int32)  # samples averaged into the point (still camera)
         self.view = np.full(self.capacity, -1, np.int64)   # id of the camera view the point was computed for
         self.alive = np.zeros(self.capacity, bool)
@@ -28,7 +31,7 @@ class PointCache:
     def __len__(self):
         return int(self.alive.sum())
 
-    def add(self, position, radiance, weight=None, obj=None, view=-1):
+    def add(self, position, radiance, weight=None, obj=None, view=-1, normal=None):
         """Store new points (age 0); they replace dead points first, then the oldest. Returns their slots."""
         n = len(position)
         if n == 0:
@@ -37,6 +40,7 @@ class PointCache:
             position, radiance = position[-self.capacity:], radiance[-self.capacity:]
             weight = None if weight is None else weight[-self.capacity:]
             obj = None if obj is None else obj[-self.capacity:]
+            normal = None if normal is None else normal[-self.capacity:]
             n = self.capacity
         free = np.nonzero(~self.alive)[0]
         if len(free) >= n:
@@ -50,6 +54,7 @@ class PointCache:
         self.age[slots] = 0
         self.weight[slots] = 1.0 if weight is None else weight
         self.object[slots] = -1 if obj is None else obj
+        self.normal[slots] = 0.0 if normal is None else normal
         self.samples[slots] = 1
         self.view[slots] = view
         self.alive[slots] = True

@@ -1,7 +1,10 @@
 """Reprojection, depth culling and hole filling (Walter et al. 1999, sections 3-4; 2002).
 
 Each frame every cached point is projected with the new camera and z-buffered
-(the nearest point wins a pixel). A point that won its pixel but lies much
+(the nearest point wins a pixel). A point whose surface now faces away from the
+camera is dropped first: it lies on the far side of a surface seen from behind
+(the inside of a thin wall seen from outside), where the camera sees the other
+side, whose shading the point does not know. A point that won its pixel but lies much
 farther than the average depth of its 3x3 neighbourhood is an occluded point seen
 through a gap between nearer points, and is culled (unless it was computed for the
 last frame or for the current view: those are right by construction, silhouettes
@@ -37,16 +40,61 @@ class Frame:
 
 
 def _neighbour_sum(a, weights):
-    """Sum over the 3x3 neighbourhood with a 3x3 weight table (zero padding)."""
+    """Sum over the 3x3 neighbourhood with a 3x3 weight table (zero padding).
+
+    Separable tables (an outer product of one 3-tap row with itself, as every table used
+    here is) take two 3-tap passes; others the nine shifted products.
+    """
+    wt = np.asarray(weights, np.float32)
+    row = wt[1]
+    if row[1] != 0 and np.allclose(np.outer(row, row) / row[1], wt):
+        return _tap3(_tap3(np.asarray(a, np.float32), row / np.sqrt(row[1]), 0), row / np.sqrt(row[1]), 1)
     H, W = a.shape[:2]
     pad = np.pad(a, ((1, 1), (1, 1)) + ((0, 0),) * (a.ndim - 2))
     out = np.zeros_like(a, dtype=np.float32)
     for dy in range(3):
         for dx in range(3):
-            w = weights[dy][dx]
+            w = wt[dy][dx]
             if w:
                 out += w * pad[dy:dy + H, dx:dx + W]
     return out
+
+
+def _tap3(a, taps, axis):
+    """(taps[0], taps[1], taps[2]) filter along ``axis`` (0: y, 1: x), zero padding."""
+    out = a * np.float32(taps[1])
+    lo = [slice(None)] * a.ndim
+    hi = [slice(None)] * a.ndim
+    lo[axis], hi[axis] = slice(0, -1), slice(1, None)
+    lo, hi = tuple(lo), tuple(hi)
+    if taps[0]:
+        out[hi] += np.float32(taps[0]) * a[lo]   # the neighbour before
+    if taps[2]:
+        out[lo] += np.float32(taps[2]) * a[hi]   # the neighbour after
+    return out
+
+
+def _box(a, radius, axis):
+    """Box sum of width 2 radius + 1 along ``axis`` by a running sum (zero padding)."""
+    n = a.shape[axis]
+    c = np.cumsum(a, axis=axis, dtype=np.float32)
+    c = np.concatenate([np.zeros_like(np.take(c, [0], axis=axis)), c], axis=axis)
+    hi = np.minimum(np.arange(n) + radius + 1, n)
+    lo = np.maximum(np.arange(n) - radius, 0)
+    return np.take(c, hi, axis=axis) - np.take(c, lo, axis=axis)
+
+
+def _back_facing(camera, position, normal):
+    """Points whose stored normal (the side they were seen from) faces away from ``camera``."""
+    cam_to_world = np.linalg.inv(camera.view_matrix)
+    nx, ny, nz = normal[:, 0], normal[:, 1], normal[:, 2]
+    if camera.is_ortho:
+        v = (-cam_to_world[:3, 2]).astype(np.float32)  # the view direction
+        facing = nx * v[0] + ny * v[1] + nz * v[2]
+    else:
+        e = cam_to_world[:3, 3].astype(np.float32)  # n . (p - eye), written out
+        facing = nx * (position[:, 0] - e[0]) + ny * (position[:, 1] - e[1]) + nz * (position[:, 2] - e[2])
+    return facing > 0
 
 
 def reproject(points, camera, depth_tolerance=0.1, view=None):
@@ -61,10 +109,12 @@ def reproject(points, camera, depth_tolerance=0.1, view=None):
     point_img = np.full(npx, -1, np.int64)
     count = np.zeros(npx, np.int32)
     if len(slots):
-        px, py, depth = project(camera, points.position[slots])
+        pos = points.position[slots]
+        px, py, depth = project(camera, pos)
         ix, iy = np.floor(px).astype(np.int64), np.floor(py).astype(np.int64)
         near = 0.0 if camera.is_ortho else 1e-6
         ok = (ix >= 0) & (ix < W) & (iy >= 0) & (iy < H) & (depth > near) & np.isfinite(depth)
+        ok &= ~_back_facing(camera, pos, points.normal[slots])
         slots, pix, depth = slots[ok], (iy * W + ix)[ok], depth[ok].astype(np.float32)
         count = np.bincount(pix, minlength=npx).astype(np.int32)
         # a point computed for the current view was hit by its own pixel's ray: it wins that pixel
@@ -73,10 +123,17 @@ def reproject(points, camera, depth_tolerance=0.1, view=None):
         np.minimum.at(zbuf, pix, zkey)
         win = np.nonzero(zkey <= zbuf[pix])[0]
         np.minimum.at(depth_img, pix[win], depth[win])
-        # ties (equal depth): the youngest point of the pixel
-        order = win[np.lexsort((points.age[slots[win]], pix[win]))]
-        upix, first = np.unique(pix[order], return_index=True)
-        point_img[upix] = slots[order[first]]
+        wpix = pix[win]
+        point_img[wpix] = slots[win]
+        # ties (equal depth, or several points of the current view): the youngest point of the pixel
+        tie = np.bincount(wpix, minlength=npx)[wpix] > 1
+        if tie.any():
+            tw = win[tie]
+            tpix, tage = pix[tw], points.age[slots[tw]]
+            youngest = np.full(npx, MAX_AGE + 1, np.int16)
+            np.minimum.at(youngest, tpix, tage)
+            sel = tw[tage == youngest[tpix]]
+            point_img[pix[sel]] = slots[sel]
     depth2 = depth_img.reshape(H, W)
     point2 = point_img.reshape(H, W)
     # depth culling: farther than the 3x3 neighbourhood's average depth by more than the tolerance
@@ -93,10 +150,13 @@ def reproject(points, camera, depth_tolerance=0.1, view=None):
     point2 = np.where(culled, -1, point2)
     depth2 = np.where(culled, np.inf, depth2).astype(np.float32)
     has = point2 >= 0
-    sel = np.where(has, point2, 0)
-    color = np.where(has[..., None], points.radiance[sel], 0.0).astype(np.float32)
-    age = np.where(has, points.age[sel], MAX_AGE).astype(np.uint8)
-    weight = np.where(has, points.weight[sel], 0.0).astype(np.float32)
+    at = point2[has]
+    color = np.zeros((H, W, 3), np.float32)
+    color[has] = points.radiance[at]
+    age = np.full((H, W), MAX_AGE, np.uint8)
+    age[has] = points.age[at]
+    weight = np.zeros((H, W), np.float32)
+    weight[has] = points.weight[at]
     return Frame(color, depth2, point2, age, weight, count.reshape(H, W))
 
 
@@ -115,11 +175,9 @@ def fill_holes(frame):
     color[near] = num[near] / den[near, None]
     sparse = hole & (den == 0)
     if sparse.any():
-        # 7x7 box prefilter: three passes of the 3x3 box reach three pixels out
-        box = ((1, 1, 1), (1, 1, 1), (1, 1, 1))
-        n, d = frame.color * hasf[..., None], hasf
-        for _ in range(3):
-            n, d = _neighbour_sum(n, box), _neighbour_sum(d, box)
+        # 7x7 box prefilter
+        n = _box(_box(frame.color * hasf[..., None], 3, 0), 3, 1)
+        d = _box(_box(hasf, 3, 0), 3, 1)
         ok = sparse & (d > 0)
         color[ok] = n[ok] / d[ok, None]
     frame.color = color

@@ -103,6 +103,25 @@ def test_depth_culling_drops_far_points_seen_through_gaps():
     np.testing.assert_allclose(f.color[8, 8], 1.0)  # filled from its near neighbours
 
 
+@pytest.mark.parametrize("ortho", [False, True])
+def test_points_seen_from_behind_their_surface_are_dropped(ortho):
+    # points on the plane z = 0 computed from above (normal +z): a camera below sees the other side
+    scale = 4.0 if ortho else None
+    above = Camera.look_at((0, 0, 5), (0, 0, 0), up=(0, 1, 0), width=16, height=16, fov_deg=40, ortho_scale=scale)
+    below = Camera.look_at((0, 0, -5), (0, 0, 0), up=(0, 1, 0), width=16, height=16, fov_deg=40, ortho_scale=scale)
+    assert above.is_ortho == ortho
+    pts, _ = plane_points(above, z=0.0)
+    cache = PointCache(1000)
+    up = np.tile(np.float32([0, 0, 1]), (len(pts), 1))
+    cache.add(pts, np.ones((len(pts), 3), np.float32), normal=up)
+    assert not reproject(cache, above).empty.any()
+    assert reproject(cache, below).empty.all()
+    # points without a side (background, normal 0) are kept from both sides
+    cache.clear()
+    cache.add(pts, np.ones((len(pts), 3), np.float32))
+    assert (~reproject(cache, below).empty).sum() > 0
+
+
 def test_hole_filling_weights_and_prefilter():
     cam = Camera.look_at((0, 0, 5), (0, 0, 0), up=(0, 1, 0), width=9, height=9, fov_deg=40)
     pts, _ = plane_points(cam)
