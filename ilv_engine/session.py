@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .camera import generate_rays
+from .camera import generate_rays, project
 from .ilv import ILVCache, ILVSettings
 from .integrator import COMPONENTS, RenderContext, render_image, shade_pixels
 from .methods import cache_key
@@ -60,6 +60,8 @@ class ViewportSession:
         self.view_id = 0       # changes whenever the camera does
         self._camera = None
         self._sec_per_pixel = None
+        self._last_shade_s = 0.0
+        self._overhead_s = 0.0  # the last frame's time outside shading (reprojection, priority ...)
         self.points = None
         self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="ilv-shade")
         self.set_scene(scene)
@@ -90,6 +92,8 @@ class ViewportSession:
             image, pixels = result.combined, camera.width * camera.height
         else:
             image, pixels = self._render_cache_step(camera, fraction, budget_ms)
+        if self.method != "rt":
+            self._overhead_s = max(time.perf_counter() - t0 - self._last_shade_s, 0.0)
         self._camera = camera
         self.frame_index += 1
         stats = {"ms": 1000 * (time.perf_counter() - t0), "pixels": int(pixels), "frame": self.frame_index - 1}
@@ -103,9 +107,9 @@ class ViewportSession:
     def _render_cache_step(self, camera, fraction, budget_ms):
         H, W = camera.height, camera.width
         npx = H * W
-        if self.points is None or self.points.capacity < 2 * npx:
+        if self.points is None or self.points.capacity < npx:
             old = self.points
-            self.points = PointCache(4 * npx)
+            self.points = PointCache(2 * npx)
             if old is not None:  # keep what we had across a resize
                 keep = np.nonzero(old.alive)[0]
                 self.points.add(old.position[keep], old.radiance[keep], old.weight[keep], old.object[keep],
@@ -115,7 +119,7 @@ class ViewportSession:
             self.view_id += 1
         if self.cache is not None:
             self.cache.set_camera(camera)
-        frame = fill_holes(reproject(self.points, camera, view=self.view_id))
+        frame = fill_holes(reproject(self.points, camera, view=self.view_id, occluded=self._occluded))
         if not (~frame.empty).any():
             idx = np.arange(npx)  # the first picture: every pixel
         else:
@@ -123,8 +127,9 @@ class ViewportSession:
             idx = choose_samples(priority_image(frame, use_weight=self.cache is not None), count, self.rng)
         t_shade = time.perf_counter()
         radiance, position, weight, normal = self._shade(camera, idx)
+        self._last_shade_s = time.perf_counter() - t_shade
         if len(idx):
-            self._sec_per_pixel = (time.perf_counter() - t_shade) / len(idx)
+            self._sec_per_pixel = self._last_shade_s / len(idx)
         image = frame.color
         self.points.grow_older()  # every point ages a frame; the ones computed now start at 0
         # progressive refinement while the camera stays: average into the pixel's own point
@@ -145,9 +150,29 @@ class ViewportSession:
         flat[idx] = radiance
         return flat.reshape(H, W, 3), len(idx)
 
+    def _occluded(self, camera, position, normal):
+        """Whether other scene geometry hides each position from ``camera`` (one ray per point).
+
+        Hidden: the ray through the point meets a surface clearly before it, or, within a
+        thousandth of its distance, a surface of another orientation (a point at the very
+        corner of a wall seen from outside, where no offset can tell before from behind).
+        """
+        px, py, _ = project(camera, position)
+        o, d = generate_rays(camera, px, py)
+        t = np.einsum("ij,ij->i", position - o, d)
+        hits = self.ctx.tracer.intersect(o, d, t * (1.0 + 1e-3))
+        hidden = hits.hit & (hits.t < t * (1.0 - 1e-3))
+        near = hits.hit & ~hidden
+        if near.any():
+            ng = self.ctx.tri_ng[hits.prim[near]]
+            hidden[near] = np.abs(np.einsum("ij,ij->i", ng, normal[near])) < 0.9
+        return hidden
+
     def _sample_count(self, npx, fraction, budget_ms):
         if budget_ms is not None and self._sec_per_pixel:
-            return int(np.clip(budget_ms / 1000.0 / self._sec_per_pixel, 16, npx))
+            # the budget covers the whole frame: what is left after the fixed work of the last one
+            left = budget_ms / 1000.0 - self._overhead_s
+            return int(np.clip(left / self._sec_per_pixel, 16, npx))
         return int(np.clip(round(fraction * npx), 1, npx))
 
     def _shade(self, camera, idx):

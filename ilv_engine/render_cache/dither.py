@@ -20,14 +20,20 @@ def _wavefronts(H, W):
     bounds = np.searchsorted(t[order], np.arange(t.max() + 2))
     Wp = W + 2  # padded row: one column each side, one extra row below
     flat = (y.ravel() * Wp + x.ravel() + 1)[order]
-    return order, bounds, flat, Wp
+    # the three pixels below each pixel; within one wavefront no two pixels share a row, so
+    # these targets never repeat and one fancy-indexed add serves all three
+    below = flat[:, None] + np.array([Wp - 1, Wp, Wp + 1])
+    for a in (order, bounds, flat, below):
+        a.setflags(write=False)
+    return order, bounds, flat, below, Wp
 
 
 def error_diffusion(values, threshold=0.5):
     """Binary image (H, W) bool from values in [0, 1] by Floyd-Steinberg error diffusion."""
     v = np.asarray(values, np.float64)
     H, W = v.shape
-    order, bounds, flat, Wp = _wavefronts(H, W)
+    order, bounds, flat, below, Wp = _wavefronts(H, W)
+    spread = np.array([3 / 16, 5 / 16, 1 / 16])
     buf = np.zeros((H + 1) * Wp + 2)
     buf[(np.arange(H)[:, None] * Wp + np.arange(W)[None, :] + 1).ravel()] = v.ravel()
     out = np.zeros(H * W, bool)
@@ -41,7 +47,5 @@ def error_diffusion(values, threshold=0.5):
         err = val - on
         out[order[a:b]] = on
         buf[f + 1] += err * (7 / 16)
-        buf[f + Wp - 1] += err * (3 / 16)
-        buf[f + Wp] += err * (5 / 16)
-        buf[f + Wp + 1] += err * (1 / 16)
+        buf[below[a:b]] += err[:, None] * spread
     return out.reshape(H, W)

@@ -8,7 +8,8 @@ side, whose shading the point does not know. A point that won its pixel but lies
 farther than the average depth of its 3x3 neighbourhood is an occluded point seen
 through a gap between nearer points, and is culled (unless it was computed for the
 last frame or for the current view: those are right by construction, silhouettes
-included, where the average mixes near and far depths). Pixels left without a point
+included, where the average mixes near and far depths). Such fresh points also cull
+older points in their 3x3 neighbourhood that lie farther than they do. Pixels left without a point
 are filled from their neighbours: a 3x3 filter with weights 4 (centre), 2 (edges)
 and 1 (corners) over the pixels that have points, and where the 3x3 finds none a
 7x7 box prefilter (Walter, Drettakis, Greenberg 2002).
@@ -74,6 +75,17 @@ def _tap3(a, taps, axis):
     return out
 
 
+def _min3x3(a):
+    """Minimum over each pixel's 3x3 neighbourhood (inf outside the image)."""
+    m = a.copy()
+    m[1:] = np.minimum(m[1:], a[:-1])
+    m[:-1] = np.minimum(m[:-1], a[1:])
+    out = m.copy()
+    out[:, 1:] = np.minimum(out[:, 1:], m[:, :-1])
+    out[:, :-1] = np.minimum(out[:, :-1], m[:, 1:])
+    return out
+
+
 def _box(a, radius, axis):
     """Box sum of width 2 radius + 1 along ``axis`` by a running sum (zero padding)."""
     n = a.shape[axis]
@@ -97,10 +109,15 @@ def _back_facing(camera, position, normal):
     return facing > 0
 
 
-def reproject(points, camera, depth_tolerance=0.1, view=None):
+def reproject(points, camera, depth_tolerance=0.1, view=None, occluded=None):
     """Project the live points of ``points`` (a PointCache) into ``camera``; z-buffer and depth-cull them.
 
     ``view``: the id of the current camera view; points computed for it are never culled.
+    ``occluded`` (optional): ``occluded(camera, positions, normals) -> bool`` tells whether something
+    hides each position from the camera (a ray test). It is asked only about older points
+    whose 3x3 neighbourhood holds points of another orientation (edges and corners, where
+    depth cannot tell a point just behind a wall's edge from a visible one: a corner seen
+    from outside).
     """
     H, W = camera.height, camera.width
     npx = H * W
@@ -147,6 +164,23 @@ def reproject(points, camera, depth_tolerance=0.1, view=None):
     slot = np.where(has, point2, 0)
     fresh = has & ((points.age[slot] == 0) | ((points.view[slot] == view) if view is not None else False))
     culled = has & ~fresh & (depth2 > avg * (1.0 + depth_tolerance)) & (dcnt >= 3)
+    # ... and a fresh point occludes older points in its 3x3 neighbourhood that lie farther: where a
+    # surface without cached points (the outside of a wall the camera moved past) now hides older
+    # points, its first few samples are too sparse for the average test above
+    near_fresh = _min3x3(_min3x3(np.where(fresh, depth2, np.inf).astype(np.float32)))
+    culled |= has & ~fresh & (depth2 > near_fresh * (1.0 + depth_tolerance))
+    if occluded is not None:
+        nrm = np.zeros((H, W, 3), np.float32)
+        nrm[has] = points.normal[point2[has]]
+        around = _neighbour_sum(nrm, ((1, 1, 1), (1, 1, 1), (1, 1, 1)))  # the neighbourhood's normals
+        # mean cosine between a point's normal and its neighbours' (background points, without a
+        # normal, count as disagreeing): below 0.9 at edges, corners and silhouettes
+        agree = np.einsum("hwc,hwc->hw", around, nrm) / np.maximum(dcnt, 1)
+        ask = has & ~fresh & ~culled & (agree < 0.9) & (np.einsum("hwc,hwc->hw", nrm, nrm) > 0)
+        if ask.any():
+            hidden = np.zeros((H, W), bool)
+            hidden[ask] = occluded(camera, points.position[point2[ask]], nrm[ask])
+            culled |= hidden
     point2 = np.where(culled, -1, point2)
     depth2 = np.where(culled, np.inf, depth2).astype(np.float32)
     has = point2 >= 0
@@ -166,17 +200,47 @@ FILL_3X3 = ((1, 2, 1), (2, 4, 2), (1, 2, 1))
 def fill_holes(frame):
     """Fill pixels without a point from their neighbours (3x3 weighted, 7x7 prefilter where sparse)."""
     has = ~frame.empty
-    hasf = has.astype(np.float32)
-    num = _neighbour_sum(frame.color * hasf[..., None], FILL_3X3)
-    den = _neighbour_sum(hasf, FILL_3X3)
-    color = frame.color.copy()
     hole = ~has
+    n_holes = int(hole.sum())
+    if n_holes == 0:
+        return frame
+    hasf = has.astype(np.float32)
+    weighted = frame.color * hasf[..., None]
+    color = frame.color.copy()
+    if n_holes < hole.size // 8:  # few holes: gather each hole's neighbourhood
+        H, W = hole.shape
+        ys, xs = np.nonzero(hole)
+        cp = np.pad(weighted, ((3, 3), (3, 3), (0, 0)))
+        hp = np.pad(hasf, 3)
+
+        def gather(y, x, radius, weights=None):
+            num = np.zeros((len(y), 3), np.float32)
+            den = np.zeros(len(y), np.float32)
+            for dy in range(-radius, radius + 1):
+                for dx in range(-radius, radius + 1):
+                    w = 1.0 if weights is None else weights[dy + 1][dx + 1]
+                    num += w * cp[y + dy + 3, x + dx + 3]
+                    den += w * hp[y + dy + 3, x + dx + 3]
+            return num, den
+
+        num, den = gather(ys, xs, 1, FILL_3X3)
+        ok = den > 0
+        color[ys[ok], xs[ok]] = num[ok] / den[ok, None]
+        if (~ok).any():  # 7x7 box prefilter
+            sy, sx = ys[~ok], xs[~ok]
+            num, den = gather(sy, sx, 3)
+            ok = den > 0
+            color[sy[ok], sx[ok]] = num[ok] / den[ok, None]
+        frame.color = color
+        return frame
+    num = _neighbour_sum(weighted, FILL_3X3)
+    den = _neighbour_sum(hasf, FILL_3X3)
     near = hole & (den > 0)
     color[near] = num[near] / den[near, None]
     sparse = hole & (den == 0)
     if sparse.any():
         # 7x7 box prefilter
-        n = _box(_box(frame.color * hasf[..., None], 3, 0), 3, 1)
+        n = _box(_box(weighted, 3, 0), 3, 1)
         d = _box(_box(hasf, 3, 0), 3, 1)
         ok = sparse & (d > 0)
         color[ok] = n[ok] / d[ok, None]

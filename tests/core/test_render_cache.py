@@ -144,6 +144,42 @@ def test_hole_filling_weights_and_prefilter():
     np.testing.assert_allclose(f.color[4, 4], 1.0)
 
 
+def naive_fill(color, has):
+    H, W = has.shape
+    out = color.copy()
+    w3 = np.array([[1, 2, 1], [2, 4, 2], [1, 2, 1]], np.float64)
+    for y in range(H):
+        for x in range(W):
+            if has[y, x]:
+                continue
+            for r, wt in ((1, w3), (3, np.ones((7, 7)))):
+                num, den = np.zeros(3), 0.0
+                for dy in range(-r, r + 1):
+                    for dx in range(-r, r + 1):
+                        yy, xx = y + dy, x + dx
+                        if 0 <= yy < H and 0 <= xx < W and has[yy, xx]:
+                            num += wt[dy + r, dx + r] * color[yy, xx]
+                            den += wt[dy + r, dx + r]
+                if den > 0:
+                    out[y, x] = num / den
+                    break
+    return out
+
+
+@pytest.mark.parametrize("hole_share", [0.05, 0.6, 0.97])
+def test_hole_filling_matches_the_definition(hole_share, rng):
+    # few holes take the gather path, many the whole-image filters: both must give the definition
+    from ilv_engine.render_cache.reproject import Frame
+
+    H, W = 23, 31
+    has = rng.random((H, W)) >= hole_share
+    color = np.where(has[..., None], rng.random((H, W, 3)), 0.0).astype(np.float32)
+    point = np.where(has, 0, -1)
+    f = Frame(color, np.zeros((H, W), np.float32), point, np.zeros((H, W), np.uint8), np.zeros((H, W), np.float32),
+              has.astype(np.int32))
+    np.testing.assert_allclose(fill_holes(f).color, naive_fill(color, has), rtol=1e-5, atol=1e-6)
+
+
 def test_aging_and_eviction():
     cache = PointCache(4)
     s = cache.add(np.zeros((3, 3), np.float32), np.ones((3, 3), np.float32))

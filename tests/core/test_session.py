@@ -117,3 +117,55 @@ def test_a_frame_time_budget_sets_the_sample_count():
     large = s.step(cams[3], budget_ms=10_000.0).stats["pixels"]
     assert small < large == 32 * 24
     assert small >= 16
+
+
+def test_a_thin_wall_seen_from_its_other_side_shows_that_side():
+    # one two-sided quad at x = 0, lit from -x only: its +x side is black
+    from core_util import quad
+
+    sc = SceneModel()
+    m = sc.materials.add("wall", base_color=(0.8, 0.8, 0.8), specular=0.0)
+    sc.add_mesh(quad((0, 0, 1), (0, 1, 0), (0, 0, 1)), m, name="Wall")
+    sc.lights.add(POINT, position=(-1.0, 0.0, 1.0), power=(50.0,) * 3, radius=0.01)
+    front = Camera.look_at((-3, 0, 1), (0, 0, 1), fov_deg=40, width=24, height=24)
+    back = Camera.look_at((3, 0, 1), (0, 0, 1), fov_deg=40, width=24, height=24)
+    s = ViewportSession(sc, SETTINGS, "rc", fraction=0.02)
+    lit = s.step(front).image
+    assert lit.mean() > 0.05
+    dark = s.step(back).image  # 2 % of the pixels recomputed: the rest is what reprojection shows
+    assert dark.mean() < 0.02 * lit.mean()
+
+
+def test_points_hidden_behind_a_wall_edge_are_found_by_the_ray_test():
+    # a room corner seen from outside the room after an orbit: older points on the back wall just
+    # behind the side wall's edge lie at nearly the side wall's depth; only a ray can tell
+    sc = SceneModel()
+    w = sc.materials.add("wall", base_color=(0.7, 0.7, 0.7), specular=0.0)
+    faces = box((-1, -1, 0), (1, 1, 2))
+    sc.add_mesh(np.concatenate([faces[:6], faces[8:]]), w, name="Open room")  # no -y wall
+    sc.lights.add(POINT, position=(0.3, 0.2, 1.7), power=(60.0,) * 3, radius=0.05)
+    s = ViewportSession(sc, SETTINGS, "rc", fraction=0.3)
+    inside = Camera.look_at((0.0, -0.9, 1.0), (0.0, 1.0, 0.9), fov_deg=80, width=32, height=32)
+    s.step(inside)
+    s.points.grow_older()  # points of an earlier frame (those of the last frame are exempt from culling)
+    asked, found = [], []
+    original = s._occluded
+
+    def spy(camera, position, normal):
+        hidden = original(camera, position, normal)
+        asked.append((len(position), int(hidden.sum())))
+        found.append(position[hidden])
+        return hidden
+
+    s._occluded = spy
+    outside = Camera.look_at((1.6, -2.5, 1.6), (0.0, 0.0, 1.0), fov_deg=60, width=32, height=32)
+    s.step(outside)
+    assert asked and sum(a for a, _ in asked) < 32 * 32  # only points at edges and corners are asked
+    assert sum(h for _, h in asked) > 0
+    from ilv_engine.render_cache.reproject import reproject
+
+    # the points the ray test found hidden are not shown in the next frame
+    frame = reproject(s.points, outside, view=s.view_id, occluded=original)
+    shown = {tuple(p) for p in s.points.position[frame.point[frame.point >= 0]].tolist()}
+    hidden = {tuple(p) for p in np.concatenate(found).tolist()}
+    assert hidden and not hidden & shown
