@@ -96,6 +96,14 @@ def _make_classes():
             description="Render the viewport at 1/N of its resolution (faster for large regions, blockier)")
         viewport_pause: bpy.props.BoolProperty(
             name="Pause", default=False, description="Stop refining the viewport image (keeps what is shown)")
+        viewport_overlay: EnumProperty(
+            name="Overlay", default="NONE",
+            items=[("NONE", "None", "The rendered image"),
+                   ("PRIORITY", "Priority", "The render cache's priority image: bright pixels are recomputed first"),
+                   ("AGE", "Point Age", "Frames since each pixel's point was computed (bright: old)"),
+                   ("WEIGHT", "ILV Weight", "The ILV interpolation weight W of each point (dark: few or distant records)"),
+                   ("RECORDS", "Records", "ILV record positions (orange) over the dimmed image")],
+            description="Show the state of the caches instead of the image")
         seed_fraction: FloatProperty(
             name="Seed", default=_ILV.seed_fraction, min=0.0, max=0.2, subtype="FACTOR",
             description="Share of pixels, chosen at random, that get records before the image is computed "

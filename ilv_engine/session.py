@@ -75,11 +75,23 @@ class ViewportSession:
         self._background_distance = 1e4 * extent  # where points of pixels that see the background sit
         self.ctx = RenderContext.build(scene, tracer_threads=1)
         self.cache = None
+        self.last_frame = self.last_priority = None
         if self.method == "ilv":
             self.cache = ILVCache(self.ctx, self.sample_settings, self.ilv_settings)
             self.cache.key = cache_key(scene, self.sample_settings, self.ilv_settings)
         if self.points is not None:
             self.points.clear()
+
+    def clear_caches(self):
+        """Forget every cached point and ILV record (the scene stays)."""
+        self.set_scene(self.scene)
+
+    def overlay(self, kind, image):
+        """The overlay ``kind`` (see ``render_cache.overlays``) of the last frame."""
+        from .render_cache.overlays import overlay_image  # noqa: PLC0415
+
+        records = self.cache.records.position[:len(self.cache)] if self.cache is not None else None
+        return overlay_image(kind, image, self.last_frame, self.last_priority, records, self._camera)
 
     # -- one frame ------------------------------------------------------------------------
     def step(self, camera, fraction=None, budget_ms=None):
@@ -96,7 +108,8 @@ class ViewportSession:
             self._overhead_s = max(time.perf_counter() - t0 - self._last_shade_s, 0.0)
         self._camera = camera
         self.frame_index += 1
-        stats = {"ms": 1000 * (time.perf_counter() - t0), "pixels": int(pixels), "frame": self.frame_index - 1}
+        stats = {"ms": 1000 * (time.perf_counter() - t0), "pixels": int(pixels), "frame": self.frame_index - 1,
+                 "pixel_share": float(pixels) / max(camera.width * camera.height, 1)}
         if self.cache is not None:
             after = self.cache.stats
             stats["records_created"] = after["records_created"] - before["records_created"]
@@ -122,9 +135,12 @@ class ViewportSession:
         frame = fill_holes(reproject(self.points, camera, view=self.view_id, occluded=self._occluded))
         if not (~frame.empty).any():
             idx = np.arange(npx)  # the first picture: every pixel
+            priority = np.ones((H, W), np.float32)
         else:
             count = self._sample_count(npx, fraction, budget_ms)
-            idx = choose_samples(priority_image(frame, use_weight=self.cache is not None), count, self.rng)
+            priority = priority_image(frame, use_weight=self.cache is not None)
+            idx = choose_samples(priority, count, self.rng)
+        self.last_frame, self.last_priority = frame, priority
         t_shade = time.perf_counter()
         radiance, position, weight, normal = self._shade(camera, idx)
         self._last_shade_s = time.perf_counter() - t_shade

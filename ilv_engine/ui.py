@@ -75,6 +75,10 @@ class ILVPREVIEW_PT_viewport(ILVPreviewPanel, bpy.types.Panel):
             layout.prop(props, "viewport_budget_ms")
         layout.prop(props, "viewport_pixel_size")
         layout.prop(props, "viewport_pause")
+        layout.prop(props, "viewport_overlay")
+        row = layout.row(align=True)
+        row.operator("ilv_preview.clear_caches", icon="TRASH")
+        row.operator("ilv_preview.compare_cycles", icon="IMAGE_DATA")
 
 
 class ILVPREVIEW_PT_light_paths(ILVPreviewPanel, bpy.types.Panel):

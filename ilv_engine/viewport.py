@@ -14,8 +14,18 @@ import logging
 import threading
 import time
 import traceback
+import weakref
 
 log = logging.getLogger("ilv_preview")
+
+_WORKERS = weakref.WeakSet()  # live viewport workers (the clear-caches operator reaches them here)
+
+
+def clear_viewport_caches():
+    """Ask every live viewport to forget its cached points and records (done on its own thread)."""
+    for worker in list(_WORKERS):
+        worker.request_clear()
+    return len(_WORKERS)
 
 
 class ViewportWorker:
@@ -36,8 +46,12 @@ class ViewportWorker:
         self._last_camera = None
         self._still_frames = 0
         self._stop = False
+        self._clear = False
+        self._last_publish = None
+        self._fps = None
         self._thread = threading.Thread(target=self._run, name="ilv-viewport", daemon=True)
         self._thread.start()
+        _WORKERS.add(self)
 
     # -- main thread -------------------------------------------------------------------
     def post(self, camera=None, scene=None, **options):
@@ -48,6 +62,13 @@ class ViewportWorker:
             if scene is not None:
                 self._scene = scene
             self._options.update(options)
+            self.idle = False
+        self._wake.set()
+
+    def request_clear(self):
+        """Forget cached points and records before the next frame (then every pixel is recomputed)."""
+        with self._lock:
+            self._clear = True
             self.idle = False
         self._wake.set()
 
@@ -69,9 +90,14 @@ class ViewportWorker:
                 return
             with self._lock:
                 camera, scene, options = self._camera, self._scene, dict(self._options)
+                clear, self._clear = self._clear, False
                 self._scene = None
                 self._wake.clear()
+            overlay = options.pop("overlay", None) or "NONE"
             if camera is None or self.paused:
+                if clear:  # done when work resumes
+                    with self._lock:
+                        self._clear = True
                 continue
             try:
                 if scene is not None:
@@ -81,7 +107,10 @@ class ViewportWorker:
                         self.session.set_scene(scene)
                 if self.session is None:
                     continue
+                if clear:
+                    self.session.clear_caches()
                 res = self.session.step(camera, **options)
+                image = res.image if overlay == "NONE" else self.session.overlay(overlay, res.image)
             except Exception as exc:  # never let the worker die silently
                 self.error = f"{type(exc).__name__}: {exc}"
                 log.error("ILV Preview viewport: %s\n%s", self.error, traceback.format_exc())
@@ -90,10 +119,15 @@ class ViewportWorker:
             same = camera is self._last_camera
             self._still_frames = self._still_frames + 1 if same else 0
             self._last_camera = camera
+            now = time.perf_counter()
+            if self._last_publish is not None and not same:
+                rate = 1.0 / max(now - self._last_publish, 1e-6)
+                self._fps = rate if self._fps is None else 0.8 * self._fps + 0.2 * rate
+            self._last_publish = now
             with self._lock:
-                self.image = res.image
+                self.image = image
                 self.version += 1
-                self.stats = res.stats
+                self.stats = dict(res.stats, fps=self._fps)
                 # keep refining a still view until every pixel got several samples
                 converged = same and self._still_frames >= self._refine_frames(options)
                 self.idle = converged and self._camera is camera
@@ -159,11 +193,12 @@ class ViewportController:
         w, h = max(1, region.width // ps), max(1, region.height // ps)
         camera = camera_from_view(rv3d.view_matrix, rv3d.window_matrix, w, h, rv3d.is_perspective)
         options = {"fraction": props.viewport_fraction if props.viewport_budget == "FRACTION" else None,
-                   "budget_ms": props.viewport_budget_ms if props.viewport_budget == "TIME" else None}
+                   "budget_ms": props.viewport_budget_ms if props.viewport_budget == "TIME" else None,
+                   "overlay": props.viewport_overlay}
         last = getattr(self, "_posted", None)
-        if last is None or not _same(last, camera):
+        if last is None or not _same(last[0], camera) or last[1] != options:
             self.worker.post(camera=camera, **options)
-            self._posted = camera
+            self._posted = (camera, options)
         image, version, stats = self.worker.latest()
         if image is not None:
             if self.texture is None:
@@ -173,13 +208,25 @@ class ViewportController:
             self.texture.draw(0, 0, region.width, region.height)
             engine.unbind_display_space_shader()
         if stats:
-            state = "paused" if self.worker.paused else ("converged" if self.worker.idle else "refining")
-            engine.update_stats("", f"ILV Preview | {stats.get('ms', 0):.0f} ms | {stats.get('pixels', 0)} px | "
-                                    f"{stats.get('records', 0)} records | {state}")
+            engine.update_stats("", stats_line(stats, self.worker.paused, self.worker.idle))
         if self.worker.error:
             engine.update_stats("", "ILV Preview | error: " + self.worker.error)
         if not self.worker.idle and not self.worker.paused:
             engine.tag_redraw()
+
+
+def stats_line(stats, paused=False, idle=False):
+    """The viewport's status text: frame time and rate, share of pixels recomputed, records, state."""
+    state = "Paused" if paused else ("Converged" if idle else "Refining")
+    parts = ["ILV Preview", f"{stats.get('ms', 0):.0f} ms"]
+    if stats.get("fps"):
+        parts.append(f"{stats['fps']:.1f} fps")
+    if "pixel_share" in stats:
+        parts.append(f"{100 * stats['pixel_share']:.1f} % px recomputed")
+    if "records" in stats:
+        parts.append(f"{stats['records']} records")
+    parts.append(state)
+    return " | ".join(parts)
 
 
 def _same(a, b):

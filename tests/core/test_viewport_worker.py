@@ -51,3 +51,38 @@ def test_worker_reports_errors_instead_of_dying():
         assert "boom" in worker.error and worker._thread.is_alive()
     finally:
         worker.stop()
+
+
+def test_overlays_show_the_cache_state_and_clear_forgets_it():
+    from ilv_engine.render_cache.overlays import KINDS, false_colour
+    from ilv_engine.viewport import clear_viewport_caches, stats_line
+
+    worker = ViewportWorker(lambda scene: ViewportSession(scene, SETTINGS, "ilv", ILV))
+    try:
+        c = cam(16, 12)
+        worker.post(camera=c, scene=room(), fraction=0.25)
+        assert wait(lambda: worker.latest()[1] > 0)
+        images = {}
+        for kind in KINDS:
+            v = worker.latest()[1]
+            worker.post(camera=c, fraction=0.25, overlay=kind)
+            assert wait(lambda: worker.latest()[1] > v)
+            images[kind] = worker.latest()[0]
+            assert images[kind].shape == (12, 16, 3) and np.isfinite(images[kind]).all()
+        # the false-colour overlays differ from the image and from each other; records are orange dots
+        assert not np.allclose(images["PRIORITY"], images["NONE"])
+        assert not np.allclose(images["AGE"], images["WEIGHT"])
+        orange = np.all(np.isclose(images["RECORDS"], (1.0, 0.35, 0.0)), axis=-1)
+        assert orange.any() and not orange.all()
+        np.testing.assert_allclose(false_colour(np.array([[0.0, 1.0]]))[0, 1], np.float32([0.993, 0.906, 0.144]) ** 2.2,
+                                   rtol=1e-5)
+        # clearing: the next frame recomputes every pixel and rebuilds the records
+        assert len(worker.session.cache) > 0
+        assert clear_viewport_caches() >= 1  # (a frame already under way may come first)
+        assert wait(lambda: worker.latest()[2].get("pixels") == 16 * 12)
+        stats = worker.latest()[2]
+        assert stats["pixel_share"] == 1.0
+        text = stats_line(stats)
+        assert "100.0 % px recomputed" in text and "records" in text and "ms" in text
+    finally:
+        worker.stop()
