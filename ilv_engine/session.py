@@ -26,7 +26,7 @@ from .integrator import COMPONENTS, RenderContext, render_image, shade_pixels
 from .methods import cache_key
 from .render_cache.points import PointCache
 from .render_cache.priority import choose_samples, priority_image
-from .render_cache.reproject import fill_holes, reproject
+from .render_cache.reproject import Frame, fill_holes, reproject
 from .settings import RenderSettings
 
 METHODS = ("rt", "rc", "ilv")
@@ -46,7 +46,8 @@ def _same_camera(a, b):
 
 class ViewportSession:
     def __init__(self, scene, settings: RenderSettings | None = None, method="ilv",
-                 ilv_settings: ILVSettings | None = None, fraction=0.08, budget_ms=None, seed=0):
+                 ilv_settings: ILVSettings | None = None, fraction=0.08, budget_ms=None, seed=0,
+                 progressive=False, records_per_frame=None):
         if method not in METHODS:
             raise ValueError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
         self.method = method
@@ -55,6 +56,11 @@ class ViewportSession:
         self.ilv_settings = ilv_settings or ILVSettings()
         self.fraction = fraction
         self.budget_ms = budget_ms
+        # progressive (the viewport): the first picture, too, is only the frame's budget of pixels
+        # (holes filled), and at most records_per_frame ILV records are made a frame; without it
+        # (the orbit command, the paper's Table 1) the first picture computes every pixel.
+        self.progressive = bool(progressive)
+        self.records_per_frame = records_per_frame
         self.rng = np.random.default_rng([seed, 11])
         self.frame_index = 0
         self.view_id = 0       # changes whenever the camera does
@@ -133,16 +139,26 @@ class ViewportSession:
         if self.cache is not None:
             self.cache.set_camera(camera)
         frame = fill_holes(reproject(self.points, camera, view=self.view_id, occluded=self._occluded))
-        if not (~frame.empty).any():
+        first = not (~frame.empty).any()
+        if first and not self.progressive:
             idx = np.arange(npx)  # the first picture: every pixel
             priority = np.ones((H, W), np.float32)
+        elif first:
+            priority = np.ones((H, W), np.float32)
+            idx = choose_samples(priority, self._sample_count(npx, fraction, budget_ms), self.rng)
         else:
             count = self._sample_count(npx, fraction, budget_ms)
             priority = priority_image(frame, use_weight=self.cache is not None)
             idx = choose_samples(priority, count, self.rng)
         self.last_frame, self.last_priority = frame, priority
         t_shade = time.perf_counter()
-        radiance, position, weight, normal = self._shade(camera, idx)
+        if self.cache is not None:
+            self.cache.record_budget = self.records_per_frame if self.progressive else None
+        try:
+            radiance, position, weight, normal = self._shade(camera, idx)
+        finally:
+            if self.cache is not None:
+                self.cache.record_budget = None
         self._last_shade_s = time.perf_counter() - t_shade
         if len(idx):
             self._sec_per_pixel = self._last_shade_s / len(idx)
@@ -164,6 +180,12 @@ class ViewportSession:
         self.points.add(position[new], radiance[new], weight[new], view=self.view_id, normal=normal[new])
         flat = image.reshape(-1, 3)
         flat[idx] = radiance
+        if first and len(idx) < npx:  # a sparse first picture: fill it from its own samples
+            point = np.full(npx, -1, np.int64)
+            point[idx] = 0
+            sparse = Frame(flat.reshape(H, W, 3), frame.depth, point.reshape(H, W), frame.age, frame.weight,
+                           frame.count)
+            return fill_holes(sparse).color, len(idx)
         return flat.reshape(H, W, 3), len(idx)
 
     def _occluded(self, camera, position, normal):

@@ -18,6 +18,11 @@ import weakref
 
 log = logging.getLogger("ilv_preview")
 
+# The viewport shows a first picture at once and stays responsive while records are still being
+# made: at most this many ILV records a frame (about 5 ms each on one core at 32 x 64 cells).
+# Cornell Box 1 at 512 x 512, still camera: first picture after 1.4 s (relMSE 0.12), 0.0064 after
+# 36 s; without it the first picture took 13-30 s (see the issue notes).
+VIEWPORT_RECORDS_PER_FRAME = 64
 _WORKERS = weakref.WeakSet()  # live viewport workers (the clear-caches operator reaches them here)
 
 
@@ -164,7 +169,8 @@ class ViewportController:
         if self.worker is None:
             st, ilv = settings_from_properties(props), ilv_settings_from_properties(props)
             method = "ilv" if props.method == "ILV" else "rc"
-            self.worker = ViewportWorker(lambda scene: ViewportSession(scene, st, method, ilv))
+            self.worker = ViewportWorker(lambda scene: ViewportSession(
+                scene, st, method, ilv, progressive=True, records_per_frame=VIEWPORT_RECORDS_PER_FRAME))
             changed = True
         else:
             changed = any(_affects_light_transport(u) for u in depsgraph.updates)

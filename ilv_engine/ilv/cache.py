@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import materials as bsdf
-from ..integrator import Cancelled, Surface, subset_of, continue_paths
+from ..integrator import Cancelled, Surface, continue_paths, gather_cells, indirect_gather, subset_of
 from ..sampling import cosine_hemisphere, dot, luminance, orthonormal_basis
 from ..tracer import offset_origin
 from .criteria import Criteria, directional_weight, spatial_weight
@@ -44,6 +44,9 @@ from .spatial import SpatialIndex
 
 
 NEAREST_HIT_MARGIN = 0.85  # a wall seen at a slant is nearer than the nearest gather hit on it
+# Points left without records when a frame's record budget is spent get a small RT gather
+# (zenith x azimuth cells) and W = 0, so the render cache recomputes them first.
+FALLBACK_GATHER = (2, 4)
 
 
 @dataclass
@@ -139,6 +142,10 @@ class ILVCache:
         self.frame = 0
         self.stats = {"records_created": 0, "records_reused": 0, "lookups": 0, "weight_sum": 0.0,
                       "gather_rays": 0}
+        # records that lookups may still create (None: no limit). The viewport sets it before each
+        # frame so that a frame with many uncovered points stays short; the points left over get
+        # a small RT gather and W = 0 (see ``indirect``).
+        self.record_budget = None
         self.clear()
 
     # -- storage -------------------------------------------------------------------------
@@ -471,6 +478,13 @@ class ILVCache:
                 pick = todo
             else:
                 pick = self._pick_round(s.p, todo, rounds - 1, rng)
+            if self.record_budget is not None:  # records left for this frame (shared by the threads)
+                with self.lock:
+                    allow = int(min(len(pick), max(self.record_budget, 0)))
+                    self.record_budget -= allow
+                if allow == 0:
+                    break
+                pick = rng.permutation(pick)[:allow]
             self.create(subset_of(s, np.sort(pick)), rng, cancel)
             sub = subset_of(s, todo)
             new_look = self.lookup(sub)
@@ -480,7 +494,23 @@ class ILVCache:
             self.stats["lookups"] += n
             self.stats["records_reused"] += int((look.count > 0).sum())
             self.stats["weight_sum"] += float(look.weight.sum())
-        return (*self.radiance(s, look), look.weight)
+        lind, lcaus = self.radiance(s, look)
+        weight = look.weight
+        if len(todo):  # over this frame's record budget (viewport): see ``record_budget``
+            weight = weight.copy()
+            weight[todo] = 0.0
+            # points with no valid record at all (diffuse or glossy part) get the RT gather
+            glossy = self.ctx.materials.spec_on[s.mat[todo]]
+            none = todo[((look.count[todo] == 0) & self._needs_irradiance(s.mat[todo]))
+                        | (glossy & (look.glossy_count[todo] == 0))]
+            if len(none):
+                sub = subset_of(s, none)
+                u1, u2 = gather_cells(self.rt.with_(gather_m=FALLBACK_GATHER[0], gather_n=FALLBACK_GATHER[1]),
+                                      np.zeros(len(none), np.int64), 1, rng)
+                fl, fc = indirect_gather(self.ctx, self.rt, sub, u1, u2, rng, cancel)
+                lind, lcaus = lind.copy(), lcaus.copy()
+                lind[none], lcaus[none] = fl, fc
+        return lind, lcaus, weight
 
     def _pick_round(self, p, todo, round_index, rng):
         """The uncovered points ``todo`` that become records in round ``round_index``.

@@ -244,5 +244,17 @@ def fill_holes(frame):
         d = _box(_box(hasf, 3, 0), 3, 1)
         ok = sparse & (d > 0)
         color[ok] = n[ok] / d[ok, None]
+        # still empty (a sparse first picture): grow the filled region 3 pixels a pass
+        known = has | near | ok
+        for _ in range(16):
+            left = ~known
+            if not left.any():
+                break
+            kf = known.astype(np.float32)
+            n = _box(_box(color * kf[..., None], 3, 0), 3, 1)
+            d = _box(_box(kf, 3, 0), 3, 1)
+            ok = left & (d > 0)
+            color[ok] = n[ok] / d[ok, None]
+            known |= ok
     frame.color = color
     return frame

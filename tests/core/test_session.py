@@ -169,3 +169,25 @@ def test_points_hidden_behind_a_wall_edge_are_found_by_the_ray_test():
     shown = {tuple(p) for p in s.points.position[frame.point[frame.point >= 0]].tolist()}
     hidden = {tuple(p) for p in np.concatenate(found).tolist()}
     assert hidden and not hidden & shown
+
+
+def test_progressive_start_shows_a_first_picture_at_once_then_converges():
+    # the viewport's mode: the first picture is only the frame's share of pixels (holes filled),
+    # and each frame makes at most a few records; points without any get a small RT gather and W = 0
+    sc = room()
+    c = cam(16, 12)
+    s = ViewportSession(sc, SETTINGS, "ilv", ILV, fraction=0.25, seed=2, progressive=True, records_per_frame=3)
+    first = s.step(c)
+    assert first.stats["pixels"] == round(0.25 * 16 * 12)
+    assert first.stats["records_created"] <= 3
+    assert np.isfinite(first.image).all() and (first.image.max(axis=-1) > 0).all()
+    assert s.cache.record_budget is None  # the budget is only for the frame
+    for _ in range(150):
+        res = s.step(c)
+        assert res.stats["records_created"] <= 3
+    # all pixels end up shaded from records (W > 0) and close to the complete (non-progressive) picture
+    assert (s.last_frame.weight > 0).mean() > 0.95
+    ref = ViewportSession(sc, SETTINGS, "ilv", ILV, fraction=0.25, seed=2)
+    for _ in range(150):
+        full = ref.step(c).image
+    assert res.image.mean() == pytest.approx(full.mean(), rel=0.05)
