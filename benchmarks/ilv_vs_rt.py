@@ -9,6 +9,10 @@ method at its benchmark settings. The RT time needed for the ILV's relMSE is rea
 off the RT ladder by log-log interpolation (extrapolated from the two best RT points
 when the ILV is more accurate than all of them, and said so). Everything runs in
 this process one render after another, so the times are comparable.
+
+Absorbed by ``python -m ilv_engine bench [--quick]`` (see ilv_engine/bench.py):
+the whole RT and ILV ladders beside Cycles at 1..1024 samples, charts.
+This script stays for its single-scene figures.
 """
 import argparse
 import json

@@ -8,6 +8,10 @@ after another; RT re-renders every frame, so it runs only ``--rt-frames`` frames
 all cost the same). Cycles' 1-sample render time of the same scene and size is measured too (what
 the issue compares the ILV frame time with), and the last frame of each method is compared with a
 Cycles reference of that view (relMSE, eps 0.01).
+
+Absorbed by ``python -m ilv_engine bench [--quick]`` (see ilv_engine/bench.py):
+every scene, per-frame time and error, Cycles at 1 sample a frame, charts.
+This script stays for its single-scene figures.
 """
 import argparse
 import json

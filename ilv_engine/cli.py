@@ -8,6 +8,8 @@ Commands
         [--fraction F | --budget-ms T]
   bench-query [--records ...] [--directions ...] [--queries Q]
       the 5D lookup cost table (paper section 3)
+  bench [--scenes ...] [--quick] [--out DIR]
+      every benchmark figure (F12 error vs time, orbits, Table 1, scaling) as JSON, charts, summary
   accuracy SCENE [--resolution W H] [--reference-samples N] [render flags] [--json OUT.json]
       renders SCENE with the RT and compares it with a cached Cycles reference of the
       same .blend (relMSE with eps 0.01, HDR-FLIP, mean radiance ratio, times)
@@ -315,7 +317,13 @@ def main(argv=None):
 
     sub.add_parser("bench-query", help="the paper's section 3 experiment: 5D lookup cost (see its --help)",
                    add_help=False)
+    sub.add_parser("bench", help="every benchmark figure: JSON, charts, summary table (see its --help)",
+                   add_help=False)
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "bench":
+        from .bench import main as bench  # noqa: PLC0415
+
+        return bench(argv[1:])
     if argv and argv[0] == "bench-query":
         from .bench_query import main as bench_query  # noqa: PLC0415
 

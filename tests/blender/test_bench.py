@@ -1,0 +1,143 @@
+"""``python -m ilv_engine bench`` end to end, shrunk by the hidden ``--tiny`` (one scene, 16-32 px).
+
+Checks the JSON's structure, that every curve has points with the fields its chart needs, that the
+charts and the summary exist; not the values (they depend on the machine)."""
+import json
+import math
+import time
+
+import pytest
+
+from ilv_engine import reference
+from ilv_engine.cli import main
+
+CURVE_KEYS = {"seconds", "relmse", "flip", "label"}
+FRAME_KEYS = {"frame", "ms", "pixels"}
+
+
+def _number(v):
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+@pytest.fixture(scope="module")
+def bench_run(tmp_path_factory):
+    import bpy
+
+    tmp = tmp_path_factory.mktemp("bench")
+    saved = reference.CACHE
+    reference.CACHE = str(tmp / "references")  # fresh references: the run renders them itself
+    try:
+        t0 = time.perf_counter()
+        rc = main(["bench", "--tiny", "--out", str(tmp / "out")])
+        seconds = time.perf_counter() - t0
+    finally:
+        reference.CACHE = saved
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+    data = json.loads((tmp / "out" / "bench.json").read_text())
+    return rc, seconds, tmp / "out", data
+
+
+def test_bench_exits_cleanly_and_fast(bench_run):
+    rc, seconds, _, data = bench_run
+    assert rc == 0
+    assert data["mode"] == "tiny" and data["schema"] == 1
+    assert seconds < 120, f"the tiny bench took {seconds:.0f} s"
+
+
+def test_bench_json_records_its_settings(bench_run):
+    _, _, _, data = bench_run
+    s = data["settings"]
+    for part in ("f12", "orbit", "scaling"):
+        assert part in s
+    assert s["f12"]["reference_samples"] > 0 and s["f12"]["resolution"] > 0
+    assert s["orbit"]["reference_every"] >= 1
+    assert data["oidn"]["available"] in (True, False) and "how" in data["oidn"]
+    assert set(data["scenes"]) == set(s["scenes"]) and s["scenes"]
+    assert any("reference has" in n for n in data["notes"])  # the tiny reference is < 2048 spp: said so
+
+
+def test_f12_curves_have_points(bench_run):
+    _, _, _, data = bench_run
+    for name, entry in data["scenes"].items():
+        f12 = entry["f12"]
+        assert f12["reference"]["samples"] == data["settings"]["f12"]["reference_samples"]
+        expected = {"rt", "ilv", "cycles"} | ({"cycles_oidn"} if data["oidn"]["available"] else set())
+        assert set(f12["curves"]) == expected, name
+        assert len(f12["curves"]["rt"]) == len(data["settings"]["f12"]["rt"]["gathers"])
+        assert len(f12["curves"]["cycles"]) == len(data["settings"]["f12"]["cycles_samples"])
+        for curve, pts in f12["curves"].items():
+            assert pts, f"{name} f12 {curve} has no points"
+            for p in pts:
+                assert CURVE_KEYS <= set(p), (name, curve, p)
+                assert _number(p["seconds"]) and p["seconds"] > 0 and _number(p["relmse"]) and _number(p["flip"])
+
+
+def test_orbit_curves_have_frames_and_errors(bench_run):
+    _, _, _, data = bench_run
+    frames = data["settings"]["orbit"]["frames"]
+    for name, entry in data["scenes"].items():
+        orbit = entry["orbit"]
+        refs = orbit["reference"]["frames"]
+        assert refs[0] == 0 and refs[-1] == frames - 1 and len(refs) < frames
+        expected = {"rt", "rc", "ilv", "cycles_1spp"} | ({"cycles_1spp_oidn"} if data["oidn"]["available"] else set())
+        assert set(orbit["curves"]) == expected
+        assert set(refs) | {0, 1} <= set(orbit["rt_frames"])
+        for curve, pts in orbit["curves"].items():
+            want = orbit["rt_frames"] if curve == "rt" else list(range(frames))
+            assert [p["frame"] for p in pts] == want, (name, curve)
+            for p in pts:
+                assert FRAME_KEYS <= set(p) and _number(p["ms"]) and p["ms"] > 0
+                if p["frame"] in refs:
+                    assert _number(p["relmse"]) and _number(p["flip"]), (name, curve, p)
+                else:
+                    assert "relmse" not in p
+        assert "records" in orbit["curves"]["ilv"][-1]
+
+
+def test_table1_rows(bench_run):
+    _, _, _, data = bench_run
+    assert [r["scene"] for r in data["table1"]] == list(data["scenes"])
+    for r in data["table1"]:
+        for m in ("rt", "rc", "ilv", "cycles_1spp"):
+            assert _number(r[m]["first_s"]) and _number(r[m]["next_s"]) and _number(r[m]["relmse_next"])
+        for key in ("rt_over_ilv_next", "rc_over_ilv_next"):
+            assert _number(r["ratios"][key]) and _number(r["paper"][key])
+
+
+def test_scaling_curves_have_points(bench_run):
+    _, _, _, data = bench_run
+    sc, cfg = data["scaling"], data["settings"]["scaling"]
+    assert sc["errors"] == []
+    for part, key, values in (("resolution", "resolution", cfg["resolutions"]),
+                              ("triangles", "level", cfg["levels"])):
+        pts = sc[part]["points"]
+        for method in ("rt", "rc", "ilv"):
+            got = [p[key] for p in pts if p["method"] == method]
+            assert got == values, (part, method)
+        for p in pts:
+            assert _number(p["first_ms"]) and _number(p["next_ms"]) and _number(p["peak_rss_mb"])
+            assert _number(p["growth_mb"])
+    tri = [p["triangles"] for p in sc["triangles"]["points"] if p["method"] == "rt"]
+    assert tri == sorted(tri) and tri[0] < tri[-1]
+    rec = sc["records"]["points"]
+    assert [p["records"] for p in rec if p["kind"] == "diffuse"] == cfg["records"]["diffuse"]
+    assert [p["records"] for p in rec if p["kind"] == "glossy"] == cfg["records"]["glossy"]
+    for p in rec:
+        assert _number(p["us_per_query"]) and _number(p["peak_rss_mb"])
+    assert sc["memory"]["points"] and sc["memory"]["method"]
+
+
+def test_charts_and_summary_are_written(bench_run):
+    _, _, out, data = bench_run
+    names = set(data["charts"])
+    for name in data["scenes"]:
+        for stem in (f"f12_{name}", f"orbit_{name}"):
+            assert {stem + ".png", stem + ".svg"} <= names
+    assert {"scaling.png", "scaling.svg"} <= names
+    for c in names:
+        assert (out / c).stat().st_size > 1000, c
+    md = (out / "summary.md").read_text()
+    assert md == data["summary_markdown"]
+    for heading in ("| scene | method | settings |", "| scene | RT | RT + RC | RC + 5D ILV |", "| axis | value |",
+                    "| material | records |"):
+        assert heading in md
