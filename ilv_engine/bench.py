@@ -388,7 +388,7 @@ def bench_orbit(name, prof, log, tmp, oidn):
             if k in refs:
                 p.update(_errors(np.array(r.image, copy=True), refs[k]))
             pts.append(p)
-        session._pool.shutdown(wait=True)
+        session.close()
         curves[method] = pts
         log(f"{name} orbit {method}: first {pts[0]['ms']:.0f} ms, next median "
             f"{_median([p['ms'] for p in pts[1:]]) or 0:.0f} ms")
@@ -453,7 +453,7 @@ def _session_times(model, method, st, ilv, frames, deg_per_frame, fraction):
     for cam in cams:
         r = session.step(cam)
         out.append(r.stats)
-    session._pool.shutdown(wait=True)
+    session.close()
     return out
 
 

@@ -231,6 +231,7 @@ def cmd_orbit(args):
         frames.append(res.stats)
         print(f"frame {k}: {res.stats['ms']:.0f} ms, {res.stats['pixels']} pixels", file=sys.stderr)
     ms = [f["ms"] for f in frames]
+    session.close()
     _emit({"method": args.method, "scene": args.scene, "width": model.camera.width, "height": model.camera.height,
            "degrees": args.degrees, "fraction": args.fraction, "budget_ms": args.budget_ms,
            "seconds": time.perf_counter() - t0, "median_ms_after_first": float(np.median(ms[1:])) if len(ms) > 1

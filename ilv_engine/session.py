@@ -30,6 +30,7 @@ from .render_cache.reproject import Frame, fill_holes, reproject
 from .settings import RenderSettings
 
 METHODS = ("rt", "rc", "ilv")
+SHADE_CHUNK = 16384  # pixels shaded in one batch
 
 
 @dataclass
@@ -52,7 +53,12 @@ class ViewportSession:
             raise ValueError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
         self.method = method
         self.settings = (settings or RenderSettings()).with_(seed=seed)
-        self.sample_settings = self.settings.with_(pixel_samples=1)
+        # one sample a pixel per frame, with as many light samples as an F12 pixel gets in all
+        # (its pixel samples x light samples): the noise of a point's direct light then matches
+        # F12's, where one frame's point may stay on screen for the rest of an orbit
+        st = self.settings
+        self.sample_settings = st.with_(pixel_samples=1,
+                                        light_samples=max(1, st.light_samples * max(1, st.pixel_samples)))
         self.ilv_settings = ilv_settings or ILVSettings()
         self.fraction = fraction
         self.budget_ms = budget_ms
@@ -87,6 +93,10 @@ class ViewportSession:
             self.cache.key = cache_key(scene, self.sample_settings, self.ilv_settings)
         if self.points is not None:
             self.points.clear()
+
+    def close(self):
+        """Stop the shading threads (the session cannot step afterwards)."""
+        self._pool.shutdown(wait=True)
 
     def clear_caches(self):
         """Forget every cached point and ILV record (the scene stays)."""
@@ -217,8 +227,9 @@ class ViewportSession:
         """Radiance, reprojection position, ILV weight W and the seen side's geometric normal of the
         pixels ``idx`` (one sample each; background pixels get a zero normal).
 
-        The pixels are shaded in two halves on two threads (embree and numpy's large array
-        operations release the GIL), each with its own random stream.
+        The pixels are shaded in chunks of at most SHADE_CHUNK (a whole first picture would
+        otherwise hold every pixel's gather rays at once: +1.2 GB at 256 x 256) on two threads
+        (embree and numpy's large array operations release the GIL), each with its own random stream.
         """
         W = camera.width
         px, py = idx % W, idx // W
@@ -227,8 +238,10 @@ class ViewportSession:
         indirect = self.cache.indirect if self.cache is not None else None
         # two threads unless settings.threads == 1 (then the ILV cache is filled in a fixed order
         # and a fixed seed gives the same frames)
-        halves = 2 if self.settings.threads >= 2 and len(idx) >= 512 else 1
-        parts = np.array_split(np.arange(len(idx)), halves)
+        threads = 2 if self.settings.threads >= 2 and len(idx) >= 512 else 1
+        chunks = max(threads, -(-len(idx) // SHADE_CHUNK))
+        chunks += chunks % threads  # an even count keeps both threads busy to the end
+        parts = np.array_split(np.arange(len(idx)), chunks)
         seeds = self.rng.integers(0, 2 ** 63, len(parts))
 
         def work(k):
@@ -239,8 +252,9 @@ class ViewportSession:
             radiance[part] = sum(res[c] for c in COMPONENTS)
             weights[part] = w
 
-        if len(parts) == 1:
-            work(0)
+        if threads == 1:
+            for k in range(len(parts)):
+                work(k)
         else:
             list(self._pool.map(work, range(len(parts))))
         o, d = generate_rays(camera, px + 0.5, py + 0.5)

@@ -85,6 +85,8 @@ class ViewportWorker:
         self._stop = True
         self._wake.set()
         self._thread.join(timeout)
+        if self.session is not None and not self._thread.is_alive():
+            self.session.close()
 
     # -- worker thread -----------------------------------------------------------------
     def _run(self):
@@ -114,6 +116,8 @@ class ViewportWorker:
                     continue
                 if clear:
                     self.session.clear_caches()
+                    self._still_frames = 0
+                    self._last_camera = None  # refine the fresh picture again
                 res = self.session.step(camera, **options)
                 image = res.image if overlay == "NONE" else self.session.overlay(overlay, res.image)
             except Exception as exc:  # never let the worker die silently

@@ -191,3 +191,22 @@ def test_progressive_start_shows_a_first_picture_at_once_then_converges():
     for _ in range(150):
         full = ref.step(c).image
     assert res.image.mean() == pytest.approx(full.mean(), rel=0.05)
+
+
+def test_a_first_picture_larger_than_a_chunk_is_shaded_in_chunks(monkeypatch):
+    import ilv_engine.session as session_module
+
+    monkeypatch.setattr(session_module, "SHADE_CHUNK", 100)
+    calls = []
+    original = session_module.shade_pixels
+
+    def counting(ctx, st, camera, px, py, *args, **kwargs):
+        calls.append(len(px))
+        return original(ctx, st, camera, px, py, *args, **kwargs)
+
+    monkeypatch.setattr(session_module, "shade_pixels", counting)
+    s = ViewportSession(room(), SETTINGS, "rc")
+    img = s.step(cam(24, 20)).image
+    assert sum(calls) == 24 * 20 and max(calls) <= 100 and len(calls) >= 5
+    assert np.isfinite(img).all() and img.mean() > 0
+    s.close()

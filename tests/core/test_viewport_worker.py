@@ -66,7 +66,7 @@ def test_overlays_show_the_cache_state_and_clear_forgets_it():
         for kind in KINDS:
             v = worker.latest()[1]
             worker.post(camera=c, fraction=0.25, overlay=kind)
-            assert wait(lambda: worker.latest()[1] > v)
+            assert wait(lambda: worker.latest()[1] > v + 1)  # a frame under way may use the old options
             images[kind] = worker.latest()[0]
             assert images[kind].shape == (12, 16, 3) and np.isfinite(images[kind]).all()
         # the false-colour overlays differ from the image and from each other; records are orange dots
@@ -78,11 +78,30 @@ def test_overlays_show_the_cache_state_and_clear_forgets_it():
                                    rtol=1e-5)
         # clearing: the next frame recomputes every pixel and rebuilds the records
         assert len(worker.session.cache) > 0
+        seen = []
+        step = worker.session.step
+
+        def recording(*args, **kwargs):
+            res = step(*args, **kwargs)
+            seen.append(res.stats)
+            return res
+
+        worker.session.step = recording  # frames come faster than a poll: record them all
         assert clear_viewport_caches() >= 1  # (a frame already under way may come first)
-        assert wait(lambda: worker.latest()[2].get("pixels") == 16 * 12)
-        stats = worker.latest()[2]
+        assert wait(lambda: any(st["pixels"] == 16 * 12 for st in seen))
+        stats = next(st for st in seen if st["pixels"] == 16 * 12)
         assert stats["pixel_share"] == 1.0
         text = stats_line(stats)
         assert "100.0 % px recomputed" in text and "records" in text and "ms" in text
     finally:
         worker.stop()
+
+
+def test_stopping_the_worker_closes_its_session_threads():
+    worker = ViewportWorker(lambda scene: ViewportSession(scene, SETTINGS, "rc"))
+    worker.post(camera=cam(8, 8), scene=room(), fraction=0.5)
+    assert wait(lambda: worker.latest()[1] > 0)
+    session = worker.session
+    worker.stop()
+    assert not worker._thread.is_alive()
+    assert session._pool._shutdown
