@@ -70,6 +70,16 @@ class ViewportWorker:
             self.idle = False
         self._wake.set()
 
+    def set_paused(self, paused):
+        """Pause or resume refining (resuming wakes the worker: the view may not have changed)."""
+        paused = bool(paused)
+        if paused != self.paused:
+            self.paused = paused
+            if not paused:
+                with self._lock:
+                    self.idle = False
+                self._wake.set()
+
     def request_clear(self):
         """Forget cached points and records before the next frame (then every pixel is recomputed)."""
         with self._lock:
@@ -96,16 +106,13 @@ class ViewportWorker:
             if self._stop:
                 return
             with self._lock:
-                camera, scene, options = self._camera, self._scene, dict(self._options)
-                clear, self._clear = self._clear, False
-                self._scene = None
+                camera, options = self._camera, dict(self._options)
                 self._wake.clear()
+                if camera is None or self.paused:
+                    continue  # the scene model and a clear request wait for the first camera / resume
+                scene, self._scene = self._scene, None
+                clear, self._clear = self._clear, False
             overlay = options.pop("overlay", None) or "NONE"
-            if camera is None or self.paused:
-                if clear:  # done when work resumes
-                    with self._lock:
-                        self._clear = True
-                continue
             try:
                 if scene is not None:
                     if self.session is None:
@@ -178,7 +185,7 @@ class ViewportController:
             changed = True
         else:
             changed = any(_affects_light_transport(u) for u in depsgraph.updates)
-        self.worker.paused = bool(props.viewport_pause)
+        self.worker.set_paused(props.viewport_pause)
         if changed:
             try:
                 model = export_scene(depsgraph, camera=False)

@@ -105,3 +105,25 @@ def test_stopping_the_worker_closes_its_session_threads():
     worker.stop()
     assert not worker._thread.is_alive()
     assert session._pool._shutdown
+
+
+def test_a_scene_posted_before_the_first_camera_is_kept_and_pause_resumes():
+    # view_update hands over the scene before view_draw has a camera (seen in Blender's window)
+    worker = ViewportWorker(lambda scene: ViewportSession(scene, SETTINGS, "rc"))
+    try:
+        worker.post(scene=room())
+        time.sleep(0.3)  # the worker wakes and finds no camera yet
+        assert worker.session is None
+        worker.post(camera=cam(8, 8), fraction=0.5)
+        assert wait(lambda: worker.latest()[1] > 0)
+        worker.set_paused(True)
+        time.sleep(0.3)
+        v = worker.latest()[1]
+        worker.post(camera=cam(10, 8), fraction=0.5)  # paused: nothing is rendered
+        time.sleep(0.3)
+        assert worker.latest()[1] == v
+        worker.set_paused(False)  # resuming alone (no new camera) starts the work again
+        assert wait(lambda: worker.latest()[1] > v)
+        assert worker.latest()[0].shape == (8, 10, 3)
+    finally:
+        worker.stop()
