@@ -66,6 +66,9 @@ def register():
 
 
 def unregister():
+    from .viewport import stop_redraw_timer  # noqa: PLC0415
+
+    stop_redraw_timer()
     for panel in get_panels():
         panel.COMPAT_ENGINES.discard(ILVPreviewRenderEngine.bl_idname)
     bpy.utils.unregister_class(ILVPreviewRenderEngine)

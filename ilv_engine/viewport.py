@@ -24,6 +24,8 @@ log = logging.getLogger("ilv_preview")
 # 36 s; without it the first picture took 13-30 s (see the issue notes).
 VIEWPORT_RECORDS_PER_FRAME = 64
 _WORKERS = weakref.WeakSet()  # live viewport workers (the clear-caches operator reaches them here)
+_CONTROLLERS = weakref.WeakSet()  # live viewport controllers (the redraw timer polls them)
+REDRAW_POLL_SECONDS = 1.0 / 30.0
 
 
 def clear_viewport_caches():
@@ -163,6 +165,12 @@ class ViewportController:
         self.worker = None
         self.texture = None
         self.messages = []
+        self.drawn_version = -1
+        _CONTROLLERS.add(self)
+
+    def needs_redraw(self):
+        """A newer image than the one drawn is waiting."""
+        return self.worker is not None and self.worker.version != self.drawn_version
 
     def free(self):
         if self.worker is not None:
@@ -177,6 +185,7 @@ class ViewportController:
         from .session import ViewportSession  # noqa: PLC0415
 
         props = depsgraph.scene.ilv_preview
+        ensure_redraw_timer()
         if self.worker is None:
             st, ilv = settings_from_properties(props), ilv_settings_from_properties(props)
             method = "ilv" if props.method == "ILV" else "rc"
@@ -221,6 +230,7 @@ class ViewportController:
             if self.texture is None:
                 self.texture = ImageTexture()
             self.texture.update(image, version)
+            self.drawn_version = version
             engine.bind_display_space_shader(depsgraph.scene)
             self.texture.draw(0, 0, region.width, region.height)
             engine.unbind_display_space_shader()
@@ -228,8 +238,38 @@ class ViewportController:
             engine.update_stats("", stats_line(stats, self.worker.paused, self.worker.idle))
         if self.worker.error:
             engine.update_stats("", "ILV Preview | error: " + self.worker.error)
-        if not self.worker.idle and not self.worker.paused:
-            engine.tag_redraw()
+        # no tag_redraw() here: redrawing while the worker has nothing new took the CPU from it
+        # (2.5-3x slower worker frames in Blender's window on llvmpipe); the redraw timer asks for
+        # a redraw when a new image is waiting
+
+
+def _poll_redraws():
+    """Timer (main thread): redraw rendered 3D views whose engine has a new image waiting."""
+    try:
+        import bpy  # noqa: PLC0415
+
+        if any(c.needs_redraw() for c in list(_CONTROLLERS)):
+            for window in bpy.context.window_manager.windows:
+                for area in window.screen.areas:
+                    if area.type == "VIEW_3D" and getattr(area.spaces.active.shading, "type", "") == "RENDERED":
+                        area.tag_redraw()
+    except Exception:  # noqa: BLE001  (a timer must never raise into Blender)
+        log.debug("ILV Preview redraw timer: %s", traceback.format_exc())
+    return REDRAW_POLL_SECONDS if len(_CONTROLLERS) else None
+
+
+def ensure_redraw_timer():
+    import bpy  # noqa: PLC0415
+
+    if not bpy.app.timers.is_registered(_poll_redraws):
+        bpy.app.timers.register(_poll_redraws, first_interval=REDRAW_POLL_SECONDS, persistent=True)
+
+
+def stop_redraw_timer():
+    import bpy  # noqa: PLC0415
+
+    if bpy.app.timers.is_registered(_poll_redraws):
+        bpy.app.timers.unregister(_poll_redraws)
 
 
 def stats_line(stats, paused=False, idle=False):

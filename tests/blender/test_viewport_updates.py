@@ -41,3 +41,29 @@ def test_moving_a_mesh_or_editing_a_material_or_light_re_exports(captured):
     assert any(changes(bpy, seen, lambda: setattr(white, "default_value", (0.5, 0.5, 0.5, 1.0))))
     light = next(o for o in bpy.data.objects if o.type == "LIGHT")
     assert any(changes(bpy, seen, lambda: setattr(light.data, "energy", 100.0)))
+
+
+def test_the_redraw_timer_asks_only_when_a_new_image_waits(factory):
+    import gc
+
+    from ilv_engine import viewport
+
+    class FakeWorker:
+        version = 3
+
+    c = viewport.ViewportController()
+    assert not c.needs_redraw()  # no worker yet
+    c.worker = FakeWorker()
+    assert c.needs_redraw()
+    c.drawn_version = 3  # view_draw drew version 3: nothing to ask for
+    assert not c.needs_redraw()
+    assert viewport._poll_redraws() == viewport.REDRAW_POLL_SECONDS  # headless: no windows, no error
+    viewport.ensure_redraw_timer()
+    assert factory.app.timers.is_registered(viewport._poll_redraws)
+    viewport.stop_redraw_timer()
+    assert not factory.app.timers.is_registered(viewport._poll_redraws)
+    c.worker = None
+    del c
+    gc.collect()
+    assert len(viewport._CONTROLLERS) == 0
+    assert viewport._poll_redraws() is None  # no viewport left: the timer ends itself
