@@ -6,7 +6,7 @@ VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' blender_manifest.toml)
 OUT ?= out
 METHOD ?= ilv
 
-.PHONY: setup demo test extension clean
+.PHONY: setup demo test extension clean gui-root gui-test gui-quick
 
 $(VENV)/.installed: requirements-dev.txt
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Python 3.11 is needed (bpy 5.0.1 wheels): found " + sys.version' 
@@ -28,6 +28,21 @@ test: setup
 
 extension: setup
 	$(PY) tools/build_extension.py --out dist/ilv_preview-$(VERSION).zip
+
+# Real Blender 4.3 with its window (Debian trixie root, cached in $$ILV_GUI_ROOT or
+# /var/cache/ilv-preview/trixie-root; needs root): install the zip, orbit each sample scene in
+# Solid / ILV Preview / Cycles, compare with headless renders. Results: $(GUI_OUT)/report.json.
+GUI_OUT ?= $(OUT)/gui
+GUI_ARGS ?=
+
+gui-root:
+	$(PYTHON) gui_harness/root.py
+
+gui-test: extension
+	$(PY) gui_harness/run.py --out $(GUI_OUT) $(GUI_ARGS)
+
+gui-quick: extension
+	$(PY) gui_harness/run.py --out $(GUI_OUT) --quick $(GUI_ARGS)
 
 clean:
 	rm -rf $(VENV) dist $(OUT) .cache

@@ -176,7 +176,10 @@ class ViewportSession:
         self.points.grow_older()  # every point ages a frame; the ones computed now start at 0
         # progressive refinement while the camera stays: average into the pixel's own point
         slot = frame.point.ravel()[idx]
-        refine = still & (slot >= 0) if still else np.zeros(len(idx), bool)
+        # only into a point computed for this view: a point reprojected from another view that won
+        # the pixel lies on whatever surface that view saw (a wall the new sample may miss entirely)
+        refine = ((slot >= 0) & (self.points.view[np.maximum(slot, 0)] == self.view_id) if still
+                  else np.zeros(len(idx), bool))
         if refine.any():
             s = slot[refine]
             n = self.points.samples[s].astype(np.float32)

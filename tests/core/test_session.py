@@ -210,3 +210,30 @@ def test_a_first_picture_larger_than_a_chunk_is_shaded_in_chunks(monkeypatch):
     assert sum(calls) == 24 * 20 and max(calls) <= 100 and len(calls) >= 5
     assert np.isfinite(img).all() and img.mean() > 0
     s.close()
+
+
+def test_refining_a_still_view_never_averages_into_a_point_of_another_view():
+    # a point of an earlier view that wins a pixel where this view sees only the (black) background
+    # (such points come from silhouette pixels whose filtered sample hit a wall while the centre ray
+    # missed); this view's samples there must replace it, not be averaged into it
+    from core_util import quad
+    from ilv_engine.camera import generate_rays
+
+    sc = SceneModel()
+    m = sc.materials.add("wall", base_color=(0.8, 0.8, 0.8), specular=0.0)
+    sc.add_mesh(quad((0, 0, 1), (0, 1, 0), (0, 0, 1)), m, name="Wall")
+    sc.lights.add(POINT, position=(-1.0, 0.0, 1.0), power=(50.0,) * 3, radius=0.01)
+    b = Camera.look_at((-3, 1.6, 1), (0, 1.6, 1), fov_deg=50, width=24, height=24)  # the wall to one side
+    s = ViewportSession(sc, SETTINGS, "rc", fraction=0.25)
+    s.step(b)
+    o, d = generate_rays(b, np.array([3.5]), np.array([12.5]))
+    assert not s.ctx.tracer.intersect(o, d).hit[0]
+    from ilv_engine.render_cache.reproject import reproject
+
+    own = reproject(s.points, b, view=s.view_id).point[12, 3]
+    s.points.alive[own] = False  # the pixel's own point is gone (evicted): the stranger wins it
+    s.points.add((o + 5.0 * d).astype(np.float32), np.ones((1, 3), np.float32), view=s.view_id - 1)
+    assert reproject(s.points, b, view=s.view_id).color[12, 3].max() == 1.0
+    for _ in range(40):
+        img = s.step(b).image
+    assert img[12, 3].max() == 0.0

@@ -1,0 +1,620 @@
+"""GUI harness: the built extension zip in real Blender 4.3 with its window (Xvfb + Mesa llvmpipe, in a Debian trixie root).
+
+    make gui-test                      # = .venv/bin/python gui_harness/run.py
+    .venv/bin/python gui_harness/run.py [--out out/gui] [--scenes a,b] [--root DIR] [--quick]
+
+Steps (every subprocess has a timeout; Xvfb and Blender are killed and the root's
+/proc, /sys and /dev mounts are unmounted at the end, also on failure):
+
+1. the root (``gui_harness/root.py``: debootstrap + apt, cached in
+   ``$ILV_GUI_ROOT`` or /var/cache/ilv-preview/trixie-root, a stamp file);
+2. ``blender --command extension validate`` on dist/ilv_preview-VERSION.zip (built
+   by tools/build_extension.py if missing or with --build), then Blender's own
+   ``extension install-file -r user_default -e``; preferences: no splash; a check
+   that the add-on is enabled, the ILV_PREVIEW engine registered and embreex imports;
+3. each sample scene's .blend built by that Blender (sample_scenes builders);
+4. per scene, the window (``gui_script.py``): Solid, ILV Preview and Cycles orbits,
+   rates, view_draw times, screenshots, the converged ILV image as .npy;
+   F12 from the window for the scenes in --f12-scenes;
+5. per scene ``blender -b SCENE.blend -E ILV_PREVIEW -o OUT -F OPEN_EXR -f 1``;
+6. on the host (.venv, bpy 5.0.1): the same view replayed through ViewportSession
+   (two seeds: the second gives the noise floor) and the project's command line
+   ``python -m ilv_engine render SCENE.blend --method ilv --resolution W H``;
+7. checks and ``OUT/report.json`` + screenshots (PNG); a summary is printed.
+Exit status 0 when every check passed, 1 otherwise, 2 when the harness itself failed.
+"""
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import threading
+import time
+import tomllib
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.dirname(HERE)
+sys.path.insert(0, HERE)
+
+import root as rootmod  # noqa: E402
+from root import log  # noqa: E402
+
+SCENES = ["cornell_box_1", "cornell_box_2", "sphere_flake_1", "sphere_flake_3"]
+STAGE = "/work/ilv"              # inside the root
+XDISPLAY = ":99"
+SCREEN = (1280, 800)
+LOG_ERROR_PATTERNS = [r"Traceback \(most recent call last\)", r"^Error:", r"ERROR", r"ILV Preview viewport:",
+                      r"draw failed", r"Segmentation fault", r"Fatal Python error", r"Exception",
+                      r"ILV Preview: viewport update failed"]
+LOG_IGNORE = [r"Read blend", r"AL lib", r"ALSA", r"Unable to open a display", r"Color management:",
+              r"Saved session recovery", r"libEGL warning", r"Warning: could not", r"Blender quit"]
+
+# tolerances (stated in report.json)
+TOL = {
+    # converged viewport image vs the headless replay of the same view with as many still frames as the
+    # window's worker computed (linear float): relMSE within max(factor x the replay-vs-replay noise
+    # floor (seeds 0 and 1), floor_min), mean within +-mean_rel
+    "view_relmse_factor": 3.0, "view_relmse_min": 0.005, "view_mean_rel": 0.03,
+    # the screen (8-bit, sRGB display through Blender's colour management, view transform Standard)
+    # vs the engine's float image encoded to sRGB, at texel centres: mean absolute difference
+    "screen_mad_8bit": 4.0,
+    # F12 (blender -b, and the window's F12) vs `python -m ilv_engine render` (same seed 0, same .blend)
+    "f12_relmse": 0.02, "f12_mean_rel": 0.03,
+    # responsiveness while orbiting: ILV / Solid rates in the same run
+    "rate_ratio": 0.8,
+    # a screenshot's viewport region is "not blank" if its 8-bit standard deviation exceeds this
+    "blank_std": 2.0,
+}
+
+
+def parse_args():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default=os.path.join(REPO, "out", "gui"))
+    p.add_argument("--root", help=f"Blender root (default $ILV_GUI_ROOT or {rootmod.DEFAULT_ROOT})")
+    p.add_argument("--zip", help="extension zip (default dist/ilv_preview-VERSION.zip)")
+    p.add_argument("--build", action="store_true", help="rebuild the zip with tools/build_extension.py first")
+    p.add_argument("--scenes", default=",".join(SCENES))
+    p.add_argument("--resolution", type=int, nargs=2, default=(128, 128), metavar=("W", "H"),
+                   help="F12 resolution of the .blend files")
+    p.add_argument("--f12-scenes", default="cornell_box_1", help="scenes that also render F12 from the window")
+    p.add_argument("--python", default=os.path.join(REPO, ".venv", "bin", "python"),
+                   help="the host Python with bpy 5.0.1 (headless renders)")
+    p.add_argument("--steps", type=int, default=30)
+    p.add_argument("--step-ms", type=float, default=50.0)
+    p.add_argument("--step-deg", type=float, default=1.0)
+    p.add_argument("--converge-s", type=float, default=30.0,
+                   help="ILV: the fixed wait after the orbit (ends early when the worker reports converged)")
+    p.add_argument("--cycles-converge-s", type=float, default=5.0)
+    p.add_argument("--pixel-size", type=int, default=8)
+    p.add_argument("--gui-timeout", type=int, default=420, help="seconds per scene's window run")
+    p.add_argument("--render-timeout", type=int, default=600)
+    p.add_argument("--no-ilv-workaround", action="store_true",
+                   help="pass --no-ilv-workaround to the gui script (see gui_script.py wrap_ilv)")
+    p.add_argument("--quick", action="store_true", help="one scene, shorter orbit and waits (a smoke test)")
+    args = p.parse_args()
+    if args.quick:
+        args.scenes, args.steps, args.converge_s, args.cycles_converge_s = "cornell_box_1", 20, 30.0, 4.0
+    args.scenes = [s for s in args.scenes.split(",") if s]
+    args.f12_scenes = [s for s in args.f12_scenes.split(",") if s]
+    return args
+
+
+# -- helpers ------------------------------------------------------------------------------
+class Runner:
+    def __init__(self, root, logdir):
+        self.root = root
+        self.logdir = logdir
+        self.records = []
+
+    def blender(self, name, argv, timeout, env=None):
+        """Run ``blender ARGV`` in the root; stdout+stderr to LOGDIR/NAME.log. Returns (rc, text, seconds)."""
+        return self.chroot(name, ["blender"] + list(argv), timeout, env)
+
+    def chroot(self, name, argv, timeout, env=None):
+        path = os.path.join(self.logdir, name + ".log")
+        t0 = time.time()
+        with open(path, "wb") as f:
+            p = subprocess.Popen(rootmod.chroot_cmd(self.root, argv, env), stdout=f, stderr=subprocess.STDOUT,
+                                 start_new_session=True)
+            try:
+                rc = p.wait(timeout)
+            except subprocess.TimeoutExpired:
+                rootmod.kill_group(p)
+                rc = "timeout"
+            except BaseException:  # Ctrl-C: no Blender left running in the root
+                rootmod.kill_group(p)
+                raise
+        dt = time.time() - t0
+        text = open(path, "rb").read().decode(errors="replace")
+        self.records.append({"name": name, "argv": argv, "rc": rc, "seconds": round(dt, 1), "log": path})
+        log(f"{name}: rc={rc} in {dt:.1f} s")
+        return rc, text, dt
+
+
+def log_errors(text):
+    out = []
+    lines = text.splitlines()
+    for i, line in enumerate(lines):
+        if any(re.search(p, line) for p in LOG_IGNORE):
+            continue
+        if any(re.search(p, line) for p in LOG_ERROR_PATTERNS):
+            out.append("\n".join(lines[i:i + 12]) if "Traceback" in line else line)
+    return out
+
+
+def read_ppm(path):
+    import numpy as np  # noqa: PLC0415
+
+    data = open(path, "rb").read()
+    m = re.match(rb"P6\s+(?:#[^\n]*\n\s*)*(\d+)\s+(?:#[^\n]*\n\s*)*(\d+)\s+(?:#[^\n]*\n\s*)*(\d+)\s", data)
+    w, h, mx = map(int, m.groups())
+    return np.frombuffer(data[m.end():m.end() + w * h * 3], np.uint8).reshape(h, w, 3)
+
+
+def srgb8(linear):
+    import numpy as np  # noqa: PLC0415
+
+    x = np.clip(np.nan_to_num(linear), 0.0, 1.0)
+    s = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+    return s * 255.0
+
+
+def crop(img, region, window):
+    """The viewport region of a screenshot (region in window coordinates, origin bottom left)."""
+    h_win = window["height"]
+    y0 = h_win - (region["y"] + region["height"])
+    return img[y0:y0 + region["height"], region["x"]:region["x"] + region["width"]]
+
+
+def check(report, name, ok, detail):
+    report["checks"][name] = {"ok": bool(ok), "detail": detail}
+
+
+def rel(a, b):
+    return abs(a / b - 1.0) if b else float("inf")
+
+
+# -- the phases ---------------------------------------------------------------------------
+def stage(root, zip_path, args):
+    st = os.path.join(root, STAGE.lstrip("/"))
+    if os.path.exists(st):
+        shutil.rmtree(st)
+    os.makedirs(os.path.join(st, "src"))
+    shutil.copy(zip_path, os.path.join(st, os.path.basename(zip_path)))
+    for f in ("gui_script.py", "build_blend.py"):
+        shutil.copy(os.path.join(HERE, f), st)
+    shutil.copytree(os.path.join(REPO, "sample_scenes"), os.path.join(st, "src", "sample_scenes"),
+                    ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    mtab = os.path.join(root, "etc", "mtab")
+    if not os.path.lexists(mtab):
+        os.symlink("/proc/self/mounts", mtab)
+    return st
+
+
+CHECK_INSTALL = r"""
+import bpy, json, sys, addon_utils
+p = bpy.context.preferences
+p.view.show_splash = False
+bpy.ops.wm.save_userpref()
+out = {"addons": sorted(k for k in p.addons.keys() if "ilv" in k),
+       "engines": sorted(getattr(c, "bl_idname", "?") for c in bpy.types.RenderEngine.__subclasses__()),
+       "splash": p.view.show_splash}
+mods = [m for m in sys.modules if m.startswith("bl_ext.") and m.endswith("ilv_preview")]
+out["module"] = mods
+if mods:
+    out["module_file"] = sys.modules[mods[0]].__file__
+try:
+    import embreex, numpy as np
+    from embreex import rtcore_scene as rtcs
+    from embreex.mesh_construction import TriangleMesh
+    sc = rtcs.EmbreeScene()
+    tri = np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]]], np.float32)
+    TriangleMesh(sc, tri)
+    res = sc.run(np.array([[0.2, 0.2, 1.0]], np.float32), np.array([[0, 0, -1.0]], np.float32), output=1)
+    out["embreex"] = {"file": embreex.__file__, "tfar": float(res["tfar"][0])}
+except Exception as exc:
+    out["embreex"] = {"error": repr(exc)}
+print("ILV-HARNESS-INSTALL " + json.dumps(out))
+"""
+
+
+def install(run, st, zip_name, manifest, report):
+    rec = report["extension"] = {"zip": zip_name}
+    rc, text, _ = run.blender("validate", ["--command", "extension", "validate", f"{STAGE}/{zip_name}"], 180)
+    rec["validate"] = {"rc": rc, "output": text.strip()[-2000:]}
+    check(report, "extension_validate", rc == 0 and "Success" in text, text.strip()[-300:])
+    rc, text, _ = run.blender("install", ["--command", "extension", "install-file", "-r", "user_default", "-e",
+                                          f"{STAGE}/{zip_name}"], 300)
+    rec["install"] = {"rc": rc, "output": text.strip()[-2000:]}
+    installed = os.path.join(run.root, "root/.config/blender/4.3/extensions/user_default", manifest["id"])
+    inst_manifest = {}
+    if os.path.exists(os.path.join(installed, "blender_manifest.toml")):
+        with open(os.path.join(installed, "blender_manifest.toml"), "rb") as f:
+            inst_manifest = tomllib.load(f)
+    rec["installed_dir"] = installed
+    rec["installed_version"] = inst_manifest.get("version")
+    check(report, "extension_install", rc == 0 and "nstalled" in text and inst_manifest.get("version") ==
+          manifest["version"], text.strip()[-300:])
+    with open(os.path.join(st, "check_install.py"), "w") as f:
+        f.write(CHECK_INSTALL)
+    rc, text, _ = run.blender("check_install", ["-b", "--python", f"{STAGE}/check_install.py"], 180)
+    m = re.search(r"ILV-HARNESS-INSTALL (\{.*\})", text)
+    info = json.loads(m.group(1)) if m else {"error": text[-1500:]}
+    rec["check"] = info
+    ok = (m is not None and f"bl_ext.user_default.{manifest['id']}" in info.get("addons", [])
+          and "ILV_PREVIEW" in info.get("engines", []) and "tfar" in info.get("embreex", {})
+          and not log_errors(text))
+    check(report, "extension_enabled_engine_embreex", ok,
+          {k: info.get(k) for k in ("addons", "embreex", "module_file")} | {"log_errors": log_errors(text)})
+
+
+def build_blends(run, args, report):
+    res = {}
+    for name in args.scenes:
+        rc, text, dt = run.blender(f"build_{name}", ["-b", "--python", f"{STAGE}/build_blend.py", "--", name,
+                                                     f"{STAGE}/blend/{name}.blend", str(args.resolution[0]),
+                                                     str(args.resolution[1]), f"{STAGE}/src"], 300)
+        path = os.path.join(run.root, STAGE.lstrip("/"), "blend", name + ".blend")
+        res[name] = {"rc": rc, "seconds": dt, "ok": rc == 0 and os.path.exists(path)}
+        if not res[name]["ok"]:
+            report["harness_errors"].append(f"building {name}.blend failed: {text[-1500:]}")
+    report["blends"] = res
+    return [n for n in args.scenes if res[n]["ok"]]
+
+
+def start_xvfb(root, logdir):
+    sock = os.path.join(root, "tmp/.X11-unix/X" + XDISPLAY[1:])
+    if os.path.exists(sock):
+        os.unlink(sock)
+    lock = os.path.join(root, "tmp/.X" + XDISPLAY[1:] + "-lock")
+    if os.path.exists(lock):
+        os.unlink(lock)
+    f = open(os.path.join(logdir, "xvfb.log"), "wb")
+    p = subprocess.Popen(rootmod.chroot_cmd(root, ["Xvfb", XDISPLAY, "-screen", "0", f"{SCREEN[0]}x{SCREEN[1]}x24",
+                                                   "-nolisten", "tcp"]),
+                         stdout=f, stderr=subprocess.STDOUT, start_new_session=True)
+    for _ in range(200):
+        if os.path.exists(sock) or p.poll() is not None:
+            break
+        time.sleep(0.05)
+    if not os.path.exists(sock):
+        rootmod.kill_group(p)
+        raise RuntimeError("Xvfb did not start: " + open(os.path.join(logdir, "xvfb.log")).read()[-800:])
+    return p
+
+
+def gui_runs(run, args, scenes, report):
+    for name in scenes:
+        out = f"{STAGE}/out/{name}"
+        argv = ["-p", "0", "0", str(SCREEN[0]), str(SCREEN[1]), f"{STAGE}/blend/{name}.blend",
+                "--python", f"{STAGE}/gui_script.py", "--", "--out", out, "--steps", str(args.steps),
+                "--step-ms", str(args.step_ms), "--step-deg", str(args.step_deg),
+                "--converge-s", str(args.converge_s), "--cycles-converge-s", str(args.cycles_converge_s),
+                "--pixel-size", str(args.pixel_size)]
+        if name in args.f12_scenes:
+            argv += ["--f12", f"{out}/f12_window_"]
+        if args.no_ilv_workaround:
+            argv.append("--no-ilv-workaround")
+        rc, text, dt = run.blender(f"gui_{name}", argv, args.gui_timeout, env={"DISPLAY": XDISPLAY})
+        sc = report["scenes"].setdefault(name, {})
+        sc["gui_run"] = {"rc": rc, "seconds": round(dt, 1), "log": f"logs/gui_{name}.log"}
+        sc["gui_log_errors"] = log_errors(text)
+    # screenshots: xwd -> png (kept) and ppm (for the checks, removed later)
+    run.chroot("convert_screenshots", ["/bin/sh", "-c",
+               f"for f in {STAGE}/out/*/*.xwd; do [ -e \"$f\" ] || continue; b=${{f%.xwd}}; "
+               "convert \"xwd:$f\" \"$b.png\" && convert \"xwd:$f\" \"$b.ppm\" && rm -f \"$f\"; done"], 300)
+
+
+def cli_renders(run, args, scenes, report):
+    for name in scenes:
+        rc, text, dt = run.blender(f"render_b_{name}", ["-b", f"{STAGE}/blend/{name}.blend", "-E", "ILV_PREVIEW",
+                                                        "-o", f"{STAGE}/out/{name}/blender_b_", "-F", "OPEN_EXR",
+                                                        "-f", "1"], args.render_timeout)
+        sc = report["scenes"].setdefault(name, {})
+        sc["blender_b"] = {"rc": rc, "seconds": round(dt, 1), "log_errors": log_errors(text),
+                           "log": f"logs/render_b_{name}.log"}
+        m = re.findall(r"Time: (\S+)", text)
+        if m:
+            sc["blender_b"]["blender_time"] = m[-1]
+
+
+def host_headless(args, scenes, out, report, root):
+    env = dict(os.environ)
+    env.pop("PYTHONPATH", None)
+    for name in scenes:
+        sc = report["scenes"].setdefault(name, {})
+        d = os.path.join(out, name)
+        blend = os.path.join(root, STAGE.lstrip("/"), "blend", name + ".blend")
+        hb = sc["headless"] = {}
+        final = sc.get("gui", {}).get("modes", {}).get("ilv", {}).get("final")
+        if final and final.get("camera"):
+            fj = os.path.join(d, "ilv_final.json")
+            with open(fj, "w") as f:
+                json.dump(final, f)
+            still = final.get("still_frames")
+            for seed in (0, 1):
+                cmd = [args.python, os.path.join(HERE, "headless_view.py"), blend, fj,
+                       os.path.join(d, f"replay_seed{seed}.npy"), "--seed", str(seed)]
+                if isinstance(still, int) and still >= 0:
+                    cmd += ["--steps", str(still)]
+                hb[f"replay_seed{seed}"] = _host(cmd, os.path.join(d, f"replay_seed{seed}.log"), 600, env)
+        cmd = [args.python, "-m", "ilv_engine", "render", blend, "--method", "ilv", "--resolution",
+               str(args.resolution[0]), str(args.resolution[1]), "--out", os.path.join(d, "cli_ilv.exr"),
+               "--json", os.path.join(d, "cli_ilv.json")]
+        hb["cli_render"] = _host(cmd, os.path.join(d, "cli_ilv.log"), args.render_timeout, env)
+
+
+def _host(cmd, logpath, timeout, env):
+    t0 = time.time()
+    with open(logpath, "wb") as f:
+        p = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=REPO, env=env, start_new_session=True)
+        try:
+            rc = p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            rootmod.kill_group(p)
+            rc = "timeout"
+        except BaseException:
+            rootmod.kill_group(p)
+            raise
+    log(f"host {os.path.basename(logpath)}: rc={rc} in {time.time() - t0:.1f} s")
+    return {"rc": rc, "seconds": round(time.time() - t0, 1), "cmd": " ".join(cmd),
+            "log": os.path.relpath(logpath, os.path.dirname(os.path.dirname(logpath)))}
+
+
+# -- checks -------------------------------------------------------------------------------
+def evaluate(report, scenes, out):
+    import numpy as np  # noqa: PLC0415
+
+    sys.path.insert(0, REPO)
+    from ilv_engine.imageio import read_rgb  # noqa: PLC0415
+    from ilv_engine.metrics import mean_radiance, relmse  # noqa: PLC0415
+
+    for name in scenes:
+        sc = report["scenes"][name]
+        d = os.path.join(out, name)
+        g = sc.get("gui") or {}
+        modes = g.get("modes", {})
+        pre = name + ":"
+        # the window run itself
+        check(report, pre + "gui_run", sc["gui_run"]["rc"] == 0 and bool(g) and not g.get("errors"),
+              {"rc": sc["gui_run"]["rc"], "errors": g.get("errors", ["no gui.json"])[:5]})
+        check(report, pre + "gui_log_clean", not sc["gui_log_errors"], sc["gui_log_errors"][:8])
+        check(report, pre + "ilv_engine_defects", not g.get("engine_defects"), g.get("engine_defects", []))
+        # screenshots not blank
+        shots = {}
+        for tag in sorted(g.get("screenshots", {})):
+            ppm = os.path.join(d, tag + ".ppm")
+            if not os.path.exists(ppm):
+                shots[tag] = None
+                continue
+            img = read_ppm(ppm)
+            mode = tag.rsplit("_", 1)[0]
+            region = modes.get(mode, {}).get("region") or g.get("region")
+            c = crop(img, region, g["window"]).astype(np.float32)
+            shots[tag] = {"std": round(float(c.std()), 2), "mean": round(float(c.mean()), 2), "png": tag + ".png"}
+        sc["screenshots"] = shots
+        blank = [t for t, s in shots.items() if s is None or s["std"] <= TOL["blank_std"]]
+        check(report, pre + "screenshots_not_blank", bool(shots) and not blank, {"blank_or_missing": blank})
+        # rates while orbiting: ILV / Solid
+        solids = [modes[m]["orbit"] for m in ("solid", "solid2") if modes.get(m, {}).get("orbit")]
+        io_ = modes.get("ilv", {}).get("orbit")
+        if solids and io_:
+            so = {k: sum(o[k] for o in solids) / len(solids) for k in ("ui_timer_hz", "redraw_hz", "steps_per_s")}
+            sc["solid_baseline"] = so | {"orbits": len(solids)}
+            ratios = {"ui_timer_hz": io_["ui_timer_hz"] / max(so["ui_timer_hz"], 1e-9),
+                      "redraw_hz": io_["redraw_hz"] / max(so["redraw_hz"], 1e-9),
+                      "steps_per_s": io_["steps_per_s"] / max(so["steps_per_s"], 1e-9)}
+            co = modes.get("cycles", {}).get("orbit")
+            if co:
+                ratios.update({"cycles_ui_timer_hz": co["ui_timer_hz"] / max(so["ui_timer_hz"], 1e-9),
+                               "cycles_redraw_hz": co["redraw_hz"] / max(so["redraw_hz"], 1e-9)})
+            sc["orbit_ratios_vs_solid"] = ratios
+            check(report, pre + "ilv_orbit_responsive",
+                  ratios["ui_timer_hz"] >= TOL["rate_ratio"] and ratios["redraw_hz"] >= TOL["rate_ratio"]
+                  and io_.get("ilv_images_shown", 0) > 0,
+                  {k: round(v, 3) for k, v in ratios.items()} | {"ilv_images_shown": io_.get("ilv_images_shown")})
+        else:
+            check(report, pre + "ilv_orbit_responsive", False, "orbit records missing")
+        # converged viewport image vs headless replay of the same view
+        final = modes.get("ilv", {}).get("final") or {}
+        gui_npy = os.path.join(d, "ilv_converged.npy")
+        r0, r1 = os.path.join(d, "replay_seed0.npy"), os.path.join(d, "replay_seed1.npy")
+        if os.path.exists(gui_npy) and os.path.exists(r0) and os.path.exists(r1):
+            a, b0, b1 = np.load(gui_npy), np.load(r0), np.load(r1)
+            floor = relmse(b1, b0)
+            e = relmse(a, b0)
+            lim = max(TOL["view_relmse_factor"] * floor, TOL["view_relmse_min"])
+            mr = mean_radiance(a) / max(mean_radiance(b0), 1e-12)
+            # advisory (not a check): pixels that show the background (black) in both replays but
+            # something in the converged viewport image: points left over from the orbit
+            bg = (b0.max(-1) < 1e-4) & (b1.max(-1) < 1e-4)
+            stale = bg & (a.max(-1) > 0.01)
+            sc["viewport_vs_headless"] = {"relmse": e, "noise_floor_relmse": floor, "limit": lim,
+                                          "mean_ratio": mr, "converged": final.get("idle"),
+                                          "size": list(a.shape[:2]), "background_pixels": int(bg.sum()),
+                                          "stale_background_pixels": int(stale.sum())}
+            if stale.sum():
+                report["advisories"].append(
+                    f"{name}: {int(stale.sum())} of {int(bg.sum())} background pixels of the converged viewport "
+                    "image are not black (points left over from the orbit; see ilv_converged.png)")
+            sc["viewport_vs_headless"]["still_frames"] = final.get("still_frames")
+            check(report, pre + "viewport_matches_headless",
+                  e <= lim and abs(mr - 1) <= TOL["view_mean_rel"],
+                  {"relmse": round(e, 5), "limit": round(lim, 5), "mean_ratio": round(mr, 4),
+                   "converged": final.get("idle"), "still_frames": final.get("still_frames")})
+            # the screen shows that image (colour management: Standard view transform = sRGB)
+            ppm = os.path.join(d, "ilv_converged.ppm")
+            if os.path.exists(ppm):
+                reg = final["region"]
+                c = crop(read_ppm(ppm), reg, g["window"]).astype(np.float64)
+                h, w = a.shape[:2]
+                ys = ((np.arange(h) + 0.5) * reg["height"] / h).astype(int)
+                xs = ((np.arange(w) + 0.5) * reg["width"] / w).astype(int)
+                mad = float(np.mean(np.abs(c[ys][:, xs] - srgb8(a))))
+                sc["screen_vs_engine_image"] = {"mad_8bit": mad}
+                check(report, pre + "screen_shows_engine_image", mad <= TOL["screen_mad_8bit"],
+                      {"mad_8bit": round(mad, 3)})
+        else:
+            check(report, pre + "viewport_matches_headless", False,
+                  {"missing": [p for p in (gui_npy, r0, r1) if not os.path.exists(p)]})
+        # F12: blender -b and the window's F12 vs the command line
+        cli = os.path.join(d, "cli_ilv.exr")
+        cands = {"blender_b": sorted(glob.glob(os.path.join(d, "blender_b_*.exr"))),
+                 "f12_window": sorted(glob.glob(os.path.join(d, "f12_window_*.exr")))}
+        for key, files in cands.items():
+            if key == "f12_window" and name not in report["args"]["f12_scenes"]:
+                continue
+            if not files or not os.path.exists(cli):
+                check(report, f"{pre}{key}_matches_cli", False, {"missing": key if not files else "cli_ilv.exr"})
+                continue
+            img, ref = read_rgb(files[-1]), read_rgb(cli)
+            if img.shape != ref.shape:
+                check(report, f"{pre}{key}_matches_cli", False, {"shapes": [img.shape, ref.shape]})
+                continue
+            e = relmse(img, ref)
+            mr = mean_radiance(img) / max(mean_radiance(ref), 1e-12)
+            sc[f"{key}_vs_cli"] = {"relmse": e, "mean_ratio": mr, "image": os.path.basename(files[-1])}
+            log_ok = not sc.get("blender_b", {}).get("log_errors") if key == "blender_b" else True
+            check(report, f"{pre}{key}_matches_cli", e <= TOL["f12_relmse"] and abs(mr - 1) <= TOL["f12_mean_rel"]
+                  and log_ok, {"relmse": round(e, 6), "mean_ratio": round(mr, 4),
+                               "log_errors": sc.get("blender_b", {}).get("log_errors", [])[:3]
+                               if key == "blender_b" else []})
+
+
+def summary(report):
+    lines = ["", f"GUI harness: {report['passed']}/{report['total']} checks passed in {report['seconds']:.0f} s "
+             f"(root {report['root_seconds']:.0f} s)"]
+    for name, sc in report["scenes"].items():
+        g = (sc.get("gui") or {}).get("modes", {})
+        row = [name]
+        for mode in ("solid", "ilv", "cycles", "solid2"):
+            o = g.get(mode, {}).get("orbit")
+            if o:
+                extra = f" draw {o['view_draw_ms_mean']:.1f} ms, {o.get('ilv_images_per_s', 0):.1f} img/s" \
+                    if "view_draw_ms_mean" in o else ""
+                row.append(f"{mode}: {o['redraw_hz']:.1f} redraw/s, ui {o['ui_timer_hz']:.1f} Hz{extra}")
+        lines.append("  " + " | ".join(row))
+        r = sc.get("orbit_ratios_vs_solid")
+        if r:
+            lines.append(f"    ILV/Solid: ui {r['ui_timer_hz']:.2f}, redraw {r['redraw_hz']:.2f}"
+                         + (f"; Cycles/Solid: ui {r['cycles_ui_timer_hz']:.2f}, redraw {r['cycles_redraw_hz']:.2f}"
+                            if "cycles_ui_timer_hz" in r else ""))
+        v = sc.get("viewport_vs_headless")
+        if v:
+            lines.append(f"    viewport vs headless: relMSE {v['relmse']:.4f} (noise floor {v['noise_floor_relmse']:.4f},"
+                         f" limit {v['limit']:.4f}), mean ratio {v['mean_ratio']:.3f}, converged {v['converged']}")
+        for key in ("blender_b", "f12_window"):
+            v = sc.get(f"{key}_vs_cli")
+            if v:
+                lines.append(f"    {key} vs CLI: relMSE {v['relmse']:.5f}, mean ratio {v['mean_ratio']:.4f}")
+    failed = [k for k, c in report["checks"].items() if not c["ok"]]
+    if failed:
+        lines.append("FAILED: " + ", ".join(failed))
+    for a in report["advisories"]:
+        lines.append("ADVISORY: " + a)
+    for e in report["harness_errors"]:
+        lines.append("HARNESS ERROR: " + e[:500])
+    return "\n".join(lines)
+
+
+def _guarded(report, fn, *a):
+    try:
+        fn(*a)
+    except Exception:  # recorded; the checks then report the missing files
+        import traceback  # noqa: PLC0415
+
+        report["harness_errors"].append(traceback.format_exc())
+
+
+def collect(st, out, scenes, report):
+    """Copy the results out of the root and load each scene's gui.json."""
+    src = os.path.join(st, "out")
+    for name in scenes:
+        d = os.path.join(out, name)
+        if os.path.isdir(os.path.join(src, name)):
+            shutil.copytree(os.path.join(src, name), d, dirs_exist_ok=True)
+        os.makedirs(d, exist_ok=True)
+        gj = os.path.join(d, "gui.json")
+        report["scenes"].setdefault(name, {})["gui"] = json.load(open(gj)) if os.path.exists(gj) else None
+
+
+def main():
+    args = parse_args()
+    t_start = time.time()
+    out = os.path.abspath(args.out)
+    if os.path.exists(out):
+        shutil.rmtree(out)
+    logdir = os.path.join(out, "logs")
+    os.makedirs(logdir)
+    with open(os.path.join(REPO, "blender_manifest.toml"), "rb") as f:
+        manifest = tomllib.load(f)
+    zip_path = args.zip or os.path.join(REPO, "dist", f"{manifest['id']}-{manifest['version']}.zip")
+    report = {"args": vars(args), "tolerances": TOL, "checks": {}, "scenes": {}, "harness_errors": [],
+              "advisories": [],
+              "manifest": {k: manifest.get(k) for k in ("id", "version", "tagline", "blender_version_min",
+                                                         "platforms", "permissions")}}
+    if args.build or not os.path.exists(zip_path):
+        subprocess.run([sys.executable, os.path.join(REPO, "tools", "build_extension.py"), "--out", zip_path],
+                       check=True, timeout=900)
+    t = time.time()
+    root = rootmod.prepare(args.root)
+    report["root"] = root
+    report["root_seconds"] = time.time() - t
+    st = stage(root, zip_path, args)
+    run = Runner(root, logdir)
+    xvfb = None
+    status = 2
+    try:
+        with rootmod.mounted(root):
+            install(run, st, os.path.basename(zip_path), manifest, report)
+            scenes = build_blends(run, args, report)
+            t = time.time()
+            xvfb = start_xvfb(root, logdir)
+            try:
+                gui_runs(run, args, scenes, report)
+            finally:
+                rootmod.kill_group(xvfb)
+            report["gui_seconds"] = time.time() - t
+            collect(st, out, scenes, report)
+            # the host's headless renders (not timed against anything) overlap Blender's -b renders
+            t = time.time()
+            host = threading.Thread(target=_guarded, args=(report, host_headless, args, scenes, out, report, root),
+                                    daemon=True)
+            host.start()
+            try:
+                cli_renders(run, args, scenes, report)
+                report["blender_b_seconds"] = time.time() - t
+            finally:
+                host.join()
+            report["headless_seconds"] = time.time() - t
+            collect(st, out, scenes, report)
+        evaluate(report, scenes, out)
+        for ppm in glob.glob(os.path.join(out, "*", "*.ppm")):
+            os.unlink(ppm)
+        status = 0 if all(c["ok"] for c in report["checks"].values()) else 1
+    except Exception as exc:  # the harness itself failed: still write what we have
+        import traceback  # noqa: PLC0415
+
+        report["harness_errors"].append(traceback.format_exc())
+        log(f"harness failed: {exc}")
+    finally:
+        rootmod.unmount_all(root)
+    report["subprocesses"] = run.records
+    report["seconds"] = time.time() - t_start
+    report["passed"] = sum(c["ok"] for c in report["checks"].values())
+    report["total"] = len(report["checks"])
+    report["status"] = status
+    with open(os.path.join(out, "report.json"), "w") as f:
+        json.dump(report, f, indent=2, default=str)
+    print(summary(report))
+    print(f"report: {os.path.join(out, 'report.json')}")
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())
