@@ -23,8 +23,11 @@ demo: setup
 	$(PY) -m ilv_engine render cornell_box_1 --method $(METHOD) --resolution 512 512 --diagnostics \
 	    --out $(OUT)/cornell_box_1_$(METHOD).exr --json $(OUT)/cornell_box_1_$(METHOD).json
 
+# All tests: the headless suite, then the GUI harness in real Blender 4.3 (needs root; its Debian
+# root is built once, about 2 minutes, and cached outside the repository; about 10 minutes a run).
 test: setup
 	$(PY) -m pytest -q tests
+	$(MAKE) gui-test GUI_ARGS="--converge-s 20"
 
 extension: setup
 	$(PY) tools/build_extension.py --out dist/ilv_preview-$(VERSION).zip

@@ -120,6 +120,18 @@ def unmount_all(root, extra=()):
             subprocess.run(["umount", "-l", p], capture_output=True, timeout=30)
 
 
+def remove_tree(path):
+    """Unmount everything below ``path``, then delete it; refuses while anything is still mounted
+    there (deleting through a bind mount of /dev or /proc would delete the host's files)."""
+    unmount_all(path)
+    real = os.path.realpath(path)
+    with open("/proc/self/mounts") as f:
+        left = [line.split()[1] for line in f if line.split()[1].startswith(real + "/")]
+    if left:
+        raise SystemExit(f"refusing to delete {path}: still mounted below it: {', '.join(left)}")
+    shutil.rmtree(path)
+
+
 def chroot_cmd(root, argv, env=None):
     e = dict(CHROOT_ENV)
     e.update(env or {})
@@ -158,14 +170,12 @@ def prepare(root=None, force=False):
     if not os.path.exists(os.path.join(root, "usr/bin/apt-get")):
         partial = root + ".partial"
         if os.path.exists(partial):
-            unmount_all(partial)
-            shutil.rmtree(partial)
+            remove_tree(partial)
         log(f"debootstrap {SUITE} into {partial} (a few minutes)")
         run(["debootstrap", "--variant=minbase", "--include=ca-certificates", SUITE, partial, MIRROR],
             timeout=1800, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         if os.path.exists(root):  # an unstamped, broken leftover
-            unmount_all(root)
-            shutil.rmtree(root)
+            remove_tree(root)
         os.rename(partial, root)
     with mounted(root):
         log("apt-get install in the root: " + " ".join(PACKAGES))
