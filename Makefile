@@ -6,7 +6,7 @@ VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' blender_manifest.toml)
 OUT ?= out
 METHOD ?= ilv
 
-.PHONY: setup demo test extension clean gui-root gui-test gui-quick
+.PHONY: setup demo test test-bpy42 extension clean gui-root gui-test gui-quick
 
 $(VENV)/.installed: requirements-dev.txt
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Python 3.11 is needed (bpy 5.0.1 wheels): found " + sys.version' 
@@ -29,6 +29,20 @@ test: setup
 	$(PY) -m pytest -q tests
 	$(MAKE) gui-test GUI_ARGS="--converge-s 20"
 
+# The headless suite on Blender 4.2 LTS (bpy 4.2.23), in its own environment.
+VENV42 := .venv-bpy42
+$(VENV42)/.installed: requirements-dev.txt
+	$(PYTHON) -m venv $(VENV42)
+	$(VENV42)/bin/python -m pip install --quiet --upgrade pip
+	sed 's/^bpy==.*/bpy==4.2.23/' requirements-dev.txt > $(VENV42)/requirements.txt
+	$(VENV42)/bin/python -m pip install --quiet -r $(VENV42)/requirements.txt
+	touch $@
+
+# (test_draw.py needs a headless GPU context, which bpy 4.2's EGL set-up refuses here with
+# EGL_BAD_MATCH; the drawing is covered in Blender 4.3's real window by the GUI harness)
+test-bpy42: $(VENV42)/.installed
+	$(VENV42)/bin/python -m pytest -q tests --ignore=tests/blender/test_draw.py
+
 extension: setup
 	$(PY) tools/build_extension.py --out dist/ilv_preview-$(VERSION).zip
 
@@ -48,4 +62,4 @@ gui-quick: extension
 	$(PY) gui_harness/run.py --out $(GUI_OUT) --quick $(GUI_ARGS)
 
 clean:
-	rm -rf $(VENV) dist $(OUT) .cache
+	rm -rf $(VENV) $(VENV42) dist $(OUT) .cache

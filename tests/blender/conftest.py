@@ -22,3 +22,6 @@ def addon():
         spec.loader.exec_module(module)
         module.register()
     yield sys.modules[name]
+    # unregister before the interpreter exits: bpy 4.2 crashes at exit (SIGSEGV) with the engine's
+    # classes still registered
+    sys.modules[name].unregister()
