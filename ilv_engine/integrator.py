@@ -441,8 +441,11 @@ def _to_passes(out, pixel, tag, value, component):
             out[target][:, c] += np.bincount(pixel[m], weights=value[m, c], minlength=npx)[:npx]
 
 
-def shade_pixels(ctx, st, camera, px, py, rng, cancel=None, indirect=None, weights=None):
+def shade_pixels(ctx, st, camera, px, py, rng, cancel=None, indirect=None, weights=None, sample_xy=None):
     """Render pixels (integer arrays px, py) with the RT. Returns component -> (n, 3) float32.
+
+    ``sample_xy``, a dict, receives the continuous image positions ``x``, ``y`` (n * S) of the
+    samples (pixel samples of a pixel are consecutive).
 
     ``indirect`` optionally replaces the gather: a callable
     ``indirect(surface, sample_index, rng, cancel) -> (Lind, Lcaust, W or None)`` (the ILV cache
@@ -463,6 +466,8 @@ def shade_pixels(ctx, st, camera, px, py, rng, cancel=None, indirect=None, weigh
     sample = np.tile(np.arange(S), n)
     fx = px[pixel] + 0.5 + sample_filter(table, ux)
     fy = py[pixel] + 0.5 + sample_filter(table, uy)
+    if sample_xy is not None:
+        sample_xy["x"], sample_xy["y"] = fx, fy
     o, d = generate_rays(camera, fx, fy)
     weight = np.full(n * S, 1.0 / S, np.float32)
     sp = camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel)

@@ -59,6 +59,11 @@ class ViewportSession:
         st = self.settings
         self.sample_settings = st.with_(pixel_samples=1,
                                         light_samples=max(1, st.light_samples * max(1, st.pixel_samples)))
+        # each sample lands inside its own pixel (box filter), and its point is where that same ray
+        # hit: a wider filter let a silhouette pixel's sample hit a wall while the pixel's centre saw
+        # the background, and the wall's colour then sat on a background point, floating behind
+        # the scene in later views
+        self.sample_settings = self.sample_settings.with_(filter_type="BOX", filter_width=1.0)
         self.ilv_settings = ilv_settings or ILVSettings()
         self.fraction = fraction
         self.budget_ms = budget_ms
@@ -140,7 +145,7 @@ class ViewportSession:
             old = self.points
             self.points = PointCache(2 * npx)
             if old is not None:  # keep what we had across a resize
-                keep = np.nonzero(old.alive)[0]
+                keep = np.nonzero(old.alive & ~old.mixed)[0]
                 self.points.add(old.position[keep], old.radiance[keep], old.weight[keep], old.object[keep],
                                 normal=old.normal[keep])
         still = _same_camera(camera, self._camera)
@@ -175,6 +180,7 @@ class ViewportSession:
         image = frame.color
         self.points.grow_older()  # every point ages a frame; the ones computed now start at 0
         # progressive refinement while the camera stays: average into the pixel's own point
+        cam_eye = np.linalg.inv(camera.view_matrix)[:3, 3].astype(np.float32)
         slot = frame.point.ravel()[idx]
         # only into a point computed for this view: a point reprojected from another view that won
         # the pixel lies on whatever surface that view saw (a wall the new sample may miss entirely)
@@ -182,6 +188,13 @@ class ViewportSession:
                   else np.zeros(len(idx), bool))
         if refine.any():
             s = slot[refine]
+            # a sample of another surface than the point's (at a silhouette: one hits the wall, one
+            # the background) still refines this view's pixel, but the point is marked mixed: its
+            # radiance no longer belongs to its position alone, and other views do not reproject it
+            P = self.points
+            old_d = np.linalg.norm(P.position[s] - cam_eye, axis=1)
+            new_d = np.linalg.norm(position[refine] - cam_eye, axis=1)
+            P.mixed[s] |= np.abs(new_d - old_d) > 0.01 * np.minimum(old_d, new_d)
             n = self.points.samples[s].astype(np.float32)
             self.points.radiance[s] = (self.points.radiance[s] * n[:, None] + radiance[refine]) / (n + 1)[:, None]
             self.points.samples[s] = np.minimum(self.points.samples[s].astype(np.int64) + 1, 2 ** 31 - 1)
@@ -247,20 +260,25 @@ class ViewportSession:
         parts = np.array_split(np.arange(len(idx)), chunks)
         seeds = self.rng.integers(0, 2 ** 63, len(parts))
 
+        sx = np.zeros(len(idx))
+        sy = np.zeros(len(idx))
+
         def work(k):
             part = parts[k]
             w = np.ones(len(part))
+            xy = {}
             res = shade_pixels(self.ctx, self.sample_settings, camera, px[part], py[part],
-                               np.random.default_rng(seeds[k]), indirect=indirect, weights=w)
+                               np.random.default_rng(seeds[k]), indirect=indirect, weights=w, sample_xy=xy)
             radiance[part] = sum(res[c] for c in COMPONENTS)
             weights[part] = w
+            sx[part], sy[part] = xy["x"], xy["y"]
 
         if threads == 1:
             for k in range(len(parts)):
                 work(k)
         else:
             list(self._pool.map(work, range(len(parts))))
-        o, d = generate_rays(camera, px + 0.5, py + 0.5)
+        o, d = generate_rays(camera, sx, sy)  # the samples' own rays (see sample_settings)
         hits = self.ctx.tracer.intersect(o, d)
         t = np.where(hits.hit, hits.t, self._background_distance)
         position = (o + d * t[:, None]).astype(np.float32)

@@ -26,6 +26,7 @@ class PointCache:
         self.normal = np.zeros((self.capacity, 3), np.float32)  # 0: no side (background points)
         self.samples = np.zeros(self.capacity, np.int32)  # samples averaged into the point (still camera)
         self.view = np.full(self.capacity, -1, np.int64)   # id of the camera view the point was computed for
+        self.mixed = np.zeros(self.capacity, bool)  # refined with samples of another surface (a silhouette)
         self.alive = np.zeros(self.capacity, bool)
 
     def __len__(self):
@@ -57,6 +58,7 @@ class PointCache:
         self.normal[slots] = 0.0 if normal is None else normal
         self.samples[slots] = 1
         self.view[slots] = view
+        self.mixed[slots] = False
         self.alive[slots] = True
         return slots
 

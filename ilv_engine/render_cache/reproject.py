@@ -132,6 +132,8 @@ def reproject(points, camera, depth_tolerance=0.1, view=None, occluded=None):
         near = 0.0 if camera.is_ortho else 1e-6
         ok = (ix >= 0) & (ix < W) & (iy >= 0) & (iy < H) & (depth > near) & np.isfinite(depth)
         ok &= ~_back_facing(camera, pos, points.normal[slots])
+        # a mixed point (a silhouette pixel's average of two surfaces) serves only its own view
+        ok &= ~(points.mixed[slots] & ((points.view[slots] != view) if view is not None else True))
         slots, pix, depth = slots[ok], (iy * W + ix)[ok], depth[ok].astype(np.float32)
         count = np.bincount(pix, minlength=npx).astype(np.int32)
         # a point computed for the current view was hit by its own pixel's ray: it wins that pixel

@@ -237,3 +237,31 @@ def test_refining_a_still_view_never_averages_into_a_point_of_another_view():
     for _ in range(40):
         img = s.step(b).image
     assert img[12, 3].max() == 0.0
+
+
+def test_a_point_sits_where_its_own_sample_ray_hit():
+    # silhouette pixels: with a filter wider than the pixel, a sample could hit the wall while the
+    # pixel's centre saw the (black) background; the wall's colour then sat on a far background point
+    from core_util import quad
+
+    sc = SceneModel()
+    m = sc.materials.add("wall", base_color=(0.8, 0.8, 0.8), specular=0.0)
+    sc.add_mesh(quad((0, 0, 1), (0, 1, 0), (0, 0, 1)), m, name="Wall")
+    sc.lights.add(POINT, position=(-1.0, 0.0, 1.0), power=(50.0,) * 3, radius=0.01)
+    c = Camera.look_at((-3, 0.3, 1.2), (0, 0.3, 1.2), fov_deg=60, width=32, height=32)
+    s = ViewportSession(sc, SETTINGS.with_(filter_type="BLACKMAN_HARRIS", filter_width=1.5), "rc", fraction=0.5)
+    for _ in range(6):
+        s.step(c)
+    alive = s.points.alive
+    background = alive & (np.linalg.norm(s.points.position, axis=1) > 100.0)
+    wall = alive & ~background
+    assert background.sum() > 50 and wall.sum() > 50
+    pure = background & ~s.points.mixed
+    assert s.points.radiance[pure].max() == 0.0  # the world is black
+    # mixed points (silhouette pixels refined with samples of both) are not shown to another view
+    from ilv_engine.render_cache.reproject import reproject
+
+    moved = orbit_cameras(c, sc, 2, 5.0)[1]
+    shown = reproject(s.points, moved, view=s.view_id + 1).point
+    assert s.points.mixed.any() and not s.points.mixed[shown[shown >= 0]].any()
+    assert (s.points.radiance[wall].max(axis=1) > 0).all()  # lit side, seen from the light's side
