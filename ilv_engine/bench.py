@@ -755,6 +755,8 @@ def summary_markdown(data):
              "relMSE with eps 0.01 and HDR-FLIP against Cycles CPU references (no denoising, no adaptive sampling); "
              "OpenImageDenoise: " + ("available" if data["oidn"].get("available") else
                                      f"not available ({data['oidn'].get('error', 'no change')})") + "."]
+    if data.get("partial"):
+        lines[0] += " **Partial**: the run had not finished when this was written."
     scenes = data["scenes"]
     if any("f12" in v for v in scenes.values()):
         f = s["f12"]
@@ -858,34 +860,11 @@ def _profile(args):
     return mode, prof
 
 
-def run(args):
-    mode, prof = _profile(args)
-    out = os.path.abspath(args.out)
-    os.makedirs(out, exist_ok=True)
-    log = _Log()
-    tmp = tempfile.mkdtemp(prefix="ilv_bench_")
-    bpy = _bpy()
-    t_start = time.perf_counter()
-    data = {"schema": SCHEMA, "mode": mode, "settings": prof, "started": time.strftime("%Y-%m-%d %H:%M:%S"),
-            "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
-                        "bpy": bpy.app.version_string, "load_average_start": list(os.getloadavg())},
-            "scenes": {}, "table1": [], "charts": []}
-    try:
-        oidn = data["oidn"] = check_oidn(tmp)
-        log(f"OpenImageDenoise available: {oidn['available']}")
-        for name in prof["scenes"]:
-            entry = data["scenes"].setdefault(name, {})
-            if "f12" in prof["parts"]:
-                entry["f12"] = bench_f12(name, prof, log, tmp, oidn)
-            if "orbit" in prof["parts"]:
-                entry["orbit"] = bench_orbit(name, prof, log, tmp, oidn)
-            if "table1" in prof["parts"]:
-                data["table1"].append(table1_row(name, entry["orbit"]))
-        if "scaling" in prof["parts"]:
-            data["scaling"] = bench_scaling(prof, log, tmp)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+def _write_outputs(data, prof, mode, out, t_start, partial):
+    """Notes, charts, summary and bench.json of what ``data`` holds (again after every scene)."""
     data["seconds"] = time.perf_counter() - t_start
+    data["partial"] = partial
+    data["charts"] = []
     notes = data["notes"] = []
     if prof["f12"]["reference_samples"] < 2048:
         notes.append(f"{mode} mode: the F12 reference has {prof['f12']['reference_samples']} spp (< 2048), so its "
@@ -919,6 +898,38 @@ def run(args):
         f.write("\n")
     with open(os.path.join(out, "summary.md"), "w") as f:
         f.write(data["summary_markdown"])
+
+
+def run(args):
+    mode, prof = _profile(args)
+    out = os.path.abspath(args.out)
+    os.makedirs(out, exist_ok=True)
+    log = _Log()
+    tmp = tempfile.mkdtemp(prefix="ilv_bench_")
+    bpy = _bpy()
+    t_start = time.perf_counter()
+    data = {"schema": SCHEMA, "mode": mode, "settings": prof, "started": time.strftime("%Y-%m-%d %H:%M:%S"),
+            "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
+                        "bpy": bpy.app.version_string, "load_average_start": list(os.getloadavg())},
+            "scenes": {}, "table1": [], "charts": []}
+    try:
+        oidn = data["oidn"] = check_oidn(tmp)
+        log(f"OpenImageDenoise available: {oidn['available']}")
+        for name in prof["scenes"]:
+            entry = data["scenes"].setdefault(name, {})
+            if "f12" in prof["parts"]:
+                entry["f12"] = bench_f12(name, prof, log, tmp, oidn)
+            if "orbit" in prof["parts"]:
+                entry["orbit"] = bench_orbit(name, prof, log, tmp, oidn)
+            if "table1" in prof["parts"]:
+                data["table1"].append(table1_row(name, entry["orbit"]))
+            # what is measured so far, in case a long run is cut off (``partial`` says so)
+            _write_outputs(data, prof, mode, out, t_start, partial=True)
+        if "scaling" in prof["parts"]:
+            data["scaling"] = bench_scaling(prof, log, tmp)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    _write_outputs(data, prof, mode, out, t_start, partial=False)
     log(f"wrote {os.path.join(out, 'bench.json')}, summary.md and {len(data['charts'])} charts")
     return data
 

@@ -40,7 +40,7 @@ def bench_run(tmp_path_factory):
 def test_bench_exits_cleanly_and_fast(bench_run):
     rc, seconds, _, data = bench_run
     assert rc == 0
-    assert data["mode"] == "tiny" and data["schema"] == 1
+    assert data["mode"] == "tiny" and data["schema"] == 1 and data["partial"] is False
     assert seconds < 120, f"the tiny bench took {seconds:.0f} s"
 
 
