@@ -121,6 +121,31 @@ def filter_table(width=1.5, filter_type="BLACKMAN_HARRIS", size=1024):
     return table
 
 
+@lru_cache(maxsize=8)
+def pixel_taps(width=1.5, filter_type="BLACKMAN_HARRIS"):
+    """The pixel filter as discrete taps over whole pixels (1D, separable; sums to 1).
+
+    Tap k is the filter's integral over [k - 1/2, k + 1/2]: applied to an image whose pixels
+    hold box-filtered values (one sample anywhere inside each pixel, the render cache's points),
+    it gives about what samples drawn from the filter itself give (F12, Cycles).
+    """
+    half = width / 2 if filter_type == "BOX" else width
+    radius = max(int(np.ceil(half - 0.5)), 0)
+    x = np.linspace(-half, half, 8192 + 1)
+    if filter_type == "BOX":
+        f = np.ones_like(x)
+    elif filter_type == "GAUSSIAN":
+        f = np.exp(-2.0 * (2.0 * x / width) ** 2)
+    else:
+        f = _blackman_harris(x, width)
+    cdf = np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(x))])
+    cdf /= cdf[-1]
+    edges = np.clip(np.arange(-radius, radius + 2) - 0.5, -half, half)
+    taps = np.diff(np.interp(edges, x, cdf)).astype(np.float32)
+    taps.flags.writeable = False
+    return taps
+
+
 def sample_filter(table, u):
     """Filter offsets (pixels) for uniform numbers ``u`` in [0, 1)."""
     idx = np.minimum((u * len(table)).astype(np.int64), len(table) - 1)

@@ -11,6 +11,7 @@ window). Each ``step`` takes a camera and a budget and returns the next image:
 While the camera stays still the render cache keeps refining: the chosen pixels
 (oldest first) get new samples that are averaged into their points, so the image
 converges to the F12 image of that view.
+The image shown is filtered with the scene's pixel filter (``render_cache/reconstruction``).
 """
 from __future__ import annotations
 
@@ -26,6 +27,7 @@ from .integrator import COMPONENTS, RenderContext, render_image, shade_pixels
 from .methods import cache_key
 from .render_cache.points import PointCache
 from .render_cache.priority import choose_samples, priority_image
+from .render_cache.reconstruction import pixel_filter
 from .render_cache.reproject import Frame, fill_holes, reproject
 from .settings import RenderSettings
 
@@ -80,6 +82,7 @@ class ViewportSession:
         self._last_shade_s = 0.0
         self._overhead_s = 0.0  # the last frame's time outside shading (reprojection, priority ...)
         self.points = None
+        self.display_filter = True  # filter the shown image with the pixel filter (reconstruction.py)
         self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="ilv-shade")
         self.set_scene(scene)
 
@@ -211,8 +214,14 @@ class ViewportSession:
             point[idx] = 0
             sparse = Frame(flat.reshape(H, W, 3), frame.depth, point.reshape(H, W), frame.age, frame.weight,
                            frame.count)
-            return fill_holes(sparse).color, len(idx)
-        return flat.reshape(H, W, 3), len(idx)
+            return self._display(fill_holes(sparse).color), len(idx)
+        return self._display(flat.reshape(H, W, 3)), len(idx)
+
+    def _display(self, image):
+        """The image shown: the pixels filtered with the scene's pixel filter (``reconstruction``)."""
+        if not self.display_filter:
+            return image
+        return pixel_filter(image, self.settings.filter_width, self.settings.filter_type)
 
     def _occluded(self, camera, position, normal):
         """Whether other scene geometry hides each position from ``camera`` (one ray per point).

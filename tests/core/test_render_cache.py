@@ -217,3 +217,36 @@ def test_priority_from_age_density_and_weight():
     assert p[0, 0] == pytest.approx(0.4, rel=1e-5)  # age 0.2 / W 0.5
     assert p[3, 3] == pytest.approx(0.2, rel=1e-5)
     assert MAX_AGE == 255
+
+
+# -- the displayed image's pixel filter (render_cache/reconstruction.py) -------------------------
+def test_pixel_taps_are_the_filter_integrated_over_whole_pixels():
+    from ilv_engine.sampling import pixel_taps
+
+    bh = pixel_taps(1.5, "BLACKMAN_HARRIS")
+    assert len(bh) == 3 and bh.sum() == pytest.approx(1.0, abs=1e-6)
+    assert bh[0] == pytest.approx(bh[2]) and 0.7 < bh[1] < 0.8
+    assert list(pixel_taps(1.0, "BOX")) == [1.0]  # a 1-pixel box: the image as it is
+    assert pixel_taps(1.5, "BOX") == pytest.approx([1 / 6, 2 / 3, 1 / 6])
+    assert len(pixel_taps(3.0, "BLACKMAN_HARRIS")) == 7
+
+
+def test_filtering_one_sample_pixels_brings_edges_closer_to_the_filtered_image():
+    # an edge at x = 10.3 px; each pixel holds one sample taken anywhere inside it (a render-cache
+    # point: 0 or 1 here), against the exact Blackman-Harris-filtered pixels (what F12 and Cycles
+    # estimate): the pixel filter on the shown image more than halves the squared error
+    from ilv_engine.render_cache.reconstruction import pixel_filter
+    from ilv_engine.sampling import _blackman_harris
+
+    rng = np.random.default_rng(0)
+    W, H, edge = 24, 200, 10.3
+    x = np.linspace(-1.5, 1.5, 3001)
+    f = _blackman_harris(x, 1.5)
+    exact = np.array([np.trapz(f * (c + x >= edge), x) / np.trapz(f, x) for c in np.arange(W) + 0.5])
+    sample_x = np.arange(W)[None, :] + rng.random((H, W))
+    img = np.repeat((sample_x >= edge).astype(np.float32)[..., None], 3, axis=2)
+    shown = pixel_filter(img, 1.5, "BLACKMAN_HARRIS")[..., 0]
+    assert ((shown - exact) ** 2).mean() < 0.5 * ((img[..., 0] - exact) ** 2).mean()
+    flat = np.full((6, 7, 3), 0.25, np.float32)
+    assert np.allclose(pixel_filter(flat), 0.25)  # renormalised at the border
+    assert pixel_filter(img, 1.0, "BOX") is img  # a one-pixel box filter leaves the image alone

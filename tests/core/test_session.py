@@ -265,3 +265,4 @@ def test_a_point_sits_where_its_own_sample_ray_hit():
     shown = reproject(s.points, moved, view=s.view_id + 1).point
     assert s.points.mixed.any() and not s.points.mixed[shown[shown >= 0]].any()
     assert (s.points.radiance[wall].max(axis=1) > 0).all()  # lit side, seen from the light's side
+
