@@ -199,8 +199,27 @@ def reproject(points, camera, depth_tolerance=0.1, view=None, occluded=None):
 FILL_3X3 = ((1, 2, 1), (2, 4, 2), (1, 2, 1))
 
 
+def _gather(weighted, hasf, ys, xs, radius, weights=None):
+    """Weighted colour sum and weight of each pixel (ys, xs)'s neighbourhood (zero outside the image)."""
+    cp = np.pad(weighted, ((radius, radius), (radius, radius), (0, 0)))
+    hp = np.pad(hasf, radius)
+    num = np.zeros((len(ys), 3), np.float32)
+    den = np.zeros(len(ys), np.float32)
+    for dy in range(-radius, radius + 1):
+        for dx in range(-radius, radius + 1):
+            w = 1.0 if weights is None else weights[dy + 1][dx + 1]
+            num += w * cp[ys + dy + radius, xs + dx + radius]
+            den += w * hp[ys + dy + radius, xs + dx + radius]
+    return num, den
+
+
 def fill_holes(frame):
-    """Fill pixels without a point from their neighbours (3x3 weighted, 7x7 prefilter where sparse)."""
+    """Fill pixels without a point from their neighbours (3x3 weighted, 7x7 prefilter where sparse).
+
+    Each filter runs as a gather over the pixels that need it when they are few (a sixth of a
+    jittered point set's pixels end up empty after a small camera move), over the whole image
+    when they are many.
+    """
     has = ~frame.empty
     hole = ~has
     n_holes = int(hole.sum())
@@ -209,54 +228,60 @@ def fill_holes(frame):
     hasf = has.astype(np.float32)
     weighted = frame.color * hasf[..., None]
     color = frame.color.copy()
-    if n_holes < hole.size // 8:  # few holes: gather each hole's neighbourhood
-        H, W = hole.shape
+    if n_holes < hole.size // 8:
         ys, xs = np.nonzero(hole)
-        cp = np.pad(weighted, ((3, 3), (3, 3), (0, 0)))
-        hp = np.pad(hasf, 3)
-
-        def gather(y, x, radius, weights=None):
-            num = np.zeros((len(y), 3), np.float32)
-            den = np.zeros(len(y), np.float32)
-            for dy in range(-radius, radius + 1):
-                for dx in range(-radius, radius + 1):
-                    w = 1.0 if weights is None else weights[dy + 1][dx + 1]
-                    num += w * cp[y + dy + 3, x + dx + 3]
-                    den += w * hp[y + dy + 3, x + dx + 3]
-            return num, den
-
-        num, den = gather(ys, xs, 1, FILL_3X3)
+        num, den = _gather(weighted, hasf, ys, xs, 1, FILL_3X3)
         ok = den > 0
         color[ys[ok], xs[ok]] = num[ok] / den[ok, None]
-        if (~ok).any():  # 7x7 box prefilter
-            sy, sx = ys[~ok], xs[~ok]
-            num, den = gather(sy, sx, 3)
-            ok = den > 0
-            color[sy[ok], sx[ok]] = num[ok] / den[ok, None]
+        sparse = np.zeros(hole.shape, bool)
+        sparse[ys[~ok], xs[~ok]] = True
+    else:
+        num = _neighbour_sum(weighted, FILL_3X3)
+        den = _neighbour_sum(hasf, FILL_3X3)
+        near = hole & (den > 0)
+        color[near] = num[near] / den[near, None]
+        sparse = hole & (den == 0)
+    n_sparse = int(sparse.sum())
+    if n_sparse == 0:
         frame.color = color
         return frame
-    num = _neighbour_sum(weighted, FILL_3X3)
-    den = _neighbour_sum(hasf, FILL_3X3)
-    near = hole & (den > 0)
-    color[near] = num[near] / den[near, None]
-    sparse = hole & (den == 0)
-    if sparse.any():
-        # 7x7 box prefilter
+    # 7x7 box prefilter
+    if n_sparse < hole.size // 32:
+        sy, sx = np.nonzero(sparse)
+        num, den = _gather(weighted, hasf, sy, sx, 3)
+        ok = den > 0
+        color[sy[ok], sx[ok]] = num[ok] / den[ok, None]
+        left = np.zeros(hole.shape, bool)
+        left[sy[~ok], sx[~ok]] = True
+    else:
         n = _box(_box(weighted, 3, 0), 3, 1)
         d = _box(_box(hasf, 3, 0), 3, 1)
         ok = sparse & (d > 0)
         color[ok] = n[ok] / d[ok, None]
-        # still empty (a sparse first picture): grow the filled region 3 pixels a pass
-        known = has | near | ok
-        for _ in range(16):
-            left = ~known
-            if not left.any():
-                break
+        left = sparse & ~ok
+    # still empty (a sparse first picture, a wide disocclusion): grow the filled region 3 pixels a pass
+    # (a gather where few are left, else box filters within the bounding box of what is left)
+    known = ~left
+    H, W = known.shape
+    for _ in range(16):
+        ys, xs = np.nonzero(~known)
+        if len(ys) == 0:
+            break
+        if len(ys) < known.size // 32:  # few: gather each one's 7x7
             kf = known.astype(np.float32)
-            n = _box(_box(color * kf[..., None], 3, 0), 3, 1)
-            d = _box(_box(kf, 3, 0), 3, 1)
-            ok = left & (d > 0)
-            color[ok] = n[ok] / d[ok, None]
-            known |= ok
+            num, den = _gather(color * kf[..., None], kf, ys, xs, 3)
+            ok = den > 0
+            color[ys[ok], xs[ok]] = num[ok] / den[ok, None]
+            known[ys[ok], xs[ok]] = True
+            continue
+        y0, y1 = max(ys.min() - 3, 0), min(ys.max() + 4, H)
+        x0, x1 = max(xs.min() - 3, 0), min(xs.max() + 4, W)
+        kw, cw = known[y0:y1, x0:x1], color[y0:y1, x0:x1]
+        kf = kw.astype(np.float32)
+        n = _box(_box(cw * kf[..., None], 3, 0), 3, 1)
+        d = _box(_box(kf, 3, 0), 3, 1)
+        ok = ~kw & (d > 0)
+        cw[ok] = n[ok] / d[ok, None]
+        kw |= ok
     frame.color = color
     return frame
