@@ -129,7 +129,9 @@ class Camera:
     @property
     def position(self):
         """World-space eye position (perspective) or a point on the view axis (orthographic)."""
-        return np.linalg.inv(self.view_matrix)[:3, 3]
+        from .camera import inverse4  # noqa: PLC0415
+
+        return inverse4(self.view_matrix)[:3, 3]
 
     @staticmethod
     def look_at(eye, target, up=(0, 0, 1), fov_deg=39.6, width=64, height=64, near=0.01, far=1000.0,

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .camera import generate_rays, project
+from .camera import generate_rays, inverse4, project
 from .ilv import ILVCache, ILVSettings
 from .integrator import COMPONENTS, RenderContext, render_image, shade_pixels
 from .methods import cache_key
@@ -183,7 +183,7 @@ class ViewportSession:
         image = frame.color
         self.points.grow_older()  # every point ages a frame; the ones computed now start at 0
         # progressive refinement while the camera stays: average into the pixel's own point
-        cam_eye = np.linalg.inv(camera.view_matrix)[:3, 3].astype(np.float32)
+        cam_eye = inverse4(camera.view_matrix)[:3, 3].astype(np.float32)
         slot = frame.point.ravel()[idx]
         # only into a point computed for this view: a point reprojected from another view that won
         # the pixel lies on whatever surface that view saw (a wall the new sample may miss entirely)

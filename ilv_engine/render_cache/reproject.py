@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import project
+from ..camera import inverse4, project
 from .points import MAX_AGE
 
 
@@ -98,7 +98,7 @@ def _box(a, radius, axis):
 
 def _back_facing(camera, position, normal):
     """Points whose stored normal (the side they were seen from) faces away from ``camera``."""
-    cam_to_world = np.linalg.inv(camera.view_matrix)
+    cam_to_world = inverse4(camera.view_matrix)
     nx, ny, nz = normal[:, 0], normal[:, 1], normal[:, 2]
     if camera.is_ortho:
         v = (-cam_to_world[:3, 2]).astype(np.float32)  # the view direction

@@ -35,3 +35,18 @@ def test_orthographic_rays_are_parallel():
     o, d = generate_rays(cam, np.array([0.0, 8.0, 4.0]), np.array([2.0, 2.0, 0.0]))
     np.testing.assert_allclose(d, np.tile([0, 0, -1], (3, 1)), atol=1e-6)
     np.testing.assert_allclose(o[:, :2], [[-1, 0], [1, 0], [0, 0.5]], atol=1e-6)
+
+
+def test_inverse4_matches_numpy_and_refuses_singular_matrices():
+    import pytest
+
+    from ilv_engine.camera import inverse4
+
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        m = rng.normal(size=(4, 4))
+        assert np.allclose(inverse4(m), np.linalg.inv(m), rtol=1e-9, atol=1e-9)
+    c = Camera.look_at((1.0, -3.0, 2.0), (0.0, 0.0, 0.5), fov_deg=40, width=8, height=6)
+    assert np.allclose(inverse4(c.view_matrix) @ c.view_matrix, np.eye(4), atol=1e-12)
+    with pytest.raises(np.linalg.LinAlgError):
+        inverse4(np.zeros((4, 4)))
