@@ -1,6 +1,10 @@
 """Copy a bench run's summary, JSON and PNG charts into docs/bench and paste its summary into the README.
 
     .venv/bin/python tools/readme_bench.py out/bench_medium --command "python -m ilv_engine bench ..."
+        [--code COMMIT] [out/bench_scaling --command "..." --code COMMIT ...]
+
+Several runs (each with its own --command and --code, in order) are pasted one after the other;
+each run's files go to docs/bench/<its folder name>/.
 
 The README part between ``<!-- bench:begin -->`` and ``<!-- bench:end -->`` is replaced by the
 run's date, machine, command, summary tables and chart links; the text around it (what the figures
@@ -16,33 +20,51 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
 
 
-def main():
-    p = argparse.ArgumentParser()
-    p.add_argument("run", help="the bench's --out folder")
-    p.add_argument("--command", required=True, help="the command that produced it (shown in the README)")
-    p.add_argument("--code", default="", help="which code ran (a commit, shown in the README)")
-    args = p.parse_args()
-    with open(os.path.join(args.run, "bench.json")) as f:
+def _run_section(run, command, code, dest_root):
+    with open(os.path.join(run, "bench.json")) as f:
         data = json.load(f)
-    dest = os.path.join(ROOT, "docs", "bench")
-    os.makedirs(dest, exist_ok=True)
-    for old in glob.glob(os.path.join(dest, "*")):
-        os.remove(old)
-    shutil.copy(os.path.join(args.run, "bench.json"), dest)
-    shutil.copy(os.path.join(args.run, "summary.md"), dest)
+    name = os.path.basename(os.path.normpath(run))
+    dest = os.path.join(dest_root, name)
+    if os.path.isdir(dest):
+        shutil.rmtree(dest)
+    os.makedirs(dest)
+    shutil.copy(os.path.join(run, "bench.json"), dest)
+    shutil.copy(os.path.join(run, "summary.md"), dest)
     charts = sorted(c for c in data.get("charts", []) if c.endswith(".png"))
     for c in charts:
-        shutil.copy(os.path.join(args.run, c), dest)
+        shutil.copy(os.path.join(run, c), dest)
     m = data["machine"]
-    head = (f"Run started {data['started']} on this machine ({m['cpus']} cores, {m['platform']}, Python "
-            f"{m['python']}, bpy {m['bpy']}; load average {m['load_average_start'][0]:.1f} at the start, "
-            f"{m['load_average_end'][0]:.1f} at the end), `{args.command}`"
-            + (f", code {args.code}" if args.code else "") + ". Every figure: `docs/bench/bench.json`; "
-            "the summary: `docs/bench/summary.md`.")
-    body = [BEGIN, head, "", data["summary_markdown"].strip(), ""]
+    rel = f"docs/bench/{name}"
+    head = (f"**`{command}`** ({'partial run: ' if data.get('partial') else ''}started {data['started']}; "
+            f"{m['cpus']} cores, {m['platform']}, Python {m['python']}, bpy {m['bpy']}; load average "
+            f"{m['load_average_start'][0]:.1f} at the start, {m['load_average_end'][0]:.1f} at the end"
+            + (f"; code {code}" if code else "") + f"). Every figure: `{rel}/bench.json`.")
+    body = [head, "", data["summary_markdown"].strip(), ""]
     if data.get("notes"):
         body += ["Notes of the run:", ""] + [f"- {n}" for n in data["notes"]] + [""]
-    body += [f"![{c[:-4]}](docs/bench/{c})" for c in charts] + [END]
+    body += [f"![{c[:-4]}]({rel}/{c})" for c in charts] + [""]
+    return body, len(charts)
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("runs", nargs="+", help="the bench's --out folders")
+    p.add_argument("--command", action="append", required=True, help="the command of each run (README)")
+    p.add_argument("--code", action="append", default=[], help="which code ran each (a commit, README)")
+    args = p.parse_args()
+    if len(args.command) != len(args.runs):
+        raise SystemExit("give one --command per run")
+    codes = args.code + [""] * (len(args.runs) - len(args.code))
+    dest = os.path.join(ROOT, "docs", "bench")
+    if os.path.isdir(dest):
+        shutil.rmtree(dest)
+    os.makedirs(dest)
+    body, n = [BEGIN], 0
+    for run, command, code in zip(args.runs, args.command, codes):
+        part, k = _run_section(run, command, code, dest)
+        body += part
+        n += k
+    body.append(END)
     readme = os.path.join(ROOT, "README.md")
     with open(readme) as f:
         text = f.read()
@@ -51,7 +73,7 @@ def main():
     a, b = text.index(BEGIN), text.index(END) + len(END)
     with open(readme, "w") as f:
         f.write(text[:a] + "\n".join(body) + text[b:])
-    print(f"docs/bench: {len(charts)} charts; README section replaced")
+    print(f"docs/bench: {n} charts from {len(args.runs)} runs; README section replaced")
 
 
 if __name__ == "__main__":
