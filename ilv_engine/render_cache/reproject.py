@@ -223,7 +223,7 @@ def fill_holes(frame):
     has = ~frame.empty
     hole = ~has
     n_holes = int(hole.sum())
-    if n_holes == 0:
+    if n_holes == 0 or n_holes == hole.size:  # nothing to fill, or nothing to fill from
         return frame
     hasf = has.astype(np.float32)
     weighted = frame.color * hasf[..., None]
@@ -271,6 +271,8 @@ def fill_holes(frame):
             kf = known.astype(np.float32)
             num, den = _gather(color * kf[..., None], kf, ys, xs, 3)
             ok = den > 0
+            if not ok.any():
+                break
             color[ys[ok], xs[ok]] = num[ok] / den[ok, None]
             known[ys[ok], xs[ok]] = True
             continue
@@ -281,6 +283,8 @@ def fill_holes(frame):
         n = _box(_box(cw * kf[..., None], 3, 0), 3, 1)
         d = _box(_box(kf, 3, 0), 3, 1)
         ok = ~kw & (d > 0)
+        if not ok.any():
+            break
         cw[ok] = n[ok] / d[ok, None]
         kw |= ok
     frame.color = color
