@@ -98,15 +98,13 @@ def _blackman_harris(x, width):
     return 0.35875 + 0.48829 * np.cos(t) + 0.14128 * np.cos(2 * t) + 0.01168 * np.cos(3 * t)
 
 
-@lru_cache(maxsize=8)
-def filter_table(width=1.5, filter_type="BLACKMAN_HARRIS", size=1024):
-    """Inverse CDF of the 1D pixel filter, sampled separably in x and y as Cycles does.
+def _filter_cdf(width, filter_type, n):
+    """The 1D pixel filter's support sampled at ``n`` points and its normalised CDF there.
 
-    Returns offsets in pixels for ``size`` evenly spaced CDF values. Box covers
-    [-width/2, width/2]; Gaussian and Blackman-Harris [-width, width] (Cycles doubles their width).
+    Box covers [-width/2, width/2]; Gaussian and Blackman-Harris [-width, width] (Cycles doubles their width).
     """
     half = width / 2 if filter_type == "BOX" else width
-    x = np.linspace(-half, half, 4 * size + 1)
+    x = np.linspace(-half, half, n)
     if filter_type == "BOX":
         f = np.ones_like(x)
     elif filter_type == "GAUSSIAN":
@@ -114,7 +112,17 @@ def filter_table(width=1.5, filter_type="BLACKMAN_HARRIS", size=1024):
     else:
         f = _blackman_harris(x, width)
     cdf = np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(x))])
-    cdf /= cdf[-1]
+    return x, cdf / cdf[-1]
+
+
+@lru_cache(maxsize=8)
+def filter_table(width=1.5, filter_type="BLACKMAN_HARRIS", size=1024):
+    """Inverse CDF of the 1D pixel filter, sampled separably in x and y as Cycles does.
+
+    Returns offsets in pixels for ``size`` evenly spaced CDF values. Box covers
+    [-width/2, width/2]; Gaussian and Blackman-Harris [-width, width] (Cycles doubles their width).
+    """
+    x, cdf = _filter_cdf(width, filter_type, 4 * size + 1)
     targets = (np.arange(size) + 0.5) / size
     table = np.interp(targets, cdf, x).astype(np.float32)
     table.flags.writeable = False  # cached and shared: read only
@@ -131,15 +139,7 @@ def pixel_taps(width=1.5, filter_type="BLACKMAN_HARRIS"):
     """
     half = width / 2 if filter_type == "BOX" else width
     radius = max(int(np.ceil(half - 0.5)), 0)
-    x = np.linspace(-half, half, 8192 + 1)
-    if filter_type == "BOX":
-        f = np.ones_like(x)
-    elif filter_type == "GAUSSIAN":
-        f = np.exp(-2.0 * (2.0 * x / width) ** 2)
-    else:
-        f = _blackman_harris(x, width)
-    cdf = np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(x))])
-    cdf /= cdf[-1]
+    x, cdf = _filter_cdf(width, filter_type, 8192 + 1)
     edges = np.clip(np.arange(-radius, radius + 2) - 0.5, -half, half)
     taps = np.diff(np.interp(edges, x, cdf)).astype(np.float32)
     taps.flags.writeable = False
