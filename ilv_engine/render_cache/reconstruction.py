@@ -13,24 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..sampling import pixel_taps
-
-
-def _separable(a, taps, axis):
-    """Filter ``a`` along ``axis`` with odd-length ``taps`` (zero outside the image)."""
-    r = len(taps) // 2
-    out = a * np.float32(taps[r])
-    n = a.shape[axis]
-    for k in range(1, min(r, n - 1) + 1):
-        w = np.float32(taps[r + k])
-        if w == 0:
-            continue
-        lo = [slice(None)] * a.ndim
-        hi = [slice(None)] * a.ndim
-        lo[axis], hi[axis] = slice(0, n - k), slice(k, n)
-        lo, hi = tuple(lo), tuple(hi)
-        out[hi] += w * a[lo]
-        out[lo] += w * a[hi]
-    return out
+from .reproject import separable_taps
 
 
 def pixel_filter(image, filter_width=1.5, filter_type="BLACKMAN_HARRIS"):
@@ -40,6 +23,7 @@ def pixel_filter(image, filter_width=1.5, filter_type="BLACKMAN_HARRIS"):
         return image
     img = np.asarray(image, np.float32)
     H, W = img.shape[:2]
-    out = _separable(_separable(img, taps, 0), taps, 1)
-    norm = np.outer(_separable(np.ones(H, np.float32), taps, 0), _separable(np.ones(W, np.float32), taps, 0))
+    out = separable_taps(separable_taps(img, taps, 0), taps, 1)
+    ones = np.ones(max(H, W), np.float32)
+    norm = np.outer(separable_taps(ones[:H], taps, 0), separable_taps(ones[:W], taps, 0))
     return out / norm[..., None]

@@ -49,7 +49,8 @@ def _neighbour_sum(a, weights):
     wt = np.asarray(weights, np.float32)
     row = wt[1]
     if row[1] != 0 and np.allclose(np.outer(row, row) / row[1], wt):
-        return _tap3(_tap3(np.asarray(a, np.float32), row / np.sqrt(row[1]), 0), row / np.sqrt(row[1]), 1)
+        t = row / np.sqrt(row[1])
+        return separable_taps(separable_taps(np.asarray(a, np.float32), t, 0), t, 1)
     H, W = a.shape[:2]
     pad = np.pad(a, ((1, 1), (1, 1)) + ((0, 0),) * (a.ndim - 2))
     out = np.zeros_like(a, dtype=np.float32)
@@ -61,17 +62,20 @@ def _neighbour_sum(a, weights):
     return out
 
 
-def _tap3(a, taps, axis):
-    """(taps[0], taps[1], taps[2]) filter along ``axis`` (0: y, 1: x), zero padding."""
-    out = a * np.float32(taps[1])
-    lo = [slice(None)] * a.ndim
-    hi = [slice(None)] * a.ndim
-    lo[axis], hi[axis] = slice(0, -1), slice(1, None)
-    lo, hi = tuple(lo), tuple(hi)
-    if taps[0]:
-        out[hi] += np.float32(taps[0]) * a[lo]   # the neighbour before
-    if taps[2]:
-        out[lo] += np.float32(taps[2]) * a[hi]   # the neighbour after
+def separable_taps(a, taps, axis):
+    """Filter ``a`` along ``axis`` (0: y, 1: x) with odd-length ``taps`` (centre in the middle), zero padding."""
+    r = len(taps) // 2
+    out = a * np.float32(taps[r])
+    n = a.shape[axis]
+    for k in range(1, min(r, n - 1) + 1):
+        lo = [slice(None)] * a.ndim
+        hi = [slice(None)] * a.ndim
+        lo[axis], hi[axis] = slice(0, n - k), slice(k, n)
+        lo, hi = tuple(lo), tuple(hi)
+        if taps[r - k]:
+            out[hi] += np.float32(taps[r - k]) * a[lo]   # the neighbour k before
+        if taps[r + k]:
+            out[lo] += np.float32(taps[r + k]) * a[hi]   # the neighbour k after
     return out
 
 
