@@ -140,26 +140,37 @@ def direct_light(ctx: RenderContext, s: Surface, rng, samples_per_light=1):
             rep = np.repeat(np.arange(n), k)
             p, ng, ns, wo, mat = (np.repeat(a, k, axis=0) for a in (s.p, s.ng, s.ns, s.wo, s.mat))
         wi, dist, contrib = ctx.lights.sample(light_id, p, u1, u2)
-        ok = (dot(ng, wi) > 0) & (contrib.max(axis=1) > 0)
+        # contributions are >= 0, so their sum is > 0 where any channel is (a column sum is much
+        # faster than a reduction along the short axis)
+        ok = (dot(ng, wi) > 0) & ((contrib[:, 0] + contrib[:, 1] + contrib[:, 2]) > 0)
         if not ok.any():
             continue
-        idx = np.nonzero(ok)[0]
-        f = bsdf.evaluate(ctx.materials, mat[idx], ns[idx], wo[idx], wi[idx])
-        val = f * contrib[idx]
-        live = val.max(axis=1) > 0
-        idx, val = idx[live], val[live]
+        idx = np.flatnonzero(ok)
+        # row gathers with take (several times faster than fancy indexing of (n, 3) arrays)
+        wi_i, p_i = np.take(wi, idx, axis=0), np.take(p, idx, axis=0)
+        f = bsdf.evaluate(ctx.materials, mat[idx], np.take(ns, idx, axis=0), np.take(wo, idx, axis=0), wi_i)
+        val = f * np.take(contrib, idx, axis=0)
+        live = (val[:, 0] + val[:, 1] + val[:, 2]) > 0
+        if not live.all():
+            idx, val, wi_i, p_i = idx[live], val[live], wi_i[live], p_i[live]
         if len(idx) == 0:
             continue
-        origin = offset_origin(p[idx], ng[idx], wi[idx])
+        origin = offset_origin(p_i, np.take(ng, idx, axis=0), wi_i)
         # aim from the offset origin at the sampled light point, so an emissive triangle
         # close to the surface does not shadow its own sample
         di = dist[idx]
         finite = np.isfinite(di)
-        target = p[idx] + wi[idx] * np.where(finite, di, 0.0)[:, None]
-        seg = target - origin
-        seg_len = np.sqrt(np.einsum("ij,ij->i", seg, seg))
-        sdir = np.where(finite[:, None], seg / np.maximum(seg_len, 1e-30)[:, None], wi[idx])
-        tmax = np.where(finite, seg_len * (1 - 1e-4), np.inf)
+        if finite.all():
+            seg = p_i + wi_i * di[:, None] - origin
+            seg_len = np.sqrt(dot(seg, seg))
+            sdir = seg / np.maximum(seg_len, np.float32(1e-30))[:, None]
+            tmax = seg_len * np.float32(1 - 1e-4)
+        else:
+            target = p_i + wi_i * np.where(finite, di, 0.0)[:, None]
+            seg = target - origin
+            seg_len = np.sqrt(dot(seg, seg))
+            sdir = np.where(finite[:, None], seg / np.maximum(seg_len, 1e-30)[:, None], wi_i)
+            tmax = np.where(finite, seg_len * (1 - 1e-4), np.inf)
         blocked = ctx.tracer.occluded(origin, sdir.astype(np.float32), tmax)
         val[blocked] = 0.0
         if k == 1:

@@ -102,16 +102,18 @@ class LightSet:
             intensity = L.power[light_id] * INV_4PI
             if r > 0 and L.soft_falloff[light_id]:
                 # a disk of radius r facing p, uniform in area: L cos_l A / t^2
+                # float32 throughout: the shadow rays are float32, and this runs for every
+                # light sample of every shaded point
                 x, y = concentric_disk(u1, u2)
-                t_, b_ = orthonormal_basis(axis.astype(np.float64))
-                q = c[None, :] + r * (x[:, None] * t_ + y[:, None] * b_)
-                to_q = q - p
-                t2 = np.maximum(dot(to_q, to_q), 1e-12)
+                x, y = (x * r).astype(np.float32), (y * r).astype(np.float32)
+                t_, b_ = orthonormal_basis(axis.astype(np.float32))
+                to_q = to_c + x[:, None] * t_ + y[:, None] * b_
+                t2 = np.maximum(dot(to_q, to_q), np.float32(1e-12))
                 dist = np.sqrt(t2)
                 wi = to_q / dist[:, None]
-                cos_l = np.abs(dot(wi, axis))
-                contrib = self.radiance[light_id][None, :] * (cos_l * np.pi * r * r / t2)[:, None]
-                dist = dist * (1 - 1e-4)
+                cos_l = np.abs(dot(wi, axis.astype(np.float32)))
+                contrib = self.radiance[light_id][None, :] * (cos_l * np.float32(np.pi * r * r) / t2)[:, None]
+                dist = dist * np.float32(1 - 1e-4)
             elif r > 0:
                 sin2 = np.minimum(r * r / d2, 1.0)
                 cos_max = np.sqrt(1.0 - sin2)

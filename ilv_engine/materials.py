@@ -105,12 +105,11 @@ def evaluate(mt: MaterialTable, mat, n, wo, wi):
     cos_i = dot(n, wi)
     cos_o = dot(n, wo)
     above = (cos_i > 0) & (cos_o > 0)
-    out = mt.kd[mat] * (np.maximum(cos_i, 0) / np.pi)[:, None]
+    out = np.take(mt.kd, mat, axis=0) * (np.where(above, cos_i, 0) * np.float32(1 / np.pi))[:, None]
     spec = mt.spec_on[mat] & above
     if spec.any():
         idx = np.nonzero(spec)[0]
         out[idx] += _ggx_value(mt, mat[idx], n[idx], wo[idx], wi[idx], cos_i[idx], cos_o[idx])
-    out[~above] = 0.0
     return out
 
 

@@ -53,8 +53,11 @@ def offset_origin(points, normal, toward):
 
     ``toward`` are directions (n, 3); the sign of dot(normal, toward) picks the side.
     """
-    side = np.where(np.einsum("ij,ij->i", normal, toward) < 0, -1.0, 1.0).astype(np.float32)
-    eps = 1e-4 + 1e-5 * np.abs(points).max(axis=1)
+    side = np.where(np.einsum("ij,ij->i", normal, toward) < 0, np.float32(-1.0), np.float32(1.0))
+    a = np.abs(points)
+    # the largest coordinate, by columns (a reduction along the short axis is several times slower)
+    big = np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2])
+    eps = (1e-4 + 1e-5 * big).astype(np.float32)
     return (points + normal * (side * eps)[:, None]).astype(np.float32)
 
 

@@ -386,27 +386,33 @@ class ILVCache:
                         np.zeros(n, np.int64), np.zeros((n, 3), np.float32))
         # irradiance only where the material has a diffuse lobe (a pure metal needs only the 5D lookup)
         di = np.nonzero(self._needs_irradiance(s.mat))[0]
+        # the irradiance lookup runs outside the lock, on a snapshot of the index (the shading
+        # threads would otherwise take turns here); records are only appended, so the ones the
+        # snapshot names stay as they are while another thread inserts
         with self.lock:
-            q, r = self.spatial.contains(s.p[di])
-            qi = di[q]
-            w = spatial_weight(crit, s.p[qi], s.ns[qi], rec.position[r], rec.normal[r], rec.radius[r],
-                               rec.d_avg[r], np.linalg.norm(luminance_gradient(rec.gradient[r]), axis=1),
-                               luminance(rec.irradiance[r]), rec.wall[r])
-            keep = w > 0
-            qi, r, w = qi[keep], r[keep], w[keep]
-            e = rec.irradiance[r]
-            if self.settings.use_gradient:
-                delta = (s.p[qi] - rec.position[r]).astype(np.float32)
-                e = np.maximum(e + np.einsum("kcx,kx->kc", rec.gradient[r], delta), 0.0)
-            ec = rec.caustic[r]
-            count = np.bincount(qi, minlength=n)
-            wsum = np.bincount(qi, weights=w, minlength=n)
-            safe = np.maximum(wsum, 1e-30)[:, None]
-            result.irradiance = np.stack([np.bincount(qi, weights=w * e[:, c], minlength=n) for c in range(3)], 1) / safe
-            result.caustic = np.stack([np.bincount(qi, weights=w * ec[:, c], minlength=n) for c in range(3)], 1) / safe
-            result.count = count
-            result.weight = np.where(count > 0, wsum / np.maximum(count, 1), 0.0)
-            rec.uses[:] += np.bincount(r, minlength=len(rec)).astype(np.int32)
+            spatial = self.spatial.snapshot()
+        q, r = spatial.contains(s.p[di])
+        qi = di[q]
+        w = spatial_weight(crit, s.p[qi], s.ns[qi], rec.position[r], rec.normal[r], rec.radius[r],
+                           rec.d_avg[r], np.linalg.norm(luminance_gradient(rec.gradient[r]), axis=1),
+                           luminance(rec.irradiance[r]), rec.wall[r])
+        keep = w > 0
+        qi, r, w = qi[keep], r[keep], w[keep]
+        e = rec.irradiance[r]
+        if self.settings.use_gradient:
+            delta = (s.p[qi] - rec.position[r]).astype(np.float32)
+            e = np.maximum(e + np.einsum("kcx,kx->kc", rec.gradient[r], delta), 0.0)
+        ec = rec.caustic[r]
+        count = np.bincount(qi, minlength=n)
+        wsum = np.bincount(qi, weights=w, minlength=n)
+        safe = np.maximum(wsum, 1e-30)[:, None]
+        result.irradiance = np.stack([np.bincount(qi, weights=w * e[:, c], minlength=n) for c in range(3)], 1) / safe
+        result.caustic = np.stack([np.bincount(qi, weights=w * ec[:, c], minlength=n) for c in range(3)], 1) / safe
+        result.count = count
+        result.weight = np.where(count > 0, wsum / np.maximum(count, 1), 0.0)
+        used = np.bincount(r).astype(np.int32)
+        with self.lock:
+            rec.uses[:len(used)] += used
             glossy = self.ctx.materials.spec_on[s.mat]
             if glossy.any() and len(self.glossy_index):
                 self._lookup_glossy(s, np.nonzero(glossy)[0], result)

@@ -35,24 +35,30 @@ def _pack(level, ijk, channel):
 
 class _Table:
     """Entries sorted by key: the owner id and the owner's sphere (x, y, z, r^2) beside each key,
-    so a lookup reads candidates' spheres from contiguous memory."""
+    so a lookup reads candidates' spheres from contiguous memory.
+
+    The three arrays are replaced together, never changed in place (``data`` is one tuple), so a
+    reader that took ``data`` once sees one consistent table while a writer inserts.
+    """
 
     def __init__(self):
-        self.keys = np.zeros(0, np.uint64)
-        self.ids = np.zeros(0, np.int64)
-        self.sphere = np.zeros((0, 4), np.float32)
+        self.data = (np.zeros(0, np.uint64), np.zeros(0, np.int64), np.zeros((0, 4), np.float32))
+
+    keys = property(lambda self: self.data[0])
+    ids = property(lambda self: self.data[1])
+    sphere = property(lambda self: self.data[2])
 
     def __len__(self):
-        return len(self.keys)
+        return len(self.data[0])
 
     def add_sorted(self, keys, ids, sphere):
-        at = np.searchsorted(self.keys, keys, "right")
-        self.keys = np.insert(self.keys, at, keys)
-        self.ids = np.insert(self.ids, at, ids)
-        self.sphere = np.insert(self.sphere, at, sphere, axis=0)
+        k, i, sph = self.data
+        at = np.searchsorted(k, keys, "right")
+        self.data = (np.insert(k, at, keys), np.insert(i, at, ids), np.insert(sph, at, sphere, axis=0))
 
     def keep(self, mask):
-        self.keys, self.ids, self.sphere = self.keys[mask], self.ids[mask], self.sphere[mask]
+        k, i, sph = self.data
+        self.data = (k[mask], i[mask], sph[mask])
 
 
 class SpatialIndex:
@@ -145,21 +151,42 @@ class SpatialIndex:
     def clear(self):
         self.__init__(self.h0, self.origin, self.max_level)
 
+    def snapshot(self):
+        """A consistent read-only view for queries that run while another thread inserts
+        (the caller takes it under the lock that guards insertions; the queries need none)."""
+        return Snapshot(self.h0, self.origin, tuple(sorted(self.levels)), (self._main.data, self._side.data))
+
+    def candidates(self, points, channel=None):
+        """See :meth:`Snapshot.candidates`."""
+        return self.snapshot().candidates(points, channel)
+
+    def contains(self, points, channel=None):
+        """See :meth:`Snapshot.contains`."""
+        return self.snapshot().contains(points, channel)
+
+
+class Snapshot:
+    """The index's levels and tables at one moment; queries on it are pure reads."""
+
+    def __init__(self, h0, origin, levels, tables):
+        self.h0, self.origin, self.levels, self.tables = h0, origin, levels, tables
+
     def _ranges(self, points, channel):
         p = np.asarray(points, np.float64) - self.origin
         p32 = p.astype(np.float32)
         channel = np.zeros(len(p), np.int64) if channel is None else np.asarray(channel, np.int64)
-        for lvl in sorted(self.levels):
+        for lvl in self.levels:
             ijk = np.floor(p / (self.h0 * 2.0 ** lvl)).astype(np.int64)
             key = _pack(np.full(len(p), lvl), ijk, channel)
             # search each distinct key once, in sorted order (binary searches with sorted needles
             # stay in cache: ~8x faster than random ones on a million keys)
             ukey, inv = np.unique(key, return_inverse=True)
-            for table in (self._main, self._side):
-                if len(table) == 0:
+            for table in self.tables:
+                keys = table[0]
+                if len(keys) == 0:
                     continue
-                ua = np.searchsorted(table.keys, ukey, "left")
-                un = np.searchsorted(table.keys, ukey, "right") - ua
+                ua = np.searchsorted(keys, ukey, "left")
+                un = np.searchsorted(keys, ukey, "right") - ua
                 a, n = ua[inv], un[inv]
                 if not n.any():
                     continue
@@ -176,7 +203,7 @@ class SpatialIndex:
         qs, rs = [], []
         for table, q, entry, _ in self._ranges(points, channel):
             qs.append(q)
-            rs.append(table.ids[entry])
+            rs.append(table[1][entry])
         if not qs:
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
         # no pair comes twice: a record spans at most 3 cells per axis at its level, so two of
@@ -187,11 +214,11 @@ class SpatialIndex:
         """Pairs (query index, record id) of the records whose spheres contain the point."""
         qs, rs = [], []
         for table, q, entry, p in self._ranges(points, channel):
-            sph = table.sphere[entry]
-            d = p[q] - sph[:, :3]
+            sph = np.take(table[2], entry, axis=0)  # row gathers: take is several times faster
+            d = np.take(p, q, axis=0) - sph[:, :3]
             inside = np.einsum("ij,ij->i", d, d) < sph[:, 3]
             qs.append(q[inside])
-            rs.append(table.ids[entry[inside]])
+            rs.append(table[1][entry[inside]])
         if not qs:
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
         return np.concatenate(qs), np.concatenate(rs)

@@ -100,17 +100,20 @@ def _box(a, radius, axis):
     return np.take(c, hi, axis=axis) - np.take(c, lo, axis=axis)
 
 
-def _back_facing(camera, position, normal):
-    """Points whose stored normal (the side they were seen from) faces away from ``camera``."""
+def _facing(camera, position, normal):
+    """n . (p - eye) for perspective cameras, n . view direction for orthographic ones (> 0: back-facing)."""
     cam_to_world = inverse4(camera.view_matrix)
     nx, ny, nz = normal[:, 0], normal[:, 1], normal[:, 2]
     if camera.is_ortho:
         v = (-cam_to_world[:3, 2]).astype(np.float32)  # the view direction
-        facing = nx * v[0] + ny * v[1] + nz * v[2]
-    else:
-        e = cam_to_world[:3, 3].astype(np.float32)  # n . (p - eye), written out
-        facing = nx * (position[:, 0] - e[0]) + ny * (position[:, 1] - e[1]) + nz * (position[:, 2] - e[2])
-    return facing > 0
+        return nx * v[0] + ny * v[1] + nz * v[2]
+    e = cam_to_world[:3, 3].astype(np.float32)  # n . (p - eye), written out
+    return nx * (position[:, 0] - e[0]) + ny * (position[:, 1] - e[1]) + nz * (position[:, 2] - e[2])
+
+
+def _back_facing(camera, position, normal):
+    """Points whose stored normal (the side they were seen from) faces away from ``camera``."""
+    return _facing(camera, position, normal) > 0
 
 
 def reproject(points, camera, depth_tolerance=0.1, view=None, occluded=None):
@@ -122,31 +125,34 @@ def reproject(points, camera, depth_tolerance=0.1, view=None, occluded=None):
     whose 3x3 neighbourhood holds points of another orientation (edges and corners, where
     depth cannot tell a point just behind a wall's edge from a visible one: a corner seen
     from outside).
+
+    Every slot of the cache is projected, dead or alive (the cache is nearly full after a few
+    frames, and gathering the live ones first cost more than projecting the rest).
     """
     H, W = camera.height, camera.width
     npx = H * W
-    slots = np.nonzero(points.alive)[0]
     depth_img = np.full(npx, np.inf, np.float32)
     point_img = np.full(npx, -1, np.int64)
     count = np.zeros(npx, np.int32)
-    if len(slots):
-        pos = points.position[slots]
-        px, py, depth = project(camera, pos)
-        ix, iy = np.floor(px).astype(np.int64), np.floor(py).astype(np.int64)
+    if points.alive.any():
+        px, py, depth = project(camera, points.position)
         near = 0.0 if camera.is_ortho else 1e-6
-        ok = (ix >= 0) & (ix < W) & (iy >= 0) & (iy < H) & (depth > near) & np.isfinite(depth)
-        ok &= ~_back_facing(camera, pos, points.normal[slots])
+        # comparisons with NaN are false, so non-finite projections drop out here too
+        ok = points.alive & (px >= 0) & (px < W) & (py >= 0) & (py < H) & (depth > near) & (depth < np.inf)
+        ok &= _facing(camera, points.position, points.normal) <= 0
         # a mixed point (a silhouette pixel's average of two surfaces) serves only its own view
-        ok &= ~(points.mixed[slots] & ((points.view[slots] != view) if view is not None else True))
-        slots, pix, depth = slots[ok], (iy * W + ix)[ok], depth[ok].astype(np.float32)
+        ok &= ~(points.mixed & ((points.view != view) if view is not None else True))
+        slots = np.flatnonzero(ok)
+        pix = py[slots].astype(np.int64) * W + px[slots].astype(np.int64)  # floor: both are >= 0
+        depth = depth[slots]
         count = np.bincount(pix, minlength=npx).astype(np.int32)
         # a point computed for the current view was hit by its own pixel's ray: it wins that pixel
-        zkey = depth if view is None else np.where(points.view[slots] == view, -1.0, depth).astype(np.float32)
+        zkey = depth if view is None else np.where(points.view[slots] == view, np.float32(-1.0), depth)
         zbuf = np.full(npx, np.inf, np.float32)
         np.minimum.at(zbuf, pix, zkey)
-        win = np.nonzero(zkey <= zbuf[pix])[0]
-        np.minimum.at(depth_img, pix[win], depth[win])
+        win = np.flatnonzero(zkey <= zbuf[pix])
         wpix = pix[win]
+        np.minimum.at(depth_img, wpix, depth[win])
         point_img[wpix] = slots[win]
         # ties (equal depth, or several points of the current view): the youngest point of the pixel
         tie = np.bincount(wpix, minlength=npx)[wpix] > 1
@@ -176,8 +182,7 @@ def reproject(points, camera, depth_tolerance=0.1, view=None, occluded=None):
     near_fresh = _min3x3(_min3x3(np.where(fresh, depth2, np.inf).astype(np.float32)))
     culled |= has & ~fresh & (depth2 > near_fresh * (1.0 + depth_tolerance))
     if occluded is not None:
-        nrm = np.zeros((H, W, 3), np.float32)
-        nrm[has] = points.normal[point2[has]]
+        nrm = np.where(has[..., None], np.take(points.normal, slot, axis=0), np.float32(0.0))
         around = _neighbour_sum(nrm, ((1, 1, 1), (1, 1, 1), (1, 1, 1)))  # the neighbourhood's normals
         # mean cosine between a point's normal and its neighbours' (background points, without a
         # normal, count as disagreeing): below 0.9 at edges, corners and silhouettes
@@ -190,13 +195,10 @@ def reproject(points, camera, depth_tolerance=0.1, view=None, occluded=None):
     point2 = np.where(culled, -1, point2)
     depth2 = np.where(culled, np.inf, depth2).astype(np.float32)
     has = point2 >= 0
-    at = point2[has]
-    color = np.zeros((H, W, 3), np.float32)
-    color[has] = points.radiance[at]
-    age = np.full((H, W), MAX_AGE, np.uint8)
-    age[has] = points.age[at]
-    weight = np.zeros((H, W), np.float32)
-    weight[has] = points.weight[at]
+    slot = np.where(has, point2, 0)
+    color = np.where(has[..., None], np.take(points.radiance, slot, axis=0), np.float32(0.0))
+    age = np.where(has, points.age[slot], np.uint8(MAX_AGE))
+    weight = np.where(has, points.weight[slot], np.float32(0.0))
     return Frame(color, depth2, point2, age, weight, count.reshape(H, W))
 
 
