@@ -139,26 +139,30 @@ def direct_light(ctx: RenderContext, s: Surface, rng, samples_per_light=1):
             u2 = ((jy + rng.random(n * k)) / gy).astype(np.float32)
             rep = np.repeat(np.arange(n), k)
             p, ng, ns, wo, mat = (np.repeat(a, k, axis=0) for a in (s.p, s.ng, s.ns, s.wo, s.mat))
-        wi, dist, contrib = ctx.lights.sample(light_id, p, u1, u2)
+        wi, dist, contrib = ctx.lights.sample(light_id, s.p, u1, u2, per_point=k)
         # contributions are >= 0, so their sum is > 0 where any channel is (a column sum is much
         # faster than a reduction along the short axis)
         ok = (dot(ng, wi) > 0) & ((contrib[:, 0] + contrib[:, 1] + contrib[:, 2]) > 0)
-        if not ok.any():
-            continue
-        idx = np.flatnonzero(ok)
-        # row gathers with take (several times faster than fancy indexing of (n, 3) arrays)
-        wi_i, p_i = np.take(wi, idx, axis=0), np.take(p, idx, axis=0)
-        f = bsdf.evaluate(ctx.materials, mat[idx], np.take(ns, idx, axis=0), np.take(wo, idx, axis=0), wi_i)
-        val = f * np.take(contrib, idx, axis=0)
+        if ok.all():  # the common case (a point facing the light): no gathers
+            idx, p_i, ng_i, wi_i, di = np.arange(len(ok)), p, ng, wi, dist
+            val = bsdf.evaluate(ctx.materials, mat, ns, wo, wi) * contrib
+        else:
+            if not ok.any():
+                continue
+            idx = np.flatnonzero(ok)
+            # row gathers with take (several times faster than fancy indexing of (n, 3) arrays)
+            wi_i, p_i, ng_i = np.take(wi, idx, axis=0), np.take(p, idx, axis=0), np.take(ng, idx, axis=0)
+            f = bsdf.evaluate(ctx.materials, mat[idx], np.take(ns, idx, axis=0), np.take(wo, idx, axis=0), wi_i)
+            val = f * np.take(contrib, idx, axis=0)
+            di = dist[idx]
         live = (val[:, 0] + val[:, 1] + val[:, 2]) > 0
         if not live.all():
-            idx, val, wi_i, p_i = idx[live], val[live], wi_i[live], p_i[live]
+            idx, val, wi_i, p_i, ng_i, di = idx[live], val[live], wi_i[live], p_i[live], ng_i[live], di[live]
         if len(idx) == 0:
             continue
-        origin = offset_origin(p_i, np.take(ng, idx, axis=0), wi_i)
+        origin = offset_origin(p_i, ng_i, wi_i)
         # aim from the offset origin at the sampled light point, so an emissive triangle
         # close to the surface does not shadow its own sample
-        di = dist[idx]
         finite = np.isfinite(di)
         if finite.all():
             seg = p_i + wi_i * di[:, None] - origin
@@ -175,6 +179,8 @@ def direct_light(ctx: RenderContext, s: Surface, rng, samples_per_light=1):
         val[blocked] = 0.0
         if k == 1:
             out[idx] += val
+        elif len(idx) == n * k:  # every sample traced: the k of each point are consecutive
+            out += val.reshape(n, k, 3).sum(axis=1) * np.float32(1.0 / k)
         else:
             for c in range(3):
                 out[:, c] += np.bincount(rep[idx], weights=val[:, c], minlength=n)[:n] / k

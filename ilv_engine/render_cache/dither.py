@@ -2,8 +2,13 @@
 
 Pixel (x, y) receives error from (x-1, y), (x-1, y-1), (x, y-1) and (x+1, y-1); all
 pixels with the same x + 2y are therefore independent and are thresholded in one
-numpy step (W + 2H steps per image instead of W x H Python iterations). The
-result is exactly the classical left-to-right, top-to-bottom diffusion.
+numpy step (W + 2H steps per image instead of W x H Python iterations).
+
+Each step *pulls* the errors of its pixels' four sources (earlier wavefronts) instead of
+pushing its own errors forward: one gather of a (k, 5) block [value, 4 weighted errors]
+summed left to right, the classical loop's order of additions, so the result is exactly
+the classical left-to-right, top-to-bottom diffusion (and a step costs a handful of numpy
+calls: the W + 2H steps are Python-bound at viewport sizes).
 """
 from __future__ import annotations
 
@@ -11,41 +16,57 @@ from functools import lru_cache
 
 import numpy as np
 
+# the weights in the order the classical loop adds them to a pixel: the value itself, then the
+# errors of (x-1, y-1), (x, y-1), (x+1, y-1) (the row above, left to right) and of (x-1, y)
+_WEIGHTS = np.array([1.0, 1 / 16, 5 / 16, 3 / 16, 7 / 16])
+
 
 @lru_cache(maxsize=8)
 def _wavefronts(H, W):
+    """Pixel order (by wavefront), wavefront bounds, and each pixel's five gather indices.
+
+    The gather indices point into one buffer: [values in wavefront order (npx), errors in
+    wavefront order (npx), one zero]; a source outside the image points at the zero.
+    """
     y, x = np.mgrid[0:H, 0:W]
     t = (x + 2 * y).ravel()
     order = np.argsort(t, kind="stable")
     bounds = np.searchsorted(t[order], np.arange(t.max() + 2))
-    Wp = W + 2  # padded row: one column each side, one extra row below
-    flat = (y.ravel() * Wp + x.ravel() + 1)[order]
-    # the three pixels below each pixel; within one wavefront no two pixels share a row, so
-    # these targets never repeat and one fancy-indexed add serves all three
-    below = flat[:, None] + np.array([Wp - 1, Wp, Wp + 1])
-    for a in (order, bounds, flat, below):
+    npx = H * W
+    rank = np.empty(npx, np.int64)
+    rank[order] = np.arange(npx)  # where each pixel (row-major) sits in wavefront order
+    zero = 2 * npx
+    yo, xo = y.ravel()[order], x.ravel()[order]
+    src = np.empty((npx, 5), np.int64)
+    src[:, 0] = np.arange(npx)
+    for col, (dx, dy) in enumerate(((-1, -1), (0, -1), (1, -1), (-1, 0)), start=1):
+        sx, sy = xo + dx, yo + dy
+        inside = (sx >= 0) & (sx < W) & (sy >= 0)
+        src[:, col] = np.where(inside, npx + rank[np.where(inside, sy * W + sx, 0)], zero)
+    for a in (order, bounds, src):
         a.setflags(write=False)
-    return order, bounds, flat, below, Wp
+    return order, bounds, src
 
 
 def error_diffusion(values, threshold=0.5):
     """Binary image (H, W) bool from values in [0, 1] by Floyd-Steinberg error diffusion."""
     v = np.asarray(values, np.float64)
     H, W = v.shape
-    order, bounds, flat, below, Wp = _wavefronts(H, W)
-    spread = np.array([3 / 16, 5 / 16, 1 / 16])
-    buf = np.zeros((H + 1) * Wp + 2)
-    buf[(np.arange(H)[:, None] * Wp + np.arange(W)[None, :] + 1).ravel()] = v.ravel()
-    out = np.zeros(H * W, bool)
-    for i in range(len(bounds) - 1):
-        a, b = bounds[i], bounds[i + 1]
+    npx = H * W
+    order, bounds, src = _wavefronts(H, W)
+    buf = np.zeros(2 * npx + 1)
+    buf[:npx] = v.ravel()[order]
+    on = np.zeros(npx, bool)
+    b_list = bounds.tolist()  # Python ints: cheaper slicing in the W + 2H steps
+    for a, b in zip(b_list[:-1], b_list[1:]):
         if a == b:
             continue
-        f = flat[a:b]
-        val = buf[f]
-        on = val >= threshold
-        err = val - on
-        out[order[a:b]] = on
-        buf[f + 1] += err * (7 / 16)
-        buf[below[a:b]] += err[:, None] * spread
+        block = buf[src[a:b]]
+        block *= _WEIGHTS
+        val = block.sum(axis=1)  # five terms: numpy adds them one after another, left to right
+        hit = val >= threshold
+        on[a:b] = hit
+        buf[npx + a:npx + b] = val - hit
+    out = np.zeros(npx, bool)
+    out[order] = on
     return out.reshape(H, W)

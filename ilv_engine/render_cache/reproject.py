@@ -207,15 +207,23 @@ FILL_3X3 = ((1, 2, 1), (2, 4, 2), (1, 2, 1))
 
 def _gather(weighted, hasf, ys, xs, radius, weights=None):
     """Weighted colour sum and weight of each pixel (ys, xs)'s neighbourhood (zero outside the image)."""
-    cp = np.pad(weighted, ((radius, radius), (radius, radius), (0, 0)))
-    hp = np.pad(hasf, radius)
+    H, W = hasf.shape
+    Wp = W + 2 * radius
+    cp = np.pad(weighted, ((radius, radius), (radius, radius), (0, 0))).reshape(-1, 3)
+    hp = np.pad(hasf, radius).ravel()
+    at = (ys + radius) * Wp + (xs + radius)  # flat indices into the padded image
     num = np.zeros((len(ys), 3), np.float32)
     den = np.zeros(len(ys), np.float32)
     for dy in range(-radius, radius + 1):
         for dx in range(-radius, radius + 1):
             w = 1.0 if weights is None else weights[dy + 1][dx + 1]
-            num += w * cp[ys + dy + radius, xs + dx + radius]
-            den += w * hp[ys + dy + radius, xs + dx + radius]
+            k = at + (dy * Wp + dx)
+            if w == 1.0:
+                num += np.take(cp, k, axis=0)
+                den += np.take(hp, k)
+            else:
+                num += np.float32(w) * np.take(cp, k, axis=0)
+                den += np.float32(w) * np.take(hp, k)
     return num, den
 
 
@@ -245,7 +253,7 @@ def fill_holes(frame):
         num = _neighbour_sum(weighted, FILL_3X3)
         den = _neighbour_sum(hasf, FILL_3X3)
         near = hole & (den > 0)
-        color[near] = num[near] / den[near, None]
+        color = np.where(near[..., None], num / np.maximum(den, np.float32(1e-30))[..., None], color)
         sparse = hole & (den == 0)
     n_sparse = int(sparse.sum())
     if n_sparse == 0:
