@@ -37,7 +37,7 @@ from .. import materials as bsdf
 from ..integrator import Cancelled, Surface, continue_paths, gather_cells, indirect_gather, subset_of
 from ..sampling import cosine_hemisphere, dot, luminance, orthonormal_basis
 from ..tracer import offset_origin
-from .criteria import Criteria, directional_weight, spatial_weight
+from .criteria import Criteria, directional_weight, spatial_weight, spatial_weight_rate
 from .icosahedron import Icosahedron
 from .records import Records
 from .spatial import SpatialIndex
@@ -187,6 +187,9 @@ class ILVCache:
         return np.maximum(depth, 1e-6) * per_unit
 
     def _insert(self, fields):
+        if "gradient" in fields and "irradiance" in fields:
+            grad = np.linalg.norm(luminance_gradient(np.asarray(fields["gradient"], np.float32)), axis=1)
+            fields = dict(fields, change_rate=grad / np.maximum(luminance(np.asarray(fields["irradiance"])), 1e-12))
         with self.lock:
             ids = self.records.append(**fields)
             self.spatial.insert(ids, fields["position"], fields["radius"])
@@ -393,9 +396,9 @@ class ILVCache:
             spatial = self.spatial.snapshot()
         q, r = spatial.contains(s.p[di])
         qi = di[q]
-        w = spatial_weight(crit, s.p[qi], s.ns[qi], rec.position[r], rec.normal[r], rec.radius[r],
-                           rec.d_avg[r], np.linalg.norm(luminance_gradient(rec.gradient[r]), axis=1),
-                           luminance(rec.irradiance[r]), rec.wall[r])
+        w = spatial_weight_rate(crit, np.take(s.p, qi, axis=0), np.take(s.ns, qi, axis=0),
+                                np.take(rec.position, r, axis=0), np.take(rec.normal, r, axis=0), rec.radius[r],
+                                rec.change_rate[r], np.take(rec.wall, r, axis=0))
         keep = w > 0
         qi, r, w = qi[keep], r[keep], w[keep]
         e = rec.irradiance[r]

@@ -44,10 +44,16 @@ def spatial_weight(crit: Criteria, a_pos, a_nrm, b_pos, b_nrm, b_radius, b_davg,
     gather hit, n facing B; A behind that plane is refused, so a record never serves
     points on the far side of a thin wall next to it.
     """
+    return spatial_weight_rate(crit, a_pos, a_nrm, b_pos, b_nrm, b_radius, b_grad_norm / np.maximum(b_e, 1e-12),
+                               b_wall)
+
+
+def spatial_weight_rate(crit: Criteria, a_pos, a_nrm, b_pos, b_nrm, b_radius, b_rate, b_wall=None):
+    """:func:`spatial_weight` with each record's |grad E| / E (``b_rate``) given."""
     ab = a_pos - b_pos
     dist = np.sqrt(np.einsum("ij,ij->i", ab, ab))
     cos_n = np.einsum("ij,ij->i", a_nrm, b_nrm)
-    change = dist * b_grad_norm / np.maximum(b_e, 1e-12)
+    change = dist * b_rate
     behind = np.einsum("ij,ij->i", ab, 0.5 * (a_nrm + b_nrm)) < -crit.front_tolerance * b_radius
     valid = (dist < b_radius) & (cos_n > crit.s_curv) & (change < crit.irradiance_change) & ~behind
     if b_wall is not None:

@@ -24,9 +24,11 @@ curvature             f32        |dn/dx| of the surface at B (from the triangle'
 material              i32        material index (glossy records serve only their material)
 created               i32        frame (or render) number of creation
 uses                  i32        how many lookups used the record
+change_rate           f32        |grad E| / E in luminance (the irradiance-change criterion's rate,
+                                 derived once at insertion: lookups then need neither field)
 ====================  =========  ====================================================
 
-That is 160 bytes a record (``BYTES_PER_RECORD``).
+That is 164 bytes a record (``BYTES_PER_RECORD``).
 """
 from __future__ import annotations
 
@@ -48,6 +50,7 @@ FIELDS = {
     "material": ((), np.int32),
     "created": ((), np.int32),
     "uses": ((), np.int32),
+    "change_rate": ((), np.float32),
 }
 BYTES_PER_RECORD = sum(int(np.prod(shape, dtype=np.int64)) * np.dtype(dt).itemsize for shape, dt in FIELDS.values())
 
