@@ -86,6 +86,7 @@ class ViewportSession:
         self._last_shade_s = 0.0
         self._overhead_s = 0.0  # the last frame's time outside shading (reprojection, priority ...)
         self.points = None
+        self._edits = []  # (new boxes, first view after the edit) of recent object edits (update_scene)
         self.display_filter = True  # filter the shown image with the pixel filter (reconstruction.py)
         self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="ilv-shade")
         self.set_scene(scene)
@@ -100,11 +101,77 @@ class ViewportSession:
         self.ctx = RenderContext.build(scene, tracer_threads=1)
         self.cache = None
         self.last_frame = self.last_priority = None
+        self._edits = []
         if self.method == "ilv":
             self.cache = ILVCache(self.ctx, self.sample_settings, self.ilv_settings)
             self.cache.key = cache_key(scene, self.sample_settings, self.ilv_settings)
         if self.points is not None:
             self.points.clear()
+
+    def update_scene(self, scene):
+        """A re-exported scene model. An edit of some objects keeps every cached point and ILV record
+        it cannot reach (``edits``); lights, world or material-table changes rebuild everything.
+        Returns the :class:`edits.SceneEdit`."""
+        from .edits import affected_points, affected_records, diff_scenes, hidden_from  # noqa: PLC0415
+
+        edit = diff_scenes(self.scene, scene)
+        if edit.full:
+            self.set_scene(scene)
+            return edit
+        if edit.empty:
+            self.scene = scene  # the same light transport (names, order or camera may differ)
+            return edit
+        self.scene = scene
+        self.ctx = RenderContext.build(scene, tracer_threads=1)
+        b = scene.bounds()
+        diagonal = 1.0 if b is None else float(max(np.linalg.norm(np.asarray(b[1]) - np.asarray(b[0])), 1e-6))
+        P = self.points
+        if P is not None:
+            live = np.flatnonzero(P.alive)
+            drop = affected_points(edit, P.position[live], P.normal[live], scene.lights, diagonal)
+            cam = self._camera
+            if cam is not None and len(edit.new_boxes):
+                c2w = inverse4(cam.view_matrix)
+                drop |= hidden_from(c2w[:3, 3], P.position[live], edit.new_boxes, cam.is_ortho, -c2w[:3, 2])
+            P.alive[live[drop]] = False
+            edit.points_dropped, edit.points_kept = int(drop.sum()), int(len(live) - drop.sum())
+        if self.cache is not None:
+            rec = self.cache.records
+            drop = np.flatnonzero(affected_records(edit, rec.position, rec.normal, diagonal) & (rec.radius > 0))
+            self.cache.rebind(self.ctx, self.sample_settings)
+            self.cache.forget(drop)
+            self.cache.key = cache_key(scene, self.sample_settings, self.ilv_settings)
+            edit.records_dropped = int(len(drop))
+        # older points behind the changed objects' new places get a ray test in the coming frames
+        # (a view the edit was not made from may see them through where the object now is)
+        self._edits = (self._edits + [(edit.new_boxes, self.view_id + 1)])[-8:]
+        self.view_id += 1  # points from now on are "after the edit"
+        self.last_frame = self.last_priority = None
+        return edit
+
+    def _suspect(self, camera):
+        """(region, before) for ``reproject``: the screen rectangles of the recent edits' boxes."""
+        if not self._edits or self.points is None:
+            return None
+        P = self.points
+        alive = P.alive
+        oldest = int(P.view[alive].min()) if alive.any() else self.view_id
+        self._edits = [e for e in self._edits if oldest < e[1]]  # no point from before it is left
+        if not self._edits:
+            return None
+        H, W = camera.height, camera.width
+        region = np.zeros((H, W), bool)
+        for boxes, _ in self._edits:
+            for lo, hi in boxes:
+                corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+                px, py, depth = project(camera, corners)
+                if (depth <= 0).any() or not np.isfinite(px).all():
+                    region[:] = True  # the box reaches behind the camera: anywhere
+                    continue
+                x0, x1 = int(np.clip(np.floor(px.min()) - 1, 0, W)), int(np.clip(np.ceil(px.max()) + 1, 0, W))
+                y0, y1 = int(np.clip(np.floor(py.min()) - 1, 0, H)), int(np.clip(np.ceil(py.max()) + 1, 0, H))
+                region[y0:y1, x0:x1] = True
+        return region, max(e[1] for e in self._edits)
 
     def close(self):
         """Stop the shading threads (the session cannot step afterwards)."""
@@ -160,7 +227,8 @@ class ViewportSession:
             self.view_id += 1
         if self.cache is not None:
             self.cache.set_camera(camera)
-        frame = fill_holes(reproject(self.points, camera, view=self.view_id, occluded=self._occluded))
+        frame = fill_holes(reproject(self.points, camera, view=self.view_id, occluded=self._occluded,
+                                     suspect=self._suspect(camera)))
         first = not (~frame.empty).any()
         if first and not self.progressive:
             idx = np.arange(npx)  # the first picture: every pixel

@@ -120,7 +120,13 @@ class ViewportWorker:
                     if self.session is None:
                         self.session = self._make_session(scene)
                     else:
-                        self.session.set_scene(scene)
+                        # an edit of some objects keeps the cached light it cannot reach (edits.py)
+                        edit = self.session.update_scene(scene)
+                        if not edit.empty:
+                            log.info("ILV Preview viewport: %s%s", edit.reason,
+                                     "" if edit.full else f" ({', '.join(edit.objects)}): kept {edit.points_kept} "
+                                     f"points, dropped {edit.points_dropped} points and {edit.records_dropped} records")
+                        self._still_frames = 0
                 if self.session is None:
                     continue
                 if clear:

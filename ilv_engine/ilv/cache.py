@@ -163,9 +163,27 @@ class ILVCache:
             self.glossy_index = SpatialIndex(self.diagonal / 4096, self.origin)
             self.pair_rec = np.zeros(0, np.int64)
             self.pair_face = np.zeros(0, np.int64)
+            self.forgotten = 0  # records dropped by scene edits (``forget``)
 
     def __len__(self):
         return len(self.records)
+
+    def forget(self, ids):
+        """Drop records ``ids`` from the lookups (a scene edit reached them, see ``edits``). Their
+        rows stay in the store with radius 0; ``forgotten`` counts them."""
+        ids = np.unique(np.asarray(ids, np.int64))
+        if len(ids) == 0:
+            return
+        with self.lock:
+            self.spatial.remove(ids)
+            if len(self.pair_rec):
+                gone = np.isin(self.pair_rec, ids)
+                if gone.any():
+                    self.glossy_index.remove(ids)
+                    self.pair_rec, self.pair_face = self.pair_rec[~gone], self.pair_face[~gone]
+                    self.ico.count[:] = np.bincount(self.pair_face, minlength=len(self.ico.count))[:len(self.ico.count)]
+            self.records.radius[ids] = 0.0
+            self.forgotten += len(ids)
 
     def rebind(self, ctx, rt_settings):
         """Use the records with a new render context of the same scene (same fingerprint)."""

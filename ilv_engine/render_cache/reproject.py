@@ -116,7 +116,7 @@ def _back_facing(camera, position, normal):
     return _facing(camera, position, normal) > 0
 
 
-def reproject(points, camera, depth_tolerance=0.1, view=None, occluded=None):
+def reproject(points, camera, depth_tolerance=0.1, view=None, occluded=None, suspect=None):
     """Project the live points of ``points`` (a PointCache) into ``camera``; z-buffer and depth-cull them.
 
     ``view``: the id of the current camera view; points computed for it are never culled.
@@ -125,6 +125,10 @@ def reproject(points, camera, depth_tolerance=0.1, view=None, occluded=None):
     whose 3x3 neighbourhood holds points of another orientation (edges and corners, where
     depth cannot tell a point just behind a wall's edge from a visible one: a corner seen
     from outside).
+
+    ``suspect`` (optional, with ``occluded``): ``(region, before)``, an (H, W) bool image and a view
+    id; points in that region computed before that view are ray-tested too (the places where a
+    scene edit may have put an object in front of them, see ``edits``).
 
     Every slot of the cache is projected, dead or alive (the cache is nearly full after a few
     frames, and gathering the live ones first cost more than projecting the rest).
@@ -187,7 +191,11 @@ def reproject(points, camera, depth_tolerance=0.1, view=None, occluded=None):
         # mean cosine between a point's normal and its neighbours' (background points, without a
         # normal, count as disagreeing): below 0.9 at edges, corners and silhouettes
         agree = np.einsum("hwc,hwc->hw", around, nrm) / np.maximum(dcnt, 1)
-        ask = has & ~fresh & ~culled & (agree < 0.9) & (np.einsum("hwc,hwc->hw", nrm, nrm) > 0)
+        doubt = agree < 0.9
+        if suspect is not None:
+            region, before = suspect
+            doubt |= region & (points.view[slot] < before)
+        ask = has & ~fresh & ~culled & doubt & (np.einsum("hwc,hwc->hw", nrm, nrm) > 0)
         if ask.any():
             hidden = np.zeros((H, W), bool)
             hidden[ask] = occluded(camera, points.position[point2[ask]], nrm[ask])

@@ -127,3 +127,22 @@ def test_a_scene_posted_before_the_first_camera_is_kept_and_pause_resumes():
         assert worker.latest()[0].shape == (8, 10, 3)
     finally:
         worker.stop()
+
+
+def test_an_object_edit_posted_to_the_worker_keeps_the_light_it_cannot_reach():
+    from test_edits import HALL_CAM, hall
+
+    worker = ViewportWorker(lambda scene: ViewportSession(scene, SETTINGS, "ilv", ILV, fraction=0.25))
+    try:
+        worker.post(camera=HALL_CAM, scene=hall(), fraction=0.25)
+        assert wait(lambda: worker.latest()[1] >= 4)
+        edited = hall(block_x=-1.2)
+        worker.post(scene=edited)
+        assert wait(lambda: worker.session.scene is edited)
+        s = worker.session
+        assert wait(lambda: s.cache.forgotten > 0)  # some records went, not the whole cache
+        assert len(s.cache) > s.cache.forgotten
+        v = worker.latest()[1]
+        assert wait(lambda: worker.latest()[1] > v) and worker.error is None
+    finally:
+        worker.stop()

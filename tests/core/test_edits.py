@@ -1,0 +1,166 @@
+"""Scene edits (``edits``, ``ViewportSession.update_scene``): what changed, and which cached light survives."""
+import numpy as np
+import pytest
+
+from core_util import box
+from ilv_engine.edits import affected_points, affected_records, diff_scenes, hidden_from
+from ilv_engine.ilv import ILVSettings
+from ilv_engine.scene import POINT, Camera, SceneModel
+from ilv_engine.session import ViewportSession
+from ilv_engine.settings import RenderSettings
+
+SETTINGS = RenderSettings(light_samples=2, gather_m=8, gather_n=16, threads=1)
+ILV = ILVSettings(gather_m=8, gather_n=16)
+
+
+def room(block_at=(-0.4, -0.2), block_color=(0.8, 0.2, 0.2), light=(0.3, -0.2, 1.7)):
+    """A closed 2 x 2 x 2 room with a small block on the floor and a point light under the ceiling."""
+    sc = SceneModel()
+    w = sc.materials.add("wall", base_color=(0.7, 0.7, 0.7), specular=0.0)
+    r = sc.materials.add("red", base_color=block_color, specular=0.0)
+    sc.add_mesh(box((-1, -1, 0), (1, 1, 2)), w, name="Room")
+    x, y = block_at
+    sc.add_mesh(box((x, y, 0), (x + 0.3, y + 0.3, 0.3)), r, name="Block")
+    sc.lights.add(POINT, position=light, power=(60.0,) * 3, radius=0.05)
+    return sc
+
+
+def test_diff_scenes_names_what_changed():
+    a = room()
+    assert diff_scenes(a, room()).empty
+    moved = diff_scenes(a, room(block_at=(0.3, 0.3)))
+    assert not moved.full and moved.objects == ["Block"] and len(moved.boxes) == 2 and len(moved.new_boxes) == 1
+    np.testing.assert_allclose(moved.new_boxes[0], [[0.3, 0.3, 0.0], [0.6, 0.6, 0.3]], atol=1e-6)
+    recoloured = diff_scenes(a, room(block_color=(0.1, 0.1, 0.9)))
+    assert not recoloured.full and recoloured.objects == ["Block"]
+    assert diff_scenes(a, room(light=(0.0, 0.0, 1.5))).full  # a light moved: the light is different everywhere
+    world = room()
+    world.world = np.array([0.1, 0.1, 0.1], np.float32)
+    assert diff_scenes(a, world).full
+    glowing = room()
+    glowing.materials.emission[1] = (5.0, 0.0, 0.0)
+    assert diff_scenes(a, glowing).full  # an emitter changed: its light reaches everything it sees
+    assert diff_scenes(None, a).full
+
+
+def test_affected_points_are_near_the_object_in_its_shadow_or_see_much_of_it():
+    a, b = room(), room(block_at=(0.3, 0.3))
+    edit = diff_scenes(a, b)
+    pts = np.array([
+        [-0.25, -0.05, 0.0],   # on the floor under the block's old place
+        [0.45, 0.45, 0.3],     # on top of the block's new place
+        [0.9, 0.9, 0.0],       # floor beyond the new place, its line to the light crosses the block
+        [0.0, 0.99, 1.9],      # far wall up near the ceiling, the block small and far
+        [-0.99, 0.9, 1.8],     # another far corner
+    ])
+    nrm = np.array([[0, 0, 1], [0, 0, 1], [0, 0, 1], [0, -1, 0], [1, 0, 0]], np.float64)
+    hit = affected_points(edit, pts, nrm, b.lights, diagonal=np.sqrt(12.0))
+    assert hit.tolist() == [True, True, True, False, False]
+    # the shadow test alone (no solid-angle test): a floor point in the block's new shadow, beyond
+    # the near margin, and one beside it in the light
+    up = np.array([[0, 0, 1.0], [0, 0, 1.0]])
+    shadow = affected_points(edit, np.array([[0.64, 0.72, 0.0], [0.9, 0.2, 0.0]]), up, b.lights, np.sqrt(12.0),
+                             solid_angle=10.0)
+    assert shadow.tolist() == [True, False]
+    # records: the same region and solid-angle tests (no shadow test: records hold indirect light)
+    rec = affected_records(edit, pts, nrm, np.sqrt(12.0))
+    assert rec[:2].all() and not rec[3:].any()
+    # the camera's line of sight through the new place hides what lies behind it
+    eye = np.array([0.45, -0.9, 0.15])
+    assert hidden_from(eye, np.array([[0.45, 0.99, 0.15], [-0.8, 0.99, 1.5]]), edit.new_boxes).tolist() == [True,
+                                                                                                        False]
+
+
+def cam(w=24, h=20):
+    return Camera.look_at((0.0, -0.95, 1.0), (0.0, 1.0, 0.7), fov_deg=70, width=w, height=h)
+
+
+def hall(block_x=-1.8):
+    """A 4 x 4 x 2.5 room, a 0.3 m block by the far left corner, a light above the middle."""
+    sc = SceneModel()
+    w = sc.materials.add("wall", base_color=(0.7, 0.7, 0.7), specular=0.0)
+    r = sc.materials.add("red", base_color=(0.8, 0.2, 0.2), specular=0.0)
+    sc.add_mesh(box((-2, -2, 0), (2, 2, 2.5)), w, name="Room")
+    sc.add_mesh(box((block_x, 1.2, 0), (block_x + 0.3, 1.5, 0.3)), r, name="Block")
+    sc.lights.add(POINT, position=(0.0, 0.0, 2.2), power=(200.0,) * 3, radius=0.05)
+    return sc
+
+
+HALL_CAM = Camera.look_at((0.0, -1.9, 1.3), (0.0, 2.0, 0.9), fov_deg=75, width=32, height=24)
+
+
+@pytest.mark.parametrize("method", ["rc", "ilv"])
+def test_moving_an_object_keeps_what_it_cannot_reach_and_converges_to_the_edited_scene(method):
+    c = cam(32, 24)
+    s = ViewportSession(room(), SETTINGS, method, ILV, fraction=0.25, seed=1)
+    for _ in range(12):
+        s.step(c)
+    alive_before = int(s.points.alive.sum())
+    records_before = len(s.cache) if s.cache is not None else 0
+    edited = room(block_at=(0.3, 0.3))
+    edit = s.update_scene(edited)
+    assert not edit.full and edit.objects == ["Block"]
+    # a small room: the block is near most of what the camera sees, and most cached light goes
+    assert 0 < edit.points_dropped < alive_before
+    if method == "ilv":
+        assert 0 < edit.records_dropped <= records_before
+        assert s.cache.forgotten == edit.records_dropped
+        # forgotten records no longer serve lookups
+        q, r = s.cache.spatial.contains(s.cache.records.position)
+        assert not np.isin(r, np.flatnonzero(s.cache.records.radius == 0)).any()
+    assert s.ctx.scene is edited  # the tracer sees the new geometry
+    for _ in range(60):
+        img = s.step(c).image
+    fresh = ViewportSession(edited, SETTINGS, method, ILV, fraction=0.25, seed=1)
+    for _ in range(60):
+        ref = fresh.step(c).image
+    assert img.mean() == pytest.approx(ref.mean(), rel=0.05)
+    assert np.abs(img - ref).mean() / ref.mean() < 0.2
+    # the block's new place shows red: its own points, not the floor's
+    from ilv_engine.camera import project
+
+    px, py, _ = project(c, np.array([[0.45, 0.3, 0.15]]))  # the block's front face
+    pixel = img[int(py[0]), int(px[0])]
+    assert pixel[0] > 1.5 * pixel[2]
+
+
+def test_a_light_edit_rebuilds_every_cache():
+    s = ViewportSession(room(), SETTINGS, "ilv", ILV, fraction=0.25, seed=1)
+    for _ in range(3):
+        s.step(cam())
+    edit = s.update_scene(room(light=(0.0, 0.0, 1.5)))
+    assert edit.full and len(s.points) == 0 and len(s.cache) == 0
+
+
+def test_an_edit_behind_the_camera_leaves_the_view_alone():
+    # the block moves within the part of the room behind the camera: the view's points all stay
+    c = Camera.look_at((0.0, 0.0, 1.0), (0.0, 1.0, 1.0), fov_deg=40, width=24, height=20)
+    s = ViewportSession(room(block_at=(-0.4, -0.9)), SETTINGS, "rc", fraction=0.25, seed=1)
+    for _ in range(4):
+        s.step(c)
+    alive = int(s.points.alive.sum())
+    edit = s.update_scene(room(block_at=(0.2, -0.9)))
+    assert not edit.full
+    # only points in the block's shadow or close to it go; most of the view's stay
+    assert edit.points_kept > 0.5 * alive
+
+
+@pytest.mark.parametrize("method", ["rc", "ilv"])
+def test_an_edit_far_from_most_of_the_view_keeps_most_of_its_cached_light(method):
+    s = ViewportSession(hall(), SETTINGS, method, ILV, fraction=0.25, seed=1)
+    for _ in range(8):
+        s.step(HALL_CAM)
+    alive = int(s.points.alive.sum())
+    records = len(s.cache) if s.cache is not None else 0
+    edit = s.update_scene(hall(block_x=-1.2))
+    assert not edit.full and edit.points_dropped > 0
+    assert edit.points_kept > 0.6 * alive
+    if method == "ilv":
+        assert edit.records_dropped < 0.5 * records
+    for _ in range(40):
+        img = s.step(HALL_CAM).image
+    fresh = ViewportSession(hall(block_x=-1.2), SETTINGS, method, ILV, fraction=0.25, seed=1)
+    for _ in range(48):
+        ref = fresh.step(HALL_CAM).image
+    assert img.mean() == pytest.approx(ref.mean(), rel=0.05)
+    assert np.abs(img - ref).mean() / ref.mean() < 0.2
