@@ -33,6 +33,7 @@ from .settings import RenderSettings
 
 METHODS = ("rt", "rc", "ilv")
 SHADE_CHUNK = 16384  # pixels shaded in one batch
+SPARSE_FRAME = 0.3   # share of pixels without a point above which holes are filled after shading
 
 
 @dataclass
@@ -227,8 +228,13 @@ class ViewportSession:
             self.view_id += 1
         if self.cache is not None:
             self.cache.set_camera(camera)
-        frame = fill_holes(reproject(self.points, camera, view=self.view_id, occluded=self._occluded,
-                                     suspect=self._suspect(camera)))
+        frame = reproject(self.points, camera, view=self.view_id, occluded=self._occluded,
+                          suspect=self._suspect(camera))
+        # few points (a wide disocclusion, a scene edit, the first picture): the holes are filled
+        # after this frame's samples are in, from them too; else now, from the points alone
+        sparse = frame.empty.mean() > SPARSE_FRAME
+        if not sparse:
+            frame = fill_holes(frame)
         first = not (~frame.empty).any()
         if first and not self.progressive:
             idx = np.arange(npx)  # the first picture: every pixel
@@ -281,12 +287,12 @@ class ViewportSession:
         self.points.add(position[new], radiance[new], weight[new], view=self.view_id, normal=normal[new])
         flat = image.reshape(-1, 3)
         flat[idx] = radiance
-        if first and len(idx) < npx:  # a sparse first picture: fill it from its own samples
-            point = np.full(npx, -1, np.int64)
-            point[idx] = 0
-            sparse = Frame(flat.reshape(H, W, 3), frame.depth, point.reshape(H, W), frame.age, frame.weight,
-                           frame.count)
-            return self._display(fill_holes(sparse).color), len(idx)
+        if sparse and len(idx) < npx:  # fill the holes from the points and this frame's samples
+            point = frame.point.ravel().copy()
+            point[idx] = np.maximum(point[idx], 0)
+            both = Frame(flat.reshape(H, W, 3), frame.depth, point.reshape(H, W), frame.age, frame.weight,
+                         frame.count)
+            return self._display(fill_holes(both).color), len(idx)
         return self._display(flat.reshape(H, W, 3)), len(idx)
 
     def _display(self, image):
