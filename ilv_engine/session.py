@@ -51,7 +51,7 @@ def _same_camera(a, b):
 class ViewportSession:
     def __init__(self, scene, settings: RenderSettings | None = None, method="ilv",
                  ilv_settings: ILVSettings | None = None, fraction=0.08, budget_ms=None, seed=0,
-                 progressive=False, records_per_frame=None, motion_light_samples=None):
+                 progressive=False, records_per_frame=None):
         if method not in METHODS:
             raise ValueError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
         self.method = method
@@ -67,10 +67,6 @@ class ViewportSession:
         # the background, and the wall's colour then sat on a background point, floating behind
         # the scene in later views
         self.sample_settings = self.sample_settings.with_(filter_type="BOX", filter_width=1.0)
-        # while the camera moves, each sample may take fewer light samples (a moving view's points
-        # are soon replaced, and next-event estimation is half the cost of a sample); once the
-        # camera stops, refinement averages samples with the full count into the same points
-        self.motion_light_samples = motion_light_samples
         self.ilv_settings = ilv_settings or ILVSettings()
         self.fraction = fraction
         self.budget_ms = budget_ms
@@ -251,7 +247,7 @@ class ViewportSession:
         if self.cache is not None:
             self.cache.record_budget = self.records_per_frame if self.progressive else None
         try:
-            radiance, position, weight, normal = self._shade(camera, idx, moving=not still)
+            radiance, position, weight, normal = self._shade(camera, idx)
         finally:
             if self.cache is not None:
                 self.cache.record_budget = None
@@ -326,14 +322,7 @@ class ViewportSession:
             return int(np.clip(left / self._sec_per_pixel, 16, npx))
         return int(np.clip(round(fraction * npx), 1, npx))
 
-    def _settings_for(self, moving):
-        """The per-sample settings: fewer light samples while the camera moves (``motion_light_samples``)."""
-        st = self.sample_settings
-        if moving and self.motion_light_samples:
-            return st.with_(light_samples=int(min(self.motion_light_samples, st.light_samples)))
-        return st
-
-    def _shade(self, camera, idx, moving=False):
+    def _shade(self, camera, idx):
         """Radiance, reprojection position, ILV weight W and the seen side's geometric normal of the
         pixels ``idx`` (one sample each; background pixels get a zero normal).
 
@@ -357,13 +346,11 @@ class ViewportSession:
         sx = np.zeros(len(idx))
         sy = np.zeros(len(idx))
 
-        sample_settings = self._settings_for(moving)
-
         def work(k):
             part = parts[k]
             w = np.ones(len(part))
             xy = {}
-            res = shade_pixels(self.ctx, sample_settings, camera, px[part], py[part],
+            res = shade_pixels(self.ctx, self.sample_settings, camera, px[part], py[part],
                                np.random.default_rng(seeds[k]), indirect=indirect, weights=w, sample_xy=xy)
             radiance[part] = sum(res[c] for c in COMPONENTS)
             weights[part] = w
