@@ -1,4 +1,5 @@
 """Which depsgraph updates make the viewport re-export (a camera-only change keeps every cache)."""
+import numpy as np
 import pytest
 
 import sample_scenes
@@ -67,3 +68,39 @@ def test_the_redraw_timer_asks_only_when_a_new_image_waits(factory):
     gc.collect()
     assert len(viewport._CONTROLLERS) == 0
     assert viewport._poll_redraws() is None  # no viewport left: the timer ends itself
+
+
+def test_re_exports_after_edits_name_exactly_what_changed(factory):
+    """The viewport re-exports the whole scene on an edit and keeps the cached light the edit cannot
+    reach (``edits.diff_scenes``): two exports of the same scene must compare equal, and an edit
+    must show up as that object alone (or as a full change for lights)."""
+    from ilv_engine.edits import diff_scenes
+    from ilv_engine.export import export_scene
+
+    bpy = factory
+    sample_scenes.build("cornell_box_1", resolution=(16, 16))
+
+    def export():
+        bpy.context.view_layer.update()
+        return export_scene(bpy.context.evaluated_depsgraph_get(), camera=False)
+
+    a = export()
+    assert diff_scenes(a, export()).empty
+    bpy.context.scene.camera.location.x += 0.3  # a camera move is not an edit of the scene model
+    b = export()
+    assert diff_scenes(a, b).empty
+    bpy.data.objects["Short Block"].location.z += 0.1
+    c = export()
+    edit = diff_scenes(b, c)
+    assert not edit.full and edit.objects == ["Short Block"]
+    np.testing.assert_allclose(edit.new_boxes[0][:, 2] - edit.boxes[0][:, 2], 0.1, atol=1e-5)
+    red = bpy.data.materials["Red"].node_tree.nodes["Principled BSDF"].inputs["Base Color"]
+    red.default_value = (0.9, 0.1, 0.1, 1.0)
+    d = export()
+    edit = diff_scenes(c, d)
+    users = sorted(o.name for o in bpy.data.objects if o.type == "MESH"
+                   and any(s.material is not None and s.material.name == "Red" for s in o.material_slots))
+    assert not edit.full and edit.objects == users
+    light = next(o for o in bpy.data.objects if o.type == "LIGHT")
+    light.data.energy *= 2
+    assert diff_scenes(d, export()).full
