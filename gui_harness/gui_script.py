@@ -52,6 +52,9 @@ def parse_args():
     p.add_argument("--pixel-size", type=int, default=8, help="ILV viewport_pixel_size (the region / N is rendered)")
     p.add_argument("--ui-timer-ms", type=float, default=20.0)
     p.add_argument("--f12", default="", help="also render F12 (ILV) from the window and write_still to this path")
+    p.add_argument("--edit-object", default="",
+                   help="ILV: after converging, move this object by --edit-dx in x, then back (a scene edit)")
+    p.add_argument("--edit-dx", type=float, default=0.5)
     p.add_argument("--no-screenshots", action="store_true")
     p.add_argument("--no-ilv-workaround", action="store_true",
                    help="do not re-post a scene model the viewport worker dropped (see wrap_ilv)")
@@ -311,6 +314,50 @@ def dump_ilv(tag):
     return info
 
 
+def edit_phase(area, rec):
+    """Move ``--edit-object`` by ``--edit-dx`` in x while the ILV view runs, then back: each edit must
+    reach the worker's session as an edit of that object alone (``update_scene``), keep part of
+    the cache, and be followed by a new image."""
+    obj = bpy.data.objects.get(ARGS.edit_object)
+    if obj is None:
+        REPORT["errors"].append(f"edit: no object {ARGS.edit_object!r}")
+        return
+    w = STATE["controller"].worker
+    sess = w.session
+    seen = []
+    orig = sess.update_scene
+
+    def update_scene(scene, _orig=orig):
+        e = _orig(scene)
+        seen.append({"t": now(), "full": bool(e.full), "reason": e.reason, "objects": list(e.objects),
+                     "points_kept": int(e.points_kept), "points_dropped": int(e.points_dropped),
+                     "records_dropped": int(e.records_dropped)})
+        return e
+
+    sess.update_scene = update_scene
+    out = rec["edit"] = {"object": ARGS.edit_object, "dx": ARGS.edit_dx, "edits": seen}
+    try:
+        for k, dx in enumerate((ARGS.edit_dx, -ARGS.edit_dx)):
+            v0, n_up, t0 = w.latest()[1], len(UPDATES), now()
+            obj.location.x += dx
+            area.tag_redraw()
+            while now() - t0 < 20.0 and not (len(seen) > k and w.latest()[1] > v0 and
+                                              any(d[0] > seen[k]["t"] for d in DRAWS)):
+                yield 0.1
+            step = out.setdefault("steps", [])
+            step.append({"view_update_ms": 1000 * max((u[1] for u in UPDATES[n_up:]), default=0.0),
+                         "seen": len(seen) > k,
+                         "image_after_s": next((d[0] - t0 for d in DRAWS if len(seen) > k and d[0] > seen[k]["t"]
+                                                and d[2] > v0), None)})
+            yield 1.5
+            if k == 0:
+                screenshot("ilv_after_edit")
+                yield 0.5
+    finally:
+        sess.update_scene = orig
+    say("edit: " + json.dumps(out, default=str))
+
+
 # -- the run -------------------------------------------------------------------------------
 def run():
     yield ARGS.startup_s
@@ -399,6 +446,9 @@ def run():
         if mode == "ilv" and STATE["controller"] is not None:
             rec["final"] = dump_ilv("ilv_converged")
         screenshot(f"{mode}_converged")
+        if mode == "ilv" and ARGS.edit_object and STATE["controller"] is not None:
+            yield 0.5
+            yield from edit_phase(area, rec)
         rec["region"] = {"x": region.x, "y": region.y, "width": region.width, "height": region.height}
         yield 0.5
         space.shading.type = "SOLID"  # frees the render engine

@@ -83,6 +83,8 @@ def parse_args():
     p.add_argument("--resolution", type=int, nargs=2, default=(128, 128), metavar=("W", "H"),
                    help="F12 resolution of the .blend files")
     p.add_argument("--f12-scenes", default="cornell_box_1", help="scenes that also render F12 from the window")
+    p.add_argument("--edit-scenes", default="cornell_box_1:Short Block",
+                   help="scene:object pairs (comma-separated) whose ILV run moves the object and back")
     p.add_argument("--python", default=os.path.join(REPO, ".venv", "bin", "python"),
                    help="the host Python with bpy 5.0.1 (headless renders)")
     p.add_argument("--steps", type=int, default=30)
@@ -299,6 +301,9 @@ def gui_runs(run, args, scenes, report):
                 "--pixel-size", str(args.pixel_size)]
         if name in args.f12_scenes:
             argv += ["--f12", f"{out}/f12_window_"]
+        edit = dict(e.split(":", 1) for e in args.edit_scenes.split(",") if ":" in e).get(name)
+        if edit:
+            argv += ["--edit-object", edit]
         if args.no_ilv_workaround:
             argv.append("--no-ilv-workaround")
         rc, text, dt = run.blender(f"gui_{name}", argv, args.gui_timeout, env={"DISPLAY": XDISPLAY})
@@ -421,6 +426,19 @@ def evaluate(report, scenes, out):
                   {k: round(v, 3) for k, v in ratios.items()} | {"ilv_images_shown": io_.get("ilv_images_shown")})
         else:
             check(report, pre + "ilv_orbit_responsive", False, "orbit records missing")
+        # a scene edit while the ILV view runs: the object moved and back, each an edit of that
+        # object alone that keeps part of the cache (edits.py), each followed by a new image
+        edit_obj = dict(e.split(":", 1) for e in report["args"]["edit_scenes"].split(",") if ":" in e).get(name)
+        if edit_obj:
+            ed = modes.get("ilv", {}).get("edit") or {}
+            seen, steps = ed.get("edits", []), ed.get("steps", [])
+            ok = (len(seen) >= 2 and len(steps) == 2
+                  and all(st.get("seen") and st.get("image_after_s") is not None for st in steps)
+                  and all(not e["full"] and e["objects"] == [edit_obj] and e["points_kept"] > 0 for e in seen[:2]))
+            check(report, pre + "viewport_edit_keeps_cache", ok,
+                  {"edits": [{k: e[k] for k in ("full", "objects", "points_kept", "points_dropped", "records_dropped")}
+                             for e in seen[:2]],
+                   "steps": steps})
         # converged viewport image vs headless replay of the same view
         final = modes.get("ilv", {}).get("final") or {}
         gui_npy = os.path.join(d, "ilv_converged.npy")
