@@ -126,7 +126,7 @@ class ViewportWorker:
                             log.info("ILV Preview viewport: %s%s", edit.reason,
                                      "" if edit.full else f" ({', '.join(edit.objects)}): kept {edit.points_kept} "
                                      f"points, dropped {edit.points_dropped} points and {edit.records_dropped} records")
-                        self._still_frames = 0
+                            self._still_frames = 0  # refine the edited picture again
                 if self.session is None:
                     continue
                 if clear:

@@ -146,3 +146,21 @@ def test_an_object_edit_posted_to_the_worker_keeps_the_light_it_cannot_reach():
         assert wait(lambda: worker.latest()[1] > v) and worker.error is None
     finally:
         worker.stop()
+
+
+def test_after_an_edit_a_converged_view_refines_again():
+    # the worker had gone idle on a still view; an edit must not leave the picture at one frame's samples
+    from test_edits import room as edit_room
+
+    worker = ViewportWorker(lambda scene: ViewportSession(scene, SETTINGS, "rc"))
+    try:
+        worker.post(camera=cam(12, 10), scene=edit_room(), fraction=0.5)
+        assert wait(lambda: worker.idle, timeout=60)
+        v = worker.latest()[1]
+        worker.post(scene=edit_room(block_at=(0.3, 0.3)))
+        assert wait(lambda: worker.latest()[1] > v)
+        assert wait(lambda: worker.idle, timeout=60)
+        assert worker.latest()[1] - v >= ViewportWorker._refine_frames({"fraction": 0.5})
+        assert worker.error is None
+    finally:
+        worker.stop()
