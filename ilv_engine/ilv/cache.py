@@ -37,7 +37,7 @@ from .. import materials as bsdf
 from ..integrator import Cancelled, Surface, continue_paths, gather_cells, indirect_gather, subset_of
 from ..sampling import cosine_hemisphere, dot, luminance, orthonormal_basis
 from ..tracer import offset_origin
-from .criteria import Criteria, directional_weight, spatial_weight, spatial_weight_rate
+from .criteria import Criteria, directional_weight, spatial_weight_rate
 from .icosahedron import Icosahedron
 from .records import Records
 from .spatial import SpatialIndex
@@ -450,9 +450,8 @@ class ILVCache:
         sel = gi[q]
         same = rec.material[r] == s.mat[sel]
         q, r, sel = q[same], r[same], sel[same]
-        w = spatial_weight(crit, s.p[sel], s.ns[sel], rec.position[r], rec.normal[r], rec.radius[r],
-                           rec.d_avg[r], np.linalg.norm(luminance_gradient(rec.gradient[r]), axis=1),
-                           luminance(rec.irradiance[r]), rec.wall[r])
+        w = spatial_weight_rate(crit, s.p[sel], s.ns[sel], rec.position[r], rec.normal[r], rec.radius[r],
+                                rec.change_rate[r], rec.wall[r])
         w = w * directional_weight(crit, s.wo[sel], rec.sigma[r])
         keep = w > 0
         q, r, w = q[keep], r[keep], w[keep]

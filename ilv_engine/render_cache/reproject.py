@@ -101,7 +101,8 @@ def _box(a, radius, axis):
 
 
 def _facing(camera, position, normal):
-    """n . (p - eye) for perspective cameras, n . view direction for orthographic ones (> 0: back-facing)."""
+    """n . (p - eye) for perspective cameras, n . view direction for orthographic ones: > 0 where a
+    point's stored normal (the side it was seen from) faces away from ``camera``."""
     cam_to_world = inverse4(camera.view_matrix)
     nx, ny, nz = normal[:, 0], normal[:, 1], normal[:, 2]
     if camera.is_ortho:
@@ -109,11 +110,6 @@ def _facing(camera, position, normal):
         return nx * v[0] + ny * v[1] + nz * v[2]
     e = cam_to_world[:3, 3].astype(np.float32)  # n . (p - eye), written out
     return nx * (position[:, 0] - e[0]) + ny * (position[:, 1] - e[1]) + nz * (position[:, 2] - e[2])
-
-
-def _back_facing(camera, position, normal):
-    """Points whose stored normal (the side they were seen from) faces away from ``camera``."""
-    return _facing(camera, position, normal) > 0
 
 
 def reproject(points, camera, depth_tolerance=0.1, view=None, occluded=None, suspect=None):

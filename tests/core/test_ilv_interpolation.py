@@ -321,3 +321,29 @@ def test_glossy_lookup_face_records_and_cone(ctx):
     expected = (wd[0] * 1.0 * f[0] + wd[1] * 3.0 * f[1]) / (wd[0] + wd[1])
     assert f[0] > 0 and f[1] > 0
     np.testing.assert_allclose(look.glossy[0, 0], expected, rtol=1e-5)
+
+
+def test_the_change_rate_is_derived_at_insertion(ctx):
+    """Lookups read |grad E| / E from the record; ``_insert`` derives it from the gradient and E,
+    and the spatial weight from it is the one from the gradient and E."""
+    from ilv_engine.ilv.cache import luminance_gradient
+    from ilv_engine.ilv.criteria import spatial_weight_rate
+    from ilv_engine.sampling import luminance
+
+    rng = np.random.default_rng(3)
+    pos = np.c_[rng.uniform(-1, 1, (50, 2)), np.zeros(50)]
+    f = fields(pos, 0.5, irradiance=(1.0, 0.8, 0.5))
+    f["irradiance"] = f["irradiance"] * rng.uniform(0.2, 2.0, (50, 1)).astype(np.float32)
+    f["gradient"] = rng.normal(size=(50, 3, 3)).astype(np.float32)
+    cache = make_cache(ctx)
+    cache._insert(f)
+    grad = np.linalg.norm(luminance_gradient(f["gradient"]), axis=1)
+    e = luminance(f["irradiance"])
+    np.testing.assert_allclose(cache.records.change_rate, grad / e, rtol=1e-5)
+    a = (pos + rng.normal(size=(50, 3)) * [0.1, 0.1, 0.0]).astype(np.float32)
+    n = np.tile(np.float32([0, 0, 1]), (50, 1))
+    r = np.full(50, 0.5, np.float32)
+    w1 = spatial_weight(Criteria(), a, n, f["position"], n, r, r, grad, e, None)
+    w2 = spatial_weight_rate(Criteria(), a, n, f["position"], n, r, cache.records.change_rate, None)
+    np.testing.assert_allclose(w1, w2, rtol=1e-4, atol=1e-6)
+    assert (w1 > 0).any()

@@ -86,35 +86,3 @@ def test_missing_fields_are_zero_after_clear():
     np.testing.assert_array_equal(rec.radius, 0.0)
     np.testing.assert_array_equal(rec.uses, 0)
 
-
-def test_the_change_rate_is_derived_at_insertion():
-    """Lookups read |grad E| / E from the record; ``_insert`` derives it from the gradient and E."""
-    from ilv_engine.ilv.cache import luminance_gradient
-    from ilv_engine.ilv.criteria import Criteria, spatial_weight, spatial_weight_rate
-    from ilv_engine.sampling import luminance
-
-    rng = np.random.default_rng(3)
-    f = random_fields(rng, 50)
-    f["irradiance"] = np.abs(f["irradiance"]) + 0.1
-    grad = np.linalg.norm(luminance_gradient(f["gradient"]), axis=1)
-    rate = grad / luminance(f["irradiance"])
-
-    class Stub:  # just what _insert reads
-        import threading
-        lock = threading.RLock()
-        records = Records()
-        spatial = type("S", (), {"insert": staticmethod(lambda *a, **k: None)})()
-        ctx = type("C", (), {"materials": type("M", (), {"spec_on": np.zeros(2000, bool)})()})()
-
-    from ilv_engine.ilv.cache import ILVCache
-    f["material"] = np.zeros(50, np.int32)
-    ILVCache._insert(Stub, f)
-    np.testing.assert_allclose(Stub.records.change_rate, rate, rtol=1e-5)
-    # and the two forms of the spatial weight agree
-    a = rng.normal(size=(50, 3)).astype(np.float32) * 0.1 + f["position"]
-    n = f["normal"] / np.linalg.norm(f["normal"], axis=1, keepdims=True)
-    r = np.full(50, 0.5, np.float32)
-    w1 = spatial_weight(Criteria(), a, n, f["position"], n, r, r, grad, luminance(f["irradiance"]), None)
-    w2 = spatial_weight_rate(Criteria(), a, n, f["position"], n, r, Stub.records.change_rate, None)
-    np.testing.assert_allclose(w1, w2, rtol=1e-4, atol=1e-6)
-    assert (w1 > 0).any()
