@@ -16,6 +16,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from .. import jit
+
 # the weights in the order the classical loop adds them to a pixel: the value itself, then the
 # errors of (x-1, y-1), (x, y-1), (x+1, y-1) (the row above, left to right) and of (x-1, y)
 _WEIGHTS = np.array([1.0, 1 / 16, 5 / 16, 3 / 16, 7 / 16])
@@ -52,6 +54,10 @@ def error_diffusion(values, threshold=0.5):
     """Binary image (H, W) bool from values in [0, 1] by Floyd-Steinberg error diffusion."""
     v = np.asarray(values, np.float64)
     H, W = v.shape
+    if jit.enabled():
+        out = np.zeros((H, W), bool)
+        _diffuse_kernel(np.ascontiguousarray(v), float(threshold), out)
+        return out
     npx = H * W
     order, bounds, src = _wavefronts(H, W)
     buf = np.zeros(2 * npx + 1)
@@ -70,3 +76,20 @@ def error_diffusion(values, threshold=0.5):
     out = np.zeros(npx, bool)
     out[order] = on
     return out.reshape(H, W)
+
+
+@jit.kernel
+def _diffuse_kernel(v, threshold, out):
+    """The classical loop, each pixel's value and four incoming errors added in the order above."""
+    H, W = v.shape
+    prev = np.zeros(W + 2)  # errors of the row above, shifted by one (zero outside the image)
+    cur = np.zeros(W + 2)
+    w0, w1, w2, w3 = 1.0 / 16, 5.0 / 16, 3.0 / 16, 7.0 / 16
+    for y in range(H):
+        for x in range(W):
+            val = v[y, x] * 1.0 + prev[x] * w0 + prev[x + 1] * w1 + prev[x + 2] * w2 + cur[x] * w3
+            hit = val >= threshold
+            out[y, x] = hit
+            cur[x + 1] = val - (1.0 if hit else 0.0)
+        prev, cur = cur, prev
+        cur[0] = 0.0

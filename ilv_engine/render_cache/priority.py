@@ -65,7 +65,9 @@ def choose_samples(priority, count, rng=None):
     if len(idx) > count:
         idx = rng.choice(idx, count, replace=False)
     elif len(idx) < count:
-        rest = np.setdiff1d(np.arange(H * W), idx, assume_unique=True)
+        free = np.ones(H * W, bool)
+        free[idx] = False
+        rest = np.flatnonzero(free)  # the pixels not chosen, in order (as setdiff1d gave them)
         w = flat[rest] + 1e-12
         idx = np.concatenate([idx, rng.choice(rest, count - len(idx), replace=False, p=w / w.sum())])
     return np.sort(idx)

@@ -20,8 +20,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import jit
 from ..camera import inverse4, project
 from .points import MAX_AGE
+
+NO_VIEW = np.iinfo(np.int64).min  # ``view=None`` in the compiled kernels (no point has this view id)
 
 
 @dataclass
@@ -129,6 +132,8 @@ def reproject(points, camera, depth_tolerance=0.1, view=None, occluded=None, sus
     Every slot of the cache is projected, dead or alive (the cache is nearly full after a few
     frames, and gathering the live ones first cost more than projecting the rest).
     """
+    if jit.enabled():
+        return _reproject_compiled(points, camera, depth_tolerance, view, occluded, suspect)
     H, W = camera.height, camera.width
     npx = H * W
     depth_img = np.full(npx, np.inf, np.float32)
@@ -206,6 +211,210 @@ def reproject(points, camera, depth_tolerance=0.1, view=None, occluded=None, sus
     return Frame(color, depth2, point2, age, weight, count.reshape(H, W))
 
 
+# --- the compiled form (``jit``): the same passes as one loop over the points and two over the pixels
+
+@jit.kernel
+def _zbuffer_kernel(position, normal, alive, mixed, pview, age, m, vz, e, ortho, half_w, half_h, near,
+                    view, point_img, depth_img, count, width, height):
+    """Project and z-buffer every slot; the numpy form's rules: the key is the depth, or -1 for a
+    point of the current view; among a pixel's points with the smallest key the youngest wins
+    (the last slot of those), and the pixel's depth is the smallest depth among that key's points."""
+    n = position.shape[0]
+    npx = width * height
+    zbest = np.full(npx, np.inf, np.float32)
+    abest = np.zeros(npx, np.int16)
+    one = np.float32(1.0)
+    tiny = np.float32(1e-12)
+    for i in range(n):
+        if not alive[i]:
+            continue
+        x, y, z = position[i, 0], position[i, 1], position[i, 2]
+        cx = x * m[0, 0] + y * m[0, 1] + z * m[0, 2] + m[0, 3]
+        cy = x * m[1, 0] + y * m[1, 1] + z * m[1, 2] + m[1, 3]
+        w = x * m[3, 0] + y * m[3, 1] + z * m[3, 2] + m[3, 3]
+        d = -(x * vz[0] + y * vz[1] + z * vz[2] + vz[3])
+        if not abs(w) > tiny:
+            w = tiny
+        px = (cx / w + one) * half_w
+        py = (one - cy / w) * half_h
+        if not (px >= 0 and px < width and py >= 0 and py < height and d > near and d < np.inf):
+            continue
+        nx, ny, nz = normal[i, 0], normal[i, 1], normal[i, 2]
+        if ortho:
+            f = nx * e[0] + ny * e[1] + nz * e[2]
+        else:
+            f = nx * (x - e[0]) + ny * (y - e[1]) + nz * (z - e[2])
+        if not f <= 0:
+            continue
+        if mixed[i] and pview[i] != view:
+            continue
+        p = int(py) * width + int(px)
+        count[p] += 1
+        key = d
+        if view != NO_VIEW and pview[i] == view:
+            key = np.float32(-1.0)
+        a = np.int16(age[i])
+        if key < zbest[p]:
+            zbest[p] = key
+            depth_img[p] = d
+            abest[p] = a
+            point_img[p] = i
+        elif key == zbest[p]:
+            if d < depth_img[p]:
+                depth_img[p] = d
+            if a <= abest[p]:
+                abest[p] = a
+                point_img[p] = i
+
+
+@jit.kernel
+def _cull_kernel(point2, depth2, age, pview, normal, view, factor, test_edges, region, before, culled, ask):
+    """Depth culling against the 3x3 average and fresh points' 5x5 minimum; ``ask``: the pixels
+    whose 3x3 normals disagree (or in ``region``, older than ``before``), for the ray test."""
+    H, W = point2.shape
+    has = point2 >= 0
+    # 3x3 sums of depth, count and normal, in the numpy form's order of additions (y, then x)
+    cd = np.zeros((H, W), np.float32)
+    cc = np.zeros((H, W), np.float32)
+    cn = np.zeros((H, W, 3), np.float32)
+    nrm = np.zeros((H, W, 3), np.float32)
+    fresh_d = np.full((H, W), np.inf, np.float32)
+    fresh = np.zeros((H, W), np.bool_)
+    for y in range(H):
+        for x in range(W):
+            s = point2[y, x]
+            if s >= 0:
+                nrm[y, x, 0], nrm[y, x, 1], nrm[y, x, 2] = normal[s, 0], normal[s, 1], normal[s, 2]
+                fresh[y, x] = age[s] == 0 or (view != NO_VIEW and pview[s] == view)
+                if fresh[y, x]:
+                    fresh_d[y, x] = depth2[y, x]
+    for y in range(H):
+        for x in range(W):
+            d = depth2[y, x] if has[y, x] else np.float32(0.0)
+            c = np.float32(1.0) if has[y, x] else np.float32(0.0)
+            n0, n1, n2 = nrm[y, x, 0], nrm[y, x, 1], nrm[y, x, 2]
+            if y > 0:
+                d += depth2[y - 1, x] if has[y - 1, x] else np.float32(0.0)
+                c += np.float32(1.0) if has[y - 1, x] else np.float32(0.0)
+                n0 += nrm[y - 1, x, 0]
+                n1 += nrm[y - 1, x, 1]
+                n2 += nrm[y - 1, x, 2]
+            if y < H - 1:
+                d += depth2[y + 1, x] if has[y + 1, x] else np.float32(0.0)
+                c += np.float32(1.0) if has[y + 1, x] else np.float32(0.0)
+                n0 += nrm[y + 1, x, 0]
+                n1 += nrm[y + 1, x, 1]
+                n2 += nrm[y + 1, x, 2]
+            cd[y, x], cc[y, x] = d, c
+            cn[y, x, 0], cn[y, x, 1], cn[y, x, 2] = n0, n1, n2
+    # the 5x5 minimum of fresh depths (two 3x3 minimums in the numpy form), rows then columns
+    m0 = np.full((H, W), np.inf, np.float32)
+    for y in range(H):
+        for x in range(W):
+            v = fresh_d[y, x]
+            for xx in range(max(x - 2, 0), min(x + 3, W)):
+                v = min(v, fresh_d[y, xx])
+            m0[y, x] = v
+    m1 = np.full((H, W), np.inf, np.float32)
+    for y in range(H):
+        for x in range(W):
+            v = m0[y, x]
+            for yy in range(max(y - 2, 0), min(y + 3, H)):
+                v = min(v, m0[yy, x])
+            m1[y, x] = v
+    for y in range(H):
+        for x in range(W):
+            if not has[y, x] or fresh[y, x]:
+                continue
+            dsum, dcnt = cd[y, x], cc[y, x]
+            a0, a1, a2 = cn[y, x, 0], cn[y, x, 1], cn[y, x, 2]
+            if x > 0:
+                dsum += cd[y, x - 1]
+                dcnt += cc[y, x - 1]
+                a0 += cn[y, x - 1, 0]
+                a1 += cn[y, x - 1, 1]
+                a2 += cn[y, x - 1, 2]
+            if x < W - 1:
+                dsum += cd[y, x + 1]
+                dcnt += cc[y, x + 1]
+                a0 += cn[y, x + 1, 0]
+                a1 += cn[y, x + 1, 1]
+                a2 += cn[y, x + 1, 2]
+            avg = dsum / max(dcnt, np.float32(1.0))
+            d = depth2[y, x]
+            if (d > avg * factor and dcnt >= 3) or d > m1[y, x] * factor:
+                culled[y, x] = True
+                continue
+            if not test_edges:
+                continue
+            n0, n1, n2 = nrm[y, x, 0], nrm[y, x, 1], nrm[y, x, 2]
+            agree = (a0 * n0 + a1 * n1 + a2 * n2) / max(dcnt, np.float32(1.0))
+            doubt = agree < np.float32(0.9) or (region[y, x] and pview[point2[y, x]] < before)
+            if doubt and n0 * n0 + n1 * n1 + n2 * n2 > 0:
+                ask[y, x] = True
+
+
+@jit.kernel
+def _frame_kernel(point2, depth2, culled, radiance, age, weight, color, age_img, weight_img, max_age):
+    H, W = point2.shape
+    for y in range(H):
+        for x in range(W):
+            s = point2[y, x]
+            if s >= 0 and culled[y, x]:
+                point2[y, x] = -1
+                depth2[y, x] = np.inf
+                s = -1
+            if s >= 0:
+                color[y, x, 0], color[y, x, 1], color[y, x, 2] = radiance[s, 0], radiance[s, 1], radiance[s, 2]
+                age_img[y, x] = age[s]
+                weight_img[y, x] = weight[s]
+            else:
+                age_img[y, x] = max_age
+
+
+def _reproject_compiled(points, camera, depth_tolerance, view, occluded, suspect):
+    H, W = camera.height, camera.width
+    npx = H * W
+    depth_img = np.full(npx, np.inf, np.float32)
+    point_img = np.full(npx, -1, np.int64)
+    count = np.zeros(npx, np.int32)
+    vid = NO_VIEW if view is None else int(view)
+    if points.alive.any():
+        m = (camera.projection_matrix @ camera.view_matrix).astype(np.float32)
+        vz = camera.view_matrix[2].astype(np.float32)
+        cam_to_world = inverse4(camera.view_matrix)
+        if camera.is_ortho:
+            e = (-cam_to_world[:3, 2]).astype(np.float32)
+        else:
+            e = cam_to_world[:3, 3].astype(np.float32)
+        near = np.float32(0.0 if camera.is_ortho else 1e-6)
+        _zbuffer_kernel(points.position, points.normal, points.alive, points.mixed, points.view, points.age,
+                        m, vz, e, bool(camera.is_ortho), np.float32(0.5 * W), np.float32(0.5 * H), near,
+                        vid, point_img, depth_img, count, W, H)
+    point2 = point_img.reshape(H, W)
+    depth2 = depth_img.reshape(H, W)
+    culled = np.zeros((H, W), bool)
+    ask = np.zeros((H, W), bool)
+    if suspect is not None and occluded is not None:
+        region, before = np.ascontiguousarray(suspect[0], bool), int(suspect[1])
+    else:
+        region, before = np.zeros((1, 1), bool), 0
+    if region.shape != (H, W):
+        region = np.zeros((H, W), bool)
+    _cull_kernel(point2, depth2, points.age, points.view, points.normal, vid, np.float32(1.0 + depth_tolerance),
+                 occluded is not None, region, before, culled, ask)
+    if occluded is not None and ask.any():
+        slots = point2[ask]
+        culled[ask] = occluded(camera, points.position[slots], points.normal[slots])
+    color = np.zeros((H, W, 3), np.float32)
+    age = np.empty((H, W), np.uint8)
+    weight = np.zeros((H, W), np.float32)
+    _frame_kernel(point2, depth2, culled, points.radiance, points.age, points.weight, color, age, weight,
+                  np.uint8(MAX_AGE))
+    return Frame(color, depth2, point2, age, weight, count.reshape(H, W))
+
+
+
 FILL_3X3 = ((1, 2, 1), (2, 4, 2), (1, 2, 1))
 
 
@@ -242,6 +451,11 @@ def fill_holes(frame):
     hole = ~has
     n_holes = int(hole.sum())
     if n_holes == 0 or n_holes == hole.size:  # nothing to fill, or nothing to fill from
+        return frame
+    if jit.enabled():
+        color = frame.color.copy()
+        _fill_kernel(color, has)
+        frame.color = color
         return frame
     hasf = has.astype(np.float32)
     weighted = frame.color * hasf[..., None]
@@ -307,3 +521,89 @@ def fill_holes(frame):
         kw |= ok
     frame.color = color
     return frame
+
+
+@jit.kernel
+def _fill_kernel(color, has):
+    """``fill_holes`` in place: the 3x3 weighted filter, the 7x7 box where it finds nothing, then
+    7x7 growth passes (each from the colours of the pass before) until every pixel is filled."""
+    H, W = has.shape
+    known = has.copy()
+    left = np.zeros((H, W), np.bool_)
+    n_left = 0
+    for y in range(H):
+        for x in range(W):
+            if has[y, x]:
+                continue
+            r, g, b, den = np.float32(0.0), np.float32(0.0), np.float32(0.0), np.float32(0.0)
+            for dy in range(-1, 2):
+                yy = y + dy
+                if yy < 0 or yy >= H:
+                    continue
+                for dx in range(-1, 2):
+                    xx = x + dx
+                    if xx < 0 or xx >= W or not has[yy, xx]:
+                        continue
+                    w = np.float32((2 - abs(dy)) * (2 - abs(dx)))
+                    r += w * color[yy, xx, 0]
+                    g += w * color[yy, xx, 1]
+                    b += w * color[yy, xx, 2]
+                    den += w
+            if den == 0:
+                for dy in range(-3, 4):
+                    yy = y + dy
+                    if yy < 0 or yy >= H:
+                        continue
+                    for dx in range(-3, 4):
+                        xx = x + dx
+                        if xx < 0 or xx >= W or not has[yy, xx]:
+                            continue
+                        r += color[yy, xx, 0]
+                        g += color[yy, xx, 1]
+                        b += color[yy, xx, 2]
+                        den += np.float32(1.0)
+            if den > 0:  # (writing into the hole now is safe: these filters read points only)
+                known[y, x] = True
+                color[y, x, 0], color[y, x, 1], color[y, x, 2] = r / den, g / den, b / den
+            else:
+                left[y, x] = True
+                n_left += 1
+    ys = np.empty(n_left, np.int64)
+    xs = np.empty(n_left, np.int64)
+    k = 0
+    for y in range(H):
+        for x in range(W):
+            if left[y, x]:
+                ys[k], xs[k] = y, x
+                k += 1
+    new = np.zeros((n_left, 3), np.float32)
+    for _ in range(16):
+        if k == 0:
+            break
+        got = np.zeros(k, np.bool_)
+        n_got = 0
+        for i in range(k):
+            y, x = ys[i], xs[i]
+            r, g, b, den = np.float32(0.0), np.float32(0.0), np.float32(0.0), np.float32(0.0)
+            for yy in range(max(y - 3, 0), min(y + 4, H)):
+                for xx in range(max(x - 3, 0), min(x + 4, W)):
+                    if known[yy, xx]:
+                        r += color[yy, xx, 0]
+                        g += color[yy, xx, 1]
+                        b += color[yy, xx, 2]
+                        den += np.float32(1.0)
+            if den > 0:
+                new[i, 0], new[i, 1], new[i, 2] = r / den, g / den, b / den
+                got[i] = True
+                n_got += 1
+        if n_got == 0:
+            break
+        j = 0
+        for i in range(k):
+            if got[i]:
+                color[ys[i], xs[i], 0], color[ys[i], xs[i], 1], color[ys[i], xs[i], 2] = new[i, 0], new[i, 1], new[i, 2]
+                known[ys[i], xs[i]] = True
+            else:
+                ys[j], xs[j] = ys[i], xs[i]
+                j += 1
+        k = j

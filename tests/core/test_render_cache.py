@@ -2,12 +2,22 @@
 import numpy as np
 import pytest
 
+from ilv_engine import jit
 from ilv_engine.camera import generate_rays
 from ilv_engine.render_cache.dither import error_diffusion
 from ilv_engine.render_cache.points import MAX_AGE, PointCache
 from ilv_engine.render_cache.priority import choose_samples, priority_image
 from ilv_engine.render_cache.reproject import fill_holes, reproject
 from ilv_engine.scene import Camera
+
+
+@pytest.fixture(autouse=True, params=["numpy", "compiled"])
+def form(request):
+    """Every test here runs on both forms of the passes (``ilv_engine.jit``)."""
+    if request.param == "compiled":
+        assert jit.available(), jit.status()  # numba is in requirements-dev.txt
+    with jit.use(request.param == "compiled"):
+        yield request.param
 
 
 def classic_floyd_steinberg(v, threshold=0.5):

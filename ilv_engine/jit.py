@@ -1,0 +1,103 @@
+"""Compiled kernels: numba, when it can be imported, for the loops numpy cannot vectorize well.
+
+The engine is numpy first. A few per-frame passes (the render cache's z-buffer and depth
+culling, hole filling, error diffusion) are loops over every pixel or point whose numpy
+form needs many full-image temporaries, and numpy's gathers hold the GIL, so the second
+core sits idle. Those passes also have a compiled form, written next to their numpy form
+in the module that owns the concept, and chosen at call time:
+
+    from .. import jit
+
+    @jit.kernel
+    def _zbuffer_kernel(...):   # plain Python over arrays: numba compiles it
+        ...
+
+    if jit.enabled():
+        _zbuffer_kernel(...)
+    else:
+        ...numpy...
+
+``kernel`` compiles lazily, on first call (``cache=True``: later processes load the
+machine code from ``__pycache__``), with ``nogil=True`` so the viewport's two shading
+threads really run side by side, and with numpy's error model (x / 0 is inf, not an
+exception). Both forms compute the same thing; the tests run both.
+
+``ILV_NO_JIT=1`` in the environment, or ``use(False)``, selects the numpy forms. Where
+numba is missing or fails to import (a platform the extension bundles no wheel for), the
+numpy forms run and ``status()`` says why.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import threading
+
+_state = {"numba": None, "why": None, "forced": None}
+_lock = threading.Lock()
+
+
+def _load():
+    if _state["numba"] is None and _state["why"] is None:
+        with _lock:
+            if _state["numba"] is None and _state["why"] is None:
+                if os.environ.get("ILV_NO_JIT", "").strip() not in ("", "0"):
+                    _state["why"] = "disabled by ILV_NO_JIT"
+                else:
+                    try:
+                        import numba  # noqa: PLC0415
+                        _state["numba"] = numba
+                    except Exception as exc:  # ImportError, or numba refusing this numpy
+                        _state["why"] = f"numba unavailable ({type(exc).__name__}: {exc})"
+    return _state["numba"]
+
+
+def available():
+    """Whether numba imported (the compiled forms can run)."""
+    return _load() is not None
+
+
+def enabled():
+    """Whether the compiled forms are used now."""
+    if _state["forced"] is not None:
+        return _state["forced"] and available()
+    return available()
+
+
+def status():
+    """One line for the log: which forms run, and why."""
+    if enabled():
+        return f"compiled kernels: numba {_state['numba'].__version__}"
+    if available():
+        return "compiled kernels: off (numpy forms selected)"
+    return f"compiled kernels: off, {_state['why']}"
+
+
+@contextlib.contextmanager
+def use(flag):
+    """Select the compiled (True) or numpy (False) forms inside the block (tests, benchmarks)."""
+    old = _state["forced"]
+    _state["forced"] = bool(flag)
+    try:
+        yield
+    finally:
+        _state["forced"] = old
+
+
+class kernel:  # noqa: N801  (used as a decorator)
+    """A function numba compiles on its first call (nopython, nogil, cached, numpy error model)."""
+
+    def __init__(self, fn):
+        self.fn = fn
+        self.__name__ = fn.__name__
+        self.__doc__ = fn.__doc__
+        self._compiled = None
+
+    def __call__(self, *args):
+        if self._compiled is None:
+            numba = _load()
+            if numba is None:
+                raise RuntimeError(f"{self.__name__}: {status()}")
+            with _lock:
+                if self._compiled is None:
+                    self._compiled = numba.njit(cache=True, nogil=True, error_model="numpy")(self.fn)
+        return self._compiled(*args)

@@ -1,0 +1,146 @@
+"""The compiled forms of the per-frame passes (``ilv_engine.jit``) against their numpy forms.
+
+The points come from a real session orbiting a room with a block (disocclusions, edges,
+thin geometry), so every rule of the z-buffer and the depth culling is exercised.
+"""
+import copy
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from ilv_engine import jit
+from ilv_engine.render_cache.dither import error_diffusion
+from ilv_engine.render_cache.reproject import fill_holes, reproject
+from ilv_engine.scene import Camera
+from ilv_engine.session import ViewportSession, orbit_cameras
+from test_session import ILV, SETTINGS, room
+
+FIELDS = ("color", "depth", "point", "age", "weight", "count")
+
+
+@pytest.fixture(scope="module")
+def orbit():
+    assert jit.available(), jit.status()  # numba is in requirements-dev.txt
+    sc = room()
+    c = Camera.look_at((0.0, -0.95, 1.0), (0.0, 1.0, 0.7), fov_deg=70, width=64, height=48)
+    cams = orbit_cameras(c, sc, 12, 40.0)
+    with jit.use(False):
+        s = ViewportSession(sc, SETTINGS, "ilv", copy.deepcopy(ILV), fraction=0.1, seed=2)
+        for cam in cams[:8]:
+            s.step(cam)
+    return s, cams
+
+
+def both(fn):
+    with jit.use(False):
+        a = fn()
+    with jit.use(True):
+        b = fn()
+    return a, b
+
+
+@pytest.mark.parametrize("case", ["next view", "current view", "no view id", "edit region", "orthographic"])
+def test_reprojection_is_the_same_in_both_forms(orbit, case):
+    s, cams = orbit
+    cam, view, suspect = cams[9], 10_000, None
+    if case == "current view":
+        cam, view = cams[7], s.view_id
+    elif case == "no view id":
+        view = None
+    elif case == "edit region":
+        region = np.zeros((cam.height, cam.width), bool)
+        region[10:30, 20:50] = True
+        suspect = (region, s.view_id - 2)
+    elif case == "orthographic":
+        cam = Camera.look_at((0.3, -0.9, 1.1), (0.0, 1.0, 0.7), width=64, height=48, ortho_scale=2.5)
+    asked = []
+
+    def occluded(camera, positions, normals):
+        asked.append(len(positions))
+        return s._occluded(camera, positions, normals)
+
+    a, b = both(lambda: reproject(s.points, cam, view=view, occluded=occluded, suspect=suspect))
+    assert (a.point >= 0).sum() > 0.3 * a.point.size
+    for k in FIELDS:
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
+    assert asked[0] == asked[1] and asked[0] > 0  # the same pixels were sent to the ray test
+
+
+@pytest.mark.parametrize("drop", [0.0, 0.6, 0.995])
+def test_hole_filling_is_the_same_in_both_forms(orbit, drop):
+    s, cams = orbit
+    frame = reproject(s.points, cams[10], view=10_000)
+    frame.point[np.random.default_rng(4).random(frame.point.shape) < drop] = -1
+    a, b = both(lambda: fill_holes(copy.deepcopy(frame)).color)
+    assert np.isfinite(b).all()
+    np.testing.assert_allclose(a, b, rtol=2e-3, atol=1e-6)  # float32 sums in another order
+    has = frame.point >= 0
+    np.testing.assert_array_equal(a[has], frame.color[has])
+    np.testing.assert_array_equal(b[has], frame.color[has])
+
+
+@pytest.mark.parametrize("shape, density", [((48, 64), 0.08), ((7, 300), 0.5), ((200, 3), 0.95)])
+def test_error_diffusion_is_the_same_in_both_forms(shape, density, rng):
+    v = np.clip(rng.random(shape) * 2 * density, 0, 1)
+    a, b = both(lambda: error_diffusion(v))
+    np.testing.assert_array_equal(a, b)
+
+
+def test_a_session_gives_the_same_frames_in_both_forms():
+    sc = room()
+    c = Camera.look_at((0.0, -0.95, 1.0), (0.0, 1.0, 0.7), fov_deg=70, width=40, height=30)
+    cams = orbit_cameras(c, sc, 5, 20.0)
+
+    def run():
+        s = ViewportSession(sc, SETTINGS, "rc", fraction=0.1, seed=5)
+        return [s.step(cam).image for cam in cams]
+
+    a, b = both(run)
+    for x, y in zip(a, b):
+        np.testing.assert_allclose(x, y, rtol=1e-3, atol=1e-5)
+
+
+def test_ilv_no_jit_selects_the_numpy_forms_and_says_so():
+    code = "from ilv_engine import jit; print(jit.enabled(), jit.status())"
+    env = dict(os.environ, ILV_NO_JIT="1")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True,
+                         cwd=os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+    assert out.stdout.strip() == "False compiled kernels: off, disabled by ILV_NO_JIT"
+
+
+@pytest.mark.parametrize("density", [0.3, 1.0, 3.0])
+def test_reprojection_rules_on_random_points(density, rng):
+    """Random points with few distinct depths, ages and views (ties everywhere), sparse and dense,
+    random normals (facing tests, disagreeing neighbourhoods), some mixed."""
+    from ilv_engine.render_cache.points import PointCache
+
+    cam = Camera.look_at((0.0, -3.0, 0.0), (0.0, 0.0, 0.0), width=40, height=30)
+    n = int(density * 40 * 30)
+    pc = PointCache(n + 50)
+    xz = rng.uniform(-1.2, 1.2, (n, 2))
+    y = rng.integers(0, 4, n) * 0.5 - 0.5  # four depths: ties
+    pos = np.stack([xz[:, 0], y, xz[:, 1]], 1).astype(np.float32)
+    nrm = rng.normal(size=(n, 3)).astype(np.float32)
+    nrm[:, 1] = -np.abs(nrm[:, 1]) * (rng.random(n) < 0.8) + np.abs(nrm[:, 1]) * (rng.random(n) < 0.1)
+    slots = pc.add(pos, rng.random((n, 3)).astype(np.float32), weight=rng.random(n).astype(np.float32),
+                   normal=nrm)
+    pc.age[slots] = rng.integers(0, 4, n)
+    pc.view[slots] = rng.integers(5, 8, n)
+    pc.mixed[slots] = rng.random(n) < 0.1
+    pc.alive[slots[::17]] = False
+    region = rng.random((30, 40)) < 0.3
+    hide = rng.random(1 << 16) < 0.5
+
+    def occluded(camera, positions, normals):  # a fixed pseudo-random answer per position
+        key = (np.abs(positions[:, 0] * 1e4).astype(np.int64) ^ np.abs(positions[:, 2] * 1e4).astype(np.int64))
+        return hide[key & 0xFFFF]
+
+    for view in (6, None):
+        for suspect in (None, (region, 7)):
+            a, b = both(lambda: reproject(pc, cam, view=view, occluded=occluded, suspect=suspect,
+                                          depth_tolerance=0.05))
+            for k in FIELDS:
+                np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=f"{k} view={view}")
