@@ -32,10 +32,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import jit
 from . import materials as bsdf
 from .camera import generate_rays
-from .lights import LightSet
-from .materials import MaterialTable
+from .lights import LightSet, point_light_params, point_sample_kernel
+from .materials import MaterialTable, evaluate_kernel
+from .scene import POINT, SPOT
 from .sampling import dot, filter_table, grid_shape, normalize, sample_filter
 from .settings import RenderSettings
 from .tracer import Tracer, offset_origin
@@ -126,7 +128,11 @@ def direct_light(ctx: RenderContext, s: Surface, rng, samples_per_light=1):
         return out
     gx, gy = grid_shape(samples_per_light)
     k = gx * gy
+    compiled = jit.enabled()
     for light_id in ctx.lights.ids:
+        if compiled and light_id >= 0 and int(ctx.lights.lights.kind[light_id]) in (POINT, SPOT):
+            _direct_point_light_compiled(ctx, s, rng, light_id, gx, gy, out)
+            continue
         # k stratified samples per point: (n*k) batch
         if k == 1:
             u1, u2 = rng.random(n).astype(np.float32), rng.random(n).astype(np.float32)
@@ -185,6 +191,91 @@ def direct_light(ctx: RenderContext, s: Surface, rng, samples_per_light=1):
             for c in range(3):
                 out[:, c] += np.bincount(rep[idx], weights=val[:, c], minlength=n)[:n] / k
     return out
+
+
+def _direct_point_light_compiled(ctx, s, rng, light_id, gx, gy, out):
+    """``direct_light``'s loop body for one point or spot light, in one compiled pass before the
+    shadow rays and one after (the same random numbers, in the same order, as the numpy form)."""
+    n, k = len(s.p), gx * gy
+    r1, r2 = rng.random(n * k), rng.random(n * k)
+    origin = np.empty((n * k, 3), np.float32)
+    sdir = np.empty((n * k, 3), np.float32)
+    tmax = np.empty(n * k, np.float32)
+    val = np.empty((n * k, 3), np.float32)
+    owner = np.empty(n * k, np.int64)
+    mt = ctx.materials
+    m = _nee_point_kernel(s.p, s.ng, s.ns, s.wo, s.mat, r1, r2, gx, gy, *point_light_params(ctx.lights, light_id),
+                          mt.kd, mt.f0, mt.spec_on, mt.alpha, origin, sdir, tmax, val, owner)
+    if m == 0:
+        return
+    blocked = ctx.tracer.occluded(origin[:m], sdir[:m], tmax[:m])
+    _nee_accumulate_kernel(out, owner[:m], val[:m], blocked, np.float32(1.0 / k))
+
+
+@jit.kernel
+def _nee_point_kernel(p, ng, ns, wo, mat, r1, r2, gx, gy, c, r, soft, spot, direction, spot_size, spot_blend,
+                      intensity, radiance, kd, f0, spec_on, alpha, origin, sdir, tmax, val, owner):
+    """Light samples, BSDF values and shadow rays of the samples that can contribute (written
+    compactly; ``owner``: each one's point). Returns their count."""
+    n = p.shape[0]
+    k = gx * gy
+    inv_gx, inv_gy = 1.0 / gx, 1.0 / gy
+    m = 0
+    for i in range(n):
+        px, py, pz = p[i, 0], p[i, 1], p[i, 2]
+        gnx, gny, gnz = ng[i, 0], ng[i, 1], ng[i, 2]
+        big = max(max(abs(px), abs(py)), abs(pz))
+        eps = np.float32(1e-4) + np.float32(1e-5) * big  # tracer.offset_origin
+        for j in range(k):  # sample j of the point lies in the stratum (j // gy, j % gy)
+            q = i * k + j
+            jx = j // gy
+            u1 = np.float32((jx + r1[q]) * inv_gx)
+            u2 = np.float32((j - jx * gy + r2[q]) * inv_gy)
+            wx, wy, wz, dist, cr, cg, cb = point_sample_kernel(px, py, pz, u1, u2, c, r, soft, spot, direction,
+                                                               spot_size, spot_blend, intensity, radiance)
+            if not (gnx * wx + gny * wy + gnz * wz > 0 and cr + cg + cb > 0):
+                continue
+            fr, fg, fb = evaluate_kernel(kd, f0, spec_on, alpha, mat[i], ns[i, 0], ns[i, 1], ns[i, 2],
+                                         wo[i, 0], wo[i, 1], wo[i, 2], wx, wy, wz)
+            vr, vg, vb = fr * cr, fg * cg, fb * cb
+            if not (vr + vg + vb > 0):
+                continue
+            ox, oy, oz = px + gnx * eps, py + gny * eps, pz + gnz * eps  # the side of wi: ng . wi > 0
+            # aim at the sampled light point from the offset origin
+            sx, sy, sz = px + wx * dist - ox, py + wy * dist - oy, pz + wz * dist - oz
+            sl = np.sqrt(sx * sx + sy * sy + sz * sz)
+            inv = np.float32(1.0) / max(sl, np.float32(1e-30))
+            origin[m, 0], origin[m, 1], origin[m, 2] = ox, oy, oz
+            sdir[m, 0], sdir[m, 1], sdir[m, 2] = sx * inv, sy * inv, sz * inv
+            tmax[m] = sl * np.float32(1 - 1e-4)
+            val[m, 0], val[m, 1], val[m, 2] = vr, vg, vb
+            owner[m] = i
+            m += 1
+    return m
+
+
+@jit.kernel
+def _nee_accumulate_kernel(out, owner, val, blocked, inv_k):
+    """out[point] += the mean of its unblocked samples' values (samples of a point are consecutive)."""
+    i0 = -1
+    r, g, b = np.float32(0.0), np.float32(0.0), np.float32(0.0)
+    for q in range(owner.shape[0]):
+        i = owner[q]
+        if i != i0:
+            if i0 >= 0:
+                out[i0, 0] += r * inv_k
+                out[i0, 1] += g * inv_k
+                out[i0, 2] += b * inv_k
+            i0 = i
+            r, g, b = np.float32(0.0), np.float32(0.0), np.float32(0.0)
+        if not blocked[q]:
+            r += val[q, 0]
+            g += val[q, 1]
+            b += val[q, 2]
+    if i0 >= 0:
+        out[i0, 0] += r * inv_k
+        out[i0, 1] += g * inv_k
+        out[i0, 2] += b * inv_k
 
 
 # -- path continuation (the "further radiance" of each gather ray) ---------------------------

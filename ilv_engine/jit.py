@@ -17,6 +17,10 @@ in the module that owns the concept, and chosen at call time:
     else:
         ...numpy...
 
+A kernel may call other kernels and ``helper``s (per-sample functions kept with their concept:
+a light's sampling in ``lights``, a BSDF in ``materials``; helpers are inlined into their
+callers); import them by name, not through their module.
+
 ``kernel`` compiles lazily, on first call (``cache=True``: later processes load the
 machine code from ``__pycache__``), with ``nogil=True`` so the viewport's two shading
 threads really run side by side, and with numpy's error model (x / 0 is inf, not an
@@ -31,6 +35,7 @@ from __future__ import annotations
 import contextlib
 import os
 import threading
+import types
 
 _state = {"numba": None, "why": None, "forced": None}
 _lock = threading.Lock()
@@ -91,13 +96,38 @@ class kernel:  # noqa: N801  (used as a decorator)
         self.__name__ = fn.__name__
         self.__doc__ = fn.__doc__
         self._compiled = None
+        self.inline = False
 
-    def __call__(self, *args):
+    def dispatcher(self):
+        """The numba dispatcher (it compiles on its first call)."""
         if self._compiled is None:
             numba = _load()
             if numba is None:
                 raise RuntimeError(f"{self.__name__}: {status()}")
             with _lock:
-                if self._compiled is None:
-                    self._compiled = numba.njit(cache=True, nogil=True, error_model="numpy")(self.fn)
-        return self._compiled(*args)
+                self._build(numba)
+        return self._compiled
+
+    def _build(self, numba):
+        if self._compiled is None:
+            fn = self.fn
+            # the kernels this one calls, bound to their own dispatchers in a copy of its globals
+            calls = {k: fn.__globals__[k] for k in fn.__code__.co_names
+                     if isinstance(fn.__globals__.get(k), kernel) and fn.__globals__[k] is not self}
+            if calls:
+                g = dict(fn.__globals__)
+                g.update({k: v._build(numba) for k, v in calls.items()})
+                fn = types.FunctionType(fn.__code__, g, fn.__name__, fn.__defaults__, fn.__closure__)
+            opts = {"inline": "always"} if self.inline else {}
+            self._compiled = numba.njit(cache=True, nogil=True, error_model="numpy", **opts)(fn)
+        return self._compiled
+
+    def __call__(self, *args):
+        return (self._compiled or self.dispatcher())(*args)
+
+
+def helper(fn):
+    """A kernel meant to be called from other kernels: inlined into each (per-sample functions)."""
+    k = kernel(fn)
+    k.inline = True
+    return k

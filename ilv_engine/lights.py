@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import jit
 from .sampling import concentric_disk, dot, luminance, orthonormal_basis, to_world, uniform_cone
 from .scene import AREA, ELLIPSE, POINT, SPOT, SUN
 
@@ -270,3 +271,81 @@ class LightSet:
         mask[self.mesh_tris] = True
         return mask
 
+
+
+# -- the compiled form of ``_sample_point`` for one sample (``jit``; next-event estimation's kernel) --
+
+@jit.helper
+def point_sample_kernel(px, py, pz, u1, u2, c, r, soft, spot, direction, spot_size, spot_blend, intensity,
+                        radiance):
+    """One sample of a point or spot light (the three cases of ``_sample_point``, float32) from the
+    point (px, py, pz). Returns (wx, wy, wz, dist, cr, cg, cb)."""
+    one = np.float32(1.0)
+    tx, ty, tz = c[0] - px, c[1] - py, c[2] - pz
+    d2 = max(tx * tx + ty * ty + tz * tz, np.float32(1e-12))
+    d = np.sqrt(d2)
+    ax, ay, az = tx / d, ty / d, tz / d
+    # orthonormal_basis (Duff et al. 2017)
+    sign = one if az >= 0 else -one
+    a = -one / (sign + az)
+    b = ax * ay * a
+    t0, t1, t2_ = one + sign * ax * ax * a, sign * b, -sign * ax
+    b0, b1, b2 = b, sign + ay * ay * a, -ay
+    if r > 0 and soft:
+        # concentric_disk
+        ca, cb = np.float32(2.0) * u1 - one, np.float32(2.0) * u2 - one
+        if ca == 0 and cb == 0:
+            rr, phi = np.float32(0.0), np.float32(0.0)
+        elif abs(ca) > abs(cb):
+            rr, phi = ca, np.float32(np.pi / 4) * (cb / ca)
+        else:
+            rr, phi = cb, np.float32(np.pi / 2) - np.float32(np.pi / 4) * (ca / cb)
+        x, y = rr * np.cos(phi) * np.float32(r), rr * np.sin(phi) * np.float32(r)
+        qx = x * t0 + y * b0 + d * ax
+        qy = x * t1 + y * b1 + d * ay
+        qz = x * t2_ + y * b2 + d * az
+        t2 = max(qx * qx + qy * qy + qz * qz, np.float32(1e-12))
+        dist = np.sqrt(t2)
+        wx, wy, wz = qx / dist, qy / dist, qz / dist
+        cos_l = abs(wx * ax + wy * ay + wz * az)
+        g = cos_l * np.float32(np.pi * r * r) / t2
+        cr, cg, cb_ = radiance[0] * g, radiance[1] * g, radiance[2] * g
+        dist = dist * np.float32(1 - 1e-4)
+    elif r > 0 and d > r:
+        cos_max = np.sqrt(one - min(np.float32(r * r) / d2, one))
+        cos_t = one - u1 * (one - cos_max)
+        sin_t = np.sqrt(min(max(one - cos_t * cos_t, np.float32(0.0)), one))
+        phi = np.float32(2.0 * np.pi) * u2
+        x, y = sin_t * np.cos(phi), sin_t * np.sin(phi)
+        wx = x * t0 + y * b0 + cos_t * ax
+        wy = x * t1 + y * b1 + cos_t * ay
+        wz = x * t2_ + y * b2 + cos_t * az
+        bb = wx * tx + wy * ty + wz * tz
+        disc = max(bb * bb - (d2 - np.float32(r * r)), np.float32(0.0))
+        dist = max(bb - np.sqrt(disc), np.float32(1e-6))
+        solid = np.float32(2.0 * np.pi) * (one - cos_max)
+        cr, cg, cb_ = solid * radiance[0], solid * radiance[1], solid * radiance[2]
+    else:  # a true point, or inside the sphere
+        wx, wy, wz, dist = ax, ay, az, d
+        cr, cg, cb_ = intensity[0] / d2, intensity[1] / d2, intensity[2] / d2
+    if spot:
+        cos_a = -(wx * direction[0] + wy * direction[1] + wz * direction[2])
+        cos_half = np.cos(spot_size * 0.5)
+        smooth = (1.0 - cos_half) * spot_blend
+        if smooth > 0:
+            v = (cos_a - cos_half) / max(smooth, 1e-12)
+        else:
+            v = 1.0 if cos_a >= cos_half else 0.0
+        v = min(max(v, 0.0), 1.0)
+        att = np.float32(v * v * (3.0 - 2.0 * v))
+        cr, cg, cb_ = cr * att, cg * att, cb_ * att
+    return wx, wy, wz, dist, cr, cg, cb_
+
+
+def point_light_params(lightset, light_id):
+    """The arguments of ``point_sample_kernel`` after (px, py, pz, u1, u2), for one light."""
+    L = lightset.lights
+    return (L.position[light_id].astype(np.float32), float(L.radius[light_id]), bool(L.soft_falloff[light_id]),
+            int(L.kind[light_id]) == SPOT, L.direction[light_id].astype(np.float64),
+            float(L.spot_size[light_id]), float(L.spot_blend[light_id]),
+            (L.power[light_id] * INV_4PI).astype(np.float32), lightset.radiance[light_id].astype(np.float32))

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import jit
 from .sampling import cosine_hemisphere, dot, luminance, normalize, to_world
 
 MIRROR_ROUGHNESS = 0.02
@@ -231,3 +232,32 @@ def delta_scatter(mt: MaterialTable, mat, ng_raw, ns_raw, d, u):
     if mirror.any():
         tint[mirror] = _schlick(mt.tint[mat[mirror]], cos_i[mirror])
     return normalize(new_dir).astype(np.float32), tint.astype(np.float32), refract
+
+
+# -- the compiled form of ``evaluate`` for one direction (``jit``; next-event estimation's kernel) --
+
+@jit.helper
+def evaluate_kernel(kd, f0, spec_on, alpha, m, nx, ny, nz, ox, oy, oz, ix, iy, iz):
+    """BSDF x cos(theta_i) of material ``m`` (``evaluate``'s rules). Returns (r, g, b)."""
+    cos_i = nx * ix + ny * iy + nz * iz
+    cos_o = nx * ox + ny * oy + nz * oz
+    if not (cos_i > 0 and cos_o > 0):
+        return np.float32(0.0), np.float32(0.0), np.float32(0.0)
+    lam = cos_i * np.float32(1 / np.pi)
+    r, g, b = kd[m, 0] * lam, kd[m, 1] * lam, kd[m, 2] * lam
+    if spec_on[m]:
+        a2 = np.float64(alpha[m]) ** 2
+        hx, hy, hz = ox + ix, oy + iy, oz + iz
+        hn = max(np.sqrt(hx * hx + hy * hy + hz * hz), np.float32(1e-30))
+        hx, hy, hz = hx / hn, hy / hn, hz / hn
+        cos_h = min(max(nx * hx + ny * hy + nz * hz, 0.0), 1.0)
+        dd = cos_h * cos_h * (a2 - 1.0) + 1.0
+        dist = a2 / (np.pi * dd * dd)
+        co, ci = abs(cos_o), abs(cos_i)
+        gg = (2.0 * co / (co + np.sqrt(a2 + (1.0 - a2) * co * co))) * (2.0 * ci / (ci + np.sqrt(a2 + (1.0 - a2) * ci * ci)))
+        fm = min(max(1.0 - min(max(ix * hx + iy * hy + iz * hz, 0.0), 1.0), 0.0), 1.0) ** 5
+        s = dist * gg / (4.0 * max(cos_o, 1e-7))
+        r += np.float32((f0[m, 0] + (1.0 - f0[m, 0]) * fm) * s)
+        g += np.float32((f0[m, 1] + (1.0 - f0[m, 1]) * fm) * s)
+        b += np.float32((f0[m, 2] + (1.0 - f0[m, 2]) * fm) * s)
+    return r, g, b

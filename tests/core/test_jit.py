@@ -144,3 +144,35 @@ def test_reprojection_rules_on_random_points(density, rng):
                                           depth_tolerance=0.05))
             for k in FIELDS:
                 np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=f"{k} view={view}")
+
+
+@pytest.mark.parametrize("kind, soft, radius, glossy", [
+    ("POINT", False, 0.4, False),   # a sphere light (Cornell Box 1's)
+    ("POINT", True, 0.05, True),    # a disk with soft falloff, GGX lobes
+    ("POINT", False, 0.0, True),    # a true point
+    ("SPOT", True, 0.1, True),
+    ("SPOT", False, 0.0, False),
+])
+def test_next_event_estimation_is_the_same_in_both_forms(kind, soft, radius, glossy):
+    from ilv_engine.camera import generate_rays
+    from ilv_engine.integrator import RenderContext, direct_light, surface_at
+    from ilv_engine.scene import LIGHT_KIND_NAMES
+
+    sc = room()
+    L = sc.lights
+    L.kind[0], L.soft_falloff[0], L.radius[0] = LIGHT_KIND_NAMES[kind], soft, radius
+    if kind == "SPOT":
+        L.direction[0] = np.array([0.2, 0.1, -1.0]) / np.linalg.norm([0.2, 0.1, -1.0])
+        L.spot_size[0], L.spot_blend[0] = 1.2, 0.3
+    if glossy:
+        sc.materials.specular[:], sc.materials.roughness[:] = 0.5, 0.3
+    ctx = RenderContext.build(sc)
+    cam = Camera.look_at((0.0, -0.95, 1.0), (0.0, 1.0, 0.7), fov_deg=70, width=48, height=36)
+    yy, xx = np.mgrid[0:36, 0:48]
+    o, d = generate_rays(cam, xx.ravel() + 0.5, yy.ravel() + 0.5)
+    s = surface_at(ctx, o, d, ctx.tracer.intersect(o, d))
+    for k in (1, 16):
+        a, b = both(lambda: direct_light(ctx, s, np.random.default_rng(1), k))
+        assert a.max() > 0 and (a == 0).any() if kind == "SPOT" else a.min() >= 0
+        # the same random numbers, float32 in another order: equal to a few ulps of the brightest
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5 * a.max())
