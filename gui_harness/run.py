@@ -12,6 +12,7 @@ Steps (every subprocess has a timeout; Xvfb and Blender are killed and the root'
    by tools/build_extension.py if missing or with --build), then Blender's own
    ``extension install-file -r user_default -e``; preferences: no splash; a check
    that the add-on is enabled, the ILV_PREVIEW engine registered and embreex imports;
+   that the bundled numba runs the compiled kernels (the same result as their numpy form);
 3. each sample scene's .blend built by that Blender (sample_scenes builders);
 4. per scene, the window (``gui_script.py``): Solid, ILV Preview and Cycles orbits,
    rates, view_draw times, screenshots, the converged ILV image as .npy;
@@ -222,6 +223,21 @@ try:
     out["embreex"] = {"file": embreex.__file__, "tfar": float(res["tfar"][0])}
 except Exception as exc:
     out["embreex"] = {"error": repr(exc)}
+try:  # the compiled kernels: numba from the bundled wheels, against the numpy form
+    import importlib, time
+    jit = importlib.import_module(mods[0] + ".ilv_engine.jit")
+    dither = importlib.import_module(mods[0] + ".ilv_engine.render_cache.dither")
+    v = np.random.default_rng(0).random((64, 80)) * 0.3
+    with jit.use(False):
+        a = dither.error_diffusion(v)
+    t0 = time.perf_counter()
+    with jit.use(True):
+        b = dither.error_diffusion(v)
+    out["jit"] = {"status": jit.status(), "same": bool((a == b).all()), "first_call_s": round(time.perf_counter() - t0, 2)}
+    import numba
+    out["jit"]["numba_file"] = numba.__file__
+except Exception as exc:
+    out["jit"] = {"error": repr(exc)}
 print("ILV-HARNESS-INSTALL " + json.dumps(out))
 """
 
@@ -254,6 +270,9 @@ def install(run, st, zip_name, manifest, report):
           and not log_errors(text))
     check(report, "extension_enabled_engine_embreex", ok,
           {k: info.get(k) for k in ("addons", "embreex", "module_file")} | {"log_errors": log_errors(text)})
+    j = info.get("jit", {})
+    check(report, "extension_compiled_kernels", str(j.get("status", "")).startswith("compiled kernels: numba")
+          and j.get("same") is True and "/extensions/" in str(j.get("numba_file", "")), j)
 
 
 def build_blends(run, args, report):

@@ -119,7 +119,10 @@ class kernel:  # noqa: N801  (used as a decorator)
                 g.update({k: v._build(numba) for k, v in calls.items()})
                 fn = types.FunctionType(fn.__code__, g, fn.__name__, fn.__defaults__, fn.__closure__)
             opts = {"inline": "always"} if self.inline else {}
-            self._compiled = numba.njit(cache=True, nogil=True, error_model="numpy", **opts)(fn)
+            try:
+                self._compiled = numba.njit(cache=True, nogil=True, error_model="numpy", **opts)(fn)
+            except RuntimeError:  # no writable cache directory: compile in every process instead
+                self._compiled = numba.njit(nogil=True, error_model="numpy", **opts)(fn)
         return self._compiled
 
     def __call__(self, *args):

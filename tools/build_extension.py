@@ -1,4 +1,4 @@
-"""Build the installable extension zip: the manifest's files plus the embreex wheels it lists.
+"""Build the installable extension zip: the manifest's files plus the wheels it lists.
 
     python tools/build_extension.py --out dist/ilv_preview-VERSION.zip
 
@@ -77,7 +77,9 @@ def build(out):
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
         for rel in sorted(set(files)):
-            z.write(os.path.join(ROOT, rel), rel.replace(os.sep, "/"))
+            # wheels are zip files already: stored, not compressed again
+            kind = zipfile.ZIP_STORED if rel.endswith(".whl") else zipfile.ZIP_DEFLATED
+            z.write(os.path.join(ROOT, rel), rel.replace(os.sep, "/"), compress_type=kind)
     print(f"{out}: {len(files)} files, {os.path.getsize(out) / 1e6:.1f} MB")
     return out
 

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import jit
+
 # key = level (4 bits) | channel (21 bits) | i, j, k (13 bits each), as uint64. Cell indices wrap
 # modulo 2^13: distinct far-apart cells may share a key, which only adds candidates that the
 # exact distance test removes. The channel files records by a second, discrete coordinate:
@@ -212,6 +214,8 @@ class Snapshot:
 
     def contains(self, points, channel=None):
         """Pairs (query index, record id) of the records whose spheres contain the point."""
+        if jit.enabled() and len(points):
+            return self._contains_compiled(points, channel)
         qs, rs = [], []
         for table, q, entry, p in self._ranges(points, channel):
             sph = np.take(table[2], entry, axis=0)  # row gathers: take is several times faster
@@ -222,3 +226,56 @@ class Snapshot:
         if not qs:
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
         return np.concatenate(qs), np.concatenate(rs)
+
+    def _contains_compiled(self, points, channel):
+        p = np.asarray(points, np.float64) - self.origin
+        channel = np.zeros(len(p), np.int64) if channel is None else np.asarray(channel, np.int64)
+        qs, rs = [], []
+        for lvl in self.levels:
+            for keys, ids, sphere in self.tables:
+                if len(keys) == 0:
+                    continue
+                q, r = _contains_kernel(p, channel, float(self.h0 * 2.0 ** lvl), int(lvl), keys, ids, sphere)
+                qs.append(q)
+                rs.append(r)
+        if not qs:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        return np.concatenate(qs), np.concatenate(rs)
+
+
+@jit.kernel
+def _contains_kernel(p, channel, h, lvl, keys, ids, sphere):
+    """``contains`` for one level and one table: the same pairs in the same order (by query, then
+    by entry)."""
+    n = p.shape[0]
+    cap = max(2 * n, 16)
+    q_out = np.empty(cap, np.int64)
+    r_out = np.empty(cap, np.int64)
+    m = 0
+    mask = np.uint64(_MASK)
+    high = np.uint64(lvl) << np.uint64(3 * _BITS + _CHANNEL_BITS)
+    for i in range(n):
+        ci = np.int64(np.floor(p[i, 0] / h))
+        cj = np.int64(np.floor(p[i, 1] / h))
+        ck = np.int64(np.floor(p[i, 2] / h))
+        key = (high | (np.uint64(channel[i]) << np.uint64(3 * _BITS))
+               | ((np.uint64(ci) & mask) << np.uint64(2 * _BITS)) | ((np.uint64(cj) & mask) << np.uint64(_BITS))
+               | (np.uint64(ck) & mask))
+        a = np.searchsorted(keys, key)
+        if a >= keys.shape[0] or keys[a] != key:
+            continue
+        x, y, z = np.float32(p[i, 0]), np.float32(p[i, 1]), np.float32(p[i, 2])
+        e = a
+        while e < keys.shape[0] and keys[e] == key:
+            dx, dy, dz = x - sphere[e, 0], y - sphere[e, 1], z - sphere[e, 2]
+            if dx * dx + dy * dy + dz * dz < sphere[e, 3]:
+                if m == cap:
+                    cap *= 2
+                    q2, r2 = np.empty(cap, np.int64), np.empty(cap, np.int64)
+                    q2[:m], r2[:m] = q_out[:m], r_out[:m]
+                    q_out, r_out = q2, r2
+                q_out[m] = i
+                r_out[m] = ids[e]
+                m += 1
+            e += 1
+    return q_out[:m].copy(), r_out[:m].copy()

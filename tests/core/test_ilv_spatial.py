@@ -2,7 +2,17 @@
 import numpy as np
 import pytest
 
+from ilv_engine import jit
 from ilv_engine.ilv.spatial import SpatialIndex
+
+
+@pytest.fixture(autouse=True, params=["numpy", "compiled"])
+def form(request):
+    """Every test here runs on both forms of the containment search (``ilv_engine.jit``)."""
+    if request.param == "compiled":
+        assert jit.available(), jit.status()
+    with jit.use(request.param == "compiled"):
+        yield request.param
 
 H0 = 1.0 / 4096  # the cache's base cell for a scene of unit diagonal
 

@@ -176,3 +176,20 @@ def test_next_event_estimation_is_the_same_in_both_forms(kind, soft, radius, glo
         assert a.max() > 0 and (a == 0).any() if kind == "SPOT" else a.min() >= 0
         # the same random numbers, float32 in another order: equal to a few ulps of the brightest
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5 * a.max())
+
+
+def test_record_search_is_the_same_in_both_forms(orbit, rng):
+    """The ILV cache's spatial index (irradiance records, and glossy ones by icosahedron face)."""
+    s, _ = orbit
+    cache = s.cache
+    assert len(cache.records) > 20
+    pts = cache.records.position[rng.integers(0, len(cache.records), 3000)] + rng.normal(0, 0.05, (3000, 3))
+    snap = cache.spatial.snapshot()
+    (qa, ra), (qb, rb) = both(lambda: snap.contains(pts))
+    assert len(qa) > 3000
+    np.testing.assert_array_equal(qa, qb)
+    np.testing.assert_array_equal(ra, rb)
+    faces = rng.integers(0, 80, 3000)
+    (qa, ra), (qb, rb) = both(lambda: cache.spatial.snapshot().contains(pts, faces))
+    np.testing.assert_array_equal(qa, qb)
+    np.testing.assert_array_equal(ra, rb)
