@@ -125,6 +125,8 @@ def render_final(engine, depsgraph):
         for name in DIAGNOSTIC_PASSES:
             engine.add_pass(name, 1, "X", layer=depsgraph.view_layer.name)
     engine.update_stats("", "ILV Preview | building the ray tracer")
+    from . import jit  # noqa: PLC0415
+    log.info("ILV Preview render: %s", jit.status())
     ctx = RenderContext.build(model)
     done_tiles = queue.Queue()
     cancel_flag = threading.Event()
