@@ -118,10 +118,10 @@ class ViewportWorker:
             try:
                 if scene is not None:
                     if self.session is None:
+                        self.session = self._make_session(scene)
                         from . import jit  # noqa: PLC0415
                         # (the first session after an install also compiles the kernels: seconds, once)
                         log.info("ILV Preview viewport: %s", jit.status())
-                        self.session = self._make_session(scene)
                     else:
                         # an edit of some objects keeps the cached light it cannot reach (edits.py)
                         edit = self.session.update_scene(scene)
