@@ -523,6 +523,23 @@ def fill_holes(frame):
     return frame
 
 
+@jit.helper
+def _window_sum(color, mask, y, x, radius, tent):
+    """Colour sum and weight over the ``mask`` pixels within ``radius`` of (y, x): weights 1, or with
+    ``tent`` (2 - |dy|) (2 - |dx|) (``FILL_3X3`` for radius 1)."""
+    H, W = mask.shape
+    r = g = b = den = np.float32(0.0)
+    for yy in range(max(y - radius, 0), min(y + radius + 1, H)):
+        for xx in range(max(x - radius, 0), min(x + radius + 1, W)):
+            if mask[yy, xx]:
+                w = np.float32((2 - abs(yy - y)) * (2 - abs(xx - x))) if tent else np.float32(1.0)
+                r += w * color[yy, xx, 0]
+                g += w * color[yy, xx, 1]
+                b += w * color[yy, xx, 2]
+                den += w
+    return r, g, b, den
+
+
 @jit.kernel
 def _fill_kernel(color, has):
     """``fill_holes`` in place: the 3x3 weighted filter, the 7x7 box where it finds nothing, then
@@ -535,33 +552,9 @@ def _fill_kernel(color, has):
         for x in range(W):
             if has[y, x]:
                 continue
-            r, g, b, den = np.float32(0.0), np.float32(0.0), np.float32(0.0), np.float32(0.0)
-            for dy in range(-1, 2):
-                yy = y + dy
-                if yy < 0 or yy >= H:
-                    continue
-                for dx in range(-1, 2):
-                    xx = x + dx
-                    if xx < 0 or xx >= W or not has[yy, xx]:
-                        continue
-                    w = np.float32((2 - abs(dy)) * (2 - abs(dx)))
-                    r += w * color[yy, xx, 0]
-                    g += w * color[yy, xx, 1]
-                    b += w * color[yy, xx, 2]
-                    den += w
+            r, g, b, den = _window_sum(color, has, y, x, 1, True)
             if den == 0:
-                for dy in range(-3, 4):
-                    yy = y + dy
-                    if yy < 0 or yy >= H:
-                        continue
-                    for dx in range(-3, 4):
-                        xx = x + dx
-                        if xx < 0 or xx >= W or not has[yy, xx]:
-                            continue
-                        r += color[yy, xx, 0]
-                        g += color[yy, xx, 1]
-                        b += color[yy, xx, 2]
-                        den += np.float32(1.0)
+                r, g, b, den = _window_sum(color, has, y, x, 3, False)
             if den > 0:  # (writing into the hole now is safe: these filters read points only)
                 known[y, x] = True
                 color[y, x, 0], color[y, x, 1], color[y, x, 2] = r / den, g / den, b / den
@@ -584,14 +577,7 @@ def _fill_kernel(color, has):
         n_got = 0
         for i in range(k):
             y, x = ys[i], xs[i]
-            r, g, b, den = np.float32(0.0), np.float32(0.0), np.float32(0.0), np.float32(0.0)
-            for yy in range(max(y - 3, 0), min(y + 4, H)):
-                for xx in range(max(x - 3, 0), min(x + 4, W)):
-                    if known[yy, xx]:
-                        r += color[yy, xx, 0]
-                        g += color[yy, xx, 1]
-                        b += color[yy, xx, 2]
-                        den += np.float32(1.0)
+            r, g, b, den = _window_sum(color, known, y, x, 3, False)
             if den > 0:
                 new[i, 0], new[i, 1], new[i, 2] = r / den, g / den, b / den
                 got[i] = True
