@@ -240,7 +240,7 @@ class ViewportSession:
             idx = choose_samples(priority, self._sample_count(npx, fraction, budget_ms), self.rng)
         else:
             count = self._sample_count(npx, fraction, budget_ms)
-            priority = priority_image(frame, use_weight=self.cache is not None)
+            priority = priority_image(frame, use_weight=self.cache is not None, still=still)
             idx = choose_samples(priority, count, self.rng)
         self.last_frame, self.last_priority = frame, priority
         t_shade = time.perf_counter()

@@ -4,7 +4,8 @@ Priority of a pixel, in [0, 1]:
 
 * its point's age / 255 (older points are more likely wrong),
 * raised where few points reprojected into its 3x3 neighbourhood (density):
-  a pixel without a point has the maximum priority,
+  a pixel without a point gets its neighbourhood's emptiness (1 in an empty region) or
+  its neighbours' mean priority, whichever is higher (1 while the camera stays still),
 * divided by the ILV weight W its point was shaded with (section 4.4: a low W means
   the indirect light was interpolated from few or distant records); W = 0 gives the
   maximum priority.
@@ -21,17 +22,30 @@ from .points import MAX_AGE
 from .reproject import _neighbour_sum
 
 
-def priority_image(frame, use_weight=True):
+def priority_image(frame, use_weight=True, still=False):
     has = ~frame.empty
     p = frame.age.astype(np.float32) / MAX_AGE
     box = ((1, 1, 1), (1, 1, 1), (1, 1, 1))
     inside = _neighbour_sum(np.ones(has.shape, np.float32), box)  # fewer neighbours at the border
-    density = _neighbour_sum(has.astype(np.float32), box) / inside
+    around = _neighbour_sum(has.astype(np.float32), box)  # points in each 3x3
+    density = around / inside
     p = np.maximum(p, 1.0 - density)
     if use_weight:
         w = frame.weight
         p = np.where(w > 0, p / np.maximum(w, 1e-6), 1.0)
-    p = np.where(has, p, 1.0)
+    # a pixel without a point: its 3x3's emptiness, or the mean priority of the points around it
+    # (which the hole filling reads it from), whichever is higher. A hole amid points (a sixth of
+    # the pixels after a small camera move, where the reprojected points fall between pixel
+    # centres) is filled well from them; a pixel in an empty region (a disocclusion) gets 1. When
+    # every hole had 1, those scattered holes took most of a frame's samples from the disoccluded
+    # regions, which then stayed empty for many frames. ``still`` (the camera has not moved since
+    # the last frame): a hole is a pixel this view has not sampled yet, and gets 1 too, so that
+    # refinement reaches every pixel.
+    if still:
+        p = np.where(has, p, 1.0)
+    else:
+        nb = _neighbour_sum(np.where(has, p, 0.0).astype(np.float32), box) / np.maximum(around, 1)
+        p = np.where(has, p, np.maximum(1.0 - density, nb))
     return np.clip(p, 0.0, 1.0).astype(np.float32)
 
 

@@ -9,7 +9,9 @@ farther than the average depth of its 3x3 neighbourhood is an occluded point see
 through a gap between nearer points, and is culled (unless it was computed for the
 last frame or for the current view: those are right by construction, silhouettes
 included, where the average mixes near and far depths). Such fresh points also cull
-older points in their 3x3 neighbourhood that lie farther than they do. Pixels left without a point
+older points in their 3x3 neighbourhood that lie farther than they do. A background point
+(a pixel that saw no surface, kept 1e4 scene sizes away) is culled only when most of its
+neighbours lie in front of it: a single near neighbour would pull the average below it. Pixels left without a point
 are filled from their neighbours: a 3x3 filter with weights 4 (centre), 2 (edges)
 and 1 (corners) over the pixels that have points, and where the 3x3 finds none a
 7x7 box prefilter (Walter, Drettakis, Greenberg 2002).
@@ -24,6 +26,7 @@ from .. import jit
 from ..camera import inverse4, project
 from .points import MAX_AGE
 
+ISOLATED = 3  # points in its 3x3 (itself included) below which an older point is ray-tested
 NO_VIEW = np.iinfo(np.int64).min  # ``view=None`` in the compiled kernels (no point has this view id)
 
 
@@ -103,6 +106,18 @@ def _box(a, radius, axis):
     return np.take(c, hi, axis=axis) - np.take(c, lo, axis=axis)
 
 
+def _nearer_neighbours(depth, has, factor):
+    """How many of each pixel's 3x3 neighbours (itself not counted) hold a point nearer than its depth / factor."""
+    H, W = depth.shape
+    pad = np.pad(np.where(has, depth, np.float32(np.inf)).astype(np.float32), 1, constant_values=np.inf)
+    n = np.zeros((H, W), np.int32)
+    for dy in range(3):
+        for dx in range(3):
+            if dy != 1 or dx != 1:
+                n += pad[dy:dy + H, dx:dx + W] * factor < depth
+    return n
+
+
 def _facing(camera, position, normal):
     """n . (p - eye) for perspective cameras, n . view direction for orthographic ones: > 0 where a
     point's stored normal (the side it was seen from) faces away from ``camera``."""
@@ -180,19 +195,31 @@ def reproject(points, camera, depth_tolerance=0.1, view=None, occluded=None, sus
     # culled and recomputed forever there)
     slot = np.where(has, point2, 0)
     fresh = has & ((points.age[slot] == 0) | ((points.view[slot] == view) if view is not None else False))
-    culled = has & ~fresh & (depth2 > avg * (1.0 + depth_tolerance)) & (dcnt >= 3)
+    factor = np.float32(1.0 + depth_tolerance)
+    behind = depth2 > avg * factor
+    # a background point (no normal) lies 1e4 scene sizes away: one near neighbour alone pulls the
+    # average below it (an old point among background, or a surface's last sample at its edge), and
+    # the background around that one point would be culled and filled with its colour. It is
+    # culled only when most of its neighbours lie clearly in front of it.
+    nrm = np.where(has[..., None], np.take(points.normal, slot, axis=0), np.float32(0.0))
+    background = has & (np.einsum("hwc,hwc->hw", nrm, nrm) == 0)
+    if background.any():
+        behind = np.where(background, 2 * _nearer_neighbours(depth2, has, factor) > dcnt - 1, behind)
+    culled = has & ~fresh & behind & (dcnt >= 3)
     # ... and a fresh point occludes older points in its 3x3 neighbourhood that lie farther: where a
     # surface without cached points (the outside of a wall the camera moved past) now hides older
     # points, its first few samples are too sparse for the average test above
     near_fresh = _min3x3(_min3x3(np.where(fresh, depth2, np.inf).astype(np.float32)))
     culled |= has & ~fresh & (depth2 > near_fresh * (1.0 + depth_tolerance))
     if occluded is not None:
-        nrm = np.where(has[..., None], np.take(points.normal, slot, axis=0), np.float32(0.0))
         around = _neighbour_sum(nrm, ((1, 1, 1), (1, 1, 1), (1, 1, 1)))  # the neighbourhood's normals
         # mean cosine between a point's normal and its neighbours' (background points, without a
         # normal, count as disagreeing): below 0.9 at edges, corners and silhouettes
         agree = np.einsum("hwc,hwc->hw", around, nrm) / np.maximum(dcnt, 1)
-        doubt = agree < 0.9
+        # ... and a point nearly alone in its 3x3 (a few old points among holes): the surface that hides
+        # it may have no cached points yet (the outside of a wall that just came into view), and
+        # hole filling would spread its colour over that surface
+        doubt = (agree < 0.9) | (dcnt < ISOLATED)
         if suspect is not None:
             region, before = suspect
             doubt |= region & (points.view[slot] < before)
@@ -268,9 +295,11 @@ def _zbuffer_kernel(position, normal, alive, mixed, pview, age, m, vz, e, ortho,
 
 
 @jit.kernel
-def _cull_kernel(point2, depth2, age, pview, normal, view, factor, test_edges, region, before, culled, ask):
+def _cull_kernel(point2, depth2, age, pview, normal, view, factor, test_edges, region, before, culled, ask,
+                 isolated):
     """Depth culling against the 3x3 average and fresh points' 5x5 minimum; ``ask``: the pixels
-    whose 3x3 normals disagree (or in ``region``, older than ``before``), for the ray test."""
+    whose 3x3 normals disagree, with fewer than ``isolated`` points in their 3x3, or in ``region``
+    and older than ``before``, for the ray test."""
     H, W = point2.shape
     has = point2 >= 0
     # 3x3 sums of depth, count and normal, in the numpy form's order of additions (y, then x)
@@ -342,14 +371,23 @@ def _cull_kernel(point2, depth2, age, pview, normal, view, factor, test_edges, r
                 a2 += cn[y, x + 1, 2]
             avg = dsum / max(dcnt, np.float32(1.0))
             d = depth2[y, x]
-            if (d > avg * factor and dcnt >= 3) or d > m1[y, x] * factor:
+            behind = d > avg * factor
+            n0, n1, n2 = nrm[y, x, 0], nrm[y, x, 1], nrm[y, x, 2]
+            if n0 == 0 and n1 == 0 and n2 == 0:  # a background point: behind most of its neighbours
+                nearer = 0
+                for yy in range(max(y - 1, 0), min(y + 2, H)):
+                    for xx in range(max(x - 1, 0), min(x + 2, W)):
+                        if (yy != y or xx != x) and has[yy, xx] and depth2[yy, xx] * factor < d:
+                            nearer += 1
+                behind = 2 * nearer > dcnt - 1
+            if (behind and dcnt >= 3) or d > m1[y, x] * factor:
                 culled[y, x] = True
                 continue
             if not test_edges:
                 continue
-            n0, n1, n2 = nrm[y, x, 0], nrm[y, x, 1], nrm[y, x, 2]
             agree = (a0 * n0 + a1 * n1 + a2 * n2) / max(dcnt, np.float32(1.0))
-            doubt = agree < np.float32(0.9) or (region[y, x] and pview[point2[y, x]] < before)
+            doubt = (agree < np.float32(0.9) or dcnt < isolated
+                     or (region[y, x] and pview[point2[y, x]] < before))
             if doubt and n0 * n0 + n1 * n1 + n2 * n2 > 0:
                 ask[y, x] = True
 
@@ -402,7 +440,7 @@ def _reproject_compiled(points, camera, depth_tolerance, view, occluded, suspect
     if region.shape != (H, W):
         region = np.zeros((H, W), bool)
     _cull_kernel(point2, depth2, points.age, points.view, points.normal, vid, np.float32(1.0 + depth_tolerance),
-                 occluded is not None, region, before, culled, ask)
+                 occluded is not None, region, before, culled, ask, np.float32(ISOLATED))
     if occluded is not None and ask.any():
         slots = point2[ask]
         culled[ask] = occluded(camera, points.position[slots], points.normal[slots])

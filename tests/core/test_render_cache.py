@@ -113,6 +113,50 @@ def test_depth_culling_drops_far_points_seen_through_gaps():
     np.testing.assert_allclose(f.color[8, 8], 1.0)  # filled from its near neighbours
 
 
+@pytest.mark.parametrize("with_normals", [False, True])
+def test_one_near_point_culls_a_surface_around_it_but_not_the_background(with_normals):
+    cam = Camera.look_at((0, 0, 5), (0, 0, 0), up=(0, 1, 0), width=16, height=16, fov_deg=40)
+    far, _ = plane_points(cam, z=-100.0)  # 105 away, 4 for the near point: its 3x3 average is 94
+    near, _ = plane_points(cam, z=1.0)
+    cache = PointCache(1000)
+    up = np.tile(np.float32([0, 0, 1]), (len(far), 1)) if with_normals else None  # without: background
+    cache.add(far, np.zeros((len(far), 3), np.float32), normal=up)
+    cache.add(near[8 * 16 + 8:8 * 16 + 9], np.ones((1, 3), np.float32), normal=up[:1] if with_normals else None)
+    cache.grow_older()
+    f = reproject(cache, cam)
+    assert f.point[8, 8] >= 0
+    ring = np.ones((3, 3), bool)
+    ring[1, 1] = False
+    if with_normals:  # a surface: the average rule (Walter et al.) culls the 8 farther neighbours
+        assert f.empty[7:10, 7:10][ring].all()
+    else:  # background: only 1 of each one's 8 neighbours lies in front of it, so it stays
+        assert not f.empty.any()
+
+
+def test_isolated_older_points_are_ray_tested():
+    cam = Camera.look_at((0, 0, 5), (0, 0, 0), up=(0, 1, 0), width=16, height=16, fov_deg=40)
+    pts, _ = plane_points(cam, z=0.0)
+    up = np.tile(np.float32([0, 0, 1]), (len(pts), 1))
+    keep = np.zeros((16, 16), bool)
+    keep[2:7, 2:7] = True  # a surface: every inner point agrees with its 3x3
+    keep[12, 12] = True    # a point alone among holes (a surface in front may have no points yet)
+    keep = keep.ravel()
+    cache = PointCache(1000)
+    slots = cache.add(pts[keep], np.ones((keep.sum(), 3), np.float32), normal=up[keep])
+    cache.grow_older()
+    asked = []
+
+    def occluded(camera, position, normal):
+        asked.append(position.copy())
+        return np.ones(len(position), bool)  # everything asked is hidden
+
+    f = reproject(cache, cam, occluded=occluded)
+    asked = np.concatenate(asked)
+    lone = pts[12 * 16 + 12]
+    assert any(np.allclose(a, lone) for a in asked) and f.empty[12, 12]
+    assert not any(np.allclose(a, pts[4 * 16 + 4]) for a in asked) and f.point[4, 4] in slots
+
+
 @pytest.mark.parametrize("ortho", [False, True])
 def test_points_seen_from_behind_their_surface_are_dropped(ortho):
     # points on the plane z = 0 computed from above (normal +z): a camera below sees the other side
@@ -220,12 +264,22 @@ def test_priority_from_age_density_and_weight():
     cache.add(pts, np.ones((64, 3), np.float32), weight=w)
     cache.grow_older(amount=51)  # age 0.2
     f = reproject(cache, cam)
-    f.point[7, 7] = -1  # one empty pixel
+    f.point[7, 7] = -1  # one empty pixel in a corner, its three neighbours at priority 0.2
+    f.point[2:6, 2:6] = -1  # an empty 4 x 4 region
     p = priority_image(f)
-    assert p[7, 7] == 1.0                           # no point: maximum
     assert p[0, 1] == 1.0                           # W = 0: maximum
     assert p[0, 0] == pytest.approx(0.4, rel=1e-5)  # age 0.2 / W 0.5
-    assert p[3, 3] == pytest.approx(0.2, rel=1e-5)
+    assert p[1, 7] == pytest.approx(0.2, rel=1e-5)  # age 0.2 in a full 3x3
+    assert p[4, 4] == 1.0                           # no point in its 3x3: maximum
+    assert p[2, 2] == pytest.approx(1 - 5 / 9)      # the region's corner: its 3x3's emptiness
+    assert p[7, 7] == pytest.approx(0.25)           # a lone hole: its 3x3's emptiness (1 - 3/4) ...
+    f.point[7, 7], f.point[1, 1] = 0, -1            # ... or its neighbours' mean priority if higher:
+    p = priority_image(f)                           # next to the W = 0 point (1)
+    around = [p[y, x] for y in range(3) for x in range(3) if (y, x) not in ((1, 1), (2, 2))]
+    assert p[1, 1] == pytest.approx(np.mean(around), rel=1e-5) and p[1, 1] > 2 / 9
+    # a still camera: every pixel this view has not sampled yet gets the maximum
+    p = priority_image(f, still=True)
+    assert p[1, 1] == 1.0 and p[4, 4] == 1.0 and p[1, 7] == pytest.approx(0.2, rel=1e-5)
     assert MAX_AGE == 255
 
 
