@@ -33,11 +33,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import jit
 from .. import materials as bsdf
 from ..integrator import Cancelled, Surface, continue_paths, gather_cells, indirect_gather, subset_of
 from ..sampling import cosine_hemisphere, dot, luminance, orthonormal_basis
 from ..tracer import offset_origin
-from .criteria import Criteria, directional_weight, spatial_weight_rate
+from .criteria import Criteria, directional_weight, spatial_weight_kernel, spatial_weight_rate
+from .spatial import cell_key
 from .icosahedron import Icosahedron
 from .records import Records
 from .spatial import SpatialIndex
@@ -401,7 +403,6 @@ class ILVCache:
     # -- lookups (section 4.2) -------------------------------------------------------------
     def lookup(self, s: Surface) -> Lookup:
         n = len(s.p)
-        crit = self.settings.criteria
         rec = self.records
         result = Lookup(np.zeros(n, np.int64), np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3)),
                         np.zeros(n, np.int64), np.zeros((n, 3), np.float32))
@@ -412,6 +413,23 @@ class ILVCache:
         # snapshot names stay as they are while another thread inserts
         with self.lock:
             spatial = self.spatial.snapshot()
+        if jit.enabled() and len(di):
+            used = self._lookup_irradiance_compiled(spatial, s, di, result)
+        else:
+            used = self._lookup_irradiance(spatial, s, di, result)
+        with self.lock:
+            rec.uses[:len(used)] += used
+            glossy = self.ctx.materials.spec_on[s.mat]
+            if glossy.any() and len(self.glossy_index):
+                self._lookup_glossy(s, np.nonzero(glossy)[0], result)
+        return result
+
+    def _lookup_irradiance(self, spatial, s, di, result):
+        """The diffuse part of ``lookup`` at the points ``di``: E and Ec interpolated from the valid
+        records, their count and W. Returns the number of uses of each record."""
+        n = len(s.p)
+        crit = self.settings.criteria
+        rec = self.records
         q, r = spatial.contains(s.p[di])
         qi = di[q]
         w = spatial_weight_rate(crit, np.take(s.p, qi, axis=0), np.take(s.ns, qi, axis=0),
@@ -431,13 +449,33 @@ class ILVCache:
         result.caustic = np.stack([np.bincount(qi, weights=w * ec[:, c], minlength=n) for c in range(3)], 1) / safe
         result.count = count
         result.weight = np.where(count > 0, wsum / np.maximum(count, 1), 0.0)
-        used = np.bincount(r).astype(np.int32)
-        with self.lock:
-            rec.uses[:len(used)] += used
-            glossy = self.ctx.materials.spec_on[s.mat]
-            if glossy.any() and len(self.glossy_index):
-                self._lookup_glossy(s, np.nonzero(glossy)[0], result)
-        return result
+        return np.bincount(r).astype(np.int32)
+
+    def _lookup_irradiance_compiled(self, spatial, s, di, result):
+        """``_lookup_irradiance`` in one compiled pass: the containment search of every level and
+        table, the weights and the sums per point, without the pairs in between."""
+        crit = self.settings.criteria
+        rec = self.records
+        m = len(di)
+        p = np.asarray(s.p[di], np.float64) - spatial.origin
+        e_sum = np.zeros((m, 3))
+        c_sum = np.zeros((m, 3))
+        w_sum = np.zeros(m)
+        count = np.zeros(m, np.int64)
+        used = np.zeros(len(rec), np.int32)
+        (k0, i0, s0), (k1, i1, s1) = spatial.tables
+        _irradiance_kernel(p, np.ascontiguousarray(s.p[di], np.float32), np.ascontiguousarray(s.ns[di], np.float32),
+                           float(spatial.h0), np.asarray(spatial.levels, np.int64), k0, i0, s0, k1, i1, s1,
+                           rec.position, rec.normal, rec.radius, rec.change_rate, rec.wall, rec.irradiance,
+                           rec.gradient, rec.caustic, bool(self.settings.use_gradient), np.float32(crit.s_curv),
+                           np.float32(crit.irradiance_change), np.float32(crit.front_tolerance),
+                           e_sum, c_sum, w_sum, count, used)
+        safe = np.maximum(w_sum, 1e-30)[:, None]
+        result.irradiance[di] = e_sum / safe
+        result.caustic[di] = c_sum / safe
+        result.count[di] = count
+        result.weight[di] = np.where(count > 0, w_sum / np.maximum(count, 1), 0.0)
+        return used
 
     def _needs_irradiance(self, mat):
         return luminance(self.ctx.materials.kd[mat]) > 0
@@ -597,3 +635,60 @@ def _one_per_cell(p, h, rng, ids):
 def _assign(look, rows, new):
     for name in ("count", "weight", "irradiance", "caustic", "glossy_count", "glossy"):
         getattr(look, name)[rows] = getattr(new, name)
+
+
+@jit.kernel
+def _irradiance_kernel(p, a_pos, a_nrm, h0, levels, keys0, ids0, sph0, keys1, ids1, sph1, b_pos, b_nrm, b_radius,
+                       b_rate, b_wall, b_e, b_grad, b_caus, use_gradient, s_curv, irradiance_change, front_tolerance,
+                       e_sum, c_sum, w_sum, count, used):
+    """For each point (``p`` relative to the index's origin; ``a_pos``, ``a_nrm`` in world space):
+    the records whose spheres contain it (each level's cell, in both tables), their weights w_B,
+    and the sums of w, w E (extrapolated by the gradient) and w Ec over the valid ones. The
+    records are met in the numpy form's order (level, table, entry), so the sums add up alike.
+    Neighbouring points mostly share cells: a table's range for a key is searched once per run."""
+    keys_t = (keys0, keys1)
+    ids_t = (ids0, ids1)
+    sph_t = (sph0, sph1)
+    slots = 2 * levels.shape[0]
+    last = np.zeros(slots, np.uint64)
+    have = np.zeros(slots, np.bool_)
+    lo = np.zeros(slots, np.int64)
+    hi = np.zeros(slots, np.int64)
+    for i in range(p.shape[0]):
+        x, y, z = np.float32(p[i, 0]), np.float32(p[i, 1]), np.float32(p[i, 2])
+        ax, ay, az = a_pos[i, 0], a_pos[i, 1], a_pos[i, 2]
+        anx, any_, anz = a_nrm[i, 0], a_nrm[i, 1], a_nrm[i, 2]
+        for li in range(levels.shape[0]):
+            key = cell_key(p[i, 0], p[i, 1], p[i, 2], 0, h0 * 2.0 ** levels[li], levels[li])
+            for t in range(2):
+                keys = keys_t[t]
+                k = 2 * li + t
+                if not have[k] or last[k] != key:
+                    a = np.searchsorted(keys, key)
+                    b = a
+                    while b < keys.shape[0] and keys[b] == key:
+                        b += 1
+                    last[k], have[k], lo[k], hi[k] = key, True, a, b
+                ids, sph = ids_t[t], sph_t[t]
+                for e in range(lo[k], hi[k]):
+                    dx, dy, dz = x - sph[e, 0], y - sph[e, 1], z - sph[e, 2]
+                    if not dx * dx + dy * dy + dz * dz < sph[e, 3]:
+                        continue
+                    r = ids[e]
+                    w = spatial_weight_kernel(ax, ay, az, anx, any_, anz, b_pos[r, 0], b_pos[r, 1], b_pos[r, 2],
+                                              b_nrm[r, 0], b_nrm[r, 1], b_nrm[r, 2], b_radius[r], b_rate[r],
+                                              b_wall[r, 0], b_wall[r, 1], b_wall[r, 2], b_wall[r, 3],
+                                              s_curv, irradiance_change, front_tolerance)
+                    if not w > 0:
+                        continue
+                    ddx, ddy, ddz = ax - b_pos[r, 0], ay - b_pos[r, 1], az - b_pos[r, 2]
+                    for c in range(3):
+                        ec = b_e[r, c]
+                        if use_gradient:
+                            ec = max(ec + (b_grad[r, c, 0] * ddx + b_grad[r, c, 1] * ddy + b_grad[r, c, 2] * ddz),
+                                     np.float32(0.0))
+                        e_sum[i, c] += w * ec
+                        c_sum[i, c] += w * b_caus[r, c]
+                    w_sum[i] += w
+                    count[i] += 1
+                    used[r] += 1

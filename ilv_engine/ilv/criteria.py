@@ -26,6 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import jit
+
 
 @dataclass
 class Criteria:
@@ -61,6 +63,27 @@ def spatial_weight_rate(crit: Criteria, a_pos, a_nrm, b_pos, b_nrm, b_radius, b_
         valid &= side >= -1e-4 * np.maximum(b_radius, 1e-6)
     w = (1.0 - dist / np.maximum(b_radius, 1e-12)) / (1.0 + change) * (cos_n - crit.s_curv) / (1.0 - crit.s_curv)
     return np.where(valid & (w > 0), w, 0.0)
+
+
+@jit.helper
+def spatial_weight_kernel(ax, ay, az, anx, any_, anz, bx, by, bz, bnx, bny, bnz, radius, rate, w0, w1, w2, w3,
+                          s_curv, irradiance_change, front_tolerance):
+    """w_B of one (A, B) pair for compiled kernels (float32 scalars; B's wall plane w0..w3):
+    :func:`spatial_weight_rate` written out."""
+    abx, aby, abz = ax - bx, ay - by, az - bz
+    dist = np.sqrt(abx * abx + aby * aby + abz * abz)
+    cos_n = anx * bnx + any_ * bny + anz * bnz
+    change = dist * rate
+    half = np.float32(0.5)
+    behind = (abx * (half * (anx + bnx)) + aby * (half * (any_ + bny)) + abz * (half * (anz + bnz))
+              < -front_tolerance * radius)
+    if not (dist < radius and cos_n > s_curv and change < irradiance_change) or behind:
+        return np.float32(0.0)
+    if ax * w0 + ay * w1 + az * w2 - w3 < np.float32(-1e-4) * max(radius, np.float32(1e-6)):
+        return np.float32(0.0)
+    one = np.float32(1.0)
+    w = (one - dist / max(radius, np.float32(1e-12))) / (one + change) * (cos_n - s_curv) / (one - s_curv)
+    return w if w > 0 else np.float32(0.0)
 
 
 def directional_weight(crit: Criteria, omega, sigma):

@@ -243,6 +243,19 @@ class Snapshot:
         return np.concatenate(qs), np.concatenate(rs)
 
 
+@jit.helper
+def cell_key(x, y, z, channel, h, lvl):
+    """The key of the cell of size ``h`` at level ``lvl`` holding (x, y, z) (relative to the
+    index's origin), for compiled kernels: ``_pack`` of one point."""
+    mask = np.uint64(_MASK)
+    ci = np.int64(np.floor(x / h))
+    cj = np.int64(np.floor(y / h))
+    ck = np.int64(np.floor(z / h))
+    return ((np.uint64(lvl) << np.uint64(3 * _BITS + _CHANNEL_BITS)) | (np.uint64(channel) << np.uint64(3 * _BITS))
+            | ((np.uint64(ci) & mask) << np.uint64(2 * _BITS)) | ((np.uint64(cj) & mask) << np.uint64(_BITS))
+            | (np.uint64(ck) & mask))
+
+
 @jit.kernel
 def _contains_kernel(p, channel, h, lvl, keys, ids, sphere):
     """``contains`` for one level and one table: the same pairs in the same order (by query, then
@@ -252,15 +265,8 @@ def _contains_kernel(p, channel, h, lvl, keys, ids, sphere):
     q_out = np.empty(cap, np.int64)
     r_out = np.empty(cap, np.int64)
     m = 0
-    mask = np.uint64(_MASK)
-    high = np.uint64(lvl) << np.uint64(3 * _BITS + _CHANNEL_BITS)
     for i in range(n):
-        ci = np.int64(np.floor(p[i, 0] / h))
-        cj = np.int64(np.floor(p[i, 1] / h))
-        ck = np.int64(np.floor(p[i, 2] / h))
-        key = (high | (np.uint64(channel[i]) << np.uint64(3 * _BITS))
-               | ((np.uint64(ci) & mask) << np.uint64(2 * _BITS)) | ((np.uint64(cj) & mask) << np.uint64(_BITS))
-               | (np.uint64(ck) & mask))
+        key = cell_key(p[i, 0], p[i, 1], p[i, 2], channel[i], h, lvl)
         a = np.searchsorted(keys, key)
         if a >= keys.shape[0] or keys[a] != key:
             continue

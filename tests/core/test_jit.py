@@ -193,3 +193,29 @@ def test_record_search_is_the_same_in_both_forms(orbit, rng):
     (qa, ra), (qb, rb) = both(lambda: cache.spatial.snapshot().contains(pts, faces))
     np.testing.assert_array_equal(qa, qb)
     np.testing.assert_array_equal(ra, rb)
+
+
+def test_irradiance_lookup_is_the_same_in_both_forms(orbit, rng):
+    """The ILV cache's diffuse lookup: containment, weights w_B and the weighted sums in one pass."""
+    from ilv_engine.integrator import Surface
+
+    s, _ = orbit
+    cache = s.cache
+    rec = cache.records
+    pick = rng.integers(0, len(rec), 4000)
+    p = (rec.position[pick] + rng.normal(0, 0.03, (4000, 3))).astype(np.float32)
+    n = rec.normal[pick] + rng.normal(0, 0.2, (4000, 3)).astype(np.float32)
+    n = (n / np.linalg.norm(n, axis=1, keepdims=True)).astype(np.float32)
+    surface = Surface(p, n, n, n, n, rec.material[pick], n, None)
+
+    def run():
+        before = rec.uses.copy()
+        look = cache.lookup(surface)
+        return look, rec.uses - before
+
+    (a, ua), (b, ub) = both(run)
+    assert (a.count > 0).mean() > 0.5 and (a.count == 0).any()  # most points find records, some none
+    np.testing.assert_array_equal(a.count, b.count)
+    np.testing.assert_array_equal(ua, ub)
+    for name in ("irradiance", "caustic", "weight"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-5, atol=1e-9)
