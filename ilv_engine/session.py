@@ -56,12 +56,13 @@ class ViewportSession:
             raise ValueError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
         self.method = method
         self.settings = (settings or RenderSettings()).with_(seed=seed)
-        # one sample a pixel per frame, with as many light samples as an F12 pixel gets in all
-        # (its pixel samples x light samples): the noise of a point's direct light then matches
-        # F12's, where one frame's point may stay on screen for the rest of an orbit
+        # one sample a pixel per frame, with the light samples of one F12 pixel sample. Those of a
+        # whole F12 pixel (pixel samples x light samples, 16 on Cornell Box 1) brought the orbit's
+        # last frame no closer to Cycles (relMSE 0.0069-0.0082, against 0.0077-0.0079 with 4) and
+        # cost a sixth of the frame (157 -> 133 ms). A still view averages its samples into its
+        # points, so it still converges to the F12 image.
         st = self.settings
-        self.sample_settings = st.with_(pixel_samples=1,
-                                        light_samples=max(1, st.light_samples * max(1, st.pixel_samples)))
+        self.sample_settings = st.with_(pixel_samples=1, light_samples=max(1, st.light_samples))
         # each sample lands inside its own pixel (box filter), and its point is where that same ray
         # hit: a wider filter let a silhouette pixel's sample hit a wall while the pixel's centre saw
         # the background, and the wall's colour then sat on a background point, floating behind
