@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import jit
 from ..sampling import pixel_taps
 from .reproject import separable_taps
 
@@ -23,7 +24,58 @@ def pixel_filter(image, filter_width=1.5, filter_type="BLACKMAN_HARRIS"):
         return image
     img = np.asarray(image, np.float32)
     H, W = img.shape[:2]
+    if jit.enabled():
+        out = np.empty((H, W, 3), np.float32)
+        _filter_kernel(np.ascontiguousarray(img), np.asarray(taps, np.float32), out)
+        return out
     out = separable_taps(separable_taps(img, taps, 0), taps, 1)
     ones = np.ones(max(H, W), np.float32)
     norm = np.outer(separable_taps(ones[:H], taps, 0), separable_taps(ones[:W], taps, 0))
     return out / norm[..., None]
+
+
+@jit.kernel
+def _filter_kernel(img, taps, out):
+    """``pixel_filter``: the columns' taps, then the rows', each sum in ``separable_taps``' order
+    (centre, then the neighbours k before and after for k = 1, 2 ...), renormalised at the border."""
+    H, W = img.shape[0], img.shape[1]
+    r = taps.shape[0] // 2
+    ny = np.empty(H, np.float32)
+    nx = np.empty(W, np.float32)
+    for y in range(H):
+        v = taps[r]
+        for k in range(1, r + 1):
+            if y - k >= 0 and taps[r - k] != 0:
+                v += taps[r - k]
+            if y + k < H and taps[r + k] != 0:
+                v += taps[r + k]
+        ny[y] = v
+    for x in range(W):
+        v = taps[r]
+        for k in range(1, r + 1):
+            if x - k >= 0 and taps[r - k] != 0:
+                v += taps[r - k]
+            if x + k < W and taps[r + k] != 0:
+                v += taps[r + k]
+        nx[x] = v
+    tmp = np.empty((W, 3), np.float32)
+    for y in range(H):
+        for x in range(W):
+            for c in range(3):
+                v = img[y, x, c] * taps[r]
+                for k in range(1, r + 1):
+                    if y - k >= 0 and taps[r - k] != 0:
+                        v += taps[r - k] * img[y - k, x, c]
+                    if y + k < H and taps[r + k] != 0:
+                        v += taps[r + k] * img[y + k, x, c]
+                tmp[x, c] = v
+        for x in range(W):
+            norm = ny[y] * nx[x]
+            for c in range(3):
+                v = tmp[x, c] * taps[r]
+                for k in range(1, r + 1):
+                    if x - k >= 0 and taps[r - k] != 0:
+                        v += taps[r - k] * tmp[x - k, c]
+                    if x + k < W and taps[r + k] != 0:
+                        v += taps[r + k] * tmp[x + k, c]
+                out[y, x, c] = v / norm

@@ -219,3 +219,13 @@ def test_irradiance_lookup_is_the_same_in_both_forms(orbit, rng):
     np.testing.assert_array_equal(ua, ub)
     for name in ("irradiance", "caustic", "weight"):
         np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-5, atol=1e-9)
+
+
+@pytest.mark.parametrize("width, kind", [(1.5, "BLACKMAN_HARRIS"), (2.5, "GAUSSIAN"), (3.0, "BOX")])
+@pytest.mark.parametrize("shape", [(1, 1), (2, 7), (37, 53)])
+def test_display_filter_is_the_same_in_both_forms(width, kind, shape, rng):
+    from ilv_engine.render_cache.reconstruction import pixel_filter
+
+    img = (rng.random(shape + (3,)) ** 4 * 50).astype(np.float32)
+    a, b = both(lambda: pixel_filter(img, width, kind))
+    np.testing.assert_array_equal(a, b)
