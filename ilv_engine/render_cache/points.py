@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import jit
+
 MAX_AGE = 255
 
 
@@ -43,13 +45,17 @@ class PointCache:
             obj = None if obj is None else obj[-self.capacity:]
             normal = None if normal is None else normal[-self.capacity:]
             n = self.capacity
-        free = np.nonzero(~self.alive)[0]
-        if len(free) >= n:
-            slots = free[:n]
+        if jit.enabled():
+            slots = np.empty(n, np.int64)
+            _free_then_oldest_kernel(self.alive, self.age, slots)
         else:
-            alive = np.nonzero(self.alive)[0]
-            oldest = alive[np.argsort(-self.age[alive].astype(np.int16), kind="stable")[:n - len(free)]]
-            slots = np.concatenate([free, oldest])
+            free = np.nonzero(~self.alive)[0]
+            if len(free) >= n:
+                slots = free[:n]
+            else:
+                alive = np.nonzero(self.alive)[0]
+                oldest = alive[np.argsort(-self.age[alive].astype(np.int16), kind="stable")[:n - len(free)]]
+                slots = np.concatenate([free, oldest])
         self.position[slots] = position
         self.radiance[slots] = radiance
         self.age[slots] = 0
@@ -64,6 +70,9 @@ class PointCache:
 
     def grow_older(self, slots=None, amount=1):
         """Age points (all live ones, or ``slots``); those reaching MAX_AGE are evicted."""
+        if slots is None and jit.enabled():
+            _grow_older_kernel(self.alive, self.age, int(amount), MAX_AGE)
+            return
         idx = np.nonzero(self.alive)[0] if slots is None else np.asarray(slots)
         a = self.age[idx].astype(np.int16) + int(amount)
         self.age[idx] = np.minimum(a, MAX_AGE).astype(np.uint8)
@@ -75,3 +84,44 @@ class PointCache:
 
     def clear(self):
         self.alive[:] = False
+
+
+@jit.kernel
+def _free_then_oldest_kernel(alive, age, slots):
+    """``add``'s slots: the dead ones in slot order, then the live ones oldest first (slot order
+    among equal ages), as a counting sort over the 256 ages."""
+    n = slots.shape[0]
+    m = 0
+    for i in range(alive.shape[0]):
+        if m == n:
+            return
+        if not alive[i]:
+            slots[m] = i
+            m += 1
+    count = np.zeros(256, np.int64)
+    for i in range(alive.shape[0]):
+        if alive[i]:
+            count[age[i]] += 1
+    start = np.zeros(256, np.int64)  # where each age's slots begin, oldest first
+    at = m
+    for a in range(255, -1, -1):
+        start[a] = at
+        at += count[a]
+    for i in range(alive.shape[0]):
+        if alive[i]:
+            k = start[age[i]]
+            if k < n:
+                slots[k] = i
+            start[age[i]] = k + 1
+
+
+@jit.kernel
+def _grow_older_kernel(alive, age, amount, max_age):
+    for i in range(alive.shape[0]):
+        if alive[i]:
+            a = np.int64(age[i]) + amount
+            if a >= max_age:
+                age[i] = max_age
+                alive[i] = False
+            else:
+                age[i] = a

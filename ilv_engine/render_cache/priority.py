@@ -18,11 +18,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import jit
 from .points import MAX_AGE
 from .reproject import _neighbour_sum
 
 
 def priority_image(frame, use_weight=True, still=False):
+    if jit.enabled():
+        out = np.empty(frame.point.shape, np.float32)
+        _priority_kernel(frame.point, frame.age, frame.weight, bool(use_weight), bool(still), np.float32(MAX_AGE), out)
+        return out
     has = ~frame.empty
     p = frame.age.astype(np.float32) / MAX_AGE
     box = ((1, 1, 1), (1, 1, 1), (1, 1, 1))
@@ -47,6 +52,68 @@ def priority_image(frame, use_weight=True, still=False):
         nb = _neighbour_sum(np.where(has, p, 0.0).astype(np.float32), box) / np.maximum(around, 1)
         p = np.where(has, p, np.maximum(1.0 - density, nb))
     return np.clip(p, 0.0, 1.0).astype(np.float32)
+
+
+@jit.helper
+def _column_sum(p, point, y, x, H):
+    """The priorities of the points among (y - 1, x), (y, x), (y + 1, x), added centre first."""
+    t = p[y, x] if point[y, x] >= 0 else np.float32(0.0)
+    if y > 0 and point[y - 1, x] >= 0:
+        t += p[y - 1, x]
+    if y < H - 1 and point[y + 1, x] >= 0:
+        t += p[y + 1, x]
+    return t
+
+
+@jit.kernel
+def _priority_kernel(point, age, weight, use_weight, still, max_age, out):
+    """``priority_image`` as two passes over the pixels (3x3 sums in the numpy form's order:
+    the column's three, then the row's)."""
+    H, W = point.shape
+    one = np.float32(1.0)
+    col = np.zeros((H, W), np.float32)   # points in the 3 pixels of each column
+    p = np.zeros((H, W), np.float32)
+    dens = np.zeros((H, W), np.float32)
+    cnt = np.zeros((H, W), np.float32)
+    for y in range(H):
+        for x in range(W):
+            c = one if point[y, x] >= 0 else np.float32(0.0)
+            if y > 0 and point[y - 1, x] >= 0:
+                c += one
+            if y < H - 1 and point[y + 1, x] >= 0:
+                c += one
+            col[y, x] = c
+    for y in range(H):
+        ins_y = np.float32(1 + (y > 0) + (y < H - 1))
+        for x in range(W):
+            c = col[y, x]
+            if x > 0:
+                c += col[y, x - 1]
+            if x < W - 1:
+                c += col[y, x + 1]
+            cnt[y, x] = c
+            d = c / (ins_y * np.float32(1 + (x > 0) + (x < W - 1)))
+            dens[y, x] = d
+            v = max(np.float32(age[y, x]) / max_age, one - d)
+            if use_weight:
+                w = weight[y, x]
+                v = v / max(w, np.float32(1e-6)) if w > 0 else one
+            p[y, x] = v
+    # the holes: their 3x3's emptiness, or the mean priority of their neighbours' points
+    for y in range(H):
+        for x in range(W):
+            if point[y, x] >= 0:
+                v = p[y, x]
+            elif still:
+                v = one
+            else:
+                s = _column_sum(p, point, y, x, H)
+                if x > 0:
+                    s += _column_sum(p, point, y, x - 1, H)
+                if x < W - 1:
+                    s += _column_sum(p, point, y, x + 1, H)
+                v = max(one - dens[y, x], s / max(cnt[y, x], one))
+            out[y, x] = min(max(v, np.float32(0.0)), one)
 
 
 def choose_samples(priority, count, rng=None):

@@ -229,3 +229,45 @@ def test_display_filter_is_the_same_in_both_forms(width, kind, shape, rng):
     img = (rng.random(shape + (3,)) ** 4 * 50).astype(np.float32)
     a, b = both(lambda: pixel_filter(img, width, kind))
     np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("still", [False, True])
+@pytest.mark.parametrize("use_weight", [False, True])
+def test_priority_image_is_the_same_in_both_forms(orbit, still, use_weight, rng):
+    from ilv_engine.render_cache.priority import priority_image
+
+    s, cams = orbit
+    frame = reproject(s.points, cams[8], view=s.view_id + 1)
+    frame.point[rng.random(frame.point.shape) < 0.2] = -1  # scattered holes as well as the disoccluded ones
+    frame.age[frame.point < 0] = 255
+    frame.weight[frame.point < 0] = 0
+    frame.weight[rng.random(frame.point.shape) < 0.05] = 0  # W = 0 points
+    assert frame.empty.mean() > 0.2 and (frame.age < 255).any()
+    a, b = both(lambda: priority_image(frame, use_weight=use_weight, still=still))
+    np.testing.assert_array_equal(a, b)
+    for shape in ((1, 1), (1, 5), (4, 1)):
+        small = reproject(s.points, Camera(cams[8].view_matrix, cams[8].projection_matrix, shape[1], shape[0], False))
+        a, b = both(lambda: priority_image(small, use_weight=use_weight, still=still))
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("dead_share", [0.0, 0.01, 0.5])
+def test_point_cache_slots_and_aging_are_the_same_in_both_forms(dead_share, rng):
+    from ilv_engine.render_cache.points import PointCache
+
+    def run():
+        cache = PointCache(5000)
+        cache.add(np.zeros((5000, 3), np.float32), np.zeros((5000, 3), np.float32))
+        cache.age[:] = np.random.default_rng(3).integers(0, 40, 5000)  # many equal ages
+        cache.alive[np.random.default_rng(4).random(5000) < dead_share] = False
+        slots = [cache.add(np.ones((k, 3), np.float32), np.ones((k, 3), np.float32)) for k in (10, 700, 3000)]
+        cache.grow_older(amount=250)  # the points left from before the adds, ages 5 and up, reach MAX_AGE
+        cache.grow_older()
+        return slots, cache.age.copy(), cache.alive.copy()
+
+    (sa, aa, la), (sb, ab, lb) = both(run)
+    for x, y in zip(sa, sb):
+        np.testing.assert_array_equal(x, y)
+    np.testing.assert_array_equal(aa, ab)
+    np.testing.assert_array_equal(la, lb)
+    assert 0 < la.sum() < 5000  # some aged out
