@@ -36,7 +36,7 @@ from . import jit
 from . import materials as bsdf
 from .camera import generate_rays
 from .lights import LightSet, point_light_params, point_sample_kernel
-from .materials import MaterialTable, evaluate_kernel
+from .materials import MaterialTable, evaluate_kernel, sample_kernel
 from .scene import POINT, SPOT
 from .sampling import dot, filter_table, grid_shape, normalize, sample_filter
 from .settings import RenderSettings
@@ -83,6 +83,12 @@ class RenderContext:
             ng = np.zeros((0, 3), np.float32)
         return RenderContext(scene, Tracer(tris, threads=tracer_threads), mt, LightSet(scene, mt), ng)
 
+    @property
+    def plain_paths(self):
+        """No delta material (mirror, glass): paths meet no caustic chains and no emitters after
+        delta events, and ``continue_paths`` has a compiled form for them."""
+        return not bool(self.materials.delta.any())
+
 
 @dataclass
 class Surface:
@@ -102,6 +108,13 @@ def surface_at(ctx: RenderContext, o, d, hits, sel=None):
     """Build :class:`Surface` for the rays ``sel`` (indices) that hit."""
     if sel is None:
         sel = np.nonzero(hits.hit)[0]
+    if jit.enabled():
+        k = len(sel)
+        out = [np.empty((k, 3), np.float32) for _ in range(6)]
+        prim = hits.prim[sel]
+        _surface_kernel(o, d, hits.t, hits.u, hits.v, sel, prim, ctx.scene.normals, ctx.tri_ng, *out)
+        p, ng, ns, ng_raw, ns_raw, wo = out
+        return Surface(p, ng, ns, ng_raw, ns_raw, ctx.scene.material_index[prim], wo, prim)
     prim = hits.prim[sel]
     u, v = hits.u[sel], hits.v[sel]
     w = 1.0 - u - v
@@ -117,6 +130,37 @@ def surface_at(ctx: RenderContext, o, d, hits, sel=None):
     ns = np.where((dot(ns, ng) > 0)[:, None], ns, ng)
     return Surface(p.astype(np.float32), ng, ns.astype(np.float32), ng_raw, ns_raw.astype(np.float32),
                    ctx.scene.material_index[prim], -dd, prim)
+
+
+@jit.kernel
+def _surface_kernel(o, d, t, hu, hv, sel, prim, normals, tri_ng, p, ng, ns, ng_raw, ns_raw, wo):
+    """``surface_at``'s arrays for the hits ``sel`` (triangles ``prim``), in float32."""
+    one = np.float32(1.0)
+    for j in range(sel.shape[0]):
+        i = sel[j]
+        f = prim[j]
+        u, v = hu[i], hv[i]
+        w = one - u - v
+        dx, dy, dz = d[i, 0], d[i, 1], d[i, 2]
+        ti = t[i]
+        p[j, 0], p[j, 1], p[j, 2] = o[i, 0] + dx * ti, o[i, 1] + dy * ti, o[i, 2] + dz * ti
+        sx = normals[f, 0, 0] * w + normals[f, 1, 0] * u + normals[f, 2, 0] * v
+        sy = normals[f, 0, 1] * w + normals[f, 1, 1] * u + normals[f, 2, 1] * v
+        sz = normals[f, 0, 2] * w + normals[f, 1, 2] * u + normals[f, 2, 2] * v
+        sn = max(np.sqrt(sx * sx + sy * sy + sz * sz), np.float32(1e-30))
+        sx, sy, sz = sx / sn, sy / sn, sz / sn
+        gx, gy, gz = tri_ng[f, 0], tri_ng[f, 1], tri_ng[f, 2]
+        ns_raw[j, 0], ns_raw[j, 1], ns_raw[j, 2] = sx, sy, sz
+        ng_raw[j, 0], ng_raw[j, 1], ng_raw[j, 2] = gx, gy, gz
+        flip = np.float32(-1.0) if gx * dx + gy * dy + gz * dz > 0 else one
+        gx, gy, gz = gx * flip, gy * flip, gz * flip
+        sx, sy, sz = sx * flip, sy * flip, sz * flip
+        ng[j, 0], ng[j, 1], ng[j, 2] = gx, gy, gz
+        if sx * gx + sy * gy + sz * gz > 0:  # keep the shading normal on the geometric side
+            ns[j, 0], ns[j, 1], ns[j, 2] = sx, sy, sz
+        else:
+            ns[j, 0], ns[j, 1], ns[j, 2] = gx, gy, gz
+        wo[j, 0], wo[j, 1], wo[j, 2] = -dx, -dy, -dz
 
 
 # -- next-event estimation -------------------------------------------------------------------
@@ -289,6 +333,8 @@ def continue_paths(ctx: RenderContext, st: RenderSettings, o, d, rng, cancel, di
     array, receives the distance to the first surface (inf for misses); ``first_prim``
     its triangle (-1 for misses).
     """
+    if jit.enabled() and ctx.plain_paths:
+        return _continue_paths_compiled(ctx, st, o, d, rng, cancel, diffuse_done, first_hit, first_prim)
     n = len(o)
     ind = np.zeros((n, 3), np.float32)
     caus = np.zeros((n, 3), np.float32)
@@ -389,6 +435,89 @@ def continue_paths(ctx: RenderContext, st: RenderSettings, o, d, rng, cancel, di
         prev_delta, chain, seen_delta = prev_delta[keep], chain[keep], seen_delta[keep]
         depth += 1
     return ind, caus
+
+
+def _continue_paths_compiled(ctx, st, o, d, rng, cancel, diffuse_done, first_hit, first_prim):
+    """``continue_paths`` where every material is non-delta and non-emissive and every light a point
+    or spot light (``RenderContext.plain_paths``): no caustic chains and no emitters to meet, so a
+    bounce is next-event estimation (compiled, ``direct_light``) and one BSDF sample, which a kernel
+    turns into the next rays. The random numbers are drawn as in the numpy form, in its order."""
+    n = len(o)
+    ind = np.zeros((n, 3), np.float32)
+    caus = np.zeros((n, 3), np.float32)
+    idx = np.arange(n)
+    beta = np.ones((n, 3), np.float32)
+    nd = np.full(n, diffuse_done, np.int32)
+    world = ctx.scene.world.astype(np.float32)
+    has_world = world.max() > 0
+    mt = ctx.materials
+    depth = 0
+    while len(idx):
+        if cancel is not None and cancel():
+            raise Cancelled()
+        hits = ctx.tracer.intersect(o, d)
+        if depth == 0 and first_hit is not None:
+            first_hit[:] = hits.t
+        if depth == 0 and first_prim is not None:
+            first_prim[:] = hits.prim
+        miss = ~hits.hit
+        if has_world and miss.any():
+            m = np.nonzero(miss)[0]
+            ind[idx[m]] += beta[m] * world
+        sel = np.nonzero(hits.hit)[0]
+        if len(sel) == 0:
+            break
+        s = surface_at(ctx, o, d, hits, sel)
+        ci = np.nonzero(nd[sel] <= st.diffuse_bounces)[0]
+        if len(ci):
+            ldir = direct_light(ctx, subset_of(s, ci), rng, 1)
+            ind[idx[sel[ci]]] += beta[sel[ci]] * ldir
+        bi = np.nonzero((nd[sel] < st.diffuse_bounces) & (depth < st.max_bounces))[0]
+        if len(bi) == 0:
+            break
+        k = len(bi)
+        u_lobe, u1, u2, u_rr = rng.random(k), rng.random(k), rng.random(k), rng.random(k)
+        gb = sel[bi]
+        new_o = np.empty((k, 3), np.float32)
+        new_d = np.empty((k, 3), np.float32)
+        new_beta = np.empty((k, 3), np.float32)
+        survive = np.empty(k, np.bool_)
+        _bounce_kernel(s.p, s.ng, s.ns, s.wo, s.mat, bi, beta, gb, nd, u_lobe, u1, u2, u_rr, mt.kd, mt.f0,
+                       mt.spec_on, mt.alpha, mt.p_spec, new_o, new_d, new_beta, survive)
+        nd[gb] += 1
+        keep = gb[survive]
+        o, d, beta = new_o[survive], new_d[survive], new_beta[survive]
+        idx, nd = idx[keep], nd[keep]
+        depth += 1
+    return ind, caus
+
+
+@jit.kernel
+def _bounce_kernel(p, ng, ns, wo, mat, bi, beta, gb, nd, u_lobe, u1, u2, u_rr, kd, f0, spec_on, alpha, p_spec,
+                   new_o, new_d, new_beta, survive):
+    """One BSDF sample at the surface points ``bi`` (paths ``gb``), Russian roulette after two
+    non-delta bounces, and the next rays (offset off the surface on the side they leave to)."""
+    for j in range(bi.shape[0]):
+        i = bi[j]
+        g = gb[j]
+        ix, iy, iz, wr, wg, wb, valid = sample_kernel(kd, f0, spec_on, alpha, p_spec, mat[i], ns[i, 0], ns[i, 1],
+                                                      ns[i, 2], wo[i, 0], wo[i, 1], wo[i, 2], u_lobe[j], u1[j], u2[j])
+        gnx, gny, gnz = ng[i, 0], ng[i, 1], ng[i, 2]
+        valid = valid and gnx * ix + gny * iy + gnz * iz > 0
+        br, bg, bb = beta[g, 0] * wr, beta[g, 1] * wg, beta[g, 2] * wb
+        q = 1.0
+        if nd[g] >= 2:
+            q = min(max(max(max(br, bg), bb), 0.05), 1.0)
+        survive[j] = valid and u_rr[j] < q
+        if not survive[j]:
+            continue
+        px, py, pz = p[i, 0], p[i, 1], p[i, 2]
+        big = max(max(abs(px), abs(py)), abs(pz))
+        eps = np.float32(1e-4) + np.float32(1e-5) * big  # tracer.offset_origin, to the side of wi
+        new_o[j, 0], new_o[j, 1], new_o[j, 2] = px + gnx * eps, py + gny * eps, pz + gnz * eps
+        new_d[j, 0], new_d[j, 1], new_d[j, 2] = ix, iy, iz
+        inv = np.float32(1.0 / q)
+        new_beta[j, 0], new_beta[j, 1], new_beta[j, 2] = br * inv, bg * inv, bb * inv
 
 
 def _accumulate(ind, caus, rows, value, chain):

@@ -261,3 +261,47 @@ def evaluate_kernel(kd, f0, spec_on, alpha, m, nx, ny, nz, ox, oy, oz, ix, iy, i
         g += np.float32((f0[m, 1] + (1.0 - f0[m, 1]) * fm) * s)
         b += np.float32((f0[m, 2] + (1.0 - f0[m, 2]) * fm) * s)
     return r, g, b
+
+
+@jit.helper
+def sample_kernel(kd, f0, spec_on, alpha, p_spec, m, nx, ny, nz, ox, oy, oz, u_lobe, u1, u2):
+    """``sample`` for one point: (wi, weight = f cos / pdf, valid) as
+    (ix, iy, iz, wr, wg, wb, valid); ``n`` the shading normal turned to ``wo``'s side."""
+    # the tangent frame of ``orthonormal_basis`` (Duff et al. 2017)
+    sign = np.float32(1.0) if nz >= 0 else np.float32(-1.0)
+    a = np.float32(-1.0) / (sign + nz)
+    b = nx * ny * a
+    tx, ty, tz = np.float32(1.0) + sign * nx * nx * a, sign * b, -sign * nx
+    bx, by, bz = b, sign + ny * ny * a, -ny
+    a2 = np.float64(alpha[m]) ** 2
+    if spec_on[m] and u_lobe < p_spec[m]:  # the GGX lobe: a half vector, wi its mirror of wo
+        cos_h = np.sqrt(min(max((1.0 - u1) / (1.0 + (a2 - 1.0) * u1), 0.0), 1.0))
+        sin_h = np.sqrt(min(max(1.0 - cos_h * cos_h, 0.0), 1.0))
+        phi = 2.0 * np.pi * u2
+        lx, ly, lz = np.float32(sin_h * np.cos(phi)), np.float32(sin_h * np.sin(phi)), np.float32(cos_h)
+        hx, hy, hz = lx * tx + ly * bx + lz * nx, lx * ty + ly * by + lz * ny, lx * tz + ly * bz + lz * nz
+        oh = ox * hx + oy * hy + oz * hz
+        ix, iy, iz = np.float32(2.0) * oh * hx - ox, np.float32(2.0) * oh * hy - oy, np.float32(2.0) * oh * hz - oz
+    else:  # the diffuse lobe: cosine-weighted (``cosine_hemisphere``)
+        cos_t = np.sqrt(min(max(1.0 - u1, 0.0), 1.0))
+        sin_t = np.sqrt(min(max(u1, 0.0), 1.0))
+        phi = 2.0 * np.pi * u2
+        lx, ly, lz = np.float32(sin_t * np.cos(phi)), np.float32(sin_t * np.sin(phi)), np.float32(cos_t)
+        ix, iy, iz = lx * tx + ly * bx + lz * nx, lx * ty + ly * by + lz * ny, lx * tz + ly * bz + lz * nz
+    fr, fg, fb = evaluate_kernel(kd, f0, spec_on, alpha, m, nx, ny, nz, ox, oy, oz, ix, iy, iz)
+    # ``pdf``: the mixture of the two lobes
+    cos_i = nx * ix + ny * iy + nz * iz
+    ps = np.float64(p_spec[m])
+    pdf = (1.0 - ps) * max(cos_i, 0.0) / np.pi
+    if spec_on[m]:
+        hx, hy, hz = ox + ix, oy + iy, oz + iz
+        hn = max(np.sqrt(hx * hx + hy * hy + hz * hz), np.float32(1e-30))
+        hx, hy, hz = hx / hn, hy / hn, hz / hn
+        cos_h = min(max(nx * hx + ny * hy + nz * hz, 0.0), 1.0)
+        dd = cos_h * cos_h * (a2 - 1.0) + 1.0
+        pdf += ps * (a2 / (np.pi * dd * dd)) * cos_h / (4.0 * max(abs(ox * hx + oy * hy + oz * hz), 1e-7))
+    valid = pdf > 1e-8 and cos_i > 0
+    if not valid:
+        return ix, iy, iz, np.float32(0.0), np.float32(0.0), np.float32(0.0), False
+    inv = 1.0 / max(pdf, 1e-8)
+    return ix, iy, iz, np.float32(fr * inv), np.float32(fg * inv), np.float32(fb * inv), True

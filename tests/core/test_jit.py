@@ -271,3 +271,64 @@ def test_point_cache_slots_and_aging_are_the_same_in_both_forms(dead_share, rng)
     np.testing.assert_array_equal(aa, ab)
     np.testing.assert_array_equal(la, lb)
     assert 0 < la.sum() < 5000  # some aged out
+
+
+def _glossy_room():
+    """The test room with a glossy block and a spot light beside the point light."""
+    from ilv_engine.scene import SPOT, SceneModel
+    from test_session import box
+
+    sc = SceneModel()
+    w = sc.materials.add("wall", base_color=(0.7, 0.7, 0.7), specular=0.0)
+    g = sc.materials.add("glossy", base_color=(0.3, 0.5, 0.8), roughness=0.25, specular=0.8)
+    sc.add_mesh(box((-1, -1, 0), (1, 1, 2)), w, name="Room")
+    sc.add_mesh(box((-0.4, -0.2, 0), (0.1, 0.3, 0.7)), g, name="Block")
+    from ilv_engine.scene import POINT
+    sc.lights.add(POINT, position=(0.3, -0.2, 1.7), power=(60.0,) * 3, radius=0.05)
+    sc.lights.add(SPOT, position=(-0.5, 0.5, 1.8), direction=(0.2, -0.3, -1.0), power=(40.0,) * 3, radius=0.1)
+    return sc
+
+
+def test_surfaces_and_path_continuation_are_the_same_in_both_forms(rng):
+    from ilv_engine.camera import generate_rays
+    from ilv_engine.integrator import RenderContext, continue_paths, surface_at
+    from ilv_engine.sampling import cosine_hemisphere, to_world
+    from ilv_engine.settings import RenderSettings
+    from ilv_engine.tracer import offset_origin
+
+    ctx = RenderContext.build(_glossy_room())
+    assert ctx.plain_paths and ctx.materials.spec_on.any()
+    c = Camera.look_at((0.0, -0.95, 1.0), (0.0, 1.0, 0.7), fov_deg=70, width=64, height=48)
+    n = 6000
+    o, d = generate_rays(c, rng.random(n) * 64, rng.random(n) * 48)
+    hits = ctx.tracer.intersect(o, d)
+    a, b = both(lambda: surface_at(ctx, o, d, hits))
+    for name in ("p", "ng", "ns", "ng_raw", "ns_raw", "mat", "wo", "prim"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    # gather rays from those points through several bounces (Russian roulette from the third)
+    wi = to_world(cosine_hemisphere(rng.random(len(a.p)), rng.random(len(a.p))).astype(np.float32), a.ns)
+    wi = wi.astype(np.float32)
+    org = offset_origin(a.p, a.ng, wi)
+    st = RenderSettings(diffuse_bounces=4)
+
+    def run():
+        first = np.empty(len(org), np.float32)
+        ind, caus = continue_paths(ctx, st, org, wi, np.random.default_rng(9), None, first_hit=first)
+        return ind, caus, first
+
+    (ia, ca, fa), (ib, cb, fb) = both(run)
+    np.testing.assert_array_equal(fa, fb)
+    assert not ca.any() and not cb.any()  # no delta material: no caustic paths
+    assert ia.mean() > 0
+    # the same random numbers in the same order: each path's radiance agrees to float rounding
+    close = np.all(np.abs(ia - ib) <= 1e-4 * (np.abs(ia) + 1e-3), axis=1)
+    assert close.mean() > 0.999
+    np.testing.assert_allclose(ia.mean(axis=0), ib.mean(axis=0), rtol=1e-4)
+
+
+def test_scenes_with_delta_materials_keep_the_numpy_path_continuation():
+    from ilv_engine.integrator import RenderContext
+
+    sc = _glossy_room()
+    sc.materials.add("glass", transmission=1.0, roughness=0.0)
+    assert not RenderContext.build(sc).plain_paths
