@@ -134,3 +134,26 @@ def helper(fn):
     k = kernel(fn)
     k.inline = True
     return k
+
+
+def in_parallel(*calls):
+    """Run the callables side by side, the first on this thread and the rest on a helper thread
+    (compiled kernels release the GIL, so two of them use both cores); returns their results."""
+    if len(calls) == 1:
+        return [calls[0]()]
+    futures = [_helper_pool().submit(c) for c in calls[1:]]
+    first = calls[0]()
+    return [first] + [f.result() for f in futures]
+
+
+def _helper_pool():
+    global _HELPER
+    with _lock:
+        if _HELPER is None:
+            from concurrent.futures import ThreadPoolExecutor  # noqa: PLC0415
+
+            _HELPER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ilv-kernel")
+        return _HELPER
+
+
+_HELPER = None

@@ -230,9 +230,12 @@ class ViewportSession:
         # few points (a wide disocclusion, a scene edit, the first picture): the holes are filled
         # after this frame's samples are in, from them too; else now, from the points alone
         sparse = frame.empty.mean() > SPARSE_FRAME
+        first = not (~frame.empty).any()
+        if not first:
+            # the priority image reads the points, the hole filling writes the colours: side by side
+            prio = self._pool.submit(priority_image, frame, use_weight=self.cache is not None, still=still)
         if not sparse:
             frame = fill_holes(frame)
-        first = not (~frame.empty).any()
         if first and not self.progressive:
             idx = np.arange(npx)  # the first picture: every pixel
             priority = np.ones((H, W), np.float32)
@@ -241,7 +244,7 @@ class ViewportSession:
             idx = choose_samples(priority, self._sample_count(npx, fraction, budget_ms), self.rng)
         else:
             count = self._sample_count(npx, fraction, budget_ms)
-            priority = priority_image(frame, use_weight=self.cache is not None, still=still)
+            priority = prio.result()
             idx = choose_samples(priority, count, self.rng)
         self.last_frame, self.last_priority = frame, priority
         t_shade = time.perf_counter()

@@ -242,17 +242,14 @@ def reproject(points, camera, depth_tolerance=0.1, view=None, occluded=None, sus
 
 @jit.kernel
 def _zbuffer_kernel(position, normal, alive, mixed, pview, age, m, vz, e, ortho, half_w, half_h, near,
-                    view, point_img, depth_img, count, width, height):
+                    view, point_img, depth_img, count, zbest, abest, width, height, lo, hi):
     """Project and z-buffer every slot; the numpy form's rules: the key is the depth, or -1 for a
     point of the current view; among a pixel's points with the smallest key the youngest wins
-    (the last slot of those), and the pixel's depth is the smallest depth among that key's points."""
-    n = position.shape[0]
-    npx = width * height
-    zbest = np.full(npx, np.inf, np.float32)
-    abest = np.zeros(npx, np.int16)
+    (the last slot of those), and the pixel's depth is the smallest depth among that key's points.
+    Slots ``lo`` to ``hi``; ``zbest`` and ``abest`` receive each pixel's key and age."""
     one = np.float32(1.0)
     tiny = np.float32(1e-12)
-    for i in range(n):
+    for i in range(lo, hi):
         if not alive[i]:
             continue
         x, y, z = position[i, 0], position[i, 1], position[i, 2]
@@ -295,81 +292,100 @@ def _zbuffer_kernel(position, normal, alive, mixed, pview, age, m, vz, e, ortho,
 
 
 @jit.kernel
+def _merge_zbuffers_kernel(point_img, depth_img, count, zbest, abest, point2, depth2, count2, zbest2, abest2):
+    """Merge the z-buffer of the later slots (``*2``) into the first: the smaller key wins, then the
+    younger point, then the later slot; the depth is the smallest among the winning key's points."""
+    for q in range(point_img.shape[0]):
+        count[q] += count2[q]
+        if point2[q] < 0:
+            continue
+        if point_img[q] < 0 or zbest2[q] < zbest[q]:
+            point_img[q], depth_img[q], zbest[q], abest[q] = point2[q], depth2[q], zbest2[q], abest2[q]
+        elif zbest2[q] == zbest[q]:
+            depth_img[q] = min(depth_img[q], depth2[q])
+            if abest2[q] <= abest[q]:
+                point_img[q], abest[q] = point2[q], abest2[q]
+
+
+@jit.kernel
 def _cull_kernel(point2, depth2, age, pview, normal, view, factor, test_edges, region, before, culled, ask,
-                 isolated):
+                 isolated, y0, y1, nrm, fresh_d, fresh, cd, cc, cn, m0):
     """Depth culling against the 3x3 average and fresh points' 5x5 minimum; ``ask``: the pixels
     whose 3x3 normals disagree, with fewer than ``isolated`` points in their 3x3, or in ``region``
-    and older than ``before``, for the ray test."""
+    and older than ``before``, for the ray test.
+
+    Rows ``y0`` to ``y1`` of ``culled`` and ``ask``; the per-pixel passes before run over two more
+    rows each side (the neighbourhoods need them), into the shared scratch images ``nrm`` ...
+    ``m0``: two bands run side by side, and where their margins overlap they write equal values.
+    """
     H, W = point2.shape
-    has = point2 >= 0
-    # 3x3 sums of depth, count and normal, in the numpy form's order of additions (y, then x)
-    cd = np.zeros((H, W), np.float32)
-    cc = np.zeros((H, W), np.float32)
-    cn = np.zeros((H, W, 3), np.float32)
-    nrm = np.zeros((H, W, 3), np.float32)
-    fresh_d = np.full((H, W), np.inf, np.float32)
-    fresh = np.zeros((H, W), np.bool_)
-    for y in range(H):
+    zero, one = np.float32(0.0), np.float32(1.0)
+    a0, a1 = max(y0 - 2, 0), min(y1 + 2, H)  # the rows the first passes cover
+    for y in range(a0, a1):
         for x in range(W):
             s = point2[y, x]
             if s >= 0:
                 nrm[y, x, 0], nrm[y, x, 1], nrm[y, x, 2] = normal[s, 0], normal[s, 1], normal[s, 2]
-                fresh[y, x] = age[s] == 0 or (view != NO_VIEW and pview[s] == view)
-                if fresh[y, x]:
-                    fresh_d[y, x] = depth2[y, x]
-    for y in range(H):
-        for x in range(W):
-            d = depth2[y, x] if has[y, x] else np.float32(0.0)
-            c = np.float32(1.0) if has[y, x] else np.float32(0.0)
-            n0, n1, n2 = nrm[y, x, 0], nrm[y, x, 1], nrm[y, x, 2]
-            if y > 0:
-                d += depth2[y - 1, x] if has[y - 1, x] else np.float32(0.0)
-                c += np.float32(1.0) if has[y - 1, x] else np.float32(0.0)
-                n0 += nrm[y - 1, x, 0]
-                n1 += nrm[y - 1, x, 1]
-                n2 += nrm[y - 1, x, 2]
-            if y < H - 1:
-                d += depth2[y + 1, x] if has[y + 1, x] else np.float32(0.0)
-                c += np.float32(1.0) if has[y + 1, x] else np.float32(0.0)
-                n0 += nrm[y + 1, x, 0]
-                n1 += nrm[y + 1, x, 1]
-                n2 += nrm[y + 1, x, 2]
-            cd[y, x], cc[y, x] = d, c
-            cn[y, x, 0], cn[y, x, 1], cn[y, x, 2] = n0, n1, n2
-    # the 5x5 minimum of fresh depths (two 3x3 minimums in the numpy form), rows then columns
-    m0 = np.full((H, W), np.inf, np.float32)
-    for y in range(H):
+                f = age[s] == 0 or (view != NO_VIEW and pview[s] == view)
+                fresh[y, x] = f
+                fresh_d[y, x] = depth2[y, x] if f else np.float32(np.inf)
+            else:
+                nrm[y, x, 0], nrm[y, x, 1], nrm[y, x, 2] = zero, zero, zero
+                fresh[y, x] = False
+                fresh_d[y, x] = np.float32(np.inf)
+    # the 5x5 minimum of fresh depths (two 3x3 minimums in the numpy form): rows here, columns below
+    for y in range(a0, a1):
         for x in range(W):
             v = fresh_d[y, x]
             for xx in range(max(x - 2, 0), min(x + 3, W)):
                 v = min(v, fresh_d[y, xx])
             m0[y, x] = v
-    m1 = np.full((H, W), np.inf, np.float32)
-    for y in range(H):
+    # 3x3 sums of depth, count and normal, in the numpy form's order of additions (y, then x)
+    b0, b1 = max(y0 - 1, 0), min(y1 + 1, H)
+    for y in range(b0, b1):
         for x in range(W):
-            v = m0[y, x]
-            for yy in range(max(y - 2, 0), min(y + 3, H)):
-                v = min(v, m0[yy, x])
-            m1[y, x] = v
-    for y in range(H):
+            h = point2[y, x] >= 0
+            d = depth2[y, x] if h else zero
+            c = one if h else zero
+            n0, n1, n2 = nrm[y, x, 0], nrm[y, x, 1], nrm[y, x, 2]
+            if y > 0:
+                h = point2[y - 1, x] >= 0
+                d += depth2[y - 1, x] if h else zero
+                c += one if h else zero
+                n0 += nrm[y - 1, x, 0]
+                n1 += nrm[y - 1, x, 1]
+                n2 += nrm[y - 1, x, 2]
+            if y < H - 1:
+                h = point2[y + 1, x] >= 0
+                d += depth2[y + 1, x] if h else zero
+                c += one if h else zero
+                n0 += nrm[y + 1, x, 0]
+                n1 += nrm[y + 1, x, 1]
+                n2 += nrm[y + 1, x, 2]
+            cd[y, x], cc[y, x] = d, c
+            cn[y, x, 0], cn[y, x, 1], cn[y, x, 2] = n0, n1, n2
+    for y in range(y0, y1):
         for x in range(W):
-            if not has[y, x] or fresh[y, x]:
+            if point2[y, x] < 0 or fresh[y, x]:
                 continue
+            m1 = m0[y, x]
+            for yy in range(max(y - 2, 0), min(y + 3, H)):
+                m1 = min(m1, m0[yy, x])
             dsum, dcnt = cd[y, x], cc[y, x]
-            a0, a1, a2 = cn[y, x, 0], cn[y, x, 1], cn[y, x, 2]
+            s0, s1, s2 = cn[y, x, 0], cn[y, x, 1], cn[y, x, 2]
             if x > 0:
                 dsum += cd[y, x - 1]
                 dcnt += cc[y, x - 1]
-                a0 += cn[y, x - 1, 0]
-                a1 += cn[y, x - 1, 1]
-                a2 += cn[y, x - 1, 2]
+                s0 += cn[y, x - 1, 0]
+                s1 += cn[y, x - 1, 1]
+                s2 += cn[y, x - 1, 2]
             if x < W - 1:
                 dsum += cd[y, x + 1]
                 dcnt += cc[y, x + 1]
-                a0 += cn[y, x + 1, 0]
-                a1 += cn[y, x + 1, 1]
-                a2 += cn[y, x + 1, 2]
-            avg = dsum / max(dcnt, np.float32(1.0))
+                s0 += cn[y, x + 1, 0]
+                s1 += cn[y, x + 1, 1]
+                s2 += cn[y, x + 1, 2]
+            avg = dsum / max(dcnt, one)
             d = depth2[y, x]
             behind = d > avg * factor
             n0, n1, n2 = nrm[y, x, 0], nrm[y, x, 1], nrm[y, x, 2]
@@ -377,15 +393,15 @@ def _cull_kernel(point2, depth2, age, pview, normal, view, factor, test_edges, r
                 nearer = 0
                 for yy in range(max(y - 1, 0), min(y + 2, H)):
                     for xx in range(max(x - 1, 0), min(x + 2, W)):
-                        if (yy != y or xx != x) and has[yy, xx] and depth2[yy, xx] * factor < d:
+                        if (yy != y or xx != x) and point2[yy, xx] >= 0 and depth2[yy, xx] * factor < d:
                             nearer += 1
                 behind = 2 * nearer > dcnt - 1
-            if (behind and dcnt >= 3) or d > m1[y, x] * factor:
+            if (behind and dcnt >= 3) or d > m1 * factor:
                 culled[y, x] = True
                 continue
             if not test_edges:
                 continue
-            agree = (a0 * n0 + a1 * n1 + a2 * n2) / max(dcnt, np.float32(1.0))
+            agree = (s0 * n0 + s1 * n1 + s2 * n2) / max(dcnt, one)
             doubt = (agree < np.float32(0.9) or dcnt < isolated
                      or (region[y, x] and pview[point2[y, x]] < before))
             if doubt and n0 * n0 + n1 * n1 + n2 * n2 > 0:
@@ -426,9 +442,18 @@ def _reproject_compiled(points, camera, depth_tolerance, view, occluded, suspect
         else:
             e = cam_to_world[:3, 3].astype(np.float32)
         near = np.float32(0.0 if camera.is_ortho else 1e-6)
-        _zbuffer_kernel(points.position, points.normal, points.alive, points.mixed, points.view, points.age,
-                        m, vz, e, bool(camera.is_ortho), np.float32(0.5 * W), np.float32(0.5 * H), near,
-                        vid, point_img, depth_img, count, W, H)
+        args = (points.position, points.normal, points.alive, points.mixed, points.view, points.age, m, vz, e,
+                bool(camera.is_ortho), np.float32(0.5 * W), np.float32(0.5 * H), near, vid)
+        # the two halves of the slots into two z-buffers side by side, then merged (same result)
+        zbest = np.full(npx, np.inf, np.float32)
+        abest = np.zeros(npx, np.int16)
+        second = (np.full(npx, -1, np.int64), np.full(npx, np.inf, np.float32), np.zeros(npx, np.int32),
+                  np.full(npx, np.inf, np.float32), np.zeros(npx, np.int16))
+        half = points.capacity // 2
+        jit.in_parallel(
+            lambda: _zbuffer_kernel(*args, point_img, depth_img, count, zbest, abest, W, H, 0, half),
+            lambda: _zbuffer_kernel(*args, *second, W, H, half, points.capacity))
+        _merge_zbuffers_kernel(point_img, depth_img, count, zbest, abest, *second)
     point2 = point_img.reshape(H, W)
     depth2 = depth_img.reshape(H, W)
     culled = np.zeros((H, W), bool)
@@ -439,8 +464,13 @@ def _reproject_compiled(points, camera, depth_tolerance, view, occluded, suspect
         region, before = np.zeros((1, 1), bool), 0
     if region.shape != (H, W):
         region = np.zeros((H, W), bool)
-    _cull_kernel(point2, depth2, points.age, points.view, points.normal, vid, np.float32(1.0 + depth_tolerance),
-                 occluded is not None, region, before, culled, ask, np.float32(ISOLATED))
+    scratch = (np.empty((H, W, 3), np.float32), np.empty((H, W), np.float32), np.empty((H, W), np.bool_),
+               np.empty((H, W), np.float32), np.empty((H, W), np.float32), np.empty((H, W, 3), np.float32),
+               np.empty((H, W), np.float32))
+    args = (point2, depth2, points.age, points.view, points.normal, vid, np.float32(1.0 + depth_tolerance),
+            occluded is not None, region, before, culled, ask, np.float32(ISOLATED))
+    mid = H // 2  # two bands of rows side by side
+    jit.in_parallel(lambda: _cull_kernel(*args, 0, mid, *scratch), lambda: _cull_kernel(*args, mid, H, *scratch))
     if occluded is not None and ask.any():
         slots = point2[ask]
         culled[ask] = occluded(camera, points.position[slots], points.normal[slots])
