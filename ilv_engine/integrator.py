@@ -598,11 +598,12 @@ class ShadingPoints:
     tag: np.ndarray      # (n,) 0: seen directly, 1: through a reflection, 2: through a refraction
 
 
-def camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel):
+def camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel, first=None):
     """Follow camera rays through delta events (Lspec) to their shading points.
 
     Adds emission, lights and background seen on the way to ``out`` (component ->
-    (n_pixels, 3)) with per-ray ``weight``; returns the :class:`ShadingPoints`.
+    (n_pixels, 3)) with per-ray ``weight``; returns the :class:`ShadingPoints`. ``first``, a dict,
+    receives the camera rays' first hits (``t``, ``prim``).
     """
     n = len(o)
     beta = np.ones((n, 3), np.float32)
@@ -616,6 +617,8 @@ def camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel):
         if cancel is not None and cancel():
             raise Cancelled()
         hits = ctx.tracer.intersect(o, d)
+        if depth == 0 and first is not None:
+            first["t"], first["prim"] = hits.t, hits.prim
         wbeta = beta * weight[:, None]
         le = ctx.lights.intersect(o, d, hits.t, camera_ray=depth == 0)
         _to_passes(out, pixel, tag, wbeta * le, "emission")
@@ -682,7 +685,8 @@ def shade_pixels(ctx, st, camera, px, py, rng, cancel=None, indirect=None, weigh
     """Render pixels (integer arrays px, py) with the RT. Returns component -> (n, 3) float32.
 
     ``sample_xy``, a dict, receives the continuous image positions ``x``, ``y`` (n * S) of the
-    samples (pixel samples of a pixel are consecutive).
+    samples (pixel samples of a pixel are consecutive), their rays ``o``, ``d`` and first hits
+    ``t``, ``prim``.
 
     ``indirect`` optionally replaces the gather: a callable
     ``indirect(surface, sample_index, rng, cancel) -> (Lind, Lcaust, W or None)`` (the ILV cache
@@ -703,11 +707,11 @@ def shade_pixels(ctx, st, camera, px, py, rng, cancel=None, indirect=None, weigh
     sample = np.tile(np.arange(S), n)
     fx = px[pixel] + 0.5 + sample_filter(table, ux)
     fy = py[pixel] + 0.5 + sample_filter(table, uy)
-    if sample_xy is not None:
-        sample_xy["x"], sample_xy["y"] = fx, fy
     o, d = generate_rays(camera, fx, fy)
+    if sample_xy is not None:
+        sample_xy["x"], sample_xy["y"], sample_xy["o"], sample_xy["d"] = fx, fy, o, d
     weight = np.full(n * S, 1.0 / S, np.float32)
-    sp = camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel)
+    sp = camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel, first=sample_xy)
     if len(sp.pixel):
         s = sp.surface
         w = sp.beta / S

@@ -347,32 +347,35 @@ class ViewportSession:
         parts = np.array_split(np.arange(len(idx)), chunks)
         seeds = self.rng.integers(0, 2 ** 63, len(parts))
 
-        sx = np.zeros(len(idx))
-        sy = np.zeros(len(idx))
+        o = np.zeros((len(idx), 3), np.float32)
+        d = np.zeros((len(idx), 3), np.float32)
+        t = np.zeros(len(idx), np.float32)
+        prim = np.zeros(len(idx), np.int32)
 
         def work(k):
             part = parts[k]
+            if len(part) == 0:
+                return
             w = np.ones(len(part))
-            xy = {}
+            first = {}
             res = shade_pixels(self.ctx, self.sample_settings, camera, px[part], py[part],
-                               np.random.default_rng(seeds[k]), indirect=indirect, weights=w, sample_xy=xy)
+                               np.random.default_rng(seeds[k]), indirect=indirect, weights=w, sample_xy=first)
             radiance[part] = sum(res[c] for c in COMPONENTS)
             weights[part] = w
-            sx[part], sy[part] = xy["x"], xy["y"]
+            # each sample's own ray and its first hit (see sample_settings): the point's position
+            o[part], d[part], t[part], prim[part] = first["o"], first["d"], first["t"], first["prim"]
 
         if threads == 1:
             for k in range(len(parts)):
                 work(k)
         else:
             list(self._pool.map(work, range(len(parts))))
-        o, d = generate_rays(camera, sx, sy)  # the samples' own rays (see sample_settings)
-        hits = self.ctx.tracer.intersect(o, d)
-        t = np.where(hits.hit, hits.t, self._background_distance)
+        hit = prim >= 0
+        t = np.where(hit, t, self._background_distance)
         position = (o + d * t[:, None]).astype(np.float32)
         normal = np.zeros((len(idx), 3), np.float32)
-        hit = hits.hit
         if hit.any():
-            ng = self.ctx.tri_ng[hits.prim[hit]]
+            ng = self.ctx.tri_ng[prim[hit]]
             normal[hit] = np.where((np.einsum("ij,ij->i", ng, d[hit]) > 0)[:, None], -ng, ng)
         return radiance, position, weights.astype(np.float32), normal
 

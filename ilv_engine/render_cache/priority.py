@@ -150,5 +150,28 @@ def choose_samples(priority, count, rng=None):
         free[idx] = False
         rest = np.flatnonzero(free)  # the pixels not chosen, in order (as setdiff1d gave them)
         w = flat[rest] + 1e-12
-        idx = np.concatenate([idx, rng.choice(rest, count - len(idx), replace=False, p=w / w.sum())])
+        idx = np.concatenate([idx, _draw_without_replacement(rest, w, count - len(idx), rng)])
     return np.sort(idx)
+
+
+def _draw_without_replacement(items, weights, k, rng):
+    """``k`` of ``items`` drawn one after another in proportion to ``weights`` (each at most once):
+    batches of draws with replacement from one cumulative sum, keeping each item's first draw that
+    is not taken yet (the same distribution as ``rng.choice(items, k, replace=False, p=...)``,
+    without its checks and normalisation over every item: a few per cent of a frame's samples
+    are topped up this way)."""
+    if 2 * k > len(items):
+        return rng.choice(items, k, replace=False, p=weights / weights.sum())
+    cdf = np.cumsum(weights)
+    taken = np.zeros(len(items), bool)
+    out = []
+    need = k
+    while need > 0:
+        j = np.minimum(np.searchsorted(cdf, rng.random(2 * need + 8) * cdf[-1], side="right"), len(items) - 1)
+        j = j[~taken[j]]
+        _, first = np.unique(j, return_index=True)
+        j = j[np.sort(first)][:need]
+        taken[j] = True
+        out.append(j)
+        need -= len(j)
+    return items[np.concatenate(out)]

@@ -409,9 +409,10 @@ def _cull_kernel(point2, depth2, age, pview, normal, view, factor, test_edges, r
 
 
 @jit.kernel
-def _frame_kernel(point2, depth2, culled, radiance, age, weight, color, age_img, weight_img, max_age):
-    H, W = point2.shape
-    for y in range(H):
+def _frame_kernel(point2, depth2, culled, radiance, age, weight, color, age_img, weight_img, max_age, y0, y1):
+    """The frame's rows ``y0`` to ``y1``: culled pixels emptied, the winners' colour, age and W."""
+    W = point2.shape[1]
+    for y in range(y0, y1):
         for x in range(W):
             s = point2[y, x]
             if s >= 0 and culled[y, x]:
@@ -477,8 +478,8 @@ def _reproject_compiled(points, camera, depth_tolerance, view, occluded, suspect
     color = np.zeros((H, W, 3), np.float32)
     age = np.empty((H, W), np.uint8)
     weight = np.zeros((H, W), np.float32)
-    _frame_kernel(point2, depth2, culled, points.radiance, points.age, points.weight, color, age, weight,
-                  np.uint8(MAX_AGE))
+    fargs = (point2, depth2, culled, points.radiance, points.age, points.weight, color, age, weight, np.uint8(MAX_AGE))
+    jit.in_parallel(lambda: _frame_kernel(*fargs, 0, mid), lambda: _frame_kernel(*fargs, mid, H))
     return Frame(color, depth2, point2, age, weight, count.reshape(H, W))
 
 
