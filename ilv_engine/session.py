@@ -56,18 +56,21 @@ class ViewportSession:
             raise ValueError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
         self.method = method
         self.settings = (settings or RenderSettings()).with_(seed=seed)
-        # one sample a pixel per frame, with the light samples of one F12 pixel sample. Those of a
-        # whole F12 pixel (pixel samples x light samples, 16 on Cornell Box 1) brought the orbit's
-        # last frame no closer to Cycles (relMSE 0.0069-0.0082, against 0.0077-0.0079 with 4) and
-        # cost a sixth of the frame (157 -> 133 ms). A still view averages its samples into its
-        # points, so it still converges to the F12 image.
+        # one sample a pixel per frame. While the camera stays it has as many light samples as an
+        # F12 pixel gets in all (its pixel samples x light samples), so that refinement converges
+        # as fast as before; while it moves (``motion_settings``) those of one F12 pixel sample: a
+        # whole pixel's (16 on Cornell Box 1) brought an orbit's last frame no closer to Cycles
+        # (relMSE 0.0069-0.0082, against 0.0077-0.0079 with 4) and cost a sixth of the frame
+        # (157 -> 133 ms)
         st = self.settings
-        self.sample_settings = st.with_(pixel_samples=1, light_samples=max(1, st.light_samples))
+        self.sample_settings = st.with_(pixel_samples=1,
+                                        light_samples=max(1, st.light_samples * max(1, st.pixel_samples)))
         # each sample lands inside its own pixel (box filter), and its point is where that same ray
         # hit: a wider filter let a silhouette pixel's sample hit a wall while the pixel's centre saw
         # the background, and the wall's colour then sat on a background point, floating behind
         # the scene in later views
         self.sample_settings = self.sample_settings.with_(filter_type="BOX", filter_width=1.0)
+        self.motion_settings = self.sample_settings.with_(light_samples=max(1, st.light_samples))
         self.ilv_settings = ilv_settings or ILVSettings()
         self.fraction = fraction
         self.budget_ms = budget_ms
@@ -251,7 +254,7 @@ class ViewportSession:
         if self.cache is not None:
             self.cache.record_budget = self.records_per_frame if self.progressive else None
         try:
-            radiance, position, weight, normal = self._shade(camera, idx)
+            radiance, position, weight, normal = self._shade(camera, idx, still)
         finally:
             if self.cache is not None:
                 self.cache.record_budget = None
@@ -326,9 +329,10 @@ class ViewportSession:
             return int(np.clip(left / self._sec_per_pixel, 16, npx))
         return int(np.clip(round(fraction * npx), 1, npx))
 
-    def _shade(self, camera, idx):
+    def _shade(self, camera, idx, still=False):
         """Radiance, reprojection position, ILV weight W and the seen side's geometric normal of the
-        pixels ``idx`` (one sample each; background pixels get a zero normal).
+        pixels ``idx`` (one sample each, with ``sample_settings``' light samples when the camera is
+        ``still``, else ``motion_settings``'; background pixels get a zero normal).
 
         The pixels are shaded in chunks of at most SHADE_CHUNK (a whole first picture would
         otherwise hold every pixel's gather rays at once: +1.2 GB at 256 x 256) on two threads
@@ -336,6 +340,7 @@ class ViewportSession:
         """
         W = camera.width
         px, py = idx % W, idx // W
+        settings = self.sample_settings if still else self.motion_settings
         weights = np.ones(len(idx))
         radiance = np.zeros((len(idx), 3), np.float32)
         indirect = self.cache.indirect if self.cache is not None else None
@@ -358,7 +363,7 @@ class ViewportSession:
                 return
             w = np.ones(len(part))
             first = {}
-            res = shade_pixels(self.ctx, self.sample_settings, camera, px[part], py[part],
+            res = shade_pixels(self.ctx, settings, camera, px[part], py[part],
                                np.random.default_rng(seeds[k]), indirect=indirect, weights=w, sample_xy=first)
             radiance[part] = sum(res[c] for c in COMPONENTS)
             weights[part] = w

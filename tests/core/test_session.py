@@ -266,3 +266,26 @@ def test_a_point_sits_where_its_own_sample_ray_hit():
     assert s.points.mixed.any() and not s.points.mixed[shown[shown >= 0]].any()
     assert (s.points.radiance[wall].max(axis=1) > 0).all()  # lit side, seen from the light's side
 
+
+
+def test_a_moving_camera_takes_one_f12_samples_light_samples_and_a_still_one_a_whole_pixels(monkeypatch):
+    import ilv_engine.session as session_module
+
+    seen = []
+    real = session_module.shade_pixels
+
+    def spy(ctx, st, *args, **kwargs):
+        seen.append(st.light_samples)
+        return real(ctx, st, *args, **kwargs)
+
+    monkeypatch.setattr(session_module, "shade_pixels", spy)
+    st = SETTINGS.with_(pixel_samples=4, light_samples=3)
+    s = ViewportSession(room(), st, "rc", fraction=0.2)
+    c = cam()
+    cams = orbit_cameras(c, s.scene, 3, 6.0)
+    s.step(cams[0])  # the first picture: the camera has not been still
+    s.step(cams[1])  # moving
+    assert set(seen) == {3}
+    seen.clear()
+    s.step(cams[1])  # still: refining
+    assert set(seen) == {12}
