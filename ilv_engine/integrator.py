@@ -351,13 +351,7 @@ def continue_paths(ctx: RenderContext, st: RenderSettings, o, d, rng, cancel, di
     has_lights = any(i >= 0 for i in ctx.lights.ids)
     depth = 0
     while len(idx):
-        if cancel is not None and cancel():
-            raise Cancelled()
-        hits = ctx.tracer.intersect(o, d)
-        if depth == 0 and first_hit is not None:
-            first_hit[:] = hits.t
-        if depth == 0 and first_prim is not None:
-            first_prim[:] = hits.prim
+        hits = _trace_bounce(ctx, o, d, depth, cancel, first_hit, first_prim)
         # emitters seen after delta events
         if has_lights and prev_delta.any():
             pd = np.nonzero(prev_delta)[0]
@@ -437,11 +431,24 @@ def continue_paths(ctx: RenderContext, st: RenderSettings, o, d, rng, cancel, di
     return ind, caus
 
 
+def _trace_bounce(ctx, o, d, depth, cancel, first_hit, first_prim):
+    """One bounce's closest hits for ``continue_paths`` (both forms); the first bounce's distances
+    and triangles go to ``first_hit`` / ``first_prim`` when given."""
+    if cancel is not None and cancel():
+        raise Cancelled()
+    hits = ctx.tracer.intersect(o, d)
+    if depth == 0 and first_hit is not None:
+        first_hit[:] = hits.t
+    if depth == 0 and first_prim is not None:
+        first_prim[:] = hits.prim
+    return hits
+
+
 def _continue_paths_compiled(ctx, st, o, d, rng, cancel, diffuse_done, first_hit, first_prim):
-    """``continue_paths`` where every material is non-delta and non-emissive and every light a point
-    or spot light (``RenderContext.plain_paths``): no caustic chains and no emitters to meet, so a
-    bounce is next-event estimation (compiled, ``direct_light``) and one BSDF sample, which a kernel
-    turns into the next rays. The random numbers are drawn as in the numpy form, in its order."""
+    """``continue_paths`` where no material is a delta one (``RenderContext.plain_paths``): no caustic
+    chains and no emitters met after delta events, so a bounce is next-event estimation
+    (``direct_light``, compiled for point and spot lights) and one BSDF sample, which a kernel turns
+    into the next rays. The random numbers are drawn as in the numpy form, in its order."""
     n = len(o)
     ind = np.zeros((n, 3), np.float32)
     caus = np.zeros((n, 3), np.float32)
@@ -453,13 +460,7 @@ def _continue_paths_compiled(ctx, st, o, d, rng, cancel, diffuse_done, first_hit
     mt = ctx.materials
     depth = 0
     while len(idx):
-        if cancel is not None and cancel():
-            raise Cancelled()
-        hits = ctx.tracer.intersect(o, d)
-        if depth == 0 and first_hit is not None:
-            first_hit[:] = hits.t
-        if depth == 0 and first_prim is not None:
-            first_prim[:] = hits.prim
+        hits = _trace_bounce(ctx, o, d, depth, cancel, first_hit, first_prim)
         miss = ~hits.hit
         if has_world and miss.any():
             m = np.nonzero(miss)[0]
