@@ -41,6 +41,8 @@ class FrameResult:
     image: np.ndarray                  # (H, W, 3) float32 linear radiance
     stats: dict = field(default_factory=dict)
 
+DEFER_RECORDS = True  # see _render_cache_step
+
 
 def _same_camera(a, b):
     return (a is not None and b is not None and a.width == b.width and a.height == b.height
@@ -90,11 +92,16 @@ class ViewportSession:
         self._edits = []  # (new boxes, first view after the edit) of recent object edits (update_scene)
         self.display_filter = True  # filter the shown image with the pixel filter (reconstruction.py)
         self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="ilv-shade")
+        # the ILV records a moving frame leaves to later are made here while the next frame is
+        # prepared (``_render_cache_step``)
+        self._records_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ilv-records")
+        self._records_job = None
         self.set_scene(scene)
 
     # -- scene changes -------------------------------------------------------------------
     def set_scene(self, scene):
         """A new scene model (geometry, materials, lights or world changed): every cache is rebuilt."""
+        self._join_records()
         self.scene = scene
         b = scene.bounds()
         extent = 1.0 if b is None else max(float(np.max(np.asarray(b[1]) - np.asarray(b[0]))), 1.0)
@@ -115,6 +122,7 @@ class ViewportSession:
         Returns the :class:`edits.SceneEdit`."""
         from .edits import affected_points, affected_records, diff_scenes, hidden_from  # noqa: PLC0415
 
+        self._join_records()
         edit = diff_scenes(self.scene, scene)
         if edit.full:
             self.set_scene(scene)
@@ -176,7 +184,17 @@ class ViewportSession:
 
     def close(self):
         """Stop the shading threads (the session cannot step afterwards)."""
-        self._pool.shutdown(wait=True)
+        try:
+            self._join_records()
+        finally:
+            self._pool.shutdown(wait=True)
+            self._records_pool.shutdown(wait=True)
+
+    def _join_records(self):
+        """Wait for the records the last moving frame left to later (``_render_cache_step``)."""
+        job, self._records_job = self._records_job, None
+        if job is not None:
+            job.result()
 
     def clear_caches(self):
         """Forget every cached point and ILV record (the scene stays)."""
@@ -250,14 +268,30 @@ class ViewportSession:
             priority = prio.result()
             idx = choose_samples(priority, count, self.rng)
         self.last_frame, self.last_priority = frame, priority
+        # the records the last frame left to later are in before this frame's lookups
+        self._join_records()
         t_shade = time.perf_counter()
+        budget = self.records_per_frame if self.progressive else None
+        # While the camera moves (and two threads are allowed), the shading threads make no ILV
+        # records: the points that need one are shaded as over a record budget (a small RT
+        # gather, W = 0, so the next frame resamples them first), and their records are made
+        # on a third thread while the next frame is prepared (its reprojection, priority and
+        # sampling leave a core mostly idle). A still camera makes them at once, so refinement
+        # converges to the F12 image; one thread (``threads == 1``) keeps every step in order.
+        defer = DEFER_RECORDS and self.cache is not None and not still and not first and self.settings.threads >= 2
         if self.cache is not None:
-            self.cache.record_budget = self.records_per_frame if self.progressive else None
+            self.cache.record_budget = budget
+            self.cache.deferred = [] if defer else None
+        pending = None
         try:
             radiance, position, weight, normal = self._shade(camera, idx, still)
         finally:
             if self.cache is not None:
                 self.cache.record_budget = None
+                pending, self.cache.deferred = self.cache.deferred, None
+        if pending:
+            rng = np.random.default_rng(self.rng.integers(0, 2 ** 63))
+            self._records_job = self._records_pool.submit(self.cache.create_deferred, pending, rng, camera, budget)
         self._last_shade_s = time.perf_counter() - t_shade
         if len(idx):
             self._sec_per_pixel = self._last_shade_s / len(idx)

@@ -148,6 +148,10 @@ class ILVCache:
         # frame so that a frame with many uncovered points stays short; the points left over get
         # a small RT gather and W = 0 (see ``indirect``).
         self.record_budget = None
+        # While a list, ``indirect`` makes no records: it files the uncovered points here and
+        # shades them as over the budget; ``create_deferred`` makes their records later (the
+        # viewport, in the background, while it prepares the next frame).
+        self.deferred = None
         self.clear()
 
     # -- storage -------------------------------------------------------------------------
@@ -195,9 +199,10 @@ class ILVCache:
         """The camera whose pixels bound the records' radii (section 4.2.1's radius in screen space)."""
         self.camera = camera
 
-    def pixel_footprint(self, p):
-        """World-space size of one pixel of the current camera at points p (inf without a camera)."""
-        cam = self.camera
+    def pixel_footprint(self, p, camera=None):
+        """World-space size of one pixel of ``camera`` (default: the current one) at points p (inf
+        without a camera)."""
+        cam = self.camera if camera is None else camera
         if cam is None:
             return np.full(len(p), np.inf)
         per_unit = 2.0 / (abs(cam.projection_matrix[1, 1]) * cam.height)
@@ -262,8 +267,9 @@ class ILVCache:
             self._add_pairs(r_ids[keep], near[keep])
 
     # -- record creation: the hemisphere gather of equation (5) ----------------------------
-    def create(self, s: Surface, rng, cancel=None):
-        """Compute records at shading points ``s`` (seen from s.wo) and store them. Returns their ids."""
+    def create(self, s: Surface, rng, cancel=None, camera=None):
+        """Compute records at shading points ``s`` (seen from s.wo) and store them. Returns their ids.
+        ``camera`` bounds their radii in pixels (default: ``set_camera``'s)."""
         st = self.settings
         M, N = st.gather_m, st.gather_n
         C = M * N
@@ -282,7 +288,7 @@ class ILVCache:
         with np.errstate(divide="ignore"):
             curv_limit = np.where(kappa > 0, np.arccos(st.criteria.s_curv) / kappa, np.inf)
         radius = np.minimum(st.radius_scale * d_avg, curv_limit)
-        px = self.pixel_footprint(s.p)
+        px = self.pixel_footprint(s.p, camera)
         lo = st.min_radius * self.diagonal + np.where(np.isfinite(px), st.min_radius_pixels * px, 0.0)
         hi = np.minimum(st.max_radius * self.diagonal, np.where(np.isfinite(px), st.max_radius_pixels * px, np.inf))
         radius = np.clip(radius, lo, hi)
@@ -529,38 +535,21 @@ class ILVCache:
 
     def indirect(self, s: Surface, sample, rng, cancel=None):
         """(Lind, Lcaust, W) for shading points, creating records where too few are valid (figure 2)."""
-        st = self.settings
         n = len(s.p)
         look = self.lookup(s)
         todo = np.nonzero(~self.covered(s, look))[0]
-        rounds = 0
-        while len(todo):
-            if cancel is not None and cancel():
-                raise Cancelled()
-            rounds += 1
-            if rounds >= st.max_rounds:
-                pick = todo
-            else:
-                pick = self._pick_round(s.p, todo, rounds - 1, rng)
-            if self.record_budget is not None:  # records left for this frame (shared by the threads)
-                with self.lock:
-                    allow = int(min(len(pick), max(self.record_budget, 0)))
-                    self.record_budget -= allow
-                if allow == 0:
-                    break
-                pick = rng.permutation(pick)[:allow]
-            self.create(subset_of(s, np.sort(pick)), rng, cancel)
-            sub = subset_of(s, todo)
-            new_look = self.lookup(sub)
-            _assign(look, todo, new_look)
-            todo = todo[~self.covered(sub, new_look)]
+        if len(todo) and self.deferred is not None:
+            with self.lock:
+                self.deferred.append(subset_of(s, todo))
+        else:
+            todo = self._cover(s, look, todo, rng, cancel, self._take_from_budget)
         with self.lock:
             self.stats["lookups"] += n
             self.stats["records_reused"] += int((look.count > 0).sum())
             self.stats["weight_sum"] += float(look.weight.sum())
         lind, lcaus = self.radiance(s, look)
         weight = look.weight
-        if len(todo):  # over this frame's record budget (viewport): see ``record_budget``
+        if len(todo):  # over this frame's record budget, or left to later: ``record_budget``, ``deferred``
             weight = weight.copy()
             weight[todo] = 0.0
             # points with no valid record at all (diffuse or glossy part) get the RT gather
@@ -575,6 +564,67 @@ class ILVCache:
                 lind, lcaus = lind.copy(), lcaus.copy()
                 lind[none], lcaus[none] = fl, fc
         return lind, lcaus, weight
+
+    def _cover(self, s, look, todo, rng, cancel, take, camera=None):
+        """Figure 2's rounds: records at the uncovered points ``todo`` of ``s`` until each has enough
+        valid ones (``look`` is updated), as many as ``take(k)`` allows of the k each round wants.
+        Returns the points still uncovered."""
+        rounds = 0
+        while len(todo):
+            if cancel is not None and cancel():
+                raise Cancelled()
+            rounds += 1
+            if rounds >= self.settings.max_rounds:
+                pick = todo
+            else:
+                pick = self._pick_round(s.p, todo, rounds - 1, rng)
+            allow = take(len(pick))
+            if allow == 0:
+                break
+            if allow < len(pick):
+                pick = rng.permutation(pick)[:allow]
+            self.create(subset_of(s, np.sort(pick)), rng, cancel, camera)
+            sub = subset_of(s, todo)
+            new_look = self.lookup(sub)
+            _assign(look, todo, new_look)
+            todo = todo[~self.covered(sub, new_look)]
+        return todo
+
+    def _take_from_budget(self, k):
+        """How many of k new records this frame's ``record_budget`` still allows (shared by the threads)."""
+        if self.record_budget is None:
+            return k
+        with self.lock:
+            allow = int(min(k, max(self.record_budget, 0)))
+            self.record_budget -= allow
+        return allow
+
+    def create_deferred(self, pending, rng, camera=None, budget=None, cancel=None):
+        """The records ``indirect`` left to later (the points it filed in ``deferred``): figure 2's
+        rounds over all of them at once, at most ``budget`` records (None: no limit), their radii
+        bounded by ``camera``'s pixels. Returns the number made.
+
+        The points are put in a fixed order first (by position), so the records do not depend on
+        which shading thread filed its points first."""
+        pending = [p for p in pending if len(p.p)]
+        if not pending:
+            return 0
+        s = Surface(*(None if getattr(pending[0], f) is None else np.concatenate([getattr(q, f) for q in pending])
+                      for f in Surface.__dataclass_fields__))
+        order = np.lexsort(np.asarray(s.p, np.float64).T[::-1])
+        s = subset_of(s, order)
+        look = self.lookup(s)
+        todo = np.nonzero(~self.covered(s, look))[0]
+        before = self.stats["records_created"]
+        left = [np.inf if budget is None else int(budget)]
+
+        def take(k):
+            allow = int(min(k, max(left[0], 0)))
+            left[0] -= allow
+            return allow
+
+        self._cover(s, look, todo, rng, cancel, take, camera)
+        return self.stats["records_created"] - before
 
     def _pick_round(self, p, todo, round_index, rng):
         """The uncovered points ``todo`` that become records in round ``round_index``.

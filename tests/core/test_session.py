@@ -289,3 +289,81 @@ def test_a_moving_camera_takes_one_f12_samples_light_samples_and_a_still_one_a_w
     seen.clear()
     s.step(cams[1])  # still: refining
     assert set(seen) == {12}
+
+
+def _record_threads(monkeypatch):
+    """The names of the threads ILVCache.create runs on, in call order."""
+    import threading
+
+    from ilv_engine.ilv.cache import ILVCache
+
+    names = []
+    real = ILVCache.create
+
+    def spy(self, *args, **kwargs):
+        names.append(threading.current_thread().name)
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(ILVCache, "create", spy)
+    return names
+
+
+def test_a_moving_frame_leaves_its_records_to_the_records_thread(monkeypatch):
+    names = _record_threads(monkeypatch)
+    s = ViewportSession(room(), SETTINGS.with_(threads=2), "ilv", ILV, fraction=0.3, seed=2)
+    cams = orbit_cameras(cam(48, 40), s.scene, 3, 30.0)
+    s.step(cams[0])  # the first picture: its records at once, on the shading threads
+    assert names and not any(n.startswith("ilv-records") for n in names)
+    n_first = len(s.cache)
+    names.clear()
+    moved = s.step(cams[1])
+    assert np.isfinite(moved.image).all()
+    s._join_records()
+    # every record the moving frame wanted was made after it, on the records thread, and is in
+    assert names and all(n.startswith("ilv-records") for n in names)
+    assert len(s.cache) > n_first
+    # the points that waited for them were shaded with W = 0: the next frame resamples them first
+    assert (s.points.weight[s.points.alive & (s.points.age == 0)] == 0).any()
+    names.clear()
+    s.step(cams[1])  # still: refinement makes its records at once
+    assert s._records_job is None
+    assert not any(n.startswith("ilv-records") for n in names)
+    s.step(cams[2])
+    s.close()  # joins the records job of the last moving frame
+    assert s._records_job is None
+
+
+def test_one_thread_makes_every_record_in_order(monkeypatch):
+    names = _record_threads(monkeypatch)
+    s = ViewportSession(room(), SETTINGS, "ilv", ILV, fraction=0.3, seed=2)  # threads=1
+    for c in orbit_cameras(cam(48, 40), s.scene, 3, 30.0):
+        s.step(c)
+        assert s._records_job is None
+    assert names and not any(n.startswith("ilv-records") for n in names)
+    s.close()
+
+
+def test_deferred_records_do_not_depend_on_the_order_the_threads_filed_them():
+    from ilv_engine.ilv.cache import ILVCache
+    from ilv_engine.integrator import RenderContext, subset_of
+
+    sc = room()
+    ctx = RenderContext.build(sc)
+    c = cam(24, 20)
+    # the first hits of the pixels, split in two parts as two shading threads would file them
+    from ilv_engine.camera import generate_rays
+    from ilv_engine.integrator import surface_at
+
+    o, d = generate_rays(c, np.arange(24 * 20) % 24 + 0.5, np.arange(24 * 20) // 24 + 0.5)
+    surf = surface_at(ctx, o, d, ctx.tracer.intersect(o, d))
+    parts = [subset_of(surf, np.arange(0, 200)), subset_of(surf, np.arange(200, len(surf.p)))]
+    made = []
+    for order in (parts, parts[::-1]):
+        cache = ILVCache(ctx, SETTINGS, ILV)
+        n = cache.create_deferred(list(order), np.random.default_rng(4), camera=c)
+        made.append(cache.records.position[:len(cache)].copy())
+        assert n == len(cache) > 0
+    np.testing.assert_array_equal(made[0], made[1])
+    # a budget caps them
+    cache = ILVCache(ctx, SETTINGS, ILV)
+    assert cache.create_deferred(parts, np.random.default_rng(4), camera=c, budget=3) == 3 == len(cache)
