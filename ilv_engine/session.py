@@ -253,8 +253,16 @@ class ViewportSession:
         sparse = frame.empty.mean() > SPARSE_FRAME
         first = not (~frame.empty).any()
         if not first:
-            # the priority image reads the points, the hole filling writes the colours: side by side
-            prio = self._pool.submit(priority_image, frame, use_weight=self.cache is not None, still=still)
+            # the priority image and the error diffusion read the frame's age, W and density, the
+            # hole filling writes its colours: side by side
+            count = self._sample_count(npx, fraction, budget_ms)
+            use_weight = self.cache is not None
+
+            def prioritize():
+                p = priority_image(frame, use_weight=use_weight, still=still)
+                return p, choose_samples(p, count, self.rng)
+
+            prio = self._pool.submit(prioritize)
         if not sparse:
             frame = fill_holes(frame)
         if first and not self.progressive:
@@ -264,9 +272,7 @@ class ViewportSession:
             priority = np.ones((H, W), np.float32)
             idx = choose_samples(priority, self._sample_count(npx, fraction, budget_ms), self.rng)
         else:
-            count = self._sample_count(npx, fraction, budget_ms)
-            priority = prio.result()
-            idx = choose_samples(priority, count, self.rng)
+            priority, idx = prio.result()
         self.last_frame, self.last_priority = frame, priority
         # the records the last frame left to later are in before this frame's lookups
         self._join_records()
