@@ -56,6 +56,12 @@ class PointCache:
                 alive = np.nonzero(self.alive)[0]
                 oldest = alive[np.argsort(-self.age[alive].astype(np.int16), kind="stable")[:n - len(free)]]
                 slots = np.concatenate([free, oldest])
+        if jit.enabled() and weight is not None and obj is None and normal is not None:  # the viewport's case
+            _store_kernel(slots, np.asarray(position, np.float32), np.asarray(radiance, np.float32),
+                          np.asarray(weight, np.float32), np.asarray(normal, np.float32), int(view),
+                          self.position, self.radiance, self.age, self.weight, self.object, self.normal,
+                          self.samples, self.view, self.mixed, self.alive)
+            return slots
         self.position[slots] = position
         self.radiance[slots] = radiance
         self.age[slots] = 0
@@ -113,6 +119,25 @@ def _free_then_oldest_kernel(alive, age, slots):
             if k < n:
                 slots[k] = i
             start[age[i]] = k + 1
+
+
+@jit.kernel
+def _store_kernel(slots, position, radiance, weight, normal, view, P_position, P_radiance, P_age, P_weight,
+                  P_object, P_normal, P_samples, P_view, P_mixed, P_alive):
+    """``add``'s stores in one pass over the new points (no object id: -1)."""
+    for k in range(slots.shape[0]):
+        i = slots[k]
+        for c in range(3):
+            P_position[i, c] = position[k, c]
+            P_radiance[i, c] = radiance[k, c]
+            P_normal[i, c] = normal[k, c]
+        P_age[i] = 0
+        P_weight[i] = weight[k]
+        P_object[i] = -1
+        P_samples[i] = 1
+        P_view[i] = view
+        P_mixed[i] = False
+        P_alive[i] = True
 
 
 @jit.kernel

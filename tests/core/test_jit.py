@@ -273,6 +273,30 @@ def test_point_cache_slots_and_aging_are_the_same_in_both_forms(dead_share, rng)
     assert 0 < la.sum() < 5000  # some aged out
 
 
+def test_point_cache_stores_are_the_same_in_both_forms(rng):
+    """The viewport's add (W, normal, view id) over live, dead, refined and mixed slots."""
+    from ilv_engine.render_cache.points import PointCache
+
+    data = [(rng.random((k, 3), dtype=np.float32), rng.random((k, 3), dtype=np.float32),
+             rng.random(k, dtype=np.float32), rng.standard_normal((k, 3)).astype(np.float32)) for k in (300, 900)]
+
+    def run():
+        cache = PointCache(1000)
+        cache.add(np.zeros((1000, 3), np.float32), np.zeros((1000, 3), np.float32), obj=np.arange(1000))
+        cache.age[:] = np.random.default_rng(3).integers(0, 40, 1000)
+        cache.alive[::7] = False
+        cache.mixed[::5] = True
+        cache.samples[::3] = 9
+        slots = [cache.add(p, r, w, view=v, normal=n) for v, (p, r, w, n) in enumerate(data, start=4)]
+        fields = ("position", "radiance", "age", "weight", "object", "normal", "samples", "view", "mixed", "alive")
+        return slots, [getattr(cache, f).copy() for f in fields]
+
+    (sa, fa), (sb, fb) = both(run)
+    for x, y in zip(sa + fa, sb + fb):
+        np.testing.assert_array_equal(x, y)
+    assert (fa[1] == 0).any() and (fa[7] == 5).any() and (fa[4] == -1).any() and fa[8].any()
+
+
 def _glossy_room():
     """The test room with a glossy block and a spot light beside the point light."""
     from ilv_engine.scene import SPOT, SceneModel
