@@ -15,6 +15,7 @@ The image shown is filtered with the scene's pixel filter (``render_cache/recons
 """
 from __future__ import annotations
 
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -42,6 +43,9 @@ class FrameResult:
     stats: dict = field(default_factory=dict)
 
 DEFER_RECORDS = True  # see _render_cache_step
+# records a call of the records thread makes at most: the next frame waits for one such call
+# at most (about 3 ms a record at 32 x 64 gather cells on this machine)
+DEFER_BATCH = 4
 
 
 def _same_camera(a, b):
@@ -96,6 +100,7 @@ class ViewportSession:
         # prepared (``_render_cache_step``)
         self._records_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ilv-records")
         self._records_job = None
+        self._records_stop = threading.Event()
         self.set_scene(scene)
 
     # -- scene changes -------------------------------------------------------------------
@@ -191,9 +196,12 @@ class ViewportSession:
             self._records_pool.shutdown(wait=True)
 
     def _join_records(self):
-        """Wait for the records the last moving frame left to later (``_render_cache_step``)."""
+        """End the records thread's work on what the last moving frame left to later
+        (``_render_cache_step``): it finishes the call it is in; the points it had no time for are
+        sampled again (their W is 0)."""
         job, self._records_job = self._records_job, None
         if job is not None:
+            self._records_stop.set()
             job.result()
 
     def clear_caches(self):
@@ -282,7 +290,8 @@ class ViewportSession:
         # records: the points that need one are shaded as over a record budget (a small RT
         # gather, W = 0, so the next frame resamples them first), and their records are made
         # on a third thread while the next frame is prepared (its reprojection, priority and
-        # sampling leave a core mostly idle). A still camera makes them at once, so refinement
+        # sampling leave a core mostly idle), a few at a time, until that frame's shading begins
+        # (what is left waits for later frames). A still camera makes them at once, so refinement
         # converges to the F12 image; one thread (``threads == 1``) keeps every step in order.
         defer = DEFER_RECORDS and self.cache is not None and not still and not first and self.settings.threads >= 2
         if self.cache is not None:
@@ -297,7 +306,9 @@ class ViewportSession:
                 pending, self.cache.deferred = self.cache.deferred, None
         if pending:
             rng = np.random.default_rng(self.rng.integers(0, 2 ** 63))
-            self._records_job = self._records_pool.submit(self.cache.create_deferred, pending, rng, camera, budget)
+            self._records_stop = threading.Event()
+            self._records_job = self._records_pool.submit(self.cache.create_deferred, pending, rng, camera, budget,
+                                                          stop=self._records_stop, batch=DEFER_BATCH)
         self._last_shade_s = time.perf_counter() - t_shade
         if len(idx):
             self._sec_per_pixel = self._last_shade_s / len(idx)

@@ -599,10 +599,15 @@ class ILVCache:
             self.record_budget -= allow
         return allow
 
-    def create_deferred(self, pending, rng, camera=None, budget=None, cancel=None):
+    def create_deferred(self, pending, rng, camera=None, budget=None, cancel=None, stop=None, batch=None):
         """The records ``indirect`` left to later (the points it filed in ``deferred``): figure 2's
         rounds over all of them at once, at most ``budget`` records (None: no limit), their radii
         bounded by ``camera``'s pixels. Returns the number made.
+
+        ``stop`` (a ``threading.Event``, optional) ends the work early: it is read before each
+        ``create`` call, which makes at most ``batch`` records (None: no limit), so stopping waits
+        for one batch at most. The points left over keep W = 0 from their frame: the render cache
+        samples them again first, and they come back here if still uncovered.
 
         The points are put in a fixed order first (by position), so the records do not depend on
         which shading thread filed its points first."""
@@ -617,9 +622,12 @@ class ILVCache:
         todo = np.nonzero(~self.covered(s, look))[0]
         before = self.stats["records_created"]
         left = [np.inf if budget is None else int(budget)]
+        most = np.inf if batch is None else int(batch)
 
         def take(k):
-            allow = int(min(k, max(left[0], 0)))
+            if stop is not None and stop.is_set():
+                return 0
+            allow = int(min(k, max(left[0], 0), most))
             left[0] -= allow
             return allow
 

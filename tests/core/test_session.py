@@ -318,6 +318,7 @@ def test_a_moving_frame_leaves_its_records_to_the_records_thread(monkeypatch):
     names.clear()
     moved = s.step(cams[1])
     assert np.isfinite(moved.image).all()
+    s._records_job.result()  # let it finish (the next frame's join would end it after its current call)
     s._join_records()
     # every record the moving frame wanted was made after it, on the records thread, and is in
     assert names and all(n.startswith("ilv-records") for n in names)
@@ -367,3 +368,18 @@ def test_deferred_records_do_not_depend_on_the_order_the_threads_filed_them():
     # a budget caps them
     cache = ILVCache(ctx, SETTINGS, ILV)
     assert cache.create_deferred(parts, np.random.default_rng(4), camera=c, budget=3) == 3 == len(cache)
+    # a stop ends them after the call (of at most ``batch`` records) it is in
+    import threading
+
+    stop = threading.Event()
+    cache = ILVCache(ctx, SETTINGS, ILV)
+    real = cache.create
+
+    def create_then_stop(*args, **kwargs):
+        ids = real(*args, **kwargs)
+        stop.set()
+        return ids
+
+    cache.create = create_then_stop
+    assert cache.create_deferred(parts, np.random.default_rng(4), camera=c, stop=stop, batch=2) == 2 == len(cache)
+    assert cache.create_deferred(parts, np.random.default_rng(4), camera=c, stop=stop) == 0
