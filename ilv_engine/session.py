@@ -112,6 +112,7 @@ class ViewportSession:
         extent = 1.0 if b is None else max(float(np.max(np.asarray(b[1]) - np.asarray(b[0]))), 1.0)
         self._background_distance = 1e4 * extent  # where points of pixels that see the background sit
         self.ctx = RenderContext.build(scene, tracer_threads=1)
+        self._stats_mark = None  # the ILV cache's counters when the last frame ended (see step)
         self.cache = None
         self.last_frame = self.last_priority = None
         self._edits = []
@@ -220,7 +221,9 @@ class ViewportSession:
         t0 = time.perf_counter()
         fraction = self.fraction if fraction is None else fraction
         budget_ms = self.budget_ms if budget_ms is None else budget_ms
-        before = dict(self.cache.stats) if self.cache is not None else None
+        # the counters from where the last frame ended: the records the records thread makes
+        # between two frames count in the next one
+        before = None if self.cache is None else (self._stats_mark or dict(self.cache.stats))
         if self.method == "rt":
             result = render_image(self.ctx, camera, self.settings.with_(seed=self.settings.seed + self.frame_index))
             image, pixels = result.combined, camera.width * camera.height
@@ -233,7 +236,8 @@ class ViewportSession:
         stats = {"ms": 1000 * (time.perf_counter() - t0), "pixels": int(pixels), "frame": self.frame_index - 1,
                  "pixel_share": float(pixels) / max(camera.width * camera.height, 1)}
         if self.cache is not None:
-            after = self.cache.stats
+            after = dict(self.cache.stats)
+            self._stats_mark = after
             stats["records_created"] = after["records_created"] - before["records_created"]
             stats["records_reused"] = after["records_reused"] - before["records_reused"]
             stats["records"] = len(self.cache)

@@ -383,3 +383,19 @@ def test_deferred_records_do_not_depend_on_the_order_the_threads_filed_them():
     cache.create = create_then_stop
     assert cache.create_deferred(parts, np.random.default_rng(4), camera=c, stop=stop, batch=2) == 2 == len(cache)
     assert cache.create_deferred(parts, np.random.default_rng(4), camera=c, stop=stop) == 0
+
+
+def test_records_the_records_thread_makes_count_in_a_frame():
+    s = ViewportSession(room(), SETTINGS.with_(threads=2), "ilv", ILV, fraction=0.3, seed=2)
+    cams = orbit_cameras(cam(48, 40), s.scene, 4, 30.0)
+    import time
+
+    made = []
+    for c in cams:
+        made.append(s.step(c).stats["records_created"])
+        time.sleep(0.1)  # the caller's work between frames (the thread goes on meanwhile)
+    s._join_records()
+    # every record is counted in one frame (the last frame's thread work is ended by close, uncounted)
+    assert sum(made) == len(s.cache) - (s.cache.stats["records_created"] - s._stats_mark["records_created"])
+    assert sum(made[1:]) > 0
+    s.close()
