@@ -15,6 +15,7 @@ The image shown is filtered with the scene's pixel filter (``render_cache/recons
 """
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -32,6 +33,8 @@ from .render_cache.reconstruction import pixel_filter
 from .render_cache.reproject import Frame, fill_holes, reproject
 from .settings import RenderSettings
 
+log = logging.getLogger("ilv_preview")
+
 METHODS = ("rt", "rc", "ilv")
 SHADE_CHUNK = 16384  # pixels shaded in one batch
 SPARSE_FRAME = 0.3   # share of pixels without a point above which holes are filled after shading
@@ -42,9 +45,10 @@ class FrameResult:
     image: np.ndarray                  # (H, W, 3) float32 linear radiance
     stats: dict = field(default_factory=dict)
 
+
 DEFER_RECORDS = True  # see _render_cache_step
-# records a call of the records thread makes at most: the next frame waits for one such call
-# at most (about 3 ms a record at 32 x 64 gather cells on this machine)
+# records a call of the records thread makes at most: a stop waits for one such call at most
+# (about 3 ms a record at 32 x 64 gather cells on this machine)
 DEFER_BATCH = 4
 
 
@@ -99,8 +103,8 @@ class ViewportSession:
         # the ILV records a moving frame leaves to later are made here while the next frame is
         # prepared (``_render_cache_step``)
         self._records_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ilv-records")
-        self._records_job = None
-        self._records_stop = threading.Event()
+        self._records_jobs = []  # its work not yet joined, oldest first
+        self._records_stop = threading.Event()  # ends the newest job (the older ones have theirs set)
         self.set_scene(scene)
 
     # -- scene changes -------------------------------------------------------------------
@@ -189,21 +193,37 @@ class ViewportSession:
         return region, max(e[1] for e in self._edits)
 
     def close(self):
-        """Stop the shading threads (the session cannot step afterwards)."""
+        """Stop the shading threads (the session cannot step afterwards). An error of the records
+        thread's last work is logged, not raised: closing always succeeds."""
         try:
             self._join_records()
+        except Exception:  # noqa: BLE001
+            log.exception("ILV Preview: the records thread failed")
         finally:
             self._pool.shutdown(wait=True)
             self._records_pool.shutdown(wait=True)
 
     def _join_records(self):
-        """End the records thread's work on what the last moving frame left to later
+        """End the records thread's work on what moving frames left to later
         (``_render_cache_step``): it finishes the call it is in; the points it had no time for are
-        sampled again (their W is 0)."""
-        job, self._records_job = self._records_job, None
-        if job is not None:
-            self._records_stop.set()
+        sampled again (their W is 0). Re-raises what that work raised."""
+        self._records_stop.set()
+        jobs, self._records_jobs = self._records_jobs, []
+        for job in jobs:
             job.result()
+
+    def _defer_records(self, pending, camera, budget):
+        """Hand the points a moving frame filed to the records thread; the work the frame before
+        handed it ends after its current call (the points of it still uncovered that this frame
+        sampled again are in ``pending``)."""
+        self._records_stop.set()
+        for job in [j for j in self._records_jobs if j.done()]:
+            self._records_jobs.remove(job)
+            job.result()
+        rng = np.random.default_rng(self.rng.integers(0, 2 ** 63))
+        self._records_stop = threading.Event()
+        self._records_jobs.append(self._records_pool.submit(
+            self.cache.create_deferred, pending, rng, camera, budget, stop=self._records_stop, batch=DEFER_BATCH))
 
     def clear_caches(self):
         """Forget every cached point and ILV record (the scene stays)."""
@@ -286,17 +306,17 @@ class ViewportSession:
         else:
             priority, idx = prio.result()
         self.last_frame, self.last_priority = frame, priority
-        # the records the last frame left to later are in before this frame's lookups
-        self._join_records()
         t_shade = time.perf_counter()
         budget = self.records_per_frame if self.progressive else None
         # While the camera moves (and two threads are allowed), the shading threads make no ILV
         # records: the points that need one are shaded as over a record budget (a small RT
-        # gather, W = 0, so the next frame resamples them first), and their records are made
-        # on a third thread while the next frame is prepared (its reprojection, priority and
-        # sampling leave a core mostly idle), a few at a time, until that frame's shading begins
-        # (what is left waits for later frames). A still camera makes them at once, so refinement
-        # converges to the F12 image; one thread (``threads == 1``) keeps every step in order.
+        # gather, W = 0, so the next frames resample them first), and their records are made on
+        # a third thread, a few at a time, while the next frame is prepared (its reprojection,
+        # priority and sampling leave a core mostly idle) and shaded (its lookups see the records
+        # made so far), until the next moving frame hands over its own points (the uncovered
+        # ones it sampled again among them). A still camera makes its records at once, so
+        # refinement converges to the F12 image; one thread (``threads == 1``) keeps every step
+        # in order.
         defer = DEFER_RECORDS and self.cache is not None and not still and not first and self.settings.threads >= 2
         if self.cache is not None:
             self.cache.record_budget = budget
@@ -309,10 +329,7 @@ class ViewportSession:
                 self.cache.record_budget = None
                 pending, self.cache.deferred = self.cache.deferred, None
         if pending:
-            rng = np.random.default_rng(self.rng.integers(0, 2 ** 63))
-            self._records_stop = threading.Event()
-            self._records_job = self._records_pool.submit(self.cache.create_deferred, pending, rng, camera, budget,
-                                                          stop=self._records_stop, batch=DEFER_BATCH)
+            self._defer_records(pending, camera, budget)
         self._last_shade_s = time.perf_counter() - t_shade
         if len(idx):
             self._sec_per_pixel = self._last_shade_s / len(idx)

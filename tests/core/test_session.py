@@ -318,7 +318,8 @@ def test_a_moving_frame_leaves_its_records_to_the_records_thread(monkeypatch):
     names.clear()
     moved = s.step(cams[1])
     assert np.isfinite(moved.image).all()
-    s._records_job.result()  # let it finish (the next frame's join would end it after its current call)
+    for job in s._records_jobs:  # let it finish (the next moving frame would end it after its current call)
+        job.result()
     s._join_records()
     # every record the moving frame wanted was made after it, on the records thread, and is in
     assert names and all(n.startswith("ilv-records") for n in names)
@@ -327,11 +328,12 @@ def test_a_moving_frame_leaves_its_records_to_the_records_thread(monkeypatch):
     assert (s.points.weight[s.points.alive & (s.points.age == 0)] == 0).any()
     names.clear()
     s.step(cams[1])  # still: refinement makes its records at once
-    assert s._records_job is None
+    assert not s._records_jobs
     assert not any(n.startswith("ilv-records") for n in names)
     s.step(cams[2])
-    s.close()  # joins the records job of the last moving frame
-    assert s._records_job is None
+    assert s._records_jobs
+    s.close()  # ends and joins the records job of the last moving frame
+    assert not s._records_jobs
 
 
 def test_one_thread_makes_every_record_in_order(monkeypatch):
@@ -339,7 +341,7 @@ def test_one_thread_makes_every_record_in_order(monkeypatch):
     s = ViewportSession(room(), SETTINGS, "ilv", ILV, fraction=0.3, seed=2)  # threads=1
     for c in orbit_cameras(cam(48, 40), s.scene, 3, 30.0):
         s.step(c)
-        assert s._records_job is None
+        assert not s._records_jobs
     assert names and not any(n.startswith("ilv-records") for n in names)
     s.close()
 
@@ -399,3 +401,35 @@ def test_records_the_records_thread_makes_count_in_a_frame():
     assert sum(made) == len(s.cache) - (s.cache.stats["records_created"] - s._stats_mark["records_created"])
     assert sum(made[1:]) > 0
     s.close()
+
+
+def test_a_moving_frame_ends_the_records_work_of_the_one_before_and_errors_come_back():
+    s = ViewportSession(room(), SETTINGS.with_(threads=2), "ilv", ILV, fraction=0.3, seed=2)
+    cams = orbit_cameras(cam(48, 40), s.scene, 4, 45.0)
+    s.step(cams[0])
+    stops = []
+    real = s.cache.create_deferred
+
+    def spy(pending, rng, camera=None, budget=None, cancel=None, stop=None, batch=None):
+        stops.append(stop)
+        return real(pending, rng, camera, budget, cancel, stop, batch)
+
+    s.cache.create_deferred = spy
+    s.step(cams[1])
+    s.step(cams[2])
+    assert len(stops) == 2 and stops[0].is_set() and not stops[1].is_set()
+    s.close()
+    assert stops[1].is_set()
+
+    s = ViewportSession(room(), SETTINGS.with_(threads=2), "ilv", ILV, fraction=0.3, seed=2)
+    s.step(cams[0])
+
+    def boom(*args, **kwargs):
+        raise RuntimeError("records thread failed")
+
+    s.cache.create_deferred = boom
+    s.step(cams[1])
+    with pytest.raises(RuntimeError, match="records thread failed"):
+        s._join_records()
+    s.step(cams[2])
+    s.close()  # logs the last failure, raises nothing
