@@ -407,19 +407,17 @@ def test_a_moving_frame_ends_the_records_work_of_the_one_before_and_errors_come_
     s = ViewportSession(room(), SETTINGS.with_(threads=2), "ilv", ILV, fraction=0.3, seed=2)
     cams = orbit_cameras(cam(48, 40), s.scene, 4, 45.0)
     s.step(cams[0])
-    stops = []
-    real = s.cache.create_deferred
-
-    def spy(pending, rng, camera=None, budget=None, cancel=None, stop=None, batch=None):
-        stops.append(stop)
-        return real(pending, rng, camera, budget, cancel, stop, batch)
-
-    s.cache.create_deferred = spy
+    # the thread makes nothing here, so each moving frame has points to hand over (those the
+    # frame before left uncovered, sampled again first)
+    s.cache.create_deferred = lambda *args, **kwargs: 0
     s.step(cams[1])
+    first = s._records_stop
+    assert s._records_jobs and not first.is_set()
     s.step(cams[2])
-    assert len(stops) == 2 and stops[0].is_set() and not stops[1].is_set()
+    second = s._records_stop
+    assert second is not first and first.is_set() and not second.is_set()
     s.close()
-    assert stops[1].is_set()
+    assert second.is_set() and not s._records_jobs
 
     s = ViewportSession(room(), SETTINGS.with_(threads=2), "ilv", ILV, fraction=0.3, seed=2)
     s.step(cams[0])
