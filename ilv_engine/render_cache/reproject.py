@@ -18,7 +18,6 @@ and 1 (corners) over the pixels that have points, and where the 3x3 finds none a
 """
 from __future__ import annotations
 
-import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -447,12 +446,10 @@ def _reproject_compiled(points, camera, depth_tolerance, view, occluded, suspect
         args = (points.position, points.normal, points.alive, points.mixed, points.view, points.age, m, vz, e,
                 bool(camera.is_ortho), np.float32(0.5 * W), np.float32(0.5 * H), near, vid)
         # the two halves of the slots into two z-buffers side by side, then merged (same result)
-        work = _scratch(H, W)
-        zbest, abest, second = work["zbest"], work["abest"], work["second"]
-        zbest.fill(np.inf)
-        abest.fill(0)
-        for a, v in zip(second, (-1, np.inf, 0, np.inf, 0)):
-            a.fill(v)
+        zbest = np.full(npx, np.inf, np.float32)
+        abest = np.zeros(npx, np.int16)
+        second = (np.full(npx, -1, np.int64), np.full(npx, np.inf, np.float32), np.zeros(npx, np.int32),
+                  np.full(npx, np.inf, np.float32), np.zeros(npx, np.int16))
         half = points.capacity // 2
         jit.in_parallel(
             lambda: _zbuffer_kernel(*args, point_img, depth_img, count, zbest, abest, W, H, 0, half),
@@ -460,14 +457,17 @@ def _reproject_compiled(points, camera, depth_tolerance, view, occluded, suspect
         _merge_zbuffers_kernel(point_img, depth_img, count, zbest, abest, *second)
     point2 = point_img.reshape(H, W)
     depth2 = depth_img.reshape(H, W)
-    work = _scratch(H, W)
-    culled, ask, scratch = work["culled"], work["ask"], work["cull"]
-    culled.fill(False)
-    ask.fill(False)
-    if suspect is not None and occluded is not None and np.shape(suspect[0]) == (H, W):
+    culled = np.zeros((H, W), bool)
+    ask = np.zeros((H, W), bool)
+    if suspect is not None and occluded is not None:
         region, before = np.ascontiguousarray(suspect[0], bool), int(suspect[1])
     else:
-        region, before = work["no_region"], 0
+        region, before = np.zeros((1, 1), bool), 0
+    if region.shape != (H, W):
+        region = np.zeros((H, W), bool)
+    scratch = (np.empty((H, W, 3), np.float32), np.empty((H, W), np.float32), np.empty((H, W), np.bool_),
+               np.empty((H, W), np.float32), np.empty((H, W), np.float32), np.empty((H, W, 3), np.float32),
+               np.empty((H, W), np.float32))
     args = (point2, depth2, points.age, points.view, points.normal, vid, np.float32(1.0 + depth_tolerance),
             occluded is not None, region, before, culled, ask, np.float32(ISOLATED))
     mid = H // 2  # two bands of rows side by side
@@ -481,27 +481,6 @@ def _reproject_compiled(points, camera, depth_tolerance, view, occluded, suspect
     fargs = (point2, depth2, culled, points.radiance, points.age, points.weight, color, age, weight, np.uint8(MAX_AGE))
     jit.in_parallel(lambda: _frame_kernel(*fargs, 0, mid), lambda: _frame_kernel(*fargs, mid, H))
     return Frame(color, depth2, point2, age, weight, count.reshape(H, W))
-
-
-_SCRATCH = threading.local()
-
-
-def _scratch(H, W):
-    """The compiled form's working images for an H x W frame, kept per thread between frames (a
-    frame's worth of fresh pages costs more than refilling them); none of them leaves ``reproject``."""
-    work = getattr(_SCRATCH, "work", None)
-    if work is None or work["shape"] != (H, W):
-        npx = H * W
-        work = {"shape": (H, W), "zbest": np.empty(npx, np.float32), "abest": np.empty(npx, np.int16),
-                "second": (np.empty(npx, np.int64), np.empty(npx, np.float32), np.empty(npx, np.int32),
-                           np.empty(npx, np.float32), np.empty(npx, np.int16)),
-                "culled": np.empty((H, W), bool), "ask": np.empty((H, W), bool),
-                "no_region": np.zeros((H, W), bool),
-                "cull": (np.empty((H, W, 3), np.float32), np.empty((H, W), np.float32), np.empty((H, W), np.bool_),
-                         np.empty((H, W), np.float32), np.empty((H, W), np.float32), np.empty((H, W, 3), np.float32),
-                         np.empty((H, W), np.float32))}
-        _SCRATCH.work = work
-    return work
 
 
 
