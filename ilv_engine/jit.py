@@ -146,6 +146,28 @@ def in_parallel(*calls):
     return [first] + [f.result() for f in futures]
 
 
+def in_turns(work, n):
+    """``work(k, worker)`` for k = 0 .. n - 1 on this thread (worker 0) and the helper thread
+    (worker 1), each taking the next k when it is done with one, so a thread slowed by other work
+    (the viewport's records thread) takes fewer; each worker's ks come in increasing order."""
+    if n <= 1:
+        for k in range(n):
+            work(k, 0)
+        return
+    ks = iter(range(n))
+    lock = threading.Lock()
+
+    def run(worker):
+        while True:
+            with lock:
+                k = next(ks, None)
+            if k is None:
+                return
+            work(k, worker)
+
+    in_parallel(lambda: run(0), lambda: run(1))
+
+
 def _helper_pool():
     global _HELPER
     with _lock:

@@ -27,6 +27,7 @@ from ..camera import inverse4, project
 from .points import MAX_AGE
 
 ISOLATED = 3  # points in its 3x3 (itself included) below which an older point is ray-tested
+CHUNKS = 8  # runs of slots / bands of rows the compiled passes split into (see jit.in_turns)
 NO_VIEW = np.iinfo(np.int64).min  # ``view=None`` in the compiled kernels (no point has this view id)
 
 
@@ -293,8 +294,9 @@ def _zbuffer_kernel(position, normal, alive, mixed, pview, age, m, vz, e, ortho,
 
 @jit.kernel
 def _merge_zbuffers_kernel(point_img, depth_img, count, zbest, abest, point2, depth2, count2, zbest2, abest2):
-    """Merge the z-buffer of the later slots (``*2``) into the first: the smaller key wins, then the
-    younger point, then the later slot; the depth is the smallest among the winning key's points."""
+    """Merge the second z-buffer (``*2``) into the first: the smaller key wins, then the younger
+    point, then the later slot; the depth is the smallest among the winning key's points. (Each
+    buffer saw its slots in increasing order, so within one the later slot won already.)"""
     for q in range(point_img.shape[0]):
         count[q] += count2[q]
         if point2[q] < 0:
@@ -303,7 +305,7 @@ def _merge_zbuffers_kernel(point_img, depth_img, count, zbest, abest, point2, de
             point_img[q], depth_img[q], zbest[q], abest[q] = point2[q], depth2[q], zbest2[q], abest2[q]
         elif zbest2[q] == zbest[q]:
             depth_img[q] = min(depth_img[q], depth2[q])
-            if abest2[q] <= abest[q]:
+            if abest2[q] < abest[q] or (abest2[q] == abest[q] and point2[q] > point_img[q]):
                 point_img[q], abest[q] = point2[q], abest2[q]
 
 
@@ -316,7 +318,8 @@ def _cull_kernel(point2, depth2, age, pview, normal, view, factor, test_edges, r
 
     Rows ``y0`` to ``y1`` of ``culled`` and ``ask``; the per-pixel passes before run over two more
     rows each side (the neighbourhoods need them), into the shared scratch images ``nrm`` ...
-    ``m0``: two bands run side by side, and where their margins overlap they write equal values.
+    ``m0``: bands run side by side (two threads taking them in turns), and where their margins
+    overlap they write equal values.
     """
     H, W = point2.shape
     zero, one = np.float32(0.0), np.float32(1.0)
@@ -445,15 +448,16 @@ def _reproject_compiled(points, camera, depth_tolerance, view, occluded, suspect
         near = np.float32(0.0 if camera.is_ortho else 1e-6)
         args = (points.position, points.normal, points.alive, points.mixed, points.view, points.age, m, vz, e,
                 bool(camera.is_ortho), np.float32(0.5 * W), np.float32(0.5 * H), near, vid)
-        # the two halves of the slots into two z-buffers side by side, then merged (same result)
+        # the slots in CHUNKS runs, taken in turns by two threads, each into its own z-buffer;
+        # then the two are merged (same result)
         zbest = np.full(npx, np.inf, np.float32)
         abest = np.zeros(npx, np.int16)
         second = (np.full(npx, -1, np.int64), np.full(npx, np.inf, np.float32), np.zeros(npx, np.int32),
                   np.full(npx, np.inf, np.float32), np.zeros(npx, np.int16))
-        half = points.capacity // 2
-        jit.in_parallel(
-            lambda: _zbuffer_kernel(*args, point_img, depth_img, count, zbest, abest, W, H, 0, half),
-            lambda: _zbuffer_kernel(*args, *second, W, H, half, points.capacity))
+        buffers = ((point_img, depth_img, count, zbest, abest), second)
+        cap = points.capacity
+        jit.in_turns(lambda k, t: _zbuffer_kernel(*args, *buffers[t], W, H, k * cap // CHUNKS, (k + 1) * cap // CHUNKS),
+                     CHUNKS)
         _merge_zbuffers_kernel(point_img, depth_img, count, zbest, abest, *second)
     point2 = point_img.reshape(H, W)
     depth2 = depth_img.reshape(H, W)
@@ -470,8 +474,8 @@ def _reproject_compiled(points, camera, depth_tolerance, view, occluded, suspect
                np.empty((H, W), np.float32))
     args = (point2, depth2, points.age, points.view, points.normal, vid, np.float32(1.0 + depth_tolerance),
             occluded is not None, region, before, culled, ask, np.float32(ISOLATED))
-    mid = H // 2  # two bands of rows side by side
-    jit.in_parallel(lambda: _cull_kernel(*args, 0, mid, *scratch), lambda: _cull_kernel(*args, mid, H, *scratch))
+    bands = min(CHUNKS, max(H // 8, 1))  # bands of rows, taken in turns by two threads
+    jit.in_turns(lambda k, t: _cull_kernel(*args, k * H // bands, (k + 1) * H // bands, *scratch), bands)
     if occluded is not None and ask.any():
         slots = point2[ask]
         culled[ask] = occluded(camera, points.position[slots], points.normal[slots])
@@ -479,7 +483,7 @@ def _reproject_compiled(points, camera, depth_tolerance, view, occluded, suspect
     age = np.empty((H, W), np.uint8)
     weight = np.zeros((H, W), np.float32)
     fargs = (point2, depth2, culled, points.radiance, points.age, points.weight, color, age, weight, np.uint8(MAX_AGE))
-    jit.in_parallel(lambda: _frame_kernel(*fargs, 0, mid), lambda: _frame_kernel(*fargs, mid, H))
+    jit.in_turns(lambda k, t: _frame_kernel(*fargs, k * H // bands, (k + 1) * H // bands), bands)
     return Frame(color, depth2, point2, age, weight, count.reshape(H, W))
 
 
