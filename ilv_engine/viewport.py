@@ -22,8 +22,9 @@ log = logging.getLogger("ilv_preview")
 # made: at most this many ILV records a frame (about 5 ms each on one core at 32 x 64 cells).
 # Cornell Box 1 at 512 x 512, still camera: first picture after 1.4 s (relMSE 0.12), 0.0064 after
 # 36 s; without it the first picture took 13-30 s (see the issue notes). While the camera moves,
-# the records thread makes them (up to this many) only until the next frame's shading begins
-# (session.py, ``DEFER_RECORDS``): moving frames stay short, the records come over more frames.
+# the records thread makes them (up to this many) beside the next frame, until the next moving
+# frame hands over its own points (session.py, ``DEFER_RECORDS``): moving frames stay short, the
+# records come over more frames.
 VIEWPORT_RECORDS_PER_FRAME = 64
 _WORKERS = weakref.WeakSet()  # live viewport workers (the clear-caches operator reaches them here)
 _CONTROLLERS = weakref.WeakSet()  # live viewport controllers (the redraw timer polls them)
