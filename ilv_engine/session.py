@@ -101,7 +101,7 @@ class ViewportSession:
         self.display_filter = True  # filter the shown image with the pixel filter (reconstruction.py)
         self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="ilv-shade")
         # the ILV records a moving frame leaves to later are made here while the next frame is
-        # prepared (``_render_cache_step``)
+        # prepared and shaded (``_render_cache_step``)
         self._records_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ilv-records")
         self._records_jobs = []  # its work not yet joined, oldest first
         self._records_stop = threading.Event()  # ends the newest job (the older ones have theirs set)
