@@ -532,6 +532,12 @@ def _accumulate(ind, caus, rows, value, chain):
         ind[rows[~chain]] += value[~chain]
 
 
+def concat_surfaces(parts):
+    """One :class:`Surface` of the interactions of ``parts`` (a non-empty list), in order."""
+    return Surface(*(None if getattr(parts[0], f) is None else np.concatenate([getattr(q, f) for q in parts])
+                     for f in Surface.__dataclass_fields__))
+
+
 def subset_of(s: Surface, i):
     """The interactions ``i`` of ``s`` (``s`` itself when ``i`` selects all of them in order)."""
     if len(i) == len(s.p) and (len(i) == 0 or (i[0] == 0 and i[-1] == len(i) - 1)):
@@ -660,8 +666,7 @@ def camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel, first=N
                         np.zeros((0, 3), np.float32), np.zeros(0, np.int32))
         return ShadingPoints(empty, np.zeros((0, 3), np.float32), np.zeros(0, np.int64), np.zeros(0, np.int64),
                              np.zeros(0, np.int8))
-    cat = lambda name: np.concatenate([getattr(f.surface, name) for f in found])  # noqa: E731
-    surf = Surface(cat("p"), cat("ng"), cat("ns"), cat("ng_raw"), cat("ns_raw"), cat("mat"), cat("wo"), cat("prim"))
+    surf = concat_surfaces([f.surface for f in found])
     sp = ShadingPoints(surf, np.concatenate([f.beta for f in found]), np.concatenate([f.pixel for f in found]),
                        np.concatenate([f.sample for f in found]), np.concatenate([f.tag for f in found]))
     return sp

@@ -35,7 +35,7 @@ import numpy as np
 
 from .. import jit
 from .. import materials as bsdf
-from ..integrator import Cancelled, Surface, continue_paths, gather_cells, indirect_gather, subset_of
+from ..integrator import Cancelled, Surface, concat_surfaces, continue_paths, gather_cells, indirect_gather, subset_of
 from ..sampling import cosine_hemisphere, dot, luminance, orthonormal_basis
 from ..tracer import offset_origin
 from .criteria import Criteria, directional_weight, spatial_weight_kernel, spatial_weight_rate
@@ -614,8 +614,7 @@ class ILVCache:
         pending = [p for p in pending if len(p.p)]
         if not pending:
             return 0
-        s = Surface(*(None if getattr(pending[0], f) is None else np.concatenate([getattr(q, f) for q in pending])
-                      for f in Surface.__dataclass_fields__))
+        s = concat_surfaces(pending)
         order = np.lexsort(np.asarray(s.p, np.float64).T[::-1])
         s = subset_of(s, order)
         look = self.lookup(s)
