@@ -1,27 +1,21 @@
 """ILV Preview: interactive global illumination for Blender (5D indirect light vectors + render cache).
 
-Registration only; the engine lives in ``ilv_engine/``.
+Registration only; the engine lives in ``ilv_engine/`` (its Blender glue in ``ilv_engine/blender/``).
 """
 
-_modules = None
-
-
-def _load():
-    from .ilv_engine import engine, properties, ui  # noqa: PLC0415
-    from . import operators  # noqa: PLC0415
-
-    return (properties, engine, ui, operators)
+_registered = []
 
 
 def register():
-    global _modules
-    _modules = _load()
-    for module in _modules:
-        module.register()
+    from .ilv_engine import blender  # noqa: PLC0415
+    from . import operators  # noqa: PLC0415
+
+    blender.register(__package__)
+    _registered.append(blender)
+    operators.register()
+    _registered.append(operators)
 
 
 def unregister():
-    global _modules
-    for module in reversed(_modules or ()):
-        module.unregister()
-    _modules = None
+    while _registered:
+        _registered.pop().unregister()

@@ -76,7 +76,7 @@ def main():
     args = ap.parse_args()
 
     import bpy
-    from ilv_engine.export import export_scene
+    from ilv_engine.blender.export import export_scene
 
     t0 = time.perf_counter()
     build_scene(bpy, args.triangles, max(1, args.instances))

@@ -32,7 +32,7 @@ def main():
     import bpy  # noqa: PLC0415
 
     from ilv_engine.cli import ilv_settings_for, load_scene, settings_for  # noqa: PLC0415
-    from ilv_engine.export import export_scene  # noqa: PLC0415
+    from ilv_engine.blender.export import export_scene  # noqa: PLC0415
     from ilv_engine.imageio import read_rgb  # noqa: PLC0415
     from ilv_engine.metrics import relmse  # noqa: PLC0415
     from ilv_engine.session import ViewportSession, orbit_cameras  # noqa: PLC0415

@@ -51,12 +51,12 @@ def bench_scene(name, resolution, ref_samples):
     import bpy  # noqa: PLC0415
 
     from ilv_engine.cli import load_scene  # noqa: PLC0415
-    from ilv_engine.export import export_scene  # noqa: PLC0415
+    from ilv_engine.blender.export import export_scene  # noqa: PLC0415
     from ilv_engine.ilv import ILVSettings  # noqa: PLC0415
     from ilv_engine.integrator import RenderContext  # noqa: PLC0415
     from ilv_engine.methods import render  # noqa: PLC0415
     from ilv_engine.metrics import hdr_flip, relmse  # noqa: PLC0415
-    from ilv_engine.reference import cached_reference  # noqa: PLC0415
+    from ilv_engine.blender.reference import cached_reference  # noqa: PLC0415
     from ilv_engine.settings import RenderSettings  # noqa: PLC0415
 
     ref, ref_stats = cached_reference(name, resolution, ref_samples, load_scene)

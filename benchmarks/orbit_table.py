@@ -31,7 +31,7 @@ def cycles_view(scene_name, resolution, camera, samples, out_path):
     from mathutils import Matrix  # noqa: PLC0415
 
     from ilv_engine.cli import load_scene  # noqa: PLC0415
-    from ilv_engine.reference import render_cycles  # noqa: PLC0415
+    from ilv_engine.blender.reference import render_cycles  # noqa: PLC0415
 
     scene = load_scene(scene_name, resolution)
     cam = scene.camera
@@ -55,10 +55,10 @@ def main():
     import bpy  # noqa: F401, PLC0415
 
     from ilv_engine.cli import load_scene, main as cli  # noqa: PLC0415
-    from ilv_engine.export import export_scene  # noqa: PLC0415
+    from ilv_engine.blender.export import export_scene  # noqa: PLC0415
     from ilv_engine.imageio import read_rgb  # noqa: PLC0415
     from ilv_engine.metrics import relmse  # noqa: PLC0415
-    from ilv_engine.reference import render_cycles  # noqa: PLC0415
+    from ilv_engine.blender.reference import render_cycles  # noqa: PLC0415
     from ilv_engine.session import orbit_cameras  # noqa: PLC0415
 
     os.makedirs(args.out, exist_ok=True)

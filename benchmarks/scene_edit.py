@@ -35,12 +35,12 @@ def main():
     import bpy  # noqa: PLC0415
 
     from ilv_engine.cli import ilv_settings_for, load_scene, settings_for  # noqa: PLC0415
-    from ilv_engine.export import export_scene  # noqa: PLC0415
+    from ilv_engine.blender.export import export_scene  # noqa: PLC0415
     from ilv_engine.integrator import RenderContext  # noqa: PLC0415
     from ilv_engine.methods import render  # noqa: PLC0415
     from ilv_engine.metrics import relmse  # noqa: PLC0415
     from ilv_engine.session import ViewportSession  # noqa: PLC0415
-    from ilv_engine.viewport import VIEWPORT_RECORDS_PER_FRAME  # noqa: PLC0415
+    from ilv_engine.blender.viewport import VIEWPORT_RECORDS_PER_FRAME  # noqa: PLC0415
 
     res = (args.resolution, args.resolution)
     scene = load_scene(args.scene, res)

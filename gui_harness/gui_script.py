@@ -88,7 +88,7 @@ def ui_tick():
 
 def find_installed_viewport_module():
     for name, mod in list(sys.modules.items()):
-        if name.startswith("bl_ext.") and name.endswith(".ilv_engine.viewport"):
+        if name.startswith("bl_ext.") and name.endswith(".ilv_engine.blender.viewport"):
             return name, mod
     return None, None
 
@@ -98,7 +98,7 @@ def wrap_ilv():
     REPORT["ilv_module"] = name
     REPORT["ilv_module_file"] = getattr(vp, "__file__", None)
     if vp is None:
-        REPORT["errors"].append("the installed ILV Preview viewport module (bl_ext.*.ilv_engine.viewport) is not loaded")
+        REPORT["errors"].append("the installed ILV Preview viewport module (bl_ext.*.ilv_engine.blender.viewport) is not loaded")
         return
     cls = vp.ViewportController
     orig_draw, orig_update = cls.view_draw, cls.view_update

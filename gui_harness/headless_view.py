@@ -35,7 +35,7 @@ def main():
 
     sys.path.insert(0, ROOT)
     from ilv_engine.cli import ilv_settings_for, load_scene, settings_for  # noqa: PLC0415
-    from ilv_engine.export import camera_from_view, export_scene  # noqa: PLC0415
+    from ilv_engine.blender.export import camera_from_view, export_scene  # noqa: PLC0415
     from ilv_engine.session import ViewportSession  # noqa: PLC0415
 
     with open(args.final_json) as f:

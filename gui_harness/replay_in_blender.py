@@ -14,7 +14,7 @@ import numpy as np
 argv = sys.argv[sys.argv.index("--") + 1:]
 final_json, out = argv[0], argv[1]
 steps = int(argv[2]) if len(argv) > 2 else 200
-mod = next(n for n in sys.modules if n.startswith("bl_ext.") and n.endswith(".ilv_engine.viewport"))
+mod = next(n for n in sys.modules if n.startswith("bl_ext.") and n.endswith(".ilv_engine.blender.viewport"))
 pkg = mod.rsplit(".", 1)[0]
 session_mod = sys.modules.get(pkg + ".session") or __import__(pkg + ".session", fromlist=["x"])
 export_mod = __import__(pkg + ".export", fromlist=["x"])

@@ -144,7 +144,7 @@ def _load(name, resolution):
 
 
 def _export():
-    from .export import export_scene  # noqa: PLC0415
+    from .blender.export import export_scene  # noqa: PLC0415
 
     model = export_scene(_bpy().context.evaluated_depsgraph_get())
     if model.camera is None:
@@ -242,7 +242,7 @@ def _set_camera(scene, camera):
 def _cycles(scene, tmp, samples, denoise=False, seed=0):
     """One Cycles render of the bpy scene as it is; (image, seconds of the whole operator call)."""
     from .imageio import read_rgb  # noqa: PLC0415
-    from .reference import render_cycles  # noqa: PLC0415
+    from .blender.reference import render_cycles  # noqa: PLC0415
 
     path = os.path.join(tmp, f"cycles_{samples}_{int(denoise)}_{seed}.exr")
     stats = render_cycles(scene, path, samples=samples, denoise=denoise, seed=seed)
@@ -269,7 +269,7 @@ def check_oidn(tmp):
 
 def _view_reference(name, scene, camera, samples, tmp):
     """Cycles reference of one orbit view, cached beside the F12 references (reference.CACHE)."""
-    from . import reference  # noqa: PLC0415
+    from .blender import reference  # noqa: PLC0415
     from .imageio import read_rgb  # noqa: PLC0415
 
     digest = hashlib.sha1(np.round(np.asarray(camera.view_matrix, np.float64), 6).tobytes()
@@ -290,7 +290,7 @@ def _view_reference(name, scene, camera, samples, tmp):
 
 # -- F12: error against time -----------------------------------------------------------------------
 def bench_f12(name, prof, log, tmp, oidn):
-    from . import reference  # noqa: PLC0415
+    from .blender import reference  # noqa: PLC0415
     from .cli import load_scene  # noqa: PLC0415
     from .ilv import ILVSettings  # noqa: PLC0415
     from .integrator import RenderContext  # noqa: PLC0415

@@ -80,7 +80,7 @@ def settings_for(scene, args):
     st = RenderSettings()
     props = getattr(scene, "ilv_preview", None)
     if props is not None:
-        from .properties import settings_from_properties  # noqa: PLC0415
+        from .blender.properties import settings_from_properties  # noqa: PLC0415
 
         st = settings_from_properties(props)
     changes = {}
@@ -103,7 +103,7 @@ def cmd_render(args):
 
 def run_render(args):
     """Render ``args.scene`` to ``args.out``; returns the stats."""
-    from .export import export_scene  # noqa: PLC0415
+    from .blender.export import export_scene  # noqa: PLC0415
     from .imageio import write_exr  # noqa: PLC0415
     from .integrator import PASSES, RenderContext  # noqa: PLC0415
     from .methods import render  # noqa: PLC0415
@@ -144,7 +144,7 @@ def ilv_settings_for(scene, args):
 
     props = getattr(scene, "ilv_preview", None)
     if props is not None:
-        from .properties import ilv_settings_from_properties  # noqa: PLC0415
+        from .blender.properties import ilv_settings_from_properties  # noqa: PLC0415
 
         ilv = ilv_settings_from_properties(props)
     else:
@@ -155,7 +155,7 @@ def ilv_settings_for(scene, args):
 
 
 def cmd_cycles(args):
-    from .reference import render_cycles  # noqa: PLC0415
+    from .blender.reference import render_cycles  # noqa: PLC0415
 
     scene = load_scene(args.scene, args.resolution)
     stats = render_cycles(scene, args.out, samples=args.samples, denoise=args.denoise, seed=args.seed or 0)
@@ -188,11 +188,11 @@ def cmd_compare(args):
 
 def cmd_accuracy(args):
     from .imageio import read_rgb  # noqa: PLC0415
-    from .reference import cached_reference  # noqa: PLC0415
+    from .blender.reference import cached_reference  # noqa: PLC0415
 
     res = tuple(args.resolution or (512, 512))
     ref, ref_stats = cached_reference(args.scene, res, args.reference_samples, load_scene)
-    out = args.out or os.path.join(ROOT, "out", f"{scene_name(args.scene)}_{args.method}_{res[0]}x{res[1]}.exr")
+    out = args.out or os.path.join("out", f"{scene_name(args.scene)}_{args.method}_{res[0]}x{res[1]}.exr")
     args.out = out
     stats = run_render(args)
     report = {"scene": args.scene, "method": args.method, "width": res[0], "height": res[1],
@@ -207,7 +207,7 @@ def cmd_accuracy(args):
 
 def cmd_orbit(args):
     """Frames of an orbit through the viewport session (the same code the viewport uses)."""
-    from .export import export_scene  # noqa: PLC0415
+    from .blender.export import export_scene  # noqa: PLC0415
     from .imageio import write_exr  # noqa: PLC0415
     from .session import ViewportSession, orbit_cameras  # noqa: PLC0415
 

@@ -56,6 +56,19 @@ def _load():
     return _state["numba"]
 
 
+def set_cache_dir(path):
+    """Where numba keeps compiled kernels between processes (the extension's user directory, not
+    the installed extension, which may be read-only). Takes effect for kernels not built yet."""
+    if not path:
+        return
+    os.environ["NUMBA_CACHE_DIR"] = path
+    import sys  # noqa: PLC0415
+
+    config = sys.modules.get("numba.core.config")
+    if config is not None:  # numba is already imported: its config has read the environment
+        config.CACHE_DIR = path
+
+
 def available():
     """Whether numba imported (the compiled forms can run)."""
     return _load() is not None

@@ -16,10 +16,17 @@ from .scene import fingerprint
 METHODS = ("rt", "ilv")
 
 
+# Render settings a cache's records do not depend on: the work's split, and the seed (it picks the
+# noise; records made under another seed are as good an estimate). Every other render setting and
+# every ILV setting can change a record, where the records go, or which records a lookup accepts,
+# so a change of any of them starts a new cache: the next F12 gives what a fresh process gives.
+_NOT_IN_RECORDS = ("threads", "max_rays_per_batch", "seed")
+
+
 def cache_key(scene, st, ilv_settings):
-    """What an ILV cache's records depend on: the scene without its camera, and the settings of the gather."""
-    return fingerprint(scene, st.max_bounces, st.diffuse_bounces, st.glossy_bounces, st.transmission_bounces,
-                       ilv_settings.gather_m, ilv_settings.gather_n)
+    """What an ILV cache's records depend on: the scene without its camera, and the settings."""
+    rt = tuple((k, v) for k, v in sorted(st.as_dict().items()) if k not in _NOT_IN_RECORDS)
+    return fingerprint(scene, rt, repr(ilv_settings))
 
 
 def render(ctx, camera, st, method="rt", cache=None, ilv_settings=None, progress=None, cancel=None,

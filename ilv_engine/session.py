@@ -60,28 +60,10 @@ def _same_camera(a, b):
 
 class ViewportSession:
     def __init__(self, scene, settings: RenderSettings | None = None, method="ilv",
-                 ilv_settings: ILVSettings | None = None, fraction=0.08, budget_ms=None, seed=0,
+                 ilv_settings: ILVSettings | None = None, fraction=0.08, budget_ms=None, seed=None,
                  progressive=False, records_per_frame=None):
-        if method not in METHODS:
-            raise ValueError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
-        self.method = method
-        self.settings = (settings or RenderSettings()).with_(seed=seed)
-        # one sample a pixel per frame. While the camera stays it has as many light samples as an
-        # F12 pixel gets in all (its pixel samples x light samples), so that refinement converges
-        # as fast as before; while it moves (``motion_settings``) those of one F12 pixel sample: a
-        # whole pixel's (16 on Cornell Box 1) brought an orbit's last frame no closer to Cycles
-        # (relMSE 0.0069-0.0082, against 0.0077-0.0079 with 4) and cost a sixth of the frame
-        # (157 -> 133 ms)
-        st = self.settings
-        self.sample_settings = st.with_(pixel_samples=1,
-                                        light_samples=max(1, st.light_samples * max(1, st.pixel_samples)))
-        # each sample lands inside its own pixel (box filter), and its point is where that same ray
-        # hit: a wider filter let a silhouette pixel's sample hit a wall while the pixel's centre saw
-        # the background, and the wall's colour then sat on a background point, floating behind
-        # the scene in later views
-        self.sample_settings = self.sample_settings.with_(filter_type="BOX", filter_width=1.0)
-        self.motion_settings = self.sample_settings.with_(light_samples=max(1, st.light_samples))
-        self.ilv_settings = ilv_settings or ILVSettings()
+        settings = settings or RenderSettings()
+        self._apply_settings(settings if seed is None else settings.with_(seed=seed), method, ilv_settings)
         self.fraction = fraction
         self.budget_ms = budget_ms
         # progressive (the viewport): the first picture, too, is only the frame's budget of pixels
@@ -89,7 +71,7 @@ class ViewportSession:
         # (the orbit command, the paper's Table 1) the first picture computes every pixel.
         self.progressive = bool(progressive)
         self.records_per_frame = records_per_frame
-        self.rng = np.random.default_rng([seed, 11])
+        self.rng = np.random.default_rng([self.settings.seed, 11])
         self.frame_index = 0
         self.view_id = 0       # changes whenever the camera does
         self._camera = None
@@ -99,13 +81,60 @@ class ViewportSession:
         self.points = None
         self._edits = []  # (new boxes, first view after the edit) of recent object edits (update_scene)
         self.display_filter = True  # filter the shown image with the pixel filter (reconstruction.py)
-        self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="ilv-shade")
+        self._pool = ThreadPoolExecutor(max_workers=self._threads, thread_name_prefix="ilv-shade")
         # the ILV records a moving frame leaves to later are made here while the next frame is
         # prepared and shaded (``_render_cache_step``)
         self._records_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ilv-records")
         self._records_jobs = []  # its work not yet joined, oldest first
         self._records_stop = threading.Event()  # ends the newest job (the older ones have theirs set)
         self.set_scene(scene)
+
+    def _apply_settings(self, settings, method, ilv_settings):
+        if method not in METHODS:
+            raise ValueError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
+        self.method = method
+        self.settings = settings
+        # one sample a pixel per frame. While the camera stays it has as many light samples as an
+        # F12 pixel gets in all (its pixel samples x light samples), so that refinement converges
+        # as fast as before; while it moves (``motion_settings``) those of one F12 pixel sample: a
+        # whole pixel's (16 on Cornell Box 1) brought an orbit's last frame no closer to Cycles
+        # (relMSE 0.0069-0.0082, against 0.0077-0.0079 with 4) and cost a sixth of the frame
+        # (157 -> 133 ms)
+        st = settings
+        self.sample_settings = st.with_(pixel_samples=1,
+                                        light_samples=max(1, st.light_samples * max(1, st.pixel_samples)))
+        # each sample lands inside its own pixel (box filter), and its point is where that same ray
+        # hit: a wider filter let a silhouette pixel's sample hit a wall while the pixel's centre saw
+        # the background, and the wall's colour then sat on a background point, floating behind
+        # the scene in later views
+        self.sample_settings = self.sample_settings.with_(filter_type="BOX", filter_width=1.0)
+        self.motion_settings = self.sample_settings.with_(light_samples=max(1, st.light_samples))
+        self.ilv_settings = ilv_settings or ILVSettings()
+
+    def configure(self, settings: RenderSettings, method=None, ilv_settings: ILVSettings | None = None):
+        """New render settings (the viewport re-reads them on every update, as Cycles does).
+
+        If anything differs, the next frame uses them: every cached point and ILV record is
+        dropped (they were computed with the old settings), the ray tracer is kept. Returns
+        whether anything changed."""
+        method = method or self.method
+        ilv_settings = ilv_settings or self.ilv_settings
+        if (settings, method, ilv_settings) == (self.settings, self.method, self.ilv_settings):
+            return False
+        self._join_records()
+        threads = self._threads
+        self._apply_settings(settings, method, ilv_settings)
+        if self._threads != threads:
+            self._pool.shutdown(wait=True)
+            self._pool = ThreadPoolExecutor(max_workers=self._threads, thread_name_prefix="ilv-shade")
+        self.rng = np.random.default_rng([self.settings.seed, 11])
+        self._sec_per_pixel = None  # a pixel's cost changes with the settings
+        self._reset_caches()
+        return True
+
+    @property
+    def _threads(self):
+        return max(1, int(self.settings.threads))
 
     # -- scene changes -------------------------------------------------------------------
     def set_scene(self, scene):
@@ -116,6 +145,11 @@ class ViewportSession:
         extent = 1.0 if b is None else max(float(np.max(np.asarray(b[1]) - np.asarray(b[0]))), 1.0)
         self._background_distance = 1e4 * extent  # where points of pixels that see the background sit
         self.ctx = RenderContext.build(scene, tracer_threads=1)
+        self._reset_caches()
+
+    def _reset_caches(self):
+        """Drop every cached point and ILV record (the scene and its ray tracer stay)."""
+        scene = self.scene
         self._stats_mark = None  # the ILV cache's counters when the last frame ended (see step)
         self.cache = None
         self.last_frame = self.last_priority = None
@@ -226,8 +260,9 @@ class ViewportSession:
             self.cache.create_deferred, pending, rng, camera, budget, stop=self._records_stop, batch=DEFER_BATCH))
 
     def clear_caches(self):
-        """Forget every cached point and ILV record (the scene stays)."""
-        self.set_scene(self.scene)
+        """Forget every cached point and ILV record (the scene and its ray tracer stay)."""
+        self._join_records()
+        self._reset_caches()
 
     def overlay(self, kind, image):
         """The overlay ``kind`` (see ``render_cache.overlays``) of the last frame."""

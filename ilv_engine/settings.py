@@ -5,7 +5,8 @@ one from its flags; tests build them directly.
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields, replace
+import os
+from dataclasses import asdict, dataclass, field, fields, replace
 
 
 @dataclass
@@ -27,7 +28,8 @@ class RenderSettings:
     transmission_bounces: int = 12
     seed: int = 0
     tile_size: int = 32
-    threads: int = 2
+    # worker threads (Blender's render threads setting inside Blender; the machine's cores here)
+    threads: int = field(default_factory=lambda: max(1, os.cpu_count() or 1))
     max_rays_per_batch: int = 1 << 20
 
     def with_(self, **changes):

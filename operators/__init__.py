@@ -8,8 +8,8 @@ import time
 import bpy
 import numpy as np
 
-from ..ilv_engine import final_render
-from ..ilv_engine.viewport import clear_viewport_caches
+from ..ilv_engine.blender import final_render
+from ..ilv_engine.worker import clear_viewport_caches
 
 
 class ILVPREVIEW_OT_clear_caches(bpy.types.Operator):
@@ -21,8 +21,7 @@ class ILVPREVIEW_OT_clear_caches(bpy.types.Operator):
 
     def execute(self, context):
         viewports = clear_viewport_caches()
-        had = final_render._LAST_CACHE["cache"] is not None
-        final_render._LAST_CACHE["cache"] = None
+        had = final_render.free_last_cache()
         self.report({"INFO"}, f"ILV Preview: caches cleared ({viewports} viewport(s)"
                               f"{', the last render' if had else ''})")
         for area in getattr(context.screen, "areas", ()):
@@ -53,13 +52,13 @@ def compare_with_cycles(context, samples=64, percentage=25, use_denoising=False)
     The user's scene is left as it was: Cycles renders a temporary copy of the scene
     (sharing its objects), removed afterwards. Returns a dict of figures.
     """
-    from ..ilv_engine.export import camera_from_object, export_scene, render_resolution
+    from ..ilv_engine.blender.export import camera_from_object, export_scene, render_resolution
     from ..ilv_engine.imageio import read_rgb
     from ..ilv_engine.integrator import RenderContext
     from ..ilv_engine.methods import render
     from ..ilv_engine.metrics import RELMSE_EPS, relmse
-    from ..ilv_engine.properties import ilv_settings_from_properties, settings_from_properties
-    from ..ilv_engine.reference import render_cycles
+    from ..ilv_engine.blender.properties import ilv_settings_from_properties, settings_from_properties
+    from ..ilv_engine.blender.reference import render_cycles
     from ..ilv_engine.render_cache.overlays import false_colour
 
     scene = context.scene

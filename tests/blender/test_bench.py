@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from ilv_engine import reference
+from ilv_engine.blender import reference
 from ilv_engine.cli import main
 
 CURVE_KEYS = {"seconds", "relmse", "flip", "label"}

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from ilv_engine.draw import ImageTexture
+from ilv_engine.blender.draw import ImageTexture
 
 
 @pytest.fixture(scope="module")

@@ -4,11 +4,11 @@ import time
 import numpy as np
 import pytest
 
-from ilv_engine import final_render
-from ilv_engine.compat import set_multilayer_exr
+from ilv_engine.blender import final_render
+from ilv_engine.blender.compat import set_multilayer_exr
 from ilv_engine.imageio import read_exr, read_rgb
 from ilv_engine.metrics import relmse
-from ilv_engine.reference import render_cycles
+from ilv_engine.blender.reference import render_cycles
 
 import sample_scenes
 

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from ilv_engine import export
+from ilv_engine.blender import export
 from ilv_engine.scene import AREA, ELLIPSE, POINT, RECTANGLE, SPOT, SUN, SceneModel
 
 

@@ -8,7 +8,7 @@ import sample_scenes
 
 def test_clear_caches_forgets_the_last_render(addon, factory):
     bpy = factory
-    final_render = sys.modules[addon.__name__ + ".ilv_engine.final_render"]
+    final_render = sys.modules[addon.__name__ + ".ilv_engine.blender.final_render"]
     final_render._LAST_CACHE["cache"] = object()
     assert bpy.ops.ilv_preview.clear_caches() == {"FINISHED"}
     assert final_render._LAST_CACHE["cache"] is None

@@ -51,7 +51,7 @@ def _draw(bpy, panel, scene):
 @pytest.mark.parametrize("budget", ["FRACTION", "TIME"])
 def test_every_panel_draws_existing_properties_and_operators(addon, factory, method, budget):
     bpy = factory
-    from ilv_engine import ui
+    from ilv_engine.blender import ui
 
     scene = bpy.context.scene
     scene.render.engine = "ILV_PREVIEW"

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 import sample_scenes
-from ilv_engine.viewport import _affects_light_transport
+from ilv_engine.blender.viewport import _affects_light_transport
 
 
 @pytest.fixture
@@ -47,7 +47,7 @@ def test_moving_a_mesh_or_editing_a_material_or_light_re_exports(captured):
 def test_the_redraw_timer_asks_only_when_a_new_image_waits(factory):
     import gc
 
-    from ilv_engine import viewport
+    from ilv_engine.blender import viewport
 
     class FakeWorker:
         version = 3
@@ -75,7 +75,7 @@ def test_re_exports_after_edits_name_exactly_what_changed(factory):
     reach (``edits.diff_scenes``): two exports of the same scene must compare equal, and an edit
     must show up as that object alone (or as a full change for lights)."""
     from ilv_engine.edits import diff_scenes
-    from ilv_engine.export import export_scene
+    from ilv_engine.blender.export import export_scene
 
     bpy = factory
     sample_scenes.build("cornell_box_1", resolution=(16, 16))

@@ -106,3 +106,23 @@ def test_changed_scene_makes_a_new_cache(first):
     res3, cache3 = methods.render(ctx2, camera(), settings(), "ilv", cache=cache2,
                                   ilv_settings=ILVSettings(gather_m=8, gather_n=16))
     assert cache3 is not cache2 and res3.stats["records"] == res3.stats["records_created"]
+
+
+@pytest.mark.parametrize("change", [
+    dict(criteria=dict(irradiance_change=0.2)), dict(criteria=dict(s_curv=0.99)),
+    dict(criteria=dict(min_records=3)), dict(min_radius_pixels=1.0), dict(max_radius_pixels=3.0),
+    dict(seed_fraction=0.05)])
+def test_a_changed_ilv_setting_gives_the_image_a_fresh_cache_gives(ctx, change):
+    """A second F12 after an ILV setting changed (criteria, radii ...) must not reuse the first
+    render's records: it gives exactly the image a fresh process gives with the new settings."""
+    from ilv_engine.ilv import Criteria
+
+    _, cache = methods.render(ctx, camera(), settings(), "ilv", ilv_settings=ILVSettings(**GATHER))
+    kw = dict(change)
+    if "criteria" in kw:
+        kw["criteria"] = Criteria(**kw["criteria"])
+    new = ILVSettings(**GATHER, **kw)
+    again, cache2 = methods.render(ctx, camera(), settings(), "ilv", cache=cache, ilv_settings=new)
+    fresh, _ = methods.render(ctx, camera(), settings(), "ilv", ilv_settings=new)
+    assert cache2 is not cache
+    np.testing.assert_array_equal(again.combined, fresh.combined)

@@ -5,7 +5,7 @@ import numpy as np
 
 from test_session import ILV, SETTINGS, cam, room
 from ilv_engine.session import ViewportSession, orbit_cameras
-from ilv_engine.viewport import ViewportWorker
+from ilv_engine.worker import ViewportWorker
 
 
 def wait(cond, timeout=30.0):
@@ -55,7 +55,7 @@ def test_worker_reports_errors_instead_of_dying():
 
 def test_overlays_show_the_cache_state_and_clear_forgets_it():
     from ilv_engine.render_cache.overlays import KINDS, false_colour
-    from ilv_engine.viewport import clear_viewport_caches, stats_line
+    from ilv_engine.worker import clear_viewport_caches, stats_line
 
     worker = ViewportWorker(lambda scene: ViewportSession(scene, SETTINGS, "ilv", ILV))
     try:

@@ -13,7 +13,9 @@ class ILVPreviewRenderEngine(bpy.types.RenderEngine):
     bl_use_preview = False
     bl_use_postprocess = True
     bl_use_shading_nodes_custom = False  # edit materials with Blender's shader nodes (Principled BSDF ...)
-    bl_use_gpu_context = True  # the viewport draws a float texture (later issue)
+    # F12 and ``blender -b`` need no GPU: with True Blender asks for a GPU context around render(),
+    # and aborts on a render-farm worker without GPU libraries (no libEGL). view_draw always has one.
+    bl_use_gpu_context = False
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)

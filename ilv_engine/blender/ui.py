@@ -36,7 +36,6 @@ class ILVPREVIEW_PT_sampling(ILVPreviewPanel, bpy.types.Panel):
         col.prop(props, "gather_m")
         col.prop(props, "gather_n")
         layout.prop(props, "seed")
-        layout.prop(props, "threads")
 
 
 class ILVPREVIEW_PT_light_vectors(ILVPreviewPanel, bpy.types.Panel):

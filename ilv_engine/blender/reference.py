@@ -5,10 +5,10 @@ import json
 import os
 import time
 
-from .imageio import read_rgb
+from ..imageio import read_rgb
 
-CACHE = os.environ.get("ILV_REFERENCE_CACHE",
-                       os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".cache", "references"))
+# (relative to the working directory, never inside the installed package)
+CACHE = os.path.abspath(os.environ.get("ILV_REFERENCE_CACHE", os.path.join(".cache", "references")))
 
 
 def render_cycles(scene, out_path, samples=1024, denoise=False, seed=0, threads=0):

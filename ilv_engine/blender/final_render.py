@@ -15,13 +15,22 @@ import traceback
 import numpy as np
 
 from .compat import pass_name
-from .integrator import COMPONENTS, PASSES, Cancelled, RenderContext
-from .methods import render
+from ..integrator import COMPONENTS, PASSES, Cancelled, RenderContext
+from ..methods import render
 
 log = logging.getLogger("ilv_preview")
 # The ILV cache of the last F12 render: kept while geometry, lights and materials do not change,
 # so a render after only the camera moved reuses its records.
 _LAST_CACHE = {"cache": None}
+
+
+def free_last_cache():
+    """Forget the last F12 render's ILV cache (and the ray tracer it holds); whether there was one.
+    Called on file load and on unregister, and by the Clear Caches operator."""
+    had = _LAST_CACHE["cache"] is not None
+    _LAST_CACHE["cache"] = None
+    return had
+
 POLL_SECONDS = 0.05
 
 
@@ -89,7 +98,7 @@ def _find_pass(layer, name):
 def render_final(engine, depsgraph):
     """Body of ``RenderEngine.render``: never raises into Blender."""
     from .export import export_scene, render_resolution  # noqa: PLC0415
-    from .properties import ilv_settings_from_properties, settings_from_properties  # noqa: PLC0415
+    from .properties import render_threads, session_settings  # noqa: PLC0415
 
     scene = depsgraph.scene
     width, height = render_resolution(scene)
@@ -112,12 +121,12 @@ def render_final(engine, depsgraph):
         _report(engine, "WARNING", "the scene has no lights, no emissive materials and a black world: the image is black")
     props = getattr(scene, "ilv_preview", None)
     if props is not None:
-        st, ilv, method = settings_from_properties(props), ilv_settings_from_properties(props), props.method.lower()
-    else:
-        from .ilv import ILVSettings  # noqa: PLC0415
-        from .settings import RenderSettings  # noqa: PLC0415
+        st, method, ilv = session_settings(scene)  # read anew on every F12: changed settings apply
+    else:  # the add-on's properties are not registered (a script registered the engine alone)
+        from ..ilv import ILVSettings  # noqa: PLC0415
+        from ..settings import RenderSettings  # noqa: PLC0415
 
-        st, ilv, method = RenderSettings(), ILVSettings(), "ilv"
+        st, ilv, method = RenderSettings().with_(threads=render_threads(scene.render)), ILVSettings(), "ilv"
 
     add_passes(engine, depsgraph.view_layer.name)
     diagnostics = bool(getattr(props, "diagnostics", False)) and method == "ilv"
@@ -125,7 +134,7 @@ def render_final(engine, depsgraph):
         for name in DIAGNOSTIC_PASSES:
             engine.add_pass(name, 1, "X", layer=depsgraph.view_layer.name)
     engine.update_stats("", "ILV Preview | building the ray tracer")
-    from . import jit  # noqa: PLC0415
+    from .. import jit  # noqa: PLC0415
     log.info("ILV Preview render: %s", jit.status())
     ctx = RenderContext.build(model)
     done_tiles = queue.Queue()

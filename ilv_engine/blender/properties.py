@@ -3,16 +3,25 @@
 The core never reads these: :func:`settings_from_properties` turns them into a
 :class:`settings.RenderSettings`.
 """
+import os
 
-from .ilv import Criteria, ILVSettings
-from .settings import RenderSettings
+from ..ilv import Criteria, ILVSettings
+from ..settings import RenderSettings
 
 _DEFAULTS = RenderSettings()
 _ILV = ILVSettings()
 _CRIT = Criteria()
 
 
-def settings_from_properties(props) -> RenderSettings:
+def render_threads(render=None):
+    """Blender's render threads (Properties > Render > Performance: auto-detected or fixed;
+    ``blender -t N`` sets it too); the machine's cores without a scene."""
+    count = getattr(render, "threads", None)
+    return max(1, int(count)) if count else max(1, os.cpu_count() or 1)
+
+
+def settings_from_properties(props, render=None) -> RenderSettings:
+    """The core's settings from ``Scene.ilv_preview`` (and the threads of ``Scene.render``)."""
     return RenderSettings(
         pixel_samples=int(props.pixel_samples),
         gather_m=int(props.gather_m),
@@ -23,8 +32,20 @@ def settings_from_properties(props) -> RenderSettings:
         glossy_bounces=int(props.glossy_bounces),
         transmission_bounces=int(props.transmission_bounces),
         seed=int(props.seed),
-        threads=int(props.threads) if props.threads > 0 else _DEFAULTS.threads,
+        threads=render_threads(render),
     )
+
+
+def session_settings(scene, viewport=False):
+    """(render settings, method, ILV settings) of ``scene``, read anew on every render and viewport
+    update so that a change takes effect on the next F12 and the next viewport frame.
+
+    Methods: F12 ``ilv`` or ``rt``; the viewport ``ilv`` or ``rc`` (the render cache alone)."""
+    props = scene.ilv_preview
+    method = props.method.lower()
+    if viewport and method == "rt":
+        method = "rc"
+    return settings_from_properties(props, scene.render), method, ilv_settings_from_properties(props)
 
 
 def ilv_settings_from_properties(props) -> ILVSettings:
@@ -137,8 +158,6 @@ def _make_classes():
         transmission_bounces: IntProperty(name="Transmission Bounces", default=_DEFAULTS.transmission_bounces,
                                           min=0, max=1024, description="Limit of refractions along a path")
         seed: IntProperty(name="Seed", default=0, min=0, description="Random seed: the same seed gives the same image")
-        threads: IntProperty(name="Threads", default=0, min=0, max=64,
-                             description="Worker threads (0: two, one per core on this kind of machine)")
 
     return [ILVPreviewSceneSettings]
 

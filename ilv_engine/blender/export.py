@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .scene import (AREA, ELLIPSE, LIGHT_KIND_NAMES, POINT, RECTANGLE, SPOT, SUN, Camera,
+from ..scene import (AREA, ELLIPSE, LIGHT_KIND_NAMES, POINT, RECTANGLE, SPOT, SUN, Camera,
                     SceneModel, clean_geometry)
 
 GEOMETRY_TYPES = frozenset({"MESH", "CURVE", "SURFACE", "META", "FONT"})

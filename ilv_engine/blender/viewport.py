@@ -1,0 +1,166 @@
+"""The viewport's Rendered mode, Blender side: a worker thread (``worker.ViewportWorker``, no bpy)
+drives the ViewportSession; view_draw never waits.
+
+``ViewportController`` (one per RenderEngine instance): ``view_update`` re-reads the
+render settings (as Cycles does on every update) and exports what changed on the main
+thread, handing both to the worker; ``view_draw`` builds the camera from the region,
+posts it, draws the latest image as a float texture and lets the redraw timer ask for
+redraws while work remains.
+"""
+from __future__ import annotations
+
+import logging
+import traceback
+import weakref
+
+log = logging.getLogger("ilv_preview")
+
+# The viewport shows a first picture at once and stays responsive while records are still being
+# made: at most this many ILV records a frame (about 5 ms each on one core at 32 x 64 cells).
+# Cornell Box 1 at 512 x 512, still camera: first picture after 1.4 s (relMSE 0.12), 0.0064 after
+# 36 s; without it the first picture took 13-30 s (see the issue notes). While the camera moves,
+# the records thread makes them (up to this many) beside the next frame, until the next moving
+# frame hands over its own points (session.py, ``DEFER_RECORDS``): moving frames stay short, the
+# records come over more frames.
+VIEWPORT_RECORDS_PER_FRAME = 64
+_CONTROLLERS = weakref.WeakSet()  # live viewport controllers (the redraw timer polls them)
+REDRAW_POLL_SECONDS = 1.0 / 30.0
+
+
+class ViewportController:
+    """Blender glue for one viewport engine instance."""
+
+    def __init__(self):
+        self.worker = None
+        self.texture = None
+        self.messages = []
+        self.drawn_version = -1
+        self._settings = None  # the (render settings, method, ILV settings) last handed to the worker
+        _CONTROLLERS.add(self)
+
+    def needs_redraw(self):
+        """A newer image than the one drawn is waiting."""
+        return self.worker is not None and self.worker.version != self.drawn_version
+
+    def free(self):
+        if self.worker is not None:
+            self.worker.stop()
+        self.worker = None
+        if self.texture is not None:
+            self.texture.free()
+
+    def view_update(self, engine, context, depsgraph):
+        from .export import export_scene  # noqa: PLC0415
+        from .properties import session_settings  # noqa: PLC0415
+        from ..session import ViewportSession  # noqa: PLC0415
+        from ..worker import ViewportWorker  # noqa: PLC0415
+
+        scene = depsgraph.scene
+        props = scene.ilv_preview
+        ensure_redraw_timer()
+        settings = session_settings(scene, viewport=True)
+        if self.worker is None:
+            self.worker = ViewportWorker(lambda model: ViewportSession(
+                model, *self._settings, progressive=True, records_per_frame=VIEWPORT_RECORDS_PER_FRAME))
+            changed = True
+        else:
+            changed = any(_affects_light_transport(u) for u in depsgraph.updates)
+        if settings != self._settings:
+            self._settings = settings
+            self.worker.post(settings=settings)
+        self.worker.set_paused(props.viewport_pause)
+        if changed:
+            try:
+                model = export_scene(depsgraph, camera=False)
+            except Exception as exc:  # noqa: BLE001
+                engine.report({"ERROR"}, f"ILV Preview: scene export failed: {exc}")
+                return
+            for m in model.messages:
+                if m not in self.messages:
+                    self.messages.append(m)
+                    engine.report({"WARNING"}, "ILV Preview: " + m)
+            self.worker.post(scene=model)
+
+    def view_draw(self, engine, context, depsgraph):
+        from .draw import ImageTexture  # noqa: PLC0415
+        from .export import camera_from_view  # noqa: PLC0415
+
+        if self.worker is None:
+            return
+        region, rv3d = context.region, context.region_data
+        props = depsgraph.scene.ilv_preview
+        ps = max(1, int(props.viewport_pixel_size))
+        w, h = max(1, region.width // ps), max(1, region.height // ps)
+        camera = camera_from_view(rv3d.view_matrix, rv3d.window_matrix, w, h, rv3d.is_perspective)
+        options = {"fraction": props.viewport_fraction if props.viewport_budget == "FRACTION" else None,
+                   "budget_ms": props.viewport_budget_ms if props.viewport_budget == "TIME" else None,
+                   "overlay": props.viewport_overlay}
+        last = getattr(self, "_posted", None)
+        if last is None or not _same(last[0], camera) or last[1] != options:
+            self.worker.post(camera=camera, **options)
+            self._posted = (camera, options)
+        image, version, stats = self.worker.latest()
+        if image is not None:
+            if self.texture is None:
+                self.texture = ImageTexture()
+            self.texture.update(image, version)
+            self.drawn_version = version
+            engine.bind_display_space_shader(depsgraph.scene)
+            self.texture.draw(0, 0, region.width, region.height)
+            engine.unbind_display_space_shader()
+        if stats:
+            engine.update_stats("", stats_line(stats, self.worker.paused, self.worker.idle))
+        if self.worker.error:
+            engine.update_stats("", "ILV Preview | error: " + self.worker.error)
+        # no tag_redraw() here: redrawing while the worker has nothing new took the CPU from it
+        # (2.5-3x slower worker frames in Blender's window on llvmpipe); the redraw timer asks for
+        # a redraw when a new image is waiting
+
+
+def _poll_redraws():
+    """Timer (main thread): redraw rendered 3D views whose engine has a new image waiting."""
+    try:
+        import bpy  # noqa: PLC0415
+
+        if any(c.needs_redraw() for c in list(_CONTROLLERS)):
+            for window in bpy.context.window_manager.windows:
+                for area in window.screen.areas:
+                    if area.type == "VIEW_3D" and getattr(area.spaces.active.shading, "type", "") == "RENDERED":
+                        area.tag_redraw()
+    except Exception:  # noqa: BLE001  (a timer must never raise into Blender)
+        log.debug("ILV Preview redraw timer: %s", traceback.format_exc())
+    return REDRAW_POLL_SECONDS if len(_CONTROLLERS) else None
+
+
+def ensure_redraw_timer():
+    import bpy  # noqa: PLC0415
+
+    if not bpy.app.timers.is_registered(_poll_redraws):
+        bpy.app.timers.register(_poll_redraws, first_interval=REDRAW_POLL_SECONDS, persistent=True)
+
+
+def stop_redraw_timer():
+    import bpy  # noqa: PLC0415
+
+    if bpy.app.timers.is_registered(_poll_redraws):
+        bpy.app.timers.unregister(_poll_redraws)
+
+
+def _same(a, b):
+    import numpy as np  # noqa: PLC0415
+
+    return (a.width == b.width and a.height == b.height and np.array_equal(a.view_matrix, b.view_matrix)
+            and np.array_equal(a.projection_matrix, b.projection_matrix))
+
+
+def _affects_light_transport(update):
+    """Whether a depsgraph update changes what is lit (a camera-only change keeps every cache)."""
+    import bpy  # noqa: PLC0415
+
+    id_ = update.id
+    if isinstance(id_, bpy.types.Object):
+        return id_.type != "CAMERA" and (update.is_updated_geometry or update.is_updated_transform
+                                         or update.is_updated_shading)
+    if isinstance(id_, (bpy.types.Camera, bpy.types.Scene, bpy.types.Collection, bpy.types.ViewLayer)):
+        return isinstance(id_, bpy.types.Collection)
+    return True  # meshes, materials, lights, worlds, node trees, images ...
