@@ -43,12 +43,16 @@ $(VENV42)/.installed: requirements-dev.txt
 test-bpy42: $(VENV42)/.installed
 	$(VENV42)/bin/python -m pytest -q tests --ignore=tests/blender/test_draw.py
 
+# One zip per platform of the manifest, as `blender --command extension build --split-platforms`
+# writes them: dist/ilv_preview-$(VERSION)-linux_x64.zip, ...-windows_x64.zip, each with only its wheels.
 extension: setup
-	$(PY) tools/build_extension.py --out dist/ilv_preview-$(VERSION).zip
+	rm -f dist/ilv_preview-$(VERSION).zip
+	$(PY) tools/build_extension.py --out-dir dist
 
 # Real Blender 4.3 with its window (Debian trixie root, cached in $$ILV_GUI_ROOT or
-# /var/cache/ilv-preview/trixie-root; needs root): install the zip, orbit each sample scene in
-# Solid / ILV Preview / Cycles, compare with headless renders. Results: $(GUI_OUT)/report.json.
+# /var/cache/ilv-preview/trixie-root; needs root): validate every platform's zip, install the
+# linux-x64 one, orbit each sample scene in Solid / ILV Preview / Cycles, compare with headless
+# renders. Results: $(GUI_OUT)/report.json.
 GUI_OUT ?= $(OUT)/gui
 GUI_ARGS ?=
 

@@ -7,7 +7,7 @@ Each scene: a cached Cycles reference (CPU, no denoising, no adaptive sampling),
 Prints a table (relMSE with eps 0.01, HDR-FLIP, mean radiance ratio, seconds) and writes
 one JSON per scene.
 
-Absorbed by ``python -m ilv_engine bench [--quick]`` (see ilv_engine/bench.py):
+Absorbed by ``python -m benchmarks.bench [--quick]`` (see benchmarks/bench/):
 error against time for the RT, the ILV and Cycles (with and without OIDN), charts.
 This script stays for its single-scene figures.
 """

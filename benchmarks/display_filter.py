@@ -31,10 +31,10 @@ def main():
     args = p.parse_args()
     import bpy  # noqa: PLC0415
 
-    from ilv_engine.cli import ilv_settings_for, load_scene, settings_for  # noqa: PLC0415
+    from ilv_engine.blender.scenes import load_scene  # noqa: PLC0415
+    from ilv_engine.cli import ilv_settings_for, settings_for  # noqa: PLC0415
     from ilv_engine.blender.export import export_scene  # noqa: PLC0415
     from ilv_engine.imageio import read_rgb  # noqa: PLC0415
-    from ilv_engine.metrics import relmse  # noqa: PLC0415
     from ilv_engine.session import ViewportSession, orbit_cameras  # noqa: PLC0415
     from orbit_table import cycles_view  # noqa: PLC0415
 

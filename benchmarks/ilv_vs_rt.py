@@ -10,7 +10,7 @@ off the RT ladder by log-log interpolation (extrapolated from the two best RT po
 when the ILV is more accurate than all of them, and said so). Everything runs in
 this process one render after another, so the times are comparable.
 
-Absorbed by ``python -m ilv_engine bench [--quick]`` (see ilv_engine/bench.py):
+Absorbed by ``python -m benchmarks.bench [--quick]`` (see benchmarks/bench/):
 the whole RT and ILV ladders beside Cycles at 1..1024 samples, charts.
 This script stays for its single-scene figures.
 """
@@ -50,8 +50,8 @@ def rt_time_for(relmse, ladder):
 def bench_scene(name, resolution, ref_samples):
     import bpy  # noqa: PLC0415
 
-    from ilv_engine.cli import load_scene  # noqa: PLC0415
     from ilv_engine.blender.export import export_scene  # noqa: PLC0415
+    from ilv_engine.blender.scenes import load_scene  # noqa: PLC0415
     from ilv_engine.ilv import ILVSettings  # noqa: PLC0415
     from ilv_engine.integrator import RenderContext  # noqa: PLC0415
     from ilv_engine.methods import render  # noqa: PLC0415

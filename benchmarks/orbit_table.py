@@ -9,7 +9,7 @@ all cost the same). Cycles' 1-sample render time of the same scene and size is m
 the issue compares the ILV frame time with), and the last frame of each method is compared with a
 Cycles reference of that view (relMSE, eps 0.01).
 
-Absorbed by ``python -m ilv_engine bench [--quick]`` (see ilv_engine/bench.py):
+Absorbed by ``python -m benchmarks.bench [--quick]`` (see benchmarks/bench/):
 every scene, per-frame time and error, Cycles at 1 sample a frame, charts.
 This script stays for its single-scene figures.
 """
@@ -19,26 +19,18 @@ import os
 import sys
 import time
 
-import numpy as np
-
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 
 def cycles_view(scene_name, resolution, camera, samples, out_path):
     """Cycles render of ``scene_name`` seen from ``camera`` (a scene.Camera with the scene camera's projection)."""
-    import bpy  # noqa: PLC0415
-    from mathutils import Matrix  # noqa: PLC0415
-
-    from ilv_engine.cli import load_scene  # noqa: PLC0415
+    from benchmarks.bench.common import set_camera  # noqa: PLC0415
     from ilv_engine.blender.reference import render_cycles  # noqa: PLC0415
+    from ilv_engine.blender.scenes import load_scene  # noqa: PLC0415
 
     scene = load_scene(scene_name, resolution)
-    cam = scene.camera
-    m = np.linalg.inv(camera.view_matrix)
-    scale = cam.matrix_world.to_scale()
-    cam.matrix_world = Matrix(m.tolist()) @ Matrix.Diagonal((scale[0], scale[1], scale[2], 1.0))
-    bpy.context.view_layer.update()
+    set_camera(scene, camera)
     return render_cycles(scene, out_path, samples=samples)
 
 
@@ -54,8 +46,9 @@ def main():
     args = p.parse_args()
     import bpy  # noqa: F401, PLC0415
 
-    from ilv_engine.cli import load_scene, main as cli  # noqa: PLC0415
     from ilv_engine.blender.export import export_scene  # noqa: PLC0415
+    from ilv_engine.blender.scenes import load_scene  # noqa: PLC0415
+    from ilv_engine.cli import main as cli  # noqa: PLC0415
     from ilv_engine.imageio import read_rgb  # noqa: PLC0415
     from ilv_engine.metrics import relmse  # noqa: PLC0415
     from ilv_engine.blender.reference import render_cycles  # noqa: PLC0415

@@ -34,7 +34,8 @@ def main():
     args = p.parse_args()
     import bpy  # noqa: PLC0415
 
-    from ilv_engine.cli import ilv_settings_for, load_scene, settings_for  # noqa: PLC0415
+    from ilv_engine.blender.scenes import load_scene  # noqa: PLC0415
+    from ilv_engine.cli import ilv_settings_for, settings_for  # noqa: PLC0415
     from ilv_engine.blender.export import export_scene  # noqa: PLC0415
     from ilv_engine.integrator import RenderContext  # noqa: PLC0415
     from ilv_engine.methods import render  # noqa: PLC0415

@@ -21,6 +21,7 @@ the host can render that view headless and compare in linear float.
 Writes DIR/gui.json; prints lines starting with ILV-HARNESS.
 """
 import argparse
+import importlib
 import json
 import math
 import os
@@ -40,8 +41,8 @@ def parse_args():
     p = argparse.ArgumentParser(prog="gui_script.py")
     p.add_argument("--out", required=True)
     p.add_argument("--modes", default="solid,ilv,cycles,solid2",
-                   help="solid2 = Solid again at the end (the baseline is the mean of both Solid orbits: "
-                        "the machine's load drifts)")
+                   help="solid2 = Solid again at the end (the reported ILV / Solid rate ratios use the mean of "
+                        "both Solid orbits: the machine's load drifts)")
     p.add_argument("--steps", type=int, default=30, help="orbit steps (half out, half back)")
     p.add_argument("--step-ms", type=float, default=50.0, help="asked interval between orbit steps")
     p.add_argument("--step-deg", type=float, default=1.0)
@@ -93,6 +94,19 @@ def find_installed_viewport_module():
     return None, None
 
 
+def worker_waiting(worker):
+    """The worker thread sits in its loop's ``_wake.wait`` (Event.wait -> Condition.wait), doing nothing:
+    read from its stack, so that a worker slowed down by the machine's load is not taken for one that
+    dropped its scene."""
+    thread = getattr(worker, "_thread", None)
+    frame = sys._current_frames().get(getattr(thread, "ident", None))
+    names = []
+    while frame is not None and len(names) < 3:
+        names.append(frame.f_code.co_name)
+        frame = frame.f_back
+    return names == ["wait", "wait", "_run"]
+
+
 def wrap_ilv():
     name, vp = find_installed_viewport_module()
     REPORT["ilv_module"] = name
@@ -102,7 +116,10 @@ def wrap_ilv():
         return
     cls = vp.ViewportController
     orig_draw, orig_update = cls.view_draw, cls.view_update
-    wcls = vp.ViewportWorker
+    # the worker thread is core code (ilv_engine/worker.py, no bpy) that the viewport imports when it starts
+    worker_mod = importlib.import_module(name[: -len(".blender.viewport")] + ".worker")
+    REPORT["ilv_worker_module_file"] = getattr(worker_mod, "__file__", None)
+    wcls = worker_mod.ViewportWorker
     orig_post = wcls.post
 
     # Harness bookkeeping on the worker (main thread only): the last scene model posted, and
@@ -134,6 +151,9 @@ def wrap_ilv():
         wake = getattr(worker, "_wake", None)
         if getattr(worker, "_scene", None) is not None or h["camera"] is None or (wake is not None and wake.is_set()):
             return  # the scene (or a camera) is still waiting to be picked up
+        if not worker_waiting(worker):
+            h["dropped_at"] = None  # busy with the scene it picked up (numba's import, a first compile: load-bound)
+            return
         if h.get("dropped_at") is None:
             h["dropped_at"] = now()
             return
@@ -141,7 +161,7 @@ def wrap_ilv():
             return
         msg = ("ILV viewport worker dropped the scene model posted by view_update before the first camera: "
                "after ViewportWorker.post(scene=...) and then post(camera=...) from view_draw, worker.session "
-               "stays None, worker.version stays 0 and nothing is drawn (ilv_engine/viewport.py "
+               "stays None, worker.version stays 0 and nothing is drawn (ilv_engine/worker.py "
                "ViewportWorker._run clears self._scene, then skips the frame because the camera is None)")
         if msg not in REPORT["engine_defects"]:
             REPORT["engine_defects"].append(msg)

@@ -4,6 +4,7 @@ window (UI redraws competing for the CPU) from the cost of the Python build.
 
     blender -b SCENE.blend --python replay_in_blender.py -- FINAL.json OUT.npy [STEPS]
 """
+import importlib
 import json
 import sys
 import time
@@ -15,10 +16,11 @@ argv = sys.argv[sys.argv.index("--") + 1:]
 final_json, out = argv[0], argv[1]
 steps = int(argv[2]) if len(argv) > 2 else 200
 mod = next(n for n in sys.modules if n.startswith("bl_ext.") and n.endswith(".ilv_engine.blender.viewport"))
-pkg = mod.rsplit(".", 1)[0]
-session_mod = sys.modules.get(pkg + ".session") or __import__(pkg + ".session", fromlist=["x"])
-export_mod = __import__(pkg + ".export", fromlist=["x"])
-props_mod = __import__(pkg + ".properties", fromlist=["x"])
+glue = mod.rsplit(".", 1)[0]        # ...ilv_engine.blender (bpy)
+core = glue.rsplit(".", 1)[0]       # ...ilv_engine (no bpy)
+session_mod = importlib.import_module(core + ".session")
+export_mod = importlib.import_module(glue + ".export")
+props_mod = importlib.import_module(glue + ".properties")
 cam = json.load(open(final_json))["camera"]
 props = bpy.context.scene.ilv_preview
 st, ilv = props_mod.settings_from_properties(props), props_mod.ilv_settings_from_properties(props)

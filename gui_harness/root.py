@@ -6,21 +6,29 @@ records the package list, so a second call costs nothing. Everything here runs a
 root (debootstrap, chroot, mount).
 
     python gui_harness/root.py [--root DIR]      # prepare (or check) the root only
+
+The Debian mirror debootstrap uses is the host's own (``host_mirror``: the first
+archive in its apt sources that carries the suite), so that a machine behind a
+local mirror or proxy builds the root from there.
 """
 from __future__ import annotations
 
 import argparse
 import contextlib
+import glob
 import os
+import re
 import shutil
 import signal
 import subprocess
 import sys
 import time
+import urllib.request
 
 DEFAULT_ROOT = "/var/cache/ilv-preview/trixie-root"
 SUITE = "trixie"
-MIRROR = "http://deb.debian.org/debian"
+APT_SOURCES = "/etc/apt/sources.list"              # one-line format; and the deb822 files below
+APT_SOURCES_D = "/etc/apt/sources.list.d"
 PACKAGES = ["blender", "xvfb", "xauth", "libgl1-mesa-dri", "libegl-mesa0", "x11-apps", "imagemagick",
             "python3-numpy", "python3-cattr", "python3-requests",
             # libEGL.so.1 (glvnd): without it `blender -b ... -f 1` aborts (SIGABRT) as soon as a render
@@ -147,6 +155,79 @@ def is_ready(root):
     return os.path.exists(stamp) and open(stamp).read() == stamp_text()
 
 
+def _deb822_uris(text):
+    """URIs of the enabled ``Types: deb`` stanzas of a deb822 ``.sources`` file, each with its suites."""
+    out = []
+    for stanza in re.split(r"\n\s*\n", text):
+        fields, key = {}, None
+        for line in stanza.splitlines():
+            if not line.strip() or line.lstrip().startswith("#"):
+                continue
+            if line[0] in " \t" and key:  # a continuation line
+                fields[key] += " " + line.strip()
+                continue
+            key, _, value = line.partition(":")
+            key = key.strip().lower()
+            fields[key] = value.strip()
+        if "deb" in fields.get("types", "").split() and fields.get("enabled", "yes").lower() != "no":
+            suites = fields.get("suites", "").split()
+            out += [(uri, suites) for uri in fields.get("uris", "").split()]
+    return out
+
+
+def _one_line_uris(text):
+    """URIs of the ``deb`` lines of a one-line sources.list, each with its suite."""
+    out = []
+    for line in text.splitlines():
+        line = re.sub(r"\[[^\]]*\]", " ", line.split("#", 1)[0]).split()  # drop comments and [options]
+        if len(line) >= 3 and line[0] == "deb":
+            out.append((line[1], [line[2]]))
+    return out
+
+
+def apt_source_uris(sources=APT_SOURCES, sources_d=APT_SOURCES_D):
+    """The host's Debian archive URIs, in apt's order (``sources.list``, then ``sources.list.d``
+    sorted): archives named only for security or update suites (``bookworm-security``) come last,
+    since they carry no full release."""
+    found = []
+    if os.path.exists(sources):
+        found += _one_line_uris(open(sources, errors="replace").read())
+    for path in sorted(glob.glob(os.path.join(sources_d, "*"))):
+        text = open(path, errors="replace").read() if os.path.isfile(path) else ""
+        if path.endswith(".sources"):
+            found += _deb822_uris(text)
+        elif path.endswith(".list"):
+            found += _one_line_uris(text)
+    def full_release(suites):  # `bookworm`, not only `bookworm-security` / `bookworm-updates`
+        return any("-" not in s and "/" not in s for s in suites)
+
+    uris = []
+    for uri, suites in sorted(found, key=lambda f: not full_release(f[1])):
+        uri = uri.rstrip("/")
+        if uri.startswith(("http://", "https://", "file:/")) and uri not in uris:
+            uris.append(uri)
+    return uris
+
+
+def host_mirror(suite=SUITE, sources=APT_SOURCES, sources_d=APT_SOURCES_D, timeout=20):
+    """The first archive of the host's apt sources that carries ``dists/SUITE/Release``; SystemExit
+    naming the sources and the archives tried when there is none."""
+    uris = apt_source_uris(sources, sources_d)
+    tried = []
+    for uri in uris:
+        try:
+            with urllib.request.urlopen(f"{uri}/dists/{suite}/Release", timeout=timeout):
+                return uri
+        except (OSError, ValueError) as exc:
+            tried.append(f"{uri} ({exc})")
+    where = f"{sources} and {sources_d}/*.sources, *.list"
+    if not uris:
+        raise SystemExit(f"no Debian archive found in the host's apt sources ({where}): debootstrap needs a "
+                         f"mirror that carries {suite}; add one there (e.g. a deb822 stanza with URIs:)")
+    raise SystemExit(f"none of the archives in the host's apt sources ({where}) carries dists/{suite}: "
+                     + "; ".join(tried))
+
+
 def ensure_host_debootstrap():
     if shutil.which("debootstrap"):
         return
@@ -171,8 +252,9 @@ def prepare(root=None, force=False):
         partial = root + ".partial"
         if os.path.exists(partial):
             remove_tree(partial)
-        log(f"debootstrap {SUITE} into {partial} (a few minutes)")
-        run(["debootstrap", "--variant=minbase", "--include=ca-certificates", SUITE, partial, MIRROR],
+        mirror = host_mirror()
+        log(f"debootstrap {SUITE} from {mirror} into {partial} (a few minutes)")
+        run(["debootstrap", "--variant=minbase", "--include=ca-certificates", SUITE, partial, mirror],
             timeout=1800, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         if os.path.exists(root):  # an unstamped, broken leftover
             remove_tree(root)

@@ -1,4 +1,4 @@
-"""GUI harness: the built extension zip in real Blender 4.3 with its window (Xvfb + Mesa llvmpipe, in a Debian trixie root).
+"""GUI harness: the built extension zips in real Blender 4.3 with its window (Xvfb + Mesa llvmpipe, in a Debian trixie root).
 
     make gui-test                      # = .venv/bin/python gui_harness/run.py
     .venv/bin/python gui_harness/run.py [--out out/gui] [--scenes a,b] [--root DIR] [--quick]
@@ -8,9 +8,10 @@ Steps (every subprocess has a timeout; Xvfb and Blender are killed and the root'
 
 1. the root (``gui_harness/root.py``: debootstrap + apt, cached in
    ``$ILV_GUI_ROOT`` or /var/cache/ilv-preview/trixie-root, a stamp file);
-2. ``blender --command extension validate`` on dist/ilv_preview-VERSION.zip (built
-   by tools/build_extension.py if missing or with --build), then Blender's own
-   ``extension install-file -r user_default -e``; preferences: no splash; a check
+2. ``blender --command extension validate`` on each platform's zip,
+   dist/ilv_preview-VERSION-PLATFORM.zip (tools/build_extension.py, run if one is
+   missing or with --build; each must hold only its platform's wheels), then Blender's
+   own ``extension install-file -r user_default -e`` of the linux-x64 one; preferences: no splash; a check
    that the add-on is enabled, the ILV_PREVIEW engine registered and embreex imports;
    that the bundled numba runs the compiled kernels (the same result as their numpy form);
 3. each sample scene's .blend built by that Blender (sample_scenes builders);
@@ -23,6 +24,16 @@ Steps (every subprocess has a timeout; Xvfb and Blender are killed and the root'
    ``python -m ilv_engine render SCENE.blend --method ilv --resolution W H``;
 7. checks and ``OUT/report.json`` + screenshots (PNG); a summary is printed.
 Exit status 0 when every check passed, 1 otherwise, 2 when the harness itself failed.
+
+Timing is reported, not compared: the rates while orbiting (ILV and Cycles against
+Solid in the same run), view_draw times, the time to a first image or to converge are
+figures in report.json. A check whose outcome moves with the machine's load cannot
+gate CI (a run failed at ILV/Solid 0.78 against 0.8 while another process used a
+core), so the only timing gates are hard floors with a wide margin: the UI never
+stalls for longer than ``TOL["ui_stall_s"]`` while the ILV view orbits or converges
+(or twice Solid's own longest stall in the same run, on a machine so loaded that
+Solid stalls longer), and the waits for a first image (90 s) or an edit's image
+(20 s) are many times their usual length (seconds).
 """
 from __future__ import annotations
 
@@ -41,11 +52,14 @@ import tomllib
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(HERE)
 sys.path.insert(0, HERE)
+sys.path.insert(0, os.path.join(REPO, "tools"))
 
 import root as rootmod  # noqa: E402
+from build_extension import wheels_for, zip_name  # noqa: E402
 from root import log  # noqa: E402
 
 SCENES = ["cornell_box_1", "cornell_box_2", "sphere_flake_1", "sphere_flake_3"]
+PLATFORM = "linux-x64"           # the root's Blender: the zip that is installed
 STAGE = "/work/ilv"              # inside the root
 XDISPLAY = ":99"
 SCREEN = (1280, 800)
@@ -67,8 +81,13 @@ TOL = {
     "screen_mad_8bit": 4.0,
     # F12 (blender -b, and the window's F12) vs `python -m ilv_engine render` (same seed 0, same .blend)
     "f12_relmse": 0.02, "f12_mean_rel": 0.03,
-    # responsiveness while orbiting: ILV / Solid rates in the same run
-    "rate_ratio": 0.8,
+    # responsiveness, a hard floor: the longest gap between two firings of a 20 ms UI timer, and between
+    # two redraws while orbiting (each orbit step asks for one), with the ILV view orbiting and then
+    # converging, at most ui_stall_s, or ui_stall_vs_solid x Solid's own longest gap in the same run
+    # where the machine is so loaded that Blender's Solid view stalls longer (6 processes a core:
+    # Solid 2.3 s, ILV 1.8 s). Seen on an idle machine: ILV 0.15-0.27 s, Solid 0.2-0.5 s (the sphere
+    # flakes, whose geometry llvmpipe draws). The ILV / Solid rate ratios are figures, not checks
+    "ui_stall_s": 1.0, "ui_stall_vs_solid": 2.0,
     # a screenshot's viewport region is "not blank" if its 8-bit standard deviation exceeds this
     "blank_std": 2.0,
 }
@@ -78,8 +97,11 @@ def parse_args():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default=os.path.join(REPO, "out", "gui"))
     p.add_argument("--root", help=f"Blender root (default $ILV_GUI_ROOT or {rootmod.DEFAULT_ROOT})")
-    p.add_argument("--zip", help="extension zip (default dist/ilv_preview-VERSION.zip)")
-    p.add_argument("--build", action="store_true", help="rebuild the zip with tools/build_extension.py first")
+    p.add_argument("--zip", help=f"the {PLATFORM} zip to validate and install, alone "
+                                 "(default: every platform's dist/ilv_preview-VERSION-PLATFORM.zip validated, "
+                                 f"the {PLATFORM} one installed)")
+    p.add_argument("--build", action="store_true",
+                   help="rebuild the zips with tools/build_extension.py first (without --zip)")
     p.add_argument("--scenes", default=",".join(SCENES))
     p.add_argument("--resolution", type=int, nargs=2, default=(128, 128), metavar=("W", "H"),
                    help="F12 resolution of the .blend files")
@@ -184,12 +206,13 @@ def rel(a, b):
 
 
 # -- the phases ---------------------------------------------------------------------------
-def stage(root, zip_path, args):
+def stage(root, zips, args):
     st = os.path.join(root, STAGE.lstrip("/"))
     if os.path.exists(st):
         shutil.rmtree(st)
     os.makedirs(os.path.join(st, "src"))
-    shutil.copy(zip_path, os.path.join(st, os.path.basename(zip_path)))
+    for zip_path in zips.values():
+        shutil.copy(zip_path, os.path.join(st, os.path.basename(zip_path)))
     for f in ("gui_script.py", "build_blend.py"):
         shutil.copy(os.path.join(HERE, f), st)
     shutil.copytree(os.path.join(REPO, "sample_scenes"), os.path.join(st, "src", "sample_scenes"),
@@ -223,16 +246,27 @@ try:
     out["embreex"] = {"file": embreex.__file__, "tfar": float(res["tfar"][0])}
 except Exception as exc:
     out["embreex"] = {"error": repr(exc)}
-try:  # the compiled kernels: numba from the bundled wheels, against the numpy form
+try:  # the compiled kernels: numba from the bundled wheels, against the classic loop
     import importlib, time
     jit = importlib.import_module(mods[0] + ".ilv_engine.jit")
     dither = importlib.import_module(mods[0] + ".ilv_engine.render_cache.dither")
-    v = np.random.default_rng(0).random((64, 80)) * 0.3
-    with jit.use(False):
-        a = dither.error_diffusion(v)
+    v = np.random.default_rng(0).random((24, 32)) * 0.3
+    w = v.astype(np.float64).copy()  # Floyd & Steinberg's error diffusion, the classic loop
+    a = np.zeros(w.shape, bool)
+    for y in range(w.shape[0]):
+        for x in range(w.shape[1]):
+            a[y, x] = on = w[y, x] >= 0.5
+            e = w[y, x] - on
+            if x + 1 < w.shape[1]:
+                w[y, x + 1] += e * 7 / 16
+            if y + 1 < w.shape[0]:
+                if x > 0:
+                    w[y + 1, x - 1] += e * 3 / 16
+                w[y + 1, x] += e * 5 / 16
+                if x + 1 < w.shape[1]:
+                    w[y + 1, x + 1] += e / 16
     t0 = time.perf_counter()
-    with jit.use(True):
-        b = dither.error_diffusion(v)
+    b = dither.error_diffusion(v)
     out["jit"] = {"status": jit.status(), "same": bool((a == b).all()), "first_call_s": round(time.perf_counter() - t0, 2)}
     import numba
     out["jit"]["numba_file"] = numba.__file__
@@ -242,11 +276,37 @@ print("ILV-HARNESS-INSTALL " + json.dumps(out))
 """
 
 
+def zip_contents(path, platform):
+    """A platform's zip: its size, its wheels, and the [build.generated] table of its manifest."""
+    import zipfile  # noqa: PLC0415
+
+    with zipfile.ZipFile(path) as z:
+        wheels = sorted("./" + n for n in z.namelist() if n.endswith(".whl"))
+        generated = tomllib.loads(z.read("blender_manifest.toml").decode()).get("build", {}).get("generated", {})
+    return {"bytes": os.path.getsize(path), "wheels": wheels, "generated": generated,
+            "only_its_wheels": bool(wheels) and wheels_for(wheels, platform) == wheels
+            and generated.get("platforms") == [platform] and sorted(generated.get("wheels", [])) == wheels}
+
+
+def validate(run, zips, report):
+    """``extension validate`` on every platform's zip; each holds only its own platform's wheels."""
+    rec = report["extension"]["zips"] = {}
+    for platform, path in zips.items():
+        name = os.path.basename(path)
+        rc, text, _ = run.blender(f"validate_{platform}", ["--command", "extension", "validate", f"{STAGE}/{name}"],
+                                  180)
+        rec[platform] = zip_contents(path, platform) | {"zip": name, "validate_rc": rc,
+                                                        "validate_output": text.strip()[-2000:]}
+        rec[platform]["ok"] = rc == 0 and "Success" in text and rec[platform]["only_its_wheels"]
+    check(report, "extension_validate", bool(rec) and all(r["ok"] for r in rec.values()),
+          {p: {"zip": r["zip"], "MB": round(r["bytes"] / 1e6, 1), "wheels": len(r["wheels"]),
+               "only_its_wheels": r["only_its_wheels"], "validate": r["validate_output"][-200:]}
+           for p, r in rec.items()})
+
+
 def install(run, st, zip_name, manifest, report):
-    rec = report["extension"] = {"zip": zip_name}
-    rc, text, _ = run.blender("validate", ["--command", "extension", "validate", f"{STAGE}/{zip_name}"], 180)
-    rec["validate"] = {"rc": rc, "output": text.strip()[-2000:]}
-    check(report, "extension_validate", rc == 0 and "Success" in text, text.strip()[-300:])
+    rec = report["extension"]
+    rec["zip"] = zip_name
     rc, text, _ = run.blender("install", ["--command", "extension", "install-file", "-r", "user_default", "-e",
                                           f"{STAGE}/{zip_name}"], 300)
     rec["install"] = {"rc": rc, "output": text.strip()[-2000:]}
@@ -439,10 +499,23 @@ def evaluate(report, scenes, out):
                 ratios.update({"cycles_ui_timer_hz": co["ui_timer_hz"] / max(so["ui_timer_hz"], 1e-9),
                                "cycles_redraw_hz": co["redraw_hz"] / max(so["redraw_hz"], 1e-9)})
             sc["orbit_ratios_vs_solid"] = ratios
+        if io_:
+            # the gate: a hard floor on the ILV view's stalls (the ratios above are figures only)
+            still = modes.get("ilv", {}).get("still") or {}
+            stalls = {"orbit_ui_timer_max_gap_s": io_["ui_timer_max_gap_s"],
+                      "orbit_redraw_max_gap_s": io_["redraw_max_gap_s"],
+                      "converging_ui_timer_max_gap_s": still.get("ui_timer_max_gap_s", float("inf"))}
+            solid_stall = max((max(o["ui_timer_max_gap_s"], o["redraw_max_gap_s"]) for o in solids), default=0.0)
+            limit = max(TOL["ui_stall_s"], TOL["ui_stall_vs_solid"] * solid_stall)
+            sc["ilv_stalls_s"] = stalls
+            sc["ilv_stall_limit_s"] = {"limit_s": limit, "solid_longest_gap_s": solid_stall}
+            detail = {k: round(v, 3) for k, v in stalls.items()}
+            detail.update(limit_s=round(limit, 3), solid_longest_gap_s=round(solid_stall, 3),
+                          ilv_images_shown=io_.get("ilv_images_shown"),
+                          ratios_vs_solid_reported={k: round(v, 3)
+                                                    for k, v in sc.get("orbit_ratios_vs_solid", {}).items()})
             check(report, pre + "ilv_orbit_responsive",
-                  ratios["ui_timer_hz"] >= TOL["rate_ratio"] and ratios["redraw_hz"] >= TOL["rate_ratio"]
-                  and io_.get("ilv_images_shown", 0) > 0,
-                  {k: round(v, 3) for k, v in ratios.items()} | {"ilv_images_shown": io_.get("ilv_images_shown")})
+                  max(stalls.values()) <= limit and io_.get("ilv_images_shown", 0) > 0, detail)
         else:
             check(report, pre + "ilv_orbit_responsive", False, "orbit records missing")
         # a scene edit while the ILV view runs: the object moved and back, each an edit of that
@@ -547,7 +620,13 @@ def summary(report):
         if r:
             lines.append(f"    ILV/Solid: ui {r['ui_timer_hz']:.2f}, redraw {r['redraw_hz']:.2f}"
                          + (f"; Cycles/Solid: ui {r['cycles_ui_timer_hz']:.2f}, redraw {r['cycles_redraw_hz']:.2f}"
-                            if "cycles_ui_timer_hz" in r else ""))
+                            if "cycles_ui_timer_hz" in r else "") + " (figures)")
+        s = sc.get("ilv_stalls_s")
+        if s:
+            lim = sc["ilv_stall_limit_s"]
+            gaps = ", ".join(f"{k[:-2].replace('_', ' ')} {v:.2f} s" for k, v in s.items())
+            lines.append(f"    ILV longest stall: {gaps} (limit {lim['limit_s']:.2f} s; "
+                         f"Solid's longest {lim['solid_longest_gap_s']:.2f} s)")
         v = sc.get("viewport_vs_headless")
         if v:
             lines.append(f"    viewport vs headless: relMSE {v['relmse']:.4f} (noise floor {v['noise_floor_relmse']:.4f},"
@@ -604,25 +683,30 @@ def main():
     os.makedirs(logdir)
     with open(os.path.join(REPO, "blender_manifest.toml"), "rb") as f:
         manifest = tomllib.load(f)
-    zip_path = args.zip or os.path.join(REPO, "dist", f"{manifest['id']}-{manifest['version']}.zip")
+    if args.zip:
+        zips = {PLATFORM: os.path.abspath(args.zip)}
+    else:
+        zips = {p: os.path.join(REPO, "dist", zip_name(manifest, p)) for p in manifest["platforms"]}
     report = {"args": vars(args), "tolerances": TOL, "checks": {}, "scenes": {}, "harness_errors": [],
               "advisories": [],
               "manifest": {k: manifest.get(k) for k in ("id", "version", "tagline", "blender_version_min",
                                                          "platforms", "permissions")}}
-    if args.build or not os.path.exists(zip_path):
-        subprocess.run([sys.executable, os.path.join(REPO, "tools", "build_extension.py"), "--out", zip_path],
-                       check=True, timeout=900)
+    if not args.zip and (args.build or not all(os.path.exists(z) for z in zips.values())):
+        subprocess.run([sys.executable, os.path.join(REPO, "tools", "build_extension.py"), "--out-dir",
+                        os.path.join(REPO, "dist")], check=True, timeout=900)
+    report["extension"] = {"zips": {p: os.path.basename(z) for p, z in zips.items()}}
     t = time.time()
     root = rootmod.prepare(args.root)
     report["root"] = root
     report["root_seconds"] = time.time() - t
-    st = stage(root, zip_path, args)
+    st = stage(root, zips, args)
     run = Runner(root, logdir)
     xvfb = None
     status = 2
     try:
         with rootmod.mounted(root):
-            install(run, st, os.path.basename(zip_path), manifest, report)
+            validate(run, zips, report)
+            install(run, st, os.path.basename(zips[PLATFORM]), manifest, report)
             scenes = build_blends(run, args, report)
             t = time.time()
             xvfb = start_xvfb(root, logdir)

@@ -6,17 +6,15 @@ Commands
   compare IMAGE.exr REFERENCE.exr [--json OUT.json]
   orbit SCENE --method rt|rc|ilv --frames N --degrees D --out DIR [--json STATS.json]
         [--fraction F | --budget-ms T]
-  bench-query [--records ...] [--directions ...] [--queries Q]
-      the 5D lookup cost table (paper section 3)
-  bench [--scenes ...] [--quick] [--out DIR]
-      every benchmark figure (F12 error vs time, orbits, Table 1, scaling) as JSON, charts, summary
   accuracy SCENE [--resolution W H] [--reference-samples N] [render flags] [--json OUT.json]
       renders SCENE with the RT and compares it with a cached Cycles reference of the
       same .blend (relMSE with eps 0.01, HDR-FLIP, mean radiance ratio, times)
 
 SCENE is a ``.blend`` file, a sample-scene builder ``.py`` or a sample-scene name
 (``cornell_box_1``, ``cornell_box_2``, ``sphere_flake_1``, ``sphere_flake_3``).
-Images are linear OpenEXR; the render's passes are stored as layers.
+Images are linear OpenEXR; the render's passes are stored as layers. Default output paths
+(``out/``, the Cycles references' ``.cache/``) are relative to the working directory.
+The benchmarks are development scripts in the repository's ``benchmarks/`` (not in the extension).
 """
 from __future__ import annotations
 
@@ -28,49 +26,13 @@ import time
 
 import numpy as np
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from .blender.scenes import load_scene, scene_name
 
 
 def _import_bpy():
     import bpy  # noqa: PLC0415
 
     return bpy
-
-
-def load_scene(spec, resolution=None):
-    """Open SCENE in the running bpy and return the ``bpy.types.Scene`` (resolution overridden if given)."""
-    bpy = _import_bpy()
-    path = spec
-    if not os.path.exists(path) and not path.endswith((".blend", ".py")):
-        if ROOT not in sys.path:
-            sys.path.insert(0, ROOT)
-        from sample_scenes import SCENES, module_file  # noqa: PLC0415
-
-        if spec not in SCENES:
-            raise SystemExit(f"unknown scene {spec!r}: not a file and not one of {', '.join(SCENES)}")
-        path = module_file(spec)
-    if path.endswith(".blend"):
-        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(path))
-        scene = bpy.context.scene
-    elif path.endswith(".py"):
-        import importlib.util  # noqa: PLC0415
-
-        name = "ilv_scene_" + os.path.splitext(os.path.basename(path))[0]
-        mod_spec = importlib.util.spec_from_file_location(name, os.path.abspath(path))
-        module = importlib.util.module_from_spec(mod_spec)
-        mod_spec.loader.exec_module(module)
-        kwargs = {"resolution": tuple(resolution)} if resolution else {}
-        scene = module.build(**kwargs)
-    else:
-        raise SystemExit(f"{spec}: expected a .blend, a builder .py or a sample-scene name")
-    if resolution:
-        scene.render.resolution_x, scene.render.resolution_y = int(resolution[0]), int(resolution[1])
-        scene.render.resolution_percentage = 100
-    return scene
-
-
-def scene_name(spec):
-    return os.path.splitext(os.path.basename(spec))[0]
 
 
 def settings_for(scene, args):
@@ -168,9 +130,9 @@ ILV_STAT_KEYS = ("records_created", "records_reused", "records", "mean_weight", 
 
 def errors(img, ref):
     """relMSE (eps 0.01), HDR-FLIP (when flip-evaluator is installed) and means of an image against a reference."""
-    from .metrics import hdr_flip, mean_radiance, relmse  # noqa: PLC0415
+    from .metrics import RELMSE_EPS, hdr_flip, mean_radiance, relmse  # noqa: PLC0415
 
-    out = {"relmse": relmse(img, ref), "relmse_eps": 0.01, "mean": mean_radiance(img),
+    out = {"relmse": relmse(img, ref), "relmse_eps": RELMSE_EPS, "mean": mean_radiance(img),
            "reference_mean": mean_radiance(ref)}
     out["mean_ratio"] = out["mean"] / max(out["reference_mean"], 1e-12)
     try:
@@ -316,19 +278,6 @@ def main(argv=None):
     m.add_argument("--json")
     m.set_defaults(func=cmd_compare)
 
-    sub.add_parser("bench-query", help="the paper's section 3 experiment: 5D lookup cost (see its --help)",
-                   add_help=False)
-    sub.add_parser("bench", help="every benchmark figure: JSON, charts, summary table (see its --help)",
-                   add_help=False)
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] == "bench":
-        from .bench import main as bench  # noqa: PLC0415
-
-        return bench(argv[1:])
-    if argv and argv[0] == "bench-query":
-        from .bench_query import main as bench_query  # noqa: PLC0415
-
-        return bench_query(argv[1:])
     args = p.parse_args(argv)
     args.func(args)
     return 0

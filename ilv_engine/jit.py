@@ -1,10 +1,10 @@
-"""Compiled kernels: numba, when it can be imported, for the loops numpy cannot vectorize well.
+"""Compiled kernels (numba) for the passes numpy cannot vectorize well, and the threads they run on.
 
-The engine is numpy first. A few per-frame passes (the render cache's z-buffer and depth
-culling, hole filling, error diffusion) are loops over every pixel or point whose numpy
-form needs many full-image temporaries, and numpy's gathers hold the GIL, so the second
-core sits idle. Those passes also have a compiled form, written next to their numpy form
-in the module that owns the concept, and chosen at call time:
+One form per pass. A per-frame pass that is a loop over every pixel or point (the render cache's
+z-buffer, depth culling, hole filling, priority, error diffusion, the display filter; the ILV
+cache's searches; the integrator's shading loops) is written once, as a kernel in the module that
+owns its concept; a pass whose numpy form is as fast stays numpy. Numpy forms kept to check a
+kernel against live with the tests (``tests/core/oracles/``), not in the product::
 
     from .. import jit
 
@@ -12,48 +12,96 @@ in the module that owns the concept, and chosen at call time:
     def _zbuffer_kernel(...):   # plain Python over arrays: numba compiles it
         ...
 
-    if jit.enabled():
-        _zbuffer_kernel(...)
-    else:
-        ...numpy...
-
 A kernel may call other kernels and ``helper``s (per-sample functions kept with their concept:
 a light's sampling in ``lights``, a BSDF in ``materials``; helpers are inlined into their
 callers); import them by name, not through their module.
 
-``kernel`` compiles lazily, on first call (``cache=True``: later processes load the
-machine code from ``__pycache__``), with ``nogil=True`` so the viewport's two shading
-threads really run side by side, and with numpy's error model (x / 0 is inf, not an
-exception). Both forms compute the same thing; the tests run both.
+``kernel`` compiles lazily, on first call (``cache=True``: later processes load the machine code
+from the cache directory, see ``set_cache_dir``), with ``nogil=True`` so that threads really run
+side by side, and with numpy's error model (x / 0 is inf, not an exception).
 
-``ILV_NO_JIT=1`` in the environment, or ``use(False)``, selects the numpy forms. Where
-numba is missing or fails to import (a platform the extension bundles no wheel for), the
-numpy forms run and ``status()`` says why.
+numba is a requirement: the extension bundles its wheels for every platform the manifest claims.
+Where it is missing anyway (a zip for another platform, a numba that refuses Blender's numpy),
+``status()`` says so in one line and the first kernel call raises :class:`Unavailable` with that
+line; ``require()`` raises it up front (the F12 render and the viewport report it to the user
+instead of a traceback).
+
+Threads: ``in_turns(work, n, threads)`` runs a pass cut into ``n`` pieces on up to ``threads``
+threads (the caller passes ``RenderSettings.threads``: Blender's render threads setting, or the
+machine's cores); ``in_parallel`` runs callables side by side.
 """
 from __future__ import annotations
 
-import contextlib
 import os
 import threading
 import types
 
-_state = {"numba": None, "why": None, "forced": None}
+_state = {"numba": None, "why": None}
 _lock = threading.Lock()
+
+
+class Unavailable(RuntimeError):
+    """numba cannot be imported: no kernel can run (the message says why and what to do)."""
 
 
 def _load():
     if _state["numba"] is None and _state["why"] is None:
         with _lock:
             if _state["numba"] is None and _state["why"] is None:
-                if os.environ.get("ILV_NO_JIT", "").strip() not in ("", "0"):
-                    _state["why"] = "disabled by ILV_NO_JIT"
-                else:
-                    try:
-                        import numba  # noqa: PLC0415
-                        _state["numba"] = numba
-                    except Exception as exc:  # ImportError, or numba refusing this numpy
-                        _state["why"] = f"numba unavailable ({type(exc).__name__}: {exc})"
+                try:
+                    import numba  # noqa: PLC0415
+                    _install_locator()
+                    _state["numba"] = numba
+                except Exception as exc:  # ImportError, or numba refusing this numpy
+                    _state["why"] = f"{type(exc).__name__}: {exc}"
     return _state["numba"]
+
+
+_PACKAGE = __name__.rsplit(".", 1)[0]  # "ilv_engine", or "bl_ext.<repo>.ilv_preview.ilv_engine" in Blender
+
+
+def _install_locator():
+    """Keep the cached machine code of this package's kernels apart per import name.
+
+    numba keys its on-disk cache by source file and function, but a cached kernel names the
+    module it was compiled under: one written while the code was ``ilv_engine`` (the command line)
+    fails to load under ``bl_ext.<repo>.ilv_preview.ilv_engine`` (the add-on) or a test's name,
+    with "No module named ...". This locator is numba's own, with the module's name added to the
+    file names, so each import name keeps its own entries; other packages' functions are left to
+    numba's locators."""
+    import hashlib  # noqa: PLC0415
+
+    from numba.core import caching  # noqa: PLC0415
+
+    if any(getattr(c, "_ilv_package", None) == _PACKAGE for c in caching.CacheImpl._locator_classes):
+        return
+    defaults = list(caching.CacheImpl._locator_classes)
+
+    class PackageLocator:
+        _ilv_package = _PACKAGE
+
+        def __init__(self, inner, module):
+            self._inner = inner
+            self._tag = hashlib.blake2b(module.encode(), digest_size=4).hexdigest()
+
+        @classmethod
+        def from_function(cls, py_func, py_file):
+            module = getattr(py_func, "__module__", "") or ""
+            if not (module == _PACKAGE or module.startswith(_PACKAGE + ".")):
+                return None
+            for locator_class in defaults:
+                inner = locator_class.from_function(py_func, py_file)
+                if inner is not None:
+                    return cls(inner, module)
+            return None
+
+        def get_disambiguator(self):
+            return f"{self._inner.get_disambiguator()}-{self._tag}"
+
+        def __getattr__(self, name):  # ensure_cache_path, get_cache_path, get_source_stamp ...
+            return getattr(self._inner, name)
+
+    caching.CacheImpl._locator_classes.insert(0, PackageLocator)
 
 
 def set_cache_dir(path):
@@ -70,35 +118,22 @@ def set_cache_dir(path):
 
 
 def available():
-    """Whether numba imported (the compiled forms can run)."""
+    """Whether numba imported (the kernels can run)."""
     return _load() is not None
 
 
-def enabled():
-    """Whether the compiled forms are used now."""
-    if _state["forced"] is not None:
-        return _state["forced"] and available()
-    return available()
-
-
 def status():
-    """One line for the log: which forms run, and why."""
-    if enabled():
-        return f"compiled kernels: numba {_state['numba'].__version__}"
+    """One line for the log and the user: numba's version, or why the kernels cannot run."""
     if available():
-        return "compiled kernels: off (numpy forms selected)"
-    return f"compiled kernels: off, {_state['why']}"
+        return f"compiled kernels: numba {_state['numba'].__version__}"
+    return (f"numba failed to import ({_state['why']}), so the compiled kernels cannot run: install the "
+            "extension's zip built for this platform (one per platform, see the README)")
 
 
-@contextlib.contextmanager
-def use(flag):
-    """Select the compiled (True) or numpy (False) forms inside the block (tests, benchmarks)."""
-    old = _state["forced"]
-    _state["forced"] = bool(flag)
-    try:
-        yield
-    finally:
-        _state["forced"] = old
+def require():
+    """Raise :class:`Unavailable` (with ``status()``) unless the kernels can run."""
+    if not available():
+        raise Unavailable(status())
 
 
 class kernel:  # noqa: N801  (used as a decorator)
@@ -116,7 +151,7 @@ class kernel:  # noqa: N801  (used as a decorator)
         if self._compiled is None:
             numba = _load()
             if numba is None:
-                raise RuntimeError(f"{self.__name__}: {status()}")
+                raise Unavailable(status())
             with _lock:
                 self._build(numba)
         return self._compiled
@@ -149,9 +184,19 @@ def helper(fn):
     return k
 
 
+def machine_threads():
+    """The machine's cores (the thread count where no setting gives one)."""
+    return max(1, os.cpu_count() or 1)
+
+
+def workers(n, threads):
+    """How many threads ``in_turns(work, n, threads)`` runs on."""
+    return max(1, min(int(n), int(threads)))
+
+
 def in_parallel(*calls):
-    """Run the callables side by side, the first on this thread and the rest on a helper thread
-    (compiled kernels release the GIL, so two of them use both cores); returns their results."""
+    """Run the callables side by side, the first on this thread and the rest on helper threads
+    (kernels release the GIL, so each uses a core); returns their results in order."""
     if len(calls) == 1:
         return [calls[0]()]
     futures = [_helper_pool().submit(c) for c in calls[1:]]
@@ -159,11 +204,13 @@ def in_parallel(*calls):
     return [first] + [f.result() for f in futures]
 
 
-def in_turns(work, n):
-    """``work(k, worker)`` for k = 0 .. n - 1 on this thread (worker 0) and the helper thread
-    (worker 1), each taking the next k when it is done with one, so a thread slowed by other work
-    (the viewport's records thread) takes fewer; each worker's ks come in increasing order."""
-    if n <= 1:
+def in_turns(work, n, threads):
+    """``work(k, worker)`` for k = 0 .. n - 1 on ``workers(n, threads)`` threads: this one (worker 0)
+    and helper threads (workers 1, 2 ...), each taking the next k when it is done with one, so a
+    thread slowed by other work (the viewport's records thread) takes fewer; each worker's ks come
+    in increasing order."""
+    count = workers(n, threads)
+    if count == 1:
         for k in range(n):
             work(k, 0)
         return
@@ -178,16 +225,19 @@ def in_turns(work, n):
                 return
             work(k, worker)
 
-    in_parallel(lambda: run(0), lambda: run(1))
+    in_parallel(*[lambda t=t: run(t) for t in range(count)])
 
 
 def _helper_pool():
+    """One pool for every caller; its threads start as work comes (at most the machine's cores:
+    ``in_turns`` asks for more only where a setting exceeds them, and those workers find the
+    pieces taken)."""
     global _HELPER
     with _lock:
         if _HELPER is None:
             from concurrent.futures import ThreadPoolExecutor  # noqa: PLC0415
 
-            _HELPER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ilv-kernel")
+            _HELPER = ThreadPoolExecutor(max_workers=machine_threads(), thread_name_prefix="ilv-kernel")
         return _HELPER
 
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import jit
-from .sampling import concentric_disk, dot, luminance, orthonormal_basis, to_world, uniform_cone
+from .sampling import concentric_disk, dot, luminance, to_world, uniform_cone
 from .scene import AREA, ELLIPSE, POINT, SPOT, SUN
 
 INV_4PI = 1.0 / (4.0 * np.pi)
@@ -77,19 +77,18 @@ class LightSet:
 
     # -- next-event estimation ------------------------------------------------------
     def sample(self, light_id, p, u1, u2, per_point=1):
-        """Sample light ``light_id`` from points ``p`` (n, 3). Returns (wi, dist, contribution).
+        """Sample light ``light_id`` (a sun, an area light or the emissive triangles) from points
+        ``p`` (n, 3). Returns (wi, dist, contribution).
 
         ``per_point`` k > 1: ``p`` holds each point once and (u1, u2) k numbers per point (the
-        point's samples one after another); the results are per sample. A point or spot light's
-        frame (disk or cone around the direction to its centre) is then built once per point.
+        point's samples one after another); the results are per sample. Point and spot lights
+        are sampled inside next-event estimation's kernel (:func:`point_sample_kernel`).
         """
         L = self.lights
-        k = int(per_point)
-        if k > 1:
-            kind = int(L.kind[light_id]) if light_id != MESH_LIGHT else -1
-            if kind in (POINT, SPOT):
-                return self._sample_point(light_id, p, u1, u2, k)
-            p = np.repeat(p, k, axis=0)
+        if light_id != MESH_LIGHT and int(L.kind[light_id]) in (POINT, SPOT):
+            raise ValueError("point and spot lights are sampled by point_sample_kernel")
+        if per_point > 1:
+            p = np.repeat(p, int(per_point), axis=0)
         if light_id == MESH_LIGHT:
             return self._sample_mesh(p, u1, u2)
         kind = int(L.kind[light_id])
@@ -104,8 +103,6 @@ class LightSet:
                 wi, scale = axis.copy(), 1.0
             contrib = np.broadcast_to(L.power[light_id] * scale, (n, 3)).astype(np.float32)
             return wi, np.full(n, np.inf, np.float32), contrib
-        if kind in (POINT, SPOT):
-            return self._sample_point(light_id, p, u1, u2, 1)
         if kind == AREA:
             c = L.position[light_id].astype(np.float64)
             U, V = L.axis_u[light_id].astype(np.float64), L.axis_v[light_id].astype(np.float64)
@@ -124,76 +121,6 @@ class LightSet:
             contrib = self.radiance[light_id][None, :] * g[:, None]
             return wi.astype(np.float32), (d * (1 - 1e-4)).astype(np.float32), contrib.astype(np.float32)
         raise ValueError(f"unknown light kind {kind}")
-
-    def _sample_point(self, light_id, p, u1, u2, k):
-        """A point or spot light from points ``p`` (n, 3), with (u1, u2) k per point.
-
-        Radius r > 0 with soft falloff: a disk of radius r facing each point, uniform in area
-        (L cos_l A / t^2); without it a sphere, sampled uniformly in the cone it subtends;
-        r = 0: a true point. What depends only on the point (the direction to the centre and
-        the frame around it) is computed once per point and broadcast over its k samples, as
-        (n, k) arrays. float32 throughout: the shadow rays are float32, and this runs for
-        every light sample of every shaded point.
-        """
-        L = self.lights
-        kind = int(L.kind[light_id])
-        n = len(p)
-        c = L.position[light_id].astype(np.float32)
-        r = float(L.radius[light_id])
-        one = np.float32(1.0)
-        to_c = c[None, :] - np.asarray(p, np.float32)
-        d2 = np.maximum(dot(to_c, to_c), np.float32(1e-12))
-        d = np.sqrt(d2)
-        axis = to_c / d[:, None]
-        intensity = (L.power[light_id] * INV_4PI).astype(np.float32)
-        radiance = self.radiance[light_id].astype(np.float32)
-        u1, u2 = np.asarray(u1, np.float32).reshape(n, k), np.asarray(u2, np.float32).reshape(n, k)
-
-        def frame(x, y, z):  # x t + y b + z axis for (n, k) coefficients: (n, k, 3)
-            return x[..., None] * t_[:, None, :] + y[..., None] * b_[:, None, :] + z[..., None] * axis[:, None, :]
-
-        if r > 0 and L.soft_falloff[light_id]:
-            t_, b_ = orthonormal_basis(axis)
-            x, y = concentric_disk(u1, u2)
-            x, y = (x * r).astype(np.float32), (y * r).astype(np.float32)
-            to_q = frame(x, y, np.broadcast_to(d[:, None], (n, k)))  # (c - p) + x t + y b
-            t2 = np.maximum(np.einsum("nkc,nkc->nk", to_q, to_q), np.float32(1e-12))
-            dist = np.sqrt(t2)
-            wi = to_q / dist[..., None]
-            cos_l = np.abs(np.einsum("nkc,nc->nk", wi, axis))
-            contrib = radiance * (cos_l * np.float32(np.pi * r * r) / t2)[..., None]
-            dist = dist * np.float32(1 - 1e-4)
-        elif r > 0:
-            cos_max = np.sqrt(one - np.minimum(np.float32(r * r) / d2, one))
-            t_, b_ = orthonormal_basis(axis)
-            # uniform in the cone cos(theta) >= cos_max around the axis (sampling.uniform_cone)
-            cos_t = one - u1 * (one - cos_max)[:, None]
-            sin_t = np.sqrt(np.clip(one - cos_t * cos_t, np.float32(0.0), one))
-            phi = np.float32(2.0 * np.pi) * u2
-            wi = frame(sin_t * np.cos(phi), sin_t * np.sin(phi), cos_t)
-            # distance to the sphere along wi (first intersection)
-            bb = np.einsum("nkc,nc->nk", wi, to_c)
-            disc = np.maximum(bb * bb - (d2 - np.float32(r * r))[:, None], np.float32(0.0))
-            dist = np.maximum(bb - np.sqrt(disc), np.float32(1e-6))
-            solid = (np.float32(2.0 * np.pi) * (one - cos_max))[:, None] * radiance[None, :]
-            inside = d <= r
-            if inside.any():  # inside the sphere: treat as a point light
-                solid[inside] = intensity / d2[inside, None]
-                wi[inside] = axis[inside, None, :]
-                dist[inside] = d[inside, None]
-            contrib = np.broadcast_to(solid[:, None, :], (n, k, 3))
-        else:
-            wi = np.broadcast_to(axis[:, None, :], (n, k, 3))
-            dist = np.broadcast_to(d[:, None], (n, k))
-            contrib = np.broadcast_to((intensity[None, :] / d2[:, None])[:, None, :], (n, k, 3))
-        wi = np.ascontiguousarray(wi, np.float32).reshape(n * k, 3)
-        dist = np.ascontiguousarray(dist, np.float32).reshape(n * k)
-        contrib = np.ascontiguousarray(contrib, np.float32).reshape(n * k, 3)
-        if kind == SPOT:
-            cos_a = -dot(wi, np.broadcast_to(L.direction[light_id].astype(np.float32), wi.shape))
-            contrib = (contrib * spot_attenuation(cos_a, L.spot_size[light_id], L.spot_blend[light_id])[:, None]
-                       ).astype(np.float32)
-        return wi, dist, contrib
 
     def _sample_mesh(self, p, u1, u2):
         # Pick a triangle with u1 (rescaled so the remainder stays uniform), a point with (u1', u2).
@@ -273,13 +200,19 @@ class LightSet:
 
 
 
-# -- the compiled form of ``_sample_point`` for one sample (``jit``; next-event estimation's kernel) --
+# -- point and spot lights, one sample at a time (``jit``; next-event estimation's kernel) --
 
 @jit.helper
 def point_sample_kernel(px, py, pz, u1, u2, c, r, soft, spot, direction, spot_size, spot_blend, intensity,
                         radiance):
-    """One sample of a point or spot light (the three cases of ``_sample_point``, float32) from the
-    point (px, py, pz). Returns (wx, wy, wz, dist, cr, cg, cb)."""
+    """One sample of a point or spot light from the point (px, py, pz), float32. Returns
+    (wx, wy, wz, dist, cr, cg, cb): the direction, the distance and ``Le cos_l / (dist^2 pdf_area)``.
+
+    Radius r > 0 with soft falloff: a disk of radius r facing the point, uniform in area
+    (L cos_l A / t^2); without it a sphere, sampled uniformly in the cone it subtends (a point
+    inside the sphere sees a point light); r = 0: a true point. A spot light multiplies by
+    :func:`spot_attenuation`'s smoothstep.
+    """
     one = np.float32(1.0)
     tx, ty, tz = c[0] - px, c[1] - py, c[2] - pz
     d2 = max(tx * tx + ty * ty + tz * tz, np.float32(1e-12))

@@ -196,17 +196,64 @@ def glossy_value(mt: MaterialTable, mat, n, wo, wi):
     return out
 
 
-# -- delta events ---------------------------------------------------------------------
+# -- delta events (a compiled form only: the camera chain and path continuation share it) ----------
+@jit.helper
 def fresnel_dielectric(cos_i, eta):
-    """Exact unpolarized Fresnel reflectance; ``eta`` = n_transmitted / n_incident. 1 under total internal reflection."""
+    """Exact unpolarized Fresnel reflectance; ``eta`` = n_transmitted / n_incident. Returns
+    (F, cos_t) for scalars, in float64; F = 1 under total internal reflection."""
     sin2_t = (1.0 - cos_i * cos_i) / (eta * eta)
-    tir = sin2_t >= 1.0
-    cos_t = np.sqrt(np.clip(1.0 - sin2_t, 0.0, 1.0))
-    with np.errstate(invalid="ignore", divide="ignore"):  # 0/0 only under total internal reflection
-        rs = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
-        rp = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
-    f = 0.5 * (rs * rs + rp * rp)
-    return np.where(tir, 1.0, f), cos_t
+    if sin2_t >= 1.0:
+        return 1.0, 0.0
+    cos_t = np.sqrt(min(max(1.0 - sin2_t, 0.0), 1.0))
+    rs = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
+    rp = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
+    return 0.5 * (rs * rs + rp * rp), cos_t
+
+
+@jit.helper
+def delta_scatter_helper(glass, mirror, ior, tint, m, gx, gy, gz, sx, sy, sz, dx, dy, dz, u):
+    """One ray (dx, dy, dz) scattered by the delta material ``m`` at a point with the stored
+    (unflipped) normals g, s. Returns (wx, wy, wz, tr, tg, tb, refracted): see :func:`delta_scatter`."""
+    one = np.float32(1.0)
+    zero = np.float32(0.0)
+    entering = gx * dx + gy * dy + gz * dz < 0
+    if not entering:  # the normal faces the incoming ray
+        sx, sy, sz = -sx, -sy, -sz
+    cos_i = min(max(-(sx * dx + sy * dy + sz * dz), zero), one)
+    tr, tg, tb = one, one, one
+    refract = False
+    eta, cos_t = one, zero
+    if glass[m]:
+        eta = ior[m] if entering else one / ior[m]
+        fr, ct = fresnel_dielectric(cos_i, eta)
+        refract = u >= fr
+        cos_t = np.float32(ct)
+    if refract:  # d / eta + (cos_i / eta - cos_t) n
+        c = cos_i / eta - cos_t
+        wx, wy, wz = dx / eta + c * sx, dy / eta + c * sy, dz / eta + c * sz
+        tr, tg, tb = tint[m, 0], tint[m, 1], tint[m, 2]
+    else:  # the mirror direction d + 2 cos_i n
+        c = np.float32(2.0) * cos_i
+        wx, wy, wz = dx + c * sx, dy + c * sy, dz + c * sz
+        if mirror[m]:  # Schlick's Fresnel with F0 = the tint
+            x = min(max(one - cos_i, zero), one)
+            f5 = x * x * x * x * x
+            tr = tint[m, 0] + (one - tint[m, 0]) * f5
+            tg = tint[m, 1] + (one - tint[m, 1]) * f5
+            tb = tint[m, 2] + (one - tint[m, 2]) * f5
+    wn = max(np.sqrt(wx * wx + wy * wy + wz * wz), np.float32(1e-30))
+    return wx / wn, wy / wn, wz / wn, tr, tg, tb, refract
+
+
+@jit.kernel
+def _delta_scatter_kernel(glass, mirror, ior, tint, mat, ng_raw, ns_raw, d, u, new_dir, out_tint, refracted):
+    for i in range(mat.shape[0]):
+        wx, wy, wz, tr, tg, tb, refr = delta_scatter_helper(glass, mirror, ior, tint, mat[i], ng_raw[i, 0],
+                                                            ng_raw[i, 1], ng_raw[i, 2], ns_raw[i, 0], ns_raw[i, 1],
+                                                            ns_raw[i, 2], d[i, 0], d[i, 1], d[i, 2], u[i])
+        new_dir[i, 0], new_dir[i, 1], new_dir[i, 2] = wx, wy, wz
+        out_tint[i, 0], out_tint[i, 1], out_tint[i, 2] = tr, tg, tb
+        refracted[i] = refr
 
 
 def delta_scatter(mt: MaterialTable, mat, ng_raw, ns_raw, d, u):
@@ -214,24 +261,17 @@ def delta_scatter(mt: MaterialTable, mat, ng_raw, ns_raw, d, u):
 
     ``ng_raw``/``ns_raw`` are the stored (unflipped) normals: their side against
     ``d`` says whether the ray enters or leaves glass. One branch is chosen with
-    probability equal to its Fresnel weight, so the tint carries no Fresnel factor.
+    probability equal to its Fresnel weight, so the tint carries no Fresnel factor
+    (glass: 1 on reflection, sqrt(base) on refraction; a mirror: Schlick with F0 = base).
     """
-    entering = dot(ng_raw, d) < 0
-    n = np.where(entering[:, None], ns_raw, -ns_raw)  # faces the incoming ray
-    cos_i = np.clip(-dot(n, d), 0.0, 1.0)
-    reflect_dir = d + 2.0 * cos_i[:, None] * n
-    glass = mt.glass[mat]
-    eta = np.where(entering, mt.ior[mat], 1.0 / mt.ior[mat])
-    fr, cos_t = fresnel_dielectric(cos_i, eta)
-    refract = glass & (u >= fr)
-    refract_dir = d / eta[:, None] + (cos_i / eta - cos_t)[:, None] * n
-    new_dir = np.where(refract[:, None], refract_dir, reflect_dir)
-    tint = np.ones((len(mat), 3), np.float32)
-    tint = np.where(refract[:, None], mt.tint[mat], tint)
-    mirror = mt.mirror[mat]
-    if mirror.any():
-        tint[mirror] = _schlick(mt.tint[mat[mirror]], cos_i[mirror])
-    return normalize(new_dir).astype(np.float32), tint.astype(np.float32), refract
+    n = len(mat)
+    new_dir = np.empty((n, 3), np.float32)
+    tint = np.empty((n, 3), np.float32)
+    refracted = np.empty(n, np.bool_)
+    f32 = np.float32
+    _delta_scatter_kernel(mt.glass, mt.mirror, mt.ior, mt.tint, np.asarray(mat), np.asarray(ng_raw, f32),
+                          np.asarray(ns_raw, f32), np.asarray(d, f32), np.asarray(u), new_dir, tint, refracted)
+    return new_dir, tint, refracted
 
 
 # -- the compiled form of ``evaluate`` for one direction (``jit``; next-event estimation's kernel) --

@@ -11,22 +11,8 @@ import numpy as np
 
 from .ilv import ILVCache, ILVSettings
 from .integrator import render_image
-from .scene import fingerprint
 
 METHODS = ("rt", "ilv")
-
-
-# Render settings a cache's records do not depend on: the work's split, and the seed (it picks the
-# noise; records made under another seed are as good an estimate). Every other render setting and
-# every ILV setting can change a record, where the records go, or which records a lookup accepts,
-# so a change of any of them starts a new cache: the next F12 gives what a fresh process gives.
-_NOT_IN_RECORDS = ("threads", "max_rays_per_batch", "seed")
-
-
-def cache_key(scene, st, ilv_settings):
-    """What an ILV cache's records depend on: the scene without its camera, and the settings."""
-    rt = tuple((k, v) for k, v in sorted(st.as_dict().items()) if k not in _NOT_IN_RECORDS)
-    return fingerprint(scene, rt, repr(ilv_settings))
 
 
 def render(ctx, camera, st, method="rt", cache=None, ilv_settings=None, progress=None, cancel=None,
@@ -34,7 +20,8 @@ def render(ctx, camera, st, method="rt", cache=None, ilv_settings=None, progress
     """Render ``camera`` with ``method``. Returns (RenderResult, cache or None).
 
     For ``ilv`` pass the cache of an earlier render to reuse its records: it is used
-    only when its key matches this scene and these settings, else a new one is made.
+    only when its key (``ILVCache.key_for``) matches this scene and these settings, else a new
+    one is made.
     ``diagnostics`` adds ``result.diagnostics`` = {"ILV Weight": (H, W), "ILV Records": (H, W)}.
     """
     if method == "rt":
@@ -42,12 +29,7 @@ def render(ctx, camera, st, method="rt", cache=None, ilv_settings=None, progress
     if method != "ilv":
         raise ValueError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
     ilv_settings = ilv_settings or ILVSettings()
-    key = cache_key(ctx.scene, st, ilv_settings)
-    if cache is None or getattr(cache, "key", None) != key:
-        cache = ILVCache(ctx, st, ilv_settings)
-        cache.key = key
-    else:
-        cache.rebind(ctx, st)
+    cache = ILVCache.reuse_or_new(cache, ctx, st, ilv_settings)
     cache.frame += 1
     before = dict(cache.stats)
     cache.set_camera(camera)

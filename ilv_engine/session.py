@@ -15,6 +15,7 @@ The image shown is filtered with the scene's pixel filter (``render_cache/recons
 """
 from __future__ import annotations
 
+import functools
 import logging
 import threading
 import time
@@ -24,13 +25,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .camera import generate_rays, inverse4, project
-from .ilv import ILVCache, ILVSettings
+from .ilv import ILVCache, ILVSettings, RecordPolicy
 from .integrator import COMPONENTS, RenderContext, render_image, shade_pixels
-from .methods import cache_key
 from .render_cache.points import PointCache
 from .render_cache.priority import choose_samples, priority_image
 from .render_cache.reconstruction import pixel_filter
-from .render_cache.reproject import Frame, fill_holes, reproject
+from .render_cache.holes import fill_holes
+from .render_cache.reproject import Frame, reproject
 from .settings import RenderSettings
 
 log = logging.getLogger("ilv_preview")
@@ -149,14 +150,12 @@ class ViewportSession:
 
     def _reset_caches(self):
         """Drop every cached point and ILV record (the scene and its ray tracer stay)."""
-        scene = self.scene
         self._stats_mark = None  # the ILV cache's counters when the last frame ended (see step)
         self.cache = None
         self.last_frame = self.last_priority = None
         self._edits = []
         if self.method == "ilv":
             self.cache = ILVCache(self.ctx, self.sample_settings, self.ilv_settings)
-            self.cache.key = cache_key(scene, self.sample_settings, self.ilv_settings)
         if self.points is not None:
             self.points.clear()
 
@@ -193,7 +192,6 @@ class ViewportSession:
             drop = np.flatnonzero(affected_records(edit, rec.position, rec.normal, diagonal) & (rec.radius > 0))
             self.cache.rebind(self.ctx, self.sample_settings)
             self.cache.forget(drop)
-            self.cache.key = cache_key(scene, self.sample_settings, self.ilv_settings)
             edit.records_dropped = int(len(drop))
         # older points behind the changed objects' new places get a ray test in the coming frames
         # (a view the edit was not made from may see them through where the object now is)
@@ -314,7 +312,7 @@ class ViewportSession:
         if self.cache is not None:
             self.cache.set_camera(camera)
         frame = reproject(self.points, camera, view=self.view_id, occluded=self._occluded,
-                          suspect=self._suspect(camera))
+                          suspect=self._suspect(camera), threads=self._threads)
         # few points (a wide disocclusion, a scene edit, the first picture): the holes are filled
         # after this frame's samples are in, from them too; else now, from the points alone
         sparse = frame.empty.mean() > SPARSE_FRAME
@@ -353,18 +351,10 @@ class ViewportSession:
         # refinement converges to the F12 image; one thread (``threads == 1``) keeps every step
         # in order.
         defer = DEFER_RECORDS and self.cache is not None and not still and not first and self.settings.threads >= 2
-        if self.cache is not None:
-            self.cache.record_budget = budget
-            self.cache.deferred = [] if defer else None
-        pending = None
-        try:
-            radiance, position, weight, normal = self._shade(camera, idx, still)
-        finally:
-            if self.cache is not None:
-                self.cache.record_budget = None
-                pending, self.cache.deferred = self.cache.deferred, None
-        if pending:
-            self._defer_records(pending, camera, budget)
+        policy = RecordPolicy(budget, defer)
+        radiance, position, weight, normal = self._shade(camera, idx, still, policy)
+        if policy.deferred:
+            self._defer_records(policy.deferred, camera, budget)
         self._last_shade_s = time.perf_counter() - t_shade
         if len(idx):
             self._sec_per_pixel = self._last_shade_s / len(idx)
@@ -436,26 +426,26 @@ class ViewportSession:
             return int(np.clip(left / self._sec_per_pixel, 16, npx))
         return int(np.clip(round(fraction * npx), 1, npx))
 
-    def _shade(self, camera, idx, still=False):
+    def _shade(self, camera, idx, still=False, policy=None):
         """Radiance, reprojection position, ILV weight W and the seen side's geometric normal of the
         pixels ``idx`` (one sample each, with ``sample_settings``' light samples when the camera is
         ``still``, else ``motion_settings``'; background pixels get a zero normal).
 
         The pixels are shaded in chunks of at most SHADE_CHUNK (a whole first picture would
-        otherwise hold every pixel's gather rays at once: +1.2 GB at 256 x 256) on two threads
-        (embree and numpy's large array operations release the GIL), each with its own random stream.
+        otherwise hold every pixel's gather rays at once: +1.2 GB at 256 x 256) on settings.threads
+        threads (embree and numpy's large array operations release the GIL), each with its own random stream.
         """
         W = camera.width
         px, py = idx % W, idx // W
         settings = self.sample_settings if still else self.motion_settings
         weights = np.ones(len(idx))
         radiance = np.zeros((len(idx), 3), np.float32)
-        indirect = self.cache.indirect if self.cache is not None else None
-        # two threads unless settings.threads == 1 (then the ILV cache is filled in a fixed order
-        # and a fixed seed gives the same frames)
-        threads = 2 if self.settings.threads >= 2 and len(idx) >= 512 else 1
+        indirect = None if self.cache is None else functools.partial(self.cache.indirect, policy=policy)
+        # settings.threads threads (one: the ILV cache is filled in a fixed order and a fixed seed
+        # gives the same frames)
+        threads = self._threads if len(idx) >= 512 else 1
         chunks = max(threads, -(-len(idx) // SHADE_CHUNK))
-        chunks += chunks % threads  # an even count keeps both threads busy to the end
+        chunks = -(-chunks // threads) * threads  # a multiple of the threads keeps them busy to the end
         parts = np.array_split(np.arange(len(idx)), chunks)
         seeds = self.rng.integers(0, 2 ** 63, len(parts))
 

@@ -1,7 +1,10 @@
-"""The accelerator: an Embree BVH (``embreex``) with batched, two-thread queries.
+"""The accelerator: an Embree BVH (``embreex``) with batched, multi-threaded queries.
 
-All queries take (n, 3) arrays. ``embreex`` releases the GIL inside ``run``,
-so a batch is split in halves traced by two Python threads.
+All queries take (n, 3) arrays. ``embreex`` releases the GIL inside ``run``, so a batch is
+split into ``threads`` parts (``Tracer(threads=...)``: ``RenderSettings.threads``, Blender's
+render threads setting, or the machine's cores) traced side by side, the first on the
+calling thread. Callers that already trace from several threads (the F12 tiles, the
+viewport's shading threads) build theirs with ``threads=1``.
 
 Self-intersection: Embree 4 through embreex has no ``tnear``; callers offset
 ray origins with :func:`offset_origin`, which moves a point along the
@@ -21,16 +24,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-_MIN_SPLIT = 4096  # below this many rays one thread is faster than two
+_MIN_PART = 2048  # rays a thread traces at least (a batch below 4096 is faster on one thread than on two)
+_POOL_LOCK = threading.Lock()
+_POOL = None
 
 
 def _pool():
+    """The helper threads every tracer shares (they start as work comes, at most the machine's cores)."""
     global _POOL
-    try:
-        return _POOL
-    except NameError:
-        _POOL = ThreadPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1)),
-                                   thread_name_prefix="ilv-trace")
+    with _POOL_LOCK:
+        if _POOL is None:
+            _POOL = ThreadPoolExecutor(max_workers=max(1, os.cpu_count() or 1), thread_name_prefix="ilv-trace")
         return _POOL
 
 
@@ -65,12 +69,13 @@ class Tracer:
     """Batched closest-hit and occlusion queries over a scene's triangles."""
 
     def __init__(self, triangles, threads=None):
+        """``threads``: how many threads trace a batch (the machine's cores by default)."""
         from embreex import rtcore_scene
         from embreex.mesh_construction import TriangleMesh
 
         tris = np.ascontiguousarray(triangles, dtype=np.float32).reshape(-1, 3, 3)
         self.triangle_count = len(tris)
-        self.threads = threads or max(1, min(2, os.cpu_count() or 1))
+        self.threads = max(1, int(threads or os.cpu_count() or 1))
         self._scene = None
         self.rays_traced = 0
         self._count_lock = threading.Lock()
@@ -97,11 +102,12 @@ class Tracer:
                 kw["output"] = 1
             return self._scene.run(o[a:b], d[a:b], query=query, **kw)
 
-        if self.threads < 2 or n < _MIN_SPLIT:
+        parts = max(1, min(self.threads, n // _MIN_PART))
+        if parts == 1:
             return [job(0, n)]
-        mid = n // 2
-        futures = [_pool().submit(job, 0, mid), _pool().submit(job, mid, n)]
-        return [f.result() for f in futures]
+        cuts = [k * n // parts for k in range(parts + 1)]
+        futures = [_pool().submit(job, a, b) for a, b in zip(cuts[1:-1], cuts[2:])]
+        return [job(0, cuts[1])] + [f.result() for f in futures]
 
     # -- queries -----------------------------------------------------------
     def intersect(self, origins, dirs, tmax=None) -> Hits:

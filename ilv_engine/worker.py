@@ -13,6 +13,8 @@ import time
 import traceback
 import weakref
 
+from . import jit
+
 log = logging.getLogger("ilv_preview")
 _WORKERS = weakref.WeakSet()  # live viewport workers (the clear-caches operator reaches them here)
 
@@ -119,8 +121,8 @@ class ViewportWorker:
             try:
                 if scene is not None:
                     if self.session is None:
+                        jit.require()  # numba missing: one line in the status bar and the log (below)
                         self.session = self._make_session(scene)
-                        from . import jit  # noqa: PLC0415
                         # (the first session after an install also compiles the kernels: seconds, once)
                         log.info("ILV Preview viewport: %s", jit.status())
                     else:
@@ -146,8 +148,9 @@ class ViewportWorker:
                 res = self.session.step(camera, **options)
                 image = res.image if overlay == "NONE" else self.session.overlay(overlay, res.image)
             except Exception as exc:  # never let the worker die silently
-                self.error = f"{type(exc).__name__}: {exc}"
-                log.error("ILV Preview viewport: %s\n%s", self.error, traceback.format_exc())
+                plain = isinstance(exc, jit.Unavailable)  # numba missing: the message says what to do
+                self.error = str(exc) if plain else f"{type(exc).__name__}: {exc}"
+                log.error("ILV Preview viewport: %s%s", self.error, "" if plain else "\n" + traceback.format_exc())
                 time.sleep(0.2)
                 continue
             same = camera is self._last_camera

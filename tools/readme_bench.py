@@ -1,6 +1,6 @@
 """Copy a bench run's summary, JSON and PNG charts into docs/bench and paste its summary into the README.
 
-    .venv/bin/python tools/readme_bench.py out/bench_medium --command "python -m ilv_engine bench ..."
+    .venv/bin/python tools/readme_bench.py out/bench_medium --command "python -m benchmarks.bench ..."
         [--code COMMIT] [out/bench_scaling --command "..." --code COMMIT ...]
 
 Several runs (each with its own --command and --code, in order) are pasted one after the other;

@@ -51,7 +51,11 @@ class ILVPreviewRenderEngine(bpy.types.RenderEngine):
 
 
 def get_panels():
-    """Blender's own panels that make sense for this engine (dimensions, output, colour management ...)."""
+    """Blender's own panels that make sense for this engine (dimensions, output, colour management ...).
+
+    Those are the panels whose COMPAT_ENGINES hold BLENDER_RENDER. None of them draws the render
+    threads (Cycles and EEVEE draw their own Performance panels), so ``ui.py`` draws
+    Performance > Threads from ``scene.render``, the setting the core's thread count comes from."""
     exclude = {"VIEWLAYER_PT_filter", "VIEWLAYER_PT_layer_passes", "RENDER_PT_eevee_performance"}
     panels = []
     for panel in bpy.types.Panel.__subclasses__():

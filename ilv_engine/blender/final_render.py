@@ -135,6 +135,10 @@ def render_final(engine, depsgraph):
             engine.add_pass(name, 1, "X", layer=depsgraph.view_layer.name)
     engine.update_stats("", "ILV Preview | building the ray tracer")
     from .. import jit  # noqa: PLC0415
+    if not jit.available():  # numba missing: say what to do, no traceback
+        _report(engine, "ERROR", jit.status() + "; the image is black")
+        _write_black(engine, width, height)
+        return
     log.info("ILV Preview render: %s", jit.status())
     ctx = RenderContext.build(model)
     done_tiles = queue.Queue()

@@ -1,9 +1,36 @@
 """Blender properties: one PropertyGroup registered as ``Scene.ilv_preview`` (as Cycles has ``Scene.cycles``).
 
-The core never reads these: :func:`settings_from_properties` turns them into a
-:class:`settings.RenderSettings`.
+The core never reads these: :func:`session_settings` (F12 and every viewport update) turns them into
+a :class:`settings.RenderSettings` and an :class:`ilv.ILVSettings`; it is the only place where
+properties become settings (the command line calls :func:`settings_from_properties` and
+:func:`ilv_settings_from_properties`, which it is made of).
+
+Names: what the Render properties draw is the property's name, short enough for Blender's default
+properties width, and no two alike; the tooltip names the paper's symbol and section.
+
+Quality (:data:`QUALITY_PRESETS`): an EnumProperty in the panel, as Blender's denoiser Quality is,
+derived from the values (``get``/``set``, nothing stored): choosing Draft, Preview or Final writes the
+values below; reading it gives the preset whose values the properties hold, or Custom once one was
+edited. (Blender's preset menus, as Cycles' Sampling Presets, are .py files in the user's scripts
+folder that an extension would have to install, and they never show which preset is in use.)
+
+========  =======  =============  ============  ============  =========================================
+preset    Samples  Light Samples  Pixel cells   Record cells  why
+========  =======  =============  ============  ============  =========================================
+Final     4        4              8 x 16        32 x 64       today's defaults: every README figure
+Preview   4        4              8 x 16        16 x 32       the bench's cheapest ILV rung
+Draft     2        2              4 x 8         8 x 16        the bench's ``tiny`` profile (ILV, RT)
+========  =======  =============  ============  ============  =========================================
+
+The pixel cells are the M x N gather of equation (5) that a pixel makes itself (the Ray Tracing method,
+the render cache without light vectors); the record cells are that of a light vector record (section 4).
+The criteria (I, S_curv, S_dir, minimum records) and the radii are the same in every preset: they
+decide where records are made, not how noisy each one is. The times and errors of each preset are in
+the README (Render properties).
 """
 import os
+
+import numpy as np
 
 from ..ilv import Criteria, ILVSettings
 from ..settings import RenderSettings
@@ -11,6 +38,46 @@ from ..settings import RenderSettings
 _DEFAULTS = RenderSettings()
 _ILV = ILVSettings()
 _CRIT = Criteria()
+
+# Property -> value of each quality preset (see the module docstring for why).
+QUALITY_PRESETS = {
+    "DRAFT": {"pixel_samples": 2, "light_samples": 2, "gather_m": 4, "gather_n": 8,
+              "record_gather_m": 8, "record_gather_n": 16},
+    "PREVIEW": {"pixel_samples": 4, "light_samples": 4, "gather_m": 8, "gather_n": 16,
+                "record_gather_m": 16, "record_gather_n": 32},
+    "FINAL": {"pixel_samples": 4, "light_samples": 4, "gather_m": 8, "gather_n": 16,
+              "record_gather_m": 32, "record_gather_n": 64},
+}
+QUALITY_ITEMS = [
+    ("DRAFT", "Draft", "Fast and blotchy: 2 samples, 2 light samples, 4 x 8 pixel cells, 8 x 16 record cells"),
+    ("PREVIEW", "Preview", "Records of 16 x 32 cells: about half the time of Final, a little blotchier"),
+    ("FINAL", "Final", "The defaults (4 samples, 4 light samples, 8 x 16 pixel cells, 32 x 64 record cells), "
+                       "which the README's figures were measured with"),
+    ("CUSTOM", "Custom", "The sampling settings differ from every preset (choosing this changes nothing)"),
+]
+
+
+def quality_of(props):
+    """The identifier of the preset whose values ``props`` hold, or ``"CUSTOM"``."""
+    for key, values in QUALITY_PRESETS.items():
+        if all(getattr(props, name) == value for name, value in values.items()):
+            return key
+    return "CUSTOM"
+
+
+def apply_quality(props, key):
+    """Write the values of preset ``key`` into ``props`` (``"CUSTOM"`` writes nothing)."""
+    for name, value in QUALITY_PRESETS.get(key, {}).items():
+        setattr(props, name, value)
+
+
+def _quality_get(props):
+    key = quality_of(props)
+    return next(i for i, item in enumerate(QUALITY_ITEMS) if item[0] == key)
+
+
+def _quality_set(props, index):
+    apply_quality(props, QUALITY_ITEMS[index][0])
 
 
 def render_threads(render=None):
@@ -48,106 +115,131 @@ def session_settings(scene, viewport=False):
     return settings_from_properties(props, scene.render), method, ilv_settings_from_properties(props)
 
 
+def typed(value) -> float:
+    """The decimal a FloatProperty holds. Blender stores it as float32, so 0.9 reads back as
+    0.8999999762; the shortest decimal that rounds to the same float32 is what was typed (and the
+    core's default), so F12 and the command line use the same criteria."""
+    return float(str(np.float32(value)))
+
+
 def ilv_settings_from_properties(props) -> ILVSettings:
+    """The ILV cache's settings (section 4) from ``Scene.ilv_preview``."""
     return ILVSettings(
         gather_m=int(props.record_gather_m), gather_n=int(props.record_gather_n),
-        criteria=Criteria(irradiance_change=float(props.irradiance_change), s_curv=float(props.s_curv),
-                          s_dir=float(props.s_dir), min_records=int(props.min_records)),
-        min_radius_pixels=float(props.min_radius_pixels), max_radius_pixels=float(props.max_radius_pixels),
-        seed_fraction=float(props.seed_fraction),
+        criteria=Criteria(irradiance_change=typed(props.irradiance_change), s_curv=typed(props.s_curv),
+                          s_dir=typed(props.s_dir), min_records=int(props.min_records)),
+        min_radius_pixels=typed(props.min_radius_pixels), max_radius_pixels=typed(props.max_radius_pixels),
+        seed_fraction=typed(props.seed_fraction),
     )
 
 
 def _make_classes():
     import bpy  # noqa: PLC0415
-    from bpy.props import EnumProperty, FloatProperty, IntProperty  # noqa: PLC0415
+    from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty  # noqa: PLC0415
 
     class ILVPreviewSceneSettings(bpy.types.PropertyGroup):
+        # -- what a user meets first (Sampling) -----------------------------------------------------
         method: EnumProperty(
             name="Method", default="ILV",
-            items=[("ILV", "5D Light Vectors", "Indirect light from the 5D indirect light vector cache: far fewer "
-                    "gather rays, interpolation error where records are sparse", 0),
-                   ("RT", "Ray Tracing", "Every pixel gathers its own indirect light (the paper's RT): "
-                    "slow, the reference", 1)],
-            description="How F12 computes indirect light")
-        record_gather_m: IntProperty(
-            name="Record Zenith Cells", default=_ILV.gather_m, min=2, max=256,
-            description="Zenith cells of the gather that creates a light vector record: more makes "
-                        "records less noisy (fewer blotches) and each record dearer")
-        record_gather_n: IntProperty(
-            name="Record Azimuth Cells", default=_ILV.gather_n, min=2, max=512,
-            description="Azimuth cells of the gather that creates a light vector record")
-        irradiance_change: FloatProperty(
-            name="Accuracy (I)", default=_CRIT.irradiance_change, min=0.01, max=10.0,
-            description="Largest relative change of irradiance, predicted by a record's gradient, over which "
-                        "it may be interpolated: lower is more accurate and creates more records")
-        s_curv: FloatProperty(
-            name="Normal Threshold (S curv)", default=_CRIT.s_curv, min=0.0, max=0.9999,
-            description="Smallest cosine between the normals of a record and a point that uses it: higher "
-                        "follows curved surfaces better and creates more records")
-        s_dir: FloatProperty(
-            name="Direction Threshold (S dir)", default=_CRIT.s_dir, min=0.0, max=0.9999,
-            description="Glossy surfaces: smallest cosine between the view directions of a record and of "
-                        "its use: higher keeps highlights sharper and creates more records")
-        min_records: IntProperty(
-            name="Minimum Records", default=_CRIT.min_records, min=1, max=16,
-            description="A point with fewer valid records than this gets a record of its own: more "
-                        "smooths the interpolation at the cost of more records")
-        min_radius_pixels: FloatProperty(
-            name="Min Radius (px)", default=_ILV.min_radius_pixels, min=0.25, max=64.0,
-            description="Records cover at least this many pixels: larger is faster in corners, blurrier")
-        diagnostics: bpy.props.BoolProperty(
-            name="Diagnostic Passes", default=False,
-            description="Add the passes 'ILV Weight' (the interpolation weight W of each pixel, section 4.4; "
-                        "0 where no record is valid) and 'ILV Records' (where the light vector records are)")
+            items=[("ILV", "Light Vectors", "Indirect light interpolated from the cache of 5D indirect light "
+                    "vectors (the paper's ILV, section 4): far fewer gather rays, some blotches where "
+                    "records are sparse", 0),
+                   ("RT", "Ray Tracing", "Every pixel gathers its own indirect light (the paper's RT, "
+                    "equation 5): slow, the reference", 1)],
+            description="How indirect light is computed (the viewport's Ray Tracing is the render cache alone)")
+        quality: EnumProperty(
+            name="Quality", items=[(key, label, tip, i) for i, (key, label, tip) in enumerate(QUALITY_ITEMS)],
+            get=_quality_get, set=_quality_set,
+            description="Sets samples and gather sizes at once; Custom once one of them was edited")
+        pixel_samples: IntProperty(
+            name="Samples", default=_DEFAULTS.pixel_samples, min=1, max=1024,
+            description="Camera rays per pixel, spread by the pixel filter: smoother edges and glass; the "
+                        "pixel's gather cells are shared among them, so the gather cost stays the same")
+        light_samples: IntProperty(
+            name="Light Samples", default=_DEFAULTS.light_samples, min=1, max=1024,
+            description="Stratified shadow rays per light at each visible point (next-event estimation, "
+                        "Ldir of equation 4): smoother soft shadows from sphere and area lights")
+        # -- Viewport -------------------------------------------------------------------------------
         viewport_budget: EnumProperty(
-            name="Viewport Budget", default="FRACTION",
+            name="Budget", default="FRACTION",
             items=[("FRACTION", "Share of Pixels", "Recompute a fixed share of the pixels each frame", 0),
-                   ("TIME", "Frame Time", "Recompute as many pixels as fit in a frame-time target", 1)],
-            description="How many pixels the render cache recomputes per viewport frame")
+                   ("TIME", "Time per Frame", "Recompute as many pixels as fit in a frame-time target", 1)],
+            description="How many pixels the render cache recomputes per viewport frame (section 5)")
         viewport_fraction: FloatProperty(
-            name="Pixels per Frame", default=0.08, min=0.001, max=1.0, subtype="FACTOR",
+            name="Pixel Share", default=0.08, min=0.001, max=1.0, subtype="FACTOR", precision=3,
             description="Share of the viewport's pixels recomputed each frame (the paper: 8 %); more is "
                         "sharper while orbiting and slower")
         viewport_budget_ms: FloatProperty(
-            name="Frame Time (ms)", default=33.0, min=1.0, max=10000.0,
-            description="Target time of a viewport frame; the render cache recomputes as many pixels as fit")
+            name="Frame Time", default=33.0, min=1.0, max=10000.0,
+            description="Target time of a viewport frame in milliseconds; the render cache recomputes as "
+                        "many pixels as fit")
         viewport_pixel_size: IntProperty(
             name="Pixel Size", default=1, min=1, max=16,
             description="Render the viewport at 1/N of its resolution (faster for large regions, blockier)")
-        viewport_pause: bpy.props.BoolProperty(
+        viewport_pause: BoolProperty(
             name="Pause", default=False, description="Stop refining the viewport image (keeps what is shown)")
         viewport_overlay: EnumProperty(
             name="Overlay", default="NONE",
             items=[("NONE", "None", "The rendered image"),
                    ("PRIORITY", "Priority", "The render cache's priority image: bright pixels are recomputed first"),
                    ("AGE", "Point Age", "Frames since each pixel's point was computed (bright: old)"),
-                   ("WEIGHT", "ILV Weight", "The ILV interpolation weight W of each point (dark: few or distant records)"),
+                   ("WEIGHT", "ILV Weight", "The ILV interpolation weight W of each point (section 4.4; "
+                    "dark: few or distant records)"),
                    ("RECORDS", "Records", "ILV record positions (orange) over the dimmed image")],
             description="Show the state of the caches instead of the image")
-        seed_fraction: FloatProperty(
-            name="Seed", default=_ILV.seed_fraction, min=0.0, max=0.2, subtype="FACTOR",
-            description="Share of pixels, chosen at random, that get records before the image is computed "
-                        "(paper 2.1.2): avoids a scan-line order bias; more costs time up front")
+        # -- Light Vectors (the cache of section 4) -------------------------------------------------
+        record_gather_m: IntProperty(
+            name="Zenith Cells", default=_ILV.gather_m, min=2, max=256,
+            description="Zenith cells M of the gather that makes a light vector record (equation 5): more "
+                        "makes records less noisy (fewer blotches) and each record dearer")
+        record_gather_n: IntProperty(
+            name="Azimuth Cells", default=_ILV.gather_n, min=2, max=512,
+            description="Azimuth cells N of the gather that makes a light vector record (equation 5)")
+        irradiance_change: FloatProperty(
+            name="Accuracy", default=_CRIT.irradiance_change, min=0.01, max=10.0,
+            description="The paper's I (section 4.2): largest relative change of irradiance, predicted by a "
+                        "record's gradient, over which it is interpolated; lower is more accurate and "
+                        "makes more records (as Radiance's ambient accuracy)")
+        s_curv: FloatProperty(
+            name="Curvature", default=_CRIT.s_curv, min=0.0, max=0.9999, precision=3,
+            description="The paper's S_curv (section 4.2): smallest cosine between the normals of a record "
+                        "and of a point that uses it; higher follows curved surfaces better, more records")
+        s_dir: FloatProperty(
+            name="Direction", default=_CRIT.s_dir, min=0.0, max=0.9999, precision=3,
+            description="The paper's S_dir (section 4.2), glossy surfaces: smallest cosine between the view "
+                        "directions of a record and of its use; higher keeps highlights sharper, more records")
+        min_records: IntProperty(
+            name="Min Records", default=_CRIT.min_records, min=1, max=16,
+            description="A point with fewer valid records than this gets a record of its own (figure 2): "
+                        "more smooths the interpolation at the cost of more records")
+        min_radius_pixels: FloatProperty(
+            name="Min Radius", default=_ILV.min_radius_pixels, min=0.25, max=64.0, subtype="PIXEL",
+            description="Records cover at least this many pixels (bounds r_B, section 4.2): larger is faster "
+                        "in corners, blurrier")
         max_radius_pixels: FloatProperty(
-            name="Max Radius (px)", default=_ILV.max_radius_pixels, min=1.0, max=4096.0,
-            description="Records cover at most this many pixels: smaller limits blotches, more records")
-        pixel_samples: IntProperty(
-            name="Pixel Samples", default=_DEFAULTS.pixel_samples, min=1, max=1024,
-            description="Camera rays per pixel, distributed by the pixel filter. More smooths edges and "
-                        "glass; the hemisphere cells are shared among them, so the gather cost stays the same")
+            name="Max Radius", default=_ILV.max_radius_pixels, min=1.0, max=4096.0, subtype="PIXEL",
+            description="Records cover at most this many pixels (bounds r_B): smaller limits blotches, "
+                        "more records")
+        seed_fraction: FloatProperty(
+            name="Seed Pixels", default=_ILV.seed_fraction, min=0.0, max=0.2, subtype="FACTOR", precision=3,
+            description="Share of pixels, chosen at random, that get records before the image is computed "
+                        "(section 2.1.2): avoids a scan-line order bias; more costs time up front")
+        # -- Advanced -------------------------------------------------------------------------------
         gather_m: IntProperty(
-            name="Zenith Cells (M)", default=_DEFAULTS.gather_m, min=1, max=256,
-            description="Zenith splits of the hemisphere gather (paper eq. 5). M x N rays per pixel "
-                        "estimate indirect light: more is smoother and slower")
+            name="Pixel Zenith", default=_DEFAULTS.gather_m, min=1, max=256,
+            description="Zenith cells M of the gather a pixel makes itself (equation 5; the Ray Tracing "
+                        "method, the render cache without light vectors): M x N rays, more is smoother")
         gather_n: IntProperty(
-            name="Azimuth Cells (N)", default=_DEFAULTS.gather_n, min=1, max=512,
-            description="Azimuth splits of the hemisphere gather (paper eq. 5). M x N rays per pixel "
-                        "estimate indirect light: more is smoother and slower")
-        light_samples: IntProperty(
-            name="Light Samples", default=_DEFAULTS.light_samples, min=1, max=1024,
-            description="Stratified shadow rays per light at each visible point: more gives smoother soft "
-                        "shadows from sphere and area lights, at one ray each")
+            name="Pixel Azimuth", default=_DEFAULTS.gather_n, min=1, max=512,
+            description="Azimuth cells N of the gather a pixel makes itself (equation 5): M x N rays per "
+                        "pixel, shared among its samples")
+        seed: IntProperty(name="Seed", default=_DEFAULTS.seed, min=0,
+                          description="Random seed: the same seed gives the same image")
+        diagnostics: BoolProperty(
+            name="Diagnostics", default=False,
+            description="Add the passes 'ILV Weight' (the interpolation weight W of each pixel, section 4.4; "
+                        "0 where no record is valid) and 'ILV Records' (where the light vector records are)")
+        # -- Light Paths (Cycles' names and defaults) -----------------------------------------------
         max_bounces: IntProperty(name="Max Bounces", default=_DEFAULTS.max_bounces, min=0, max=1024,
                                  description="Total bounce limit (as Cycles' Light Paths > Max Bounces)")
         diffuse_bounces: IntProperty(name="Diffuse Bounces", default=_DEFAULTS.diffuse_bounces, min=0, max=1024,
@@ -157,7 +249,6 @@ def _make_classes():
                                     description="Limit of perfect mirror reflections along a path")
         transmission_bounces: IntProperty(name="Transmission Bounces", default=_DEFAULTS.transmission_bounces,
                                           min=0, max=1024, description="Limit of refractions along a path")
-        seed: IntProperty(name="Seed", default=0, min=0, description="Random seed: the same seed gives the same image")
 
     return [ILVPreviewSceneSettings]
 

@@ -1,4 +1,16 @@
-"""Render properties panels (shown when ILV Preview is the render engine)."""
+"""Render properties panels (shown when ILV Preview is the render engine), laid out as Cycles' are.
+
+* Sampling: Method, Quality (Draft / Preview / Final, Custom once edited), Samples, Light Samples;
+  * Viewport: the render cache's budget, pixel size, overlay, pause, and the operators;
+  * Light Vectors (closed): the record gather and the criteria of section 4.2;
+  * Advanced (closed): the pixel gather, the seed, the diagnostic passes;
+* Light Paths (closed): bounce limits, with Cycles' names;
+* Performance (closed) > Threads: Blender's own ``scene.render`` threads, which the core uses
+  (Blender has no Threads panel for engines that take BLENDER_RENDER's panels: Cycles draws its own).
+
+Every label is the property's name (or a short text where Cycles has one), so it fits Blender's default
+properties width; the tooltips say what the paper calls each setting.
+"""
 from __future__ import annotations
 
 import bpy
@@ -29,55 +41,64 @@ class ILVPREVIEW_PT_sampling(ILVPreviewPanel, bpy.types.Panel):
 
     def draw(self, context):
         layout, props = self.begin(context)
+        layout.prop(props, "method")
+        layout.prop(props, "quality")
         col = layout.column(align=True)
         col.prop(props, "pixel_samples")
         col.prop(props, "light_samples")
-        col = layout.column(align=True, heading="Hemisphere Gather")
-        col.prop(props, "gather_m")
-        col.prop(props, "gather_n")
-        layout.prop(props, "seed")
 
 
-class ILVPREVIEW_PT_light_vectors(ILVPreviewPanel, bpy.types.Panel):
-    bl_label = "Indirect Light Vectors"
+class ILVPREVIEW_PT_viewport(ILVPreviewPanel, bpy.types.Panel):
+    bl_label = "Viewport"
+    bl_parent_id = "ILVPREVIEW_PT_sampling"
 
     def draw(self, context):
         layout, props = self.begin(context)
-        layout.prop(props, "method")
+        col = layout.column()
+        col.prop(props, "viewport_budget")
+        col.prop(props, "viewport_fraction" if props.viewport_budget == "FRACTION" else "viewport_budget_ms")
+        col.prop(props, "viewport_pixel_size")
+        col.prop(props, "viewport_overlay")
+        col.prop(props, "viewport_pause")
+        row = layout.row(align=True)
+        row.operator("ilv_preview.clear_caches", icon="TRASH")
+        row.operator("ilv_preview.compare_cycles", icon="IMAGE_DATA")
+
+
+class ILVPREVIEW_PT_light_vectors(ILVPreviewPanel, bpy.types.Panel):
+    bl_label = "Light Vectors"
+    bl_parent_id = "ILVPREVIEW_PT_sampling"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout, props = self.begin(context)
+        layout.active = props.method == "ILV"
         col = layout.column(align=True)
-        col.active = props.method == "ILV"
         col.prop(props, "record_gather_m")
         col.prop(props, "record_gather_n")
         col = layout.column(align=True)
-        col.active = props.method == "ILV"
         col.prop(props, "irradiance_change")
         col.prop(props, "s_curv")
         col.prop(props, "s_dir")
         col.prop(props, "min_records")
         col = layout.column(align=True)
-        col.active = props.method == "ILV"
         col.prop(props, "min_radius_pixels")
         col.prop(props, "max_radius_pixels")
         col.prop(props, "seed_fraction")
-        layout.prop(props, "diagnostics")
 
 
-class ILVPREVIEW_PT_viewport(ILVPreviewPanel, bpy.types.Panel):
-    bl_label = "Viewport"
+class ILVPREVIEW_PT_advanced(ILVPreviewPanel, bpy.types.Panel):
+    bl_label = "Advanced"
+    bl_parent_id = "ILVPREVIEW_PT_sampling"
+    bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
         layout, props = self.begin(context)
-        layout.prop(props, "viewport_budget")
-        if props.viewport_budget == "FRACTION":
-            layout.prop(props, "viewport_fraction")
-        else:
-            layout.prop(props, "viewport_budget_ms")
-        layout.prop(props, "viewport_pixel_size")
-        layout.prop(props, "viewport_pause")
-        layout.prop(props, "viewport_overlay")
-        row = layout.row(align=True)
-        row.operator("ilv_preview.clear_caches", icon="TRASH")
-        row.operator("ilv_preview.compare_cycles", icon="IMAGE_DATA")
+        col = layout.column(align=True)
+        col.prop(props, "gather_m")
+        col.prop(props, "gather_n")
+        layout.prop(props, "seed")
+        layout.prop(props, "diagnostics")
 
 
 class ILVPREVIEW_PT_light_paths(ILVPreviewPanel, bpy.types.Panel):
@@ -93,7 +114,31 @@ class ILVPREVIEW_PT_light_paths(ILVPreviewPanel, bpy.types.Panel):
         col.prop(props, "transmission_bounces", text="Transmission")
 
 
-classes = (ILVPREVIEW_PT_sampling, ILVPREVIEW_PT_light_vectors, ILVPREVIEW_PT_viewport, ILVPREVIEW_PT_light_paths)
+class ILVPREVIEW_PT_performance(ILVPreviewPanel, bpy.types.Panel):
+    bl_label = "Performance"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        pass
+
+
+class ILVPREVIEW_PT_performance_threads(ILVPreviewPanel, bpy.types.Panel):
+    bl_label = "Threads"
+    bl_parent_id = "ILVPREVIEW_PT_performance"
+
+    def draw(self, context):
+        layout, _props = self.begin(context)
+        render = context.scene.render
+        col = layout.column()
+        col.prop(render, "threads_mode", text="Mode")
+        sub = col.column(align=True)
+        sub.enabled = render.threads_mode == "FIXED"
+        sub.prop(render, "threads")
+
+
+# parents before their sub-panels (Blender registers a sub-panel only after its parent)
+classes = (ILVPREVIEW_PT_sampling, ILVPREVIEW_PT_viewport, ILVPREVIEW_PT_light_vectors, ILVPREVIEW_PT_advanced,
+           ILVPREVIEW_PT_light_paths, ILVPREVIEW_PT_performance, ILVPREVIEW_PT_performance_threads)
 
 
 def register():

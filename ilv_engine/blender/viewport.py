@@ -82,6 +82,7 @@ class ViewportController:
             self.worker.post(scene=model)
 
     def view_draw(self, engine, context, depsgraph):
+        from ..worker import stats_line  # noqa: PLC0415
         from .draw import ImageTexture  # noqa: PLC0415
         from .export import camera_from_view  # noqa: PLC0415
 

@@ -1,4 +1,5 @@
-"""The recursive icosahedron over directions (paper section 3.2, figure 4).
+"""The recursive icosahedron over directions (paper section 3.2, figure 4), and the filing of
+glossy records under its faces (``GlossyIndex``: the directional half of the 5D structure).
 
 The regular icosahedron inscribed in the unit sphere has 20 triangular faces;
 each face stands for the solid angle it subtends. A face whose record count
@@ -8,11 +9,13 @@ finds the leaf face of thousands of directions with a few numpy passes (one per
 depth level).
 
 Faces are kept as arrays: ``verts`` (F, 3, 3) unit vectors, ``children`` (F, 4)
-(-1 for leaves), ``parent``, ``depth``, ``count`` (records stored in the face).
+(-1 for leaves), ``parent``, ``depth``, ``count`` (records filed under the face).
 """
 from __future__ import annotations
 
 import numpy as np
+
+from .spatial import SpatialIndex
 
 
 def _base_icosahedron():
@@ -136,35 +139,6 @@ class Icosahedron:
             idx = np.concatenate([idx[~inner], np.repeat(idx[inner], 4)])
             face = np.concatenate([face[~inner], kids.ravel()])
 
-    def assign(self, sigma, face):
-        """Give records without a face (``face == -1``) their leaf and split the faces past the threshold.
-
-        ``sigma`` (n, 3) are the records' directions and ``face`` their current
-        leaves. Records of a split face move to its children. Returns the new
-        ``face`` array and the faces that were split.
-        """
-        face = np.array(face, np.int64, copy=True)
-        new = face < 0
-        if new.any():
-            face[new] = self.leaf_of(sigma[new])
-            np.add.at(self.count, face[new], 1)
-        split = []
-        while True:
-            over = np.nonzero((self.count > self.split_threshold) & (self.children[:, 0] < 0)
-                              & (self.depth < self.max_depth))[0]
-            if len(over) == 0:
-                return face, split
-            for f in over:
-                self.split(f)
-                members = np.nonzero(face == f)[0]
-                face[members] = self.leaf_of(sigma[members])
-                np.add.at(self.count, face[members], 1)
-                split.append(int(f))
-
-    def remove(self, face):
-        """Forget records stored at leaves ``face`` (counts only; faces never merge)."""
-        np.subtract.at(self.count, np.asarray(face, np.int64), 1)
-
     def solid_angle(self, faces=None):
         """Solid angle of faces (Van Oosterom & Strackee)."""
         v = self.verts if faces is None else self.verts[faces]
@@ -172,3 +146,85 @@ class Icosahedron:
         num = np.einsum("ij,ij->i", a, np.cross(b, c))
         den = 1 + np.einsum("ij,ij->i", a, b) + np.einsum("ij,ij->i", b, c) + np.einsum("ij,ij->i", c, a)
         return 2 * np.arctan2(np.abs(num), den)
+
+
+class GlossyIndex:
+    """Glossy records filed by direction and position: the 5D structure of section 3.2.
+
+    Each record (sigma, centre, radius) is filed under every leaf face of the icosahedron that its
+    S_dir cone may overlap (``Icosahedron.faces_near`` with sin(arccos S_dir)); the pairs
+    (record, leaf) are ``pair_rec``, ``pair_face``, and ``index`` holds each pair's validity sphere
+    with the leaf as its channel. A lookup for direction omega then searches the one leaf of
+    omega (section 4.2.2) without missing records across a face edge. A leaf holding more than
+    ``split_threshold`` pairs splits into four (down to ``max_depth``, which keeps leaves at
+    least as wide as the cone, unless ``max_depth`` is given) and its records are filed anew under
+    the children.
+    """
+
+    def __init__(self, s_dir, split_threshold, base_cell, origin, max_depth=None):
+        # leaves stay at least as wide as the S_dir cone (edge of a depth-d face ~ 63.4 / 2^d degrees)
+        cone = float(np.degrees(np.arccos(np.clip(s_dir, -1, 1))))
+        depth = int(np.clip(np.floor(np.log2(63.43 / max(cone, 1e-3))), 0, 8)) if max_depth is None else max_depth
+        self.ico = Icosahedron(split_threshold, max_depth=depth)
+        self.sin_dir = float(np.sqrt(max(0.0, 1.0 - s_dir ** 2)))
+        self.index = SpatialIndex(base_cell, origin)
+        self.pair_rec = np.zeros(0, np.int64)
+        self.pair_face = np.zeros(0, np.int64)
+
+    def __len__(self):
+        return len(self.index)
+
+    def file(self, ids, sigma, centre, radius):
+        """File records ``ids`` (directions sigma (k, 3), spheres ``centre`` (k, 3), ``radius`` (k,)).
+
+        ``sigma``, ``centre`` and ``radius`` are the store's full arrays, indexed by record id
+        (splitting a leaf files its older records again)."""
+        ids = np.asarray(ids, np.int64)
+        r_idx, faces = self.ico.faces_near(sigma[ids], self.sin_dir)
+        self._add_pairs(ids[r_idx], faces, centre, radius)
+        self._split_full_leaves(sigma, centre, radius)
+
+    def forget(self, ids):
+        """Unfile records ``ids`` (faces never merge; their counts drop)."""
+        if len(self.pair_rec) == 0:
+            return
+        gone = np.isin(self.pair_rec, ids)
+        if gone.any():
+            self.index.remove(ids)
+            self.pair_rec, self.pair_face = self.pair_rec[~gone], self.pair_face[~gone]
+            self.ico.count[:] = np.bincount(self.pair_face, minlength=len(self.ico.count))[:len(self.ico.count)]
+
+    def contains(self, points, directions):
+        """Pairs (query index, record id) of the records filed under the leaf of each direction
+        whose spheres contain the point."""
+        return self.index.contains(points, self.ico.leaf_of(directions))
+
+    def _add_pairs(self, r_ids, faces, centre, radius):
+        self.pair_rec = np.concatenate([self.pair_rec, r_ids])
+        self.pair_face = np.concatenate([self.pair_face, faces])
+        np.add.at(self.ico.count, faces, 1)
+        self.index.insert(r_ids, centre[r_ids], radius[r_ids], faces)
+
+    def _split_full_leaves(self, sigma, centre, radius):
+        """Split every full leaf, all of one round at once (one pass over the index per round)."""
+        ico = self.ico
+        while True:
+            full = np.nonzero((ico.count > ico.split_threshold) & (ico.children[:, 0] < 0)
+                              & (ico.depth < ico.max_depth))[0]
+            if len(full) == 0:
+                return
+            moving = np.isin(self.pair_face, full)
+            members, old_face = self.pair_rec[moving], self.pair_face[moving]
+            self.index.remove_pairs(members, old_face)
+            self.pair_rec, self.pair_face = self.pair_rec[~moving], self.pair_face[~moving]
+            ico.count[full] = 0
+            kids = np.concatenate([ico.split(f) for f in full])
+            uniq = np.unique(members)
+            r_idx, near = ico.faces_near(sigma[uniq], self.sin_dir)
+            # file each moved record under the children of the faces it was in
+            parent_ok = np.isin(near, kids)
+            r_ids, near = uniq[r_idx[parent_ok]], near[parent_ok]
+            was_in = set(zip(members.tolist(), old_face.tolist()))
+            keep = np.fromiter(((int(r), int(ico.parent[f])) in was_in for r, f in zip(r_ids, near)), bool,
+                               count=len(r_ids))
+            self._add_pairs(r_ids[keep], near[keep], centre, radius)

@@ -1,4 +1,9 @@
-"""Indirect light vector records (paper sections 2.1 and 3), stored as arrays.
+"""Indirect light vector records (paper sections 2.1 and 3): the arrays, and their computation.
+
+``compute`` turns the hemisphere gather of equation (5) at shading points into the records'
+fields: irradiance E, its translational gradient (equation 6), the light vector D of equation (2),
+the glossy magnitude M of equation (3), d_avg, the plane of the nearest wall and the validity
+radius (section 4.2.1). ``Records`` stores them, one array per field.
 
 One record, computed at point B for the direction sigma it was seen from, holds
 
@@ -9,7 +14,7 @@ position              (3,) f32   x_B
 normal                (3,) f32   n_B (shading normal, facing the viewer)
 sigma                 (3,) f32   the incoming view direction (towards the viewer)
 light_vector          (3,) f32   D of equation (2), unit length (luminance-weighted; for glossy
-                                 records weighted by the glossy lobe too, see cache)
+                                 records weighted by the glossy lobe too, see ``compute``)
 irradiance            (3,) f32   E_B = integral of L_i cos (RGB), indirect light only
 gradient              (3,3) f32  dE/dx: rows RGB, columns world x, y, z (Ward & Heckbert's
                                  translational gradient, the paper's equation (6) made exact
@@ -33,6 +38,13 @@ That is 164 bytes a record (``BYTES_PER_RECORD``).
 from __future__ import annotations
 
 import numpy as np
+
+from .. import materials as bsdf
+from ..integrator import continue_paths
+from ..sampling import cosine_hemisphere, dot, luminance, orthonormal_basis
+from ..tracer import offset_origin
+
+NEAREST_HIT_MARGIN = 0.85  # a wall seen at a slant is nearer than the nearest gather hit on it
 
 FIELDS = {
     "position": ((3,), np.float32),
@@ -101,3 +113,225 @@ class Records:
     @property
     def nbytes(self):
         return self._n * BYTES_PER_RECORD
+
+
+# -- record computation: the hemisphere gather of equation (5) -----------------------------------
+def compute(ctx, rt, settings, s, rng, cancel=None, footprint=None, diagonal=1.0, frame=0):
+    """The fields of records at shading points ``s`` (seen from s.wo), all but ``change_rate``
+    (``with_change_rate`` derives it; the store's ``insert`` does).
+
+    ``settings`` are the cache's ``ILVSettings`` (gather size, radius bounds, criteria),
+    ``footprint`` the world-space size of one pixel at each point (None: no pixel bound, see
+    ``pixel_footprint``), ``diagonal`` the scene's bounding-box diagonal (the radii's other unit).
+    The gather runs in batches of at most ``rt.max_rays_per_batch`` rays.
+    """
+    M, N = settings.gather_m, settings.gather_n
+    C = M * N
+    n = len(s.p)
+    out = {k: [] for k in ("irradiance", "caustic", "light_vector", "gradient", "d_avg", "d_min",
+                           "glossy_magnitude", "wall")}
+    step = max(1, rt.max_rays_per_batch // C)
+    for a in range(0, n, step):
+        _gather_batch(ctx, rt, s, a, min(n, a + step), M, N, rng, cancel, out)
+    d_avg = np.concatenate(out["d_avg"])
+    kappa = curvature(ctx, s.prim)
+    radius, d_avg = validity_radius(settings, d_avg, np.concatenate(out["d_min"]), kappa,
+                                    np.full(n, np.inf) if footprint is None else footprint, diagonal)
+    fields = {
+        "position": s.p, "normal": s.ns, "sigma": s.wo,
+        "light_vector": np.concatenate(out["light_vector"]),
+        "irradiance": np.concatenate(out["irradiance"]),
+        "gradient": np.concatenate(out["gradient"]),
+        "caustic": np.concatenate(out["caustic"]),
+        "glossy_magnitude": np.concatenate(out["glossy_magnitude"]),
+        "wall": np.concatenate(out["wall"]),
+        "d_avg": d_avg, "radius": radius, "curvature": kappa, "material": s.mat,
+        "created": np.full(n, frame, np.int32), "uses": np.zeros(n, np.int32),
+    }
+    return fields
+
+
+def validity_radius(settings, d_avg, d_min, kappa, footprint, diagonal):
+    """(radius, d_avg) of records (section 4.2.1): ``radius_scale`` d_avg, within the curvature
+    limit arccos(S_curv) / |dn/dx|, between the bounds in units of the diagonal and of pixels
+    (``footprint``: one pixel's world size, inf without a camera), never across the nearest
+    surface the gather saw (``d_min``, thin walls). d_avg comes back at least the radius."""
+    st = settings
+    with np.errstate(divide="ignore"):
+        curv_limit = np.where(kappa > 0, np.arccos(st.criteria.s_curv) / kappa, np.inf)
+    radius = np.minimum(st.radius_scale * d_avg, curv_limit)
+    px = footprint
+    lo = st.min_radius * diagonal + np.where(np.isfinite(px), st.min_radius_pixels * px, 0.0)
+    hi = np.minimum(st.max_radius * diagonal, np.where(np.isfinite(px), st.max_radius_pixels * px, np.inf))
+    radius = np.clip(radius, lo, hi)
+    # Never reach across the nearest surface the gather saw (thin walls): the radius stays
+    # within that distance (with a margin: a wall seen at a slant is nearer than its hit),
+    # except where the minimum radius wins; there the lookup's half-space test against the
+    # plane of the nearest surface (criteria.spatial_weight) keeps records on their side.
+    radius = np.minimum(radius, np.maximum(NEAREST_HIT_MARGIN * d_min, lo))
+    d_avg = np.clip(np.where(np.isfinite(d_avg), d_avg, radius), radius, None)
+    return radius, d_avg
+
+
+def pixel_footprint(camera, p):
+    """World-space size of one pixel of ``camera`` at points p (inf without a camera)."""
+    if camera is None:
+        return np.full(len(p), np.inf)
+    per_unit = 2.0 / (abs(camera.projection_matrix[1, 1]) * camera.height)
+    if camera.is_ortho:
+        return np.full(len(p), per_unit)
+    depth = -(np.c_[p, np.ones(len(p))] @ camera.view_matrix.T)[:, 2]
+    return np.maximum(depth, 1e-6) * per_unit
+
+
+def with_change_rate(fields):
+    """``fields`` with ``change_rate`` = |grad E| / E in luminance (the irradiance-change
+    criterion's rate, section 4.2.1), derived from ``gradient`` and ``irradiance`` when both are given."""
+    if "gradient" not in fields or "irradiance" not in fields:
+        return fields
+    grad = np.linalg.norm(luminance_gradient(np.asarray(fields["gradient"], np.float32)), axis=1)
+    return dict(fields, change_rate=grad / np.maximum(luminance(np.asarray(fields["irradiance"])), 1e-12))
+
+
+def luminance_gradient(grad):
+    """(k, 3, 3) RGB x xyz gradients -> (k, 3) luminance gradients."""
+    return np.einsum("c,kcx->kx", np.array([0.2126, 0.7152, 0.0722], grad.dtype), grad)
+
+
+def curvature(ctx, prim):
+    """|dn/dx| of the triangles' corner normals: largest normal change per unit length over the edges."""
+    if prim is None or len(prim) == 0:
+        return np.zeros(0 if prim is None else len(prim), np.float32)
+    v = ctx.scene.triangles[prim]
+    n = ctx.scene.normals[prim]
+    best = np.zeros(len(prim), np.float32)
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        dn = np.linalg.norm(n[:, a] - n[:, b], axis=1)
+        dx = np.linalg.norm(v[:, a] - v[:, b], axis=1)
+        best = np.maximum(best, dn / np.maximum(dx, 1e-12))
+    return best
+
+
+def translational_gradient(L, R, M, N, t, b):
+    """Ward & Heckbert's translational irradiance gradient for cosine-weighted M x N cells.
+
+    L: (n, M, N, 3) cell radiance, R: (n, M, N) hit distances (inf: nothing hit),
+    t, b: (n, 3) the tangent frame of the cells' azimuth. Returns (n, 3 colours, 3 axes).
+    This is the paper's equation (6) with the cells' boundaries moving exactly
+    (Ward & Heckbert 1992; Krivanek et al., irradiance caching course notes).
+    """
+    j = np.arange(M)
+    sin_m = np.sqrt(j / M)              # sin(theta_j-): u1 = sin^2(theta)
+    sin_p = np.sqrt((j + 1) / M)        # sin(theta_j+)
+    cos2_m = 1.0 - j / M
+    k = np.arange(N)
+    phi = 2 * np.pi * (k + 0.5) / N
+    phi_m = 2 * np.pi * k / N
+    inv_r = 1.0 / R  # 0 for inf
+    # zenith boundaries between rings j-1 and j (j >= 1), per azimuth k
+    r1 = np.maximum(inv_r[:, 1:], inv_r[:, :-1])  # 1 / min(R)
+    c1 = (sin_m[1:] * cos2_m[1:])[None, :, None, None] * r1[..., None] * (L[:, 1:] - L[:, :-1])
+    s1 = c1.sum(axis=1) * (2 * np.pi / N)  # (n, N, 3)
+    # azimuth boundaries between k-1 and k
+    r2 = np.maximum(inv_r, np.roll(inv_r, 1, axis=2))
+    c2 = (sin_p - sin_m)[None, :, None, None] * r2[..., None] * (L - np.roll(L, 1, axis=2))
+    s2 = c2.sum(axis=1)  # (n, N, 3)
+    u = np.cos(phi)[None, :, None] * t[:, None, :] + np.sin(phi)[None, :, None] * b[:, None, :]
+    v = -np.sin(phi_m)[None, :, None] * t[:, None, :] + np.cos(phi_m)[None, :, None] * b[:, None, :]
+    return np.einsum("nkc,nkx->ncx", s1, u) + np.einsum("nkc,nkx->ncx", s2, v)
+
+
+def _stratified_cells(k, M, N, rng):
+    """(u1, u2) of k points' M x N stratified cells, one jittered sample each, flattened."""
+    C = M * N
+    j = np.repeat(np.arange(M), N)[None, :]
+    kk = np.tile(np.arange(N), M)[None, :]
+    return ((j + rng.random((k, C))) / M).ravel(), ((kk + rng.random((k, C))) / N).ravel()
+
+
+def _gather_batch(ctx, rt, s, a, b, M, N, rng, cancel, out):
+    """Equation (5) at points a..b of ``s``: cosine-weighted M x N cells, one path each; appends
+    each record's E, Ec, D, gradient, d_avg, nearest hit, M and wall plane to the lists in ``out``."""
+    C, k = M * N, b - a
+    ns, ng, p, mat = s.ns[a:b], s.ng[a:b], s.p[a:b], s.mat[a:b]
+    t, bt = orthonormal_basis(ns)
+    u1, u2 = _stratified_cells(k, M, N, rng)
+    local = cosine_hemisphere(u1, u2).astype(np.float32)
+    rep = np.repeat(np.arange(k), C)
+    wi = (local[:, :1] * t[rep] + local[:, 1:2] * bt[rep] + local[:, 2:3] * ns[rep]).astype(np.float32)
+    valid = dot(ng[rep], wi) > 0
+    vi = np.nonzero(valid)[0]
+    L = np.zeros((k * C, 3), np.float32)
+    Lc = np.zeros((k * C, 3), np.float32)
+    R = np.full(k * C, np.inf, np.float32)
+    first = np.empty(len(vi), np.float32)
+    first_prim = np.empty(len(vi), np.int32)
+    li, lc = continue_paths(ctx, rt, offset_origin(p[rep[vi]], ng[rep[vi]], wi[vi]), wi[vi], rng, cancel,
+                            first_hit=first, first_prim=first_prim)
+    L[vi], Lc[vi], R[vi] = li, lc, first
+    P = np.full(k * C, -1, np.int32)
+    P[vi] = first_prim
+    L4 = L.reshape(k, M, N, 3)
+    E = np.pi * L4.mean(axis=(1, 2))
+    Ec = np.pi * Lc.reshape(k, C, 3).mean(axis=1)
+    # light vector D (eq. 2): integral of L_i w_i dw, estimated with the cells' pdf cos/pi
+    cos = np.maximum(local[:, 2], 1e-3)
+    dvec = (luminance(L) * np.pi / cos)[:, None] * wi
+    D = dvec.reshape(k, C, 3).mean(axis=1)
+    Dn = np.linalg.norm(D, axis=1, keepdims=True)
+    D = np.where(Dn > 1e-12, D / np.maximum(Dn, 1e-30), ns)
+    Rk = R.reshape(k, C)
+    hit = np.isfinite(Rk)
+    with np.errstate(divide="ignore"):
+        inv = np.where(hit, 1.0 / np.maximum(Rk, 1e-12), 0.0)
+    cnt = hit.sum(axis=1)
+    d_avg = np.where(cnt > 0, cnt / np.maximum(inv.sum(axis=1), 1e-30), np.inf)
+    d_min = np.where(cnt > 0, np.where(hit, Rk, np.inf).min(axis=1), np.inf)
+    # the plane of the nearest surface seen, its normal turned towards B
+    near_cell = np.argmin(np.where(hit, Rk, np.inf), axis=1)
+    flat = np.arange(k) * C + near_cell
+    prim = P[flat]
+    n_w = np.where((prim >= 0)[:, None], ctx.tri_ng[np.maximum(prim, 0)], 0.0)
+    hit_pt = p + wi[flat] * np.where(cnt > 0, d_min, 0.0)[:, None]
+    n_w = n_w * np.where(dot(n_w, p - hit_pt) < 0, -1.0, 1.0)[:, None]
+    wall = np.concatenate([n_w, dot(n_w, hit_pt)[:, None]], axis=1)
+    G = translational_gradient(L4.astype(np.float64), Rk.reshape(k, M, N).astype(np.float64), M, N, t, bt)
+    Mg = np.zeros((k, 3), np.float32)
+    glossy = ctx.materials.spec_on[mat]
+    if glossy.any():
+        Mg[glossy], D[glossy] = glossy_magnitude(ctx, rt, s, a + np.nonzero(glossy)[0], M, N, rng, cancel)
+    out["irradiance"].append(E)
+    out["caustic"].append(Ec)
+    out["light_vector"].append(D)
+    out["gradient"].append(G.astype(np.float32))
+    out["d_avg"].append(d_avg)
+    out["d_min"].append(d_min)
+    out["glossy_magnitude"].append(Mg)
+    out["wall"].append(wall.astype(np.float32))
+
+
+def glossy_magnitude(ctx, rt, s, g, M, N, rng, cancel):
+    """The glossy lobe's light vector at points ``g`` of ``s``: (M, D) with D = the lobe-weighted
+    mean incoming direction (equation 2 with the BRDF of the lobe inside the integral) and M from
+    equation (3), M = L_g(B, sigma) / (f_g(D -> sigma) cos(n, D)).
+
+    Weighting D by the lobe keeps it inside the lobe, where f_g(D -> sigma) is large: with
+    the plain equation (2) direction a glossy M is the quotient of two small numbers.
+    """
+    C = M * N
+    rep = np.repeat(g, C)
+    u1, u2 = _stratified_cells(len(g), M, N, rng)
+    wi, w, valid = bsdf.sample_glossy(ctx.materials, s.mat[rep], s.ns[rep], s.wo[rep], u1, u2)
+    valid &= dot(s.ng[rep], wi) > 0
+    vi = np.nonzero(valid)[0]
+    li, lc = continue_paths(ctx, rt, offset_origin(s.p[rep[vi]], s.ng[rep[vi]], wi[vi]), wi[vi], rng, cancel)
+    val = np.zeros((len(rep), 3), np.float32)
+    val[vi] = w[vi] * (li + lc)
+    Lg = val.reshape(len(g), C, 3).mean(axis=1)
+    D = (luminance(val)[:, None] * wi).reshape(len(g), C, 3).sum(axis=1)
+    Dn = np.linalg.norm(D, axis=1, keepdims=True)
+    reflect = 2.0 * dot(s.wo[g], s.ns[g])[:, None] * s.ns[g] - s.wo[g]
+    D = np.where(Dn > 1e-12, D / np.maximum(Dn, 1e-30), reflect).astype(np.float32)
+    fD = bsdf.glossy_value(ctx.materials, s.mat[g], s.ns[g], s.wo[g], D)
+    Mg = np.where(luminance(fD)[:, None] > 1e-8, Lg / np.maximum(fD, 1e-8), 0.0)
+    return Mg, D

@@ -1,16 +1,18 @@
-"""The spatial half of the 5D structure: which records' validity spheres contain a point.
+"""The spatial half of the 5D structure: which records' validity spheres contain a point
+(paper section 3; the directional half is ``icosahedron``).
 
 The paper stores positions in a 3d-tree. Here the records' validity spheres
 (centre x_B, radius r_B <= d_avg_B) go into a multi-level hashed grid: a
 record of radius r is entered, at the level whose cell size h_l = h_0 2^l is at
 least r, into the (at most 3 x 3 x 3) cells its sphere overlaps. A query point
 then meets every record whose sphere may contain it by looking up *one* cell
-per level. All of it is sorted int64 keys and ``np.searchsorted``, so thousands
-of lookups cost a handful of numpy calls, and insertions go to a small sorted
+per level. All of it is sorted uint64 keys searched by binary search (a
+compiled pass, ``_contains_kernel``, per level and table), and insertions go to a small sorted
 side table merged into the main one only when it grows (records are added
-between frames without a full rebuild). ``benchmarks/bench_ilv_query.py``
-compares it with ``mathutils.kdtree`` (the paper's 3d-tree, one Python call per
-query).
+between frames without a full rebuild). ``benchmarks/bench_query.py``
+(``python -m ilv_engine bench-query``) measures the whole 5D lookup and compares this
+index with ``mathutils.kdtree`` (the paper's 3d-tree, one Python call per query). A numpy
+form of the search is kept as the tests' oracle (``tests/core/oracles/ilv.py``).
 """
 from __future__ import annotations
 
@@ -158,10 +160,6 @@ class SpatialIndex:
         (the caller takes it under the lock that guards insertions; the queries need none)."""
         return Snapshot(self.h0, self.origin, tuple(sorted(self.levels)), (self._main.data, self._side.data))
 
-    def candidates(self, points, channel=None):
-        """See :meth:`Snapshot.candidates`."""
-        return self.snapshot().candidates(points, channel)
-
     def contains(self, points, channel=None):
         """See :meth:`Snapshot.contains`."""
         return self.snapshot().contains(points, channel)
@@ -173,61 +171,9 @@ class Snapshot:
     def __init__(self, h0, origin, levels, tables):
         self.h0, self.origin, self.levels, self.tables = h0, origin, levels, tables
 
-    def _ranges(self, points, channel):
-        p = np.asarray(points, np.float64) - self.origin
-        p32 = p.astype(np.float32)
-        channel = np.zeros(len(p), np.int64) if channel is None else np.asarray(channel, np.int64)
-        for lvl in self.levels:
-            ijk = np.floor(p / (self.h0 * 2.0 ** lvl)).astype(np.int64)
-            key = _pack(np.full(len(p), lvl), ijk, channel)
-            # search each distinct key once, in sorted order (binary searches with sorted needles
-            # stay in cache: ~8x faster than random ones on a million keys)
-            ukey, inv = np.unique(key, return_inverse=True)
-            for table in self.tables:
-                keys = table[0]
-                if len(keys) == 0:
-                    continue
-                ua = np.searchsorted(keys, ukey, "left")
-                un = np.searchsorted(keys, ukey, "right") - ua
-                a, n = ua[inv], un[inv]
-                if not n.any():
-                    continue
-                q = np.repeat(np.arange(len(p)), n)
-                entry = np.repeat(a - np.cumsum(n) + n, n) + np.arange(len(q))
-                yield table, q, entry, p32
-
-    def candidates(self, points, channel=None):
-        """Pairs (query index, record id) for every record whose grid cells hold the point.
-
-        A superset of the records whose spheres contain the point (in the query's
-        channel); :meth:`contains` keeps only those that do.
-        """
-        qs, rs = [], []
-        for table, q, entry, _ in self._ranges(points, channel):
-            qs.append(q)
-            rs.append(table[1][entry])
-        if not qs:
-            return np.zeros(0, np.int64), np.zeros(0, np.int64)
-        # no pair comes twice: a record spans at most 3 cells per axis at its level, so two of
-        # its cells never wrap onto one key, and a query looks up one key per level
-        return np.concatenate(qs), np.concatenate(rs)
-
     def contains(self, points, channel=None):
-        """Pairs (query index, record id) of the records whose spheres contain the point."""
-        if jit.enabled() and len(points):
-            return self._contains_compiled(points, channel)
-        qs, rs = [], []
-        for table, q, entry, p in self._ranges(points, channel):
-            sph = np.take(table[2], entry, axis=0)  # row gathers: take is several times faster
-            d = np.take(p, q, axis=0) - sph[:, :3]
-            inside = np.einsum("ij,ij->i", d, d) < sph[:, 3]
-            qs.append(q[inside])
-            rs.append(table[1][entry[inside]])
-        if not qs:
-            return np.zeros(0, np.int64), np.zeros(0, np.int64)
-        return np.concatenate(qs), np.concatenate(rs)
-
-    def _contains_compiled(self, points, channel):
+        """Pairs (query index, record id) of the records whose spheres contain the point (in the
+        query's channel), by level, table, query and entry."""
         p = np.asarray(points, np.float64) - self.origin
         channel = np.zeros(len(p), np.int64) if channel is None else np.asarray(channel, np.int64)
         qs, rs = [], []
@@ -258,8 +204,7 @@ def cell_key(x, y, z, channel, h, lvl):
 
 @jit.kernel
 def _contains_kernel(p, channel, h, lvl, keys, ids, sphere):
-    """``contains`` for one level and one table: the same pairs in the same order (by query, then
-    by entry)."""
+    """``Snapshot.contains`` for one level and one table: the pairs by query, then by entry."""
     n = p.shape[0]
     cap = max(2 * n, 16)
     q_out = np.empty(cap, np.int64)

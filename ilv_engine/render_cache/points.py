@@ -5,6 +5,9 @@ just computed; evicted at 255), the ILV interpolation weight W it was shaded wit
 (paper section 4.4: low W raises the pixel's priority), the object it lies on, and
 the geometric normal of the side it was seen from (a point seen later from behind
 its surface is the other side of a thin wall: reprojection drops it).
+
+Storing and aging are kernels (``jit``: a counting sort by age instead of an argsort of every
+slot); their numpy definitions are the test oracle ``tests/core/oracles/render_cache.py``.
 """
 from __future__ import annotations
 
@@ -45,44 +48,20 @@ class PointCache:
             obj = None if obj is None else obj[-self.capacity:]
             normal = None if normal is None else normal[-self.capacity:]
             n = self.capacity
-        if jit.enabled():
-            slots = np.empty(n, np.int64)
-            _free_then_oldest_kernel(self.alive, self.age, slots)
-        else:
-            free = np.nonzero(~self.alive)[0]
-            if len(free) >= n:
-                slots = free[:n]
-            else:
-                alive = np.nonzero(self.alive)[0]
-                oldest = alive[np.argsort(-self.age[alive].astype(np.int16), kind="stable")[:n - len(free)]]
-                slots = np.concatenate([free, oldest])
-        if jit.enabled() and weight is not None and obj is None and normal is not None:  # the viewport's case
-            _store_kernel(slots, np.asarray(position, np.float32), np.asarray(radiance, np.float32),
-                          np.asarray(weight, np.float32), np.asarray(normal, np.float32), int(view),
-                          self.position, self.radiance, self.age, self.weight, self.object, self.normal,
-                          self.samples, self.view, self.mixed, self.alive)
-            return slots
-        self.position[slots] = position
-        self.radiance[slots] = radiance
-        self.age[slots] = 0
-        self.weight[slots] = 1.0 if weight is None else weight
-        self.object[slots] = -1 if obj is None else obj
-        self.normal[slots] = 0.0 if normal is None else normal
-        self.samples[slots] = 1
-        self.view[slots] = view
-        self.mixed[slots] = False
-        self.alive[slots] = True
+        slots = np.empty(n, np.int64)
+        _free_then_oldest_kernel(self.alive, self.age, slots)
+        f32 = np.float32
+        _store_kernel(slots, _rows(position, n, f32, 0.0, 3), _rows(radiance, n, f32, 0.0, 3), _rows(weight, n, f32, 1.0),
+                      _rows(obj, n, np.int32, -1), _rows(normal, n, f32, 0.0, 3), int(view),
+                      self.position, self.radiance, self.age, self.weight, self.object, self.normal,
+                      self.samples, self.view, self.mixed, self.alive)
         return slots
 
     def grow_older(self, slots=None, amount=1):
-        """Age points (all live ones, or ``slots``); those reaching MAX_AGE are evicted."""
-        if slots is None and jit.enabled():
-            _grow_older_kernel(self.alive, self.age, int(amount), MAX_AGE)
-            return
-        idx = np.nonzero(self.alive)[0] if slots is None else np.asarray(slots)
-        a = self.age[idx].astype(np.int16) + int(amount)
-        self.age[idx] = np.minimum(a, MAX_AGE).astype(np.uint8)
-        self.alive[idx[a >= MAX_AGE]] = False
+        """Age points (all live ones, or the live ones among ``slots``); those reaching MAX_AGE are evicted."""
+        every = slots is None
+        slots = np.zeros(0, np.int64) if every else np.ascontiguousarray(slots, np.int64).ravel()
+        _grow_older_kernel(self.alive, self.age, slots, every, int(amount), MAX_AGE)
 
     def invalidate(self, mask):
         """Drop points (e.g. those on an edited object, or near an edit)."""
@@ -90,6 +69,13 @@ class PointCache:
 
     def clear(self):
         self.alive[:] = False
+
+
+def _rows(values, n, dtype, default, width=None):
+    """``values`` as n rows of ``dtype`` (C order), a scalar repeated, ``default`` where None."""
+    shape = (n,) if width is None else (n, width)
+    a = np.asarray(default if values is None else values, dtype)
+    return np.ascontiguousarray(a if a.shape == shape else np.broadcast_to(a, shape))
 
 
 @jit.kernel
@@ -122,9 +108,9 @@ def _free_then_oldest_kernel(alive, age, slots):
 
 
 @jit.kernel
-def _store_kernel(slots, position, radiance, weight, normal, view, P_position, P_radiance, P_age, P_weight,
+def _store_kernel(slots, position, radiance, weight, obj, normal, view, P_position, P_radiance, P_age, P_weight,
                   P_object, P_normal, P_samples, P_view, P_mixed, P_alive):
-    """``add``'s stores in one pass over the new points (no object id: -1)."""
+    """``add``'s stores in one pass over the new points (age 0, one sample, not mixed, alive)."""
     for k in range(slots.shape[0]):
         i = slots[k]
         for c in range(3):
@@ -133,7 +119,7 @@ def _store_kernel(slots, position, radiance, weight, normal, view, P_position, P
             P_normal[i, c] = normal[k, c]
         P_age[i] = 0
         P_weight[i] = weight[k]
-        P_object[i] = -1
+        P_object[i] = obj[k]
         P_samples[i] = 1
         P_view[i] = view
         P_mixed[i] = False
@@ -141,8 +127,11 @@ def _store_kernel(slots, position, radiance, weight, normal, view, P_position, P
 
 
 @jit.kernel
-def _grow_older_kernel(alive, age, amount, max_age):
-    for i in range(alive.shape[0]):
+def _grow_older_kernel(alive, age, slots, every, amount, max_age):
+    """Age the live points (all of them with ``every``, else those among ``slots``); evict at ``max_age``."""
+    n = alive.shape[0] if every else slots.shape[0]
+    for k in range(n):
+        i = k if every else slots[k]
         if alive[i]:
             a = np.int64(age[i]) + amount
             if a >= max_age:

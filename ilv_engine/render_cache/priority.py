@@ -13,6 +13,9 @@ Priority of a pixel, in [0, 1]:
 The requested number of samples is then chosen by Floyd-Steinberg error diffusion
 of the priority image scaled to that total (``dither.error_diffusion``), so samples
 spread out in proportion to priority with no clumps.
+
+The priority image is one kernel (``jit``); its numpy definition is the test oracle
+``tests/core/oracles/render_cache.py``.
 """
 from __future__ import annotations
 
@@ -20,38 +23,24 @@ import numpy as np
 
 from .. import jit
 from .points import MAX_AGE
-from .reproject import _neighbour_sum
 
 
 def priority_image(frame, use_weight=True, still=False):
-    if jit.enabled():
-        out = np.empty(frame.point.shape, np.float32)
-        _priority_kernel(frame.point, frame.age, frame.weight, bool(use_weight), bool(still), np.float32(MAX_AGE), out)
-        return out
-    has = ~frame.empty
-    p = frame.age.astype(np.float32) / MAX_AGE
-    box = ((1, 1, 1), (1, 1, 1), (1, 1, 1))
-    inside = _neighbour_sum(np.ones(has.shape, np.float32), box)  # fewer neighbours at the border
-    around = _neighbour_sum(has.astype(np.float32), box)  # points in each 3x3
-    density = around / inside
-    p = np.maximum(p, 1.0 - density)
-    if use_weight:
-        w = frame.weight
-        p = np.where(w > 0, p / np.maximum(w, 1e-6), 1.0)
-    # a pixel without a point: its 3x3's emptiness, or the mean priority of the points around it
-    # (which the hole filling reads it from), whichever is higher. A hole amid points (a sixth of
-    # the pixels after a small camera move, where the reprojected points fall between pixel
-    # centres) is filled well from them; a pixel in an empty region (a disocclusion) gets 1. When
-    # every hole had 1, those scattered holes took most of a frame's samples from the disoccluded
-    # regions, which then stayed empty for many frames. ``still`` (the camera has not moved since
-    # the last frame): a hole is a pixel this view has not sampled yet, and gets 1 too, so that
-    # refinement reaches every pixel.
-    if still:
-        p = np.where(has, p, 1.0)
-    else:
-        nb = _neighbour_sum(np.where(has, p, 0.0).astype(np.float32), box) / np.maximum(around, 1)
-        p = np.where(has, p, np.maximum(1.0 - density, nb))
-    return np.clip(p, 0.0, 1.0).astype(np.float32)
+    """The priority (H, W) float32 in [0, 1] of every pixel of ``frame`` (the rules above).
+
+    A pixel without a point gets its 3x3's emptiness, or the mean priority of the points around it
+    (which the hole filling reads it from), whichever is higher. A hole amid points (a sixth of
+    the pixels after a small camera move, where the reprojected points fall between pixel
+    centres) is filled well from them; a pixel in an empty region (a disocclusion) gets 1. When
+    every hole had 1, those scattered holes took most of a frame's samples from the disoccluded
+    regions, which then stayed empty for many frames. ``still`` (the camera has not moved since
+    the last frame): a hole is a pixel this view has not sampled yet, and gets 1 too, so that
+    refinement reaches every pixel. ``use_weight``: divide by W (the ILV method).
+    """
+    out = np.empty(frame.point.shape, np.float32)
+    _priority_kernel(np.ascontiguousarray(frame.point), np.ascontiguousarray(frame.age),
+                     np.ascontiguousarray(frame.weight), bool(use_weight), bool(still), np.float32(MAX_AGE), out)
+    return out
 
 
 @jit.helper
@@ -67,8 +56,7 @@ def _column_sum(p, point, y, x, H):
 
 @jit.kernel
 def _priority_kernel(point, age, weight, use_weight, still, max_age, out):
-    """``priority_image`` as two passes over the pixels (3x3 sums in the numpy form's order:
-    the column's three, then the row's)."""
+    """``priority_image`` as three passes over the pixels (3x3 sums: the column's three, then the row's)."""
     H, W = point.shape
     one = np.float32(1.0)
     col = np.zeros((H, W), np.float32)   # points in the 3 pixels of each column

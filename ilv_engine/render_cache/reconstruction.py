@@ -7,6 +7,8 @@ spreads every sample over about three pixels. Without that the render cache's si
 and shading edges are jagged where the reference's are soft, and after an orbit those
 one-pixel-wide edges held most of the last frame's error (78 % in the top 1 % of pixels,
 Cornell Box 1 at 256 x 256). The filter is applied to the image shown, never to the points.
+One kernel (``jit``); its numpy definition (two passes of shifted sums) is the test oracle
+``tests/core/oracles/render_cache.py``.
 """
 from __future__ import annotations
 
@@ -14,7 +16,6 @@ import numpy as np
 
 from .. import jit
 from ..sampling import pixel_taps
-from .reproject import separable_taps
 
 
 def pixel_filter(image, filter_width=1.5, filter_type="BLACKMAN_HARRIS"):
@@ -22,23 +23,17 @@ def pixel_filter(image, filter_width=1.5, filter_type="BLACKMAN_HARRIS"):
     taps = pixel_taps(float(filter_width), str(filter_type))
     if len(taps) == 1:
         return image
-    img = np.asarray(image, np.float32)
-    H, W = img.shape[:2]
-    if jit.enabled():
-        out = np.empty((H, W, 3), np.float32)
-        _filter_kernel(np.ascontiguousarray(img), np.asarray(taps, np.float32), out)
-        return out
-    out = separable_taps(separable_taps(img, taps, 0), taps, 1)
-    ones = np.ones(max(H, W), np.float32)
-    norm = np.outer(separable_taps(ones[:H], taps, 0), separable_taps(ones[:W], taps, 0))
-    return out / norm[..., None]
+    img = np.ascontiguousarray(image, np.float32)
+    out = np.empty(img.shape, np.float32)
+    _filter_kernel(img, np.asarray(taps, np.float32), out)
+    return out
 
 
 @jit.kernel
 def _filter_kernel(img, taps, out):
-    """``pixel_filter``: the columns' taps, then the rows', each sum in ``separable_taps``' order
-    (centre, then the neighbours k before and after for k = 1, 2 ...), renormalised at the border.
-    Zero taps are skipped, as there (0 x inf would be nan)."""
+    """``pixel_filter``: the columns' taps, then the rows', each sum the centre first, then the
+    neighbours k before and after for k = 1, 2 ..., renormalised at the border by the sum of the
+    taps inside the image. Zero taps are skipped (0 x inf would be nan)."""
     H, W = img.shape[0], img.shape[1]
     r = taps.shape[0] // 2
     ny = _border_norm(taps, H)
@@ -100,7 +95,7 @@ def _filter3(img, t0, t1, t2, ny, nx, out):
 
 @jit.helper
 def _border_norm(taps, n):
-    """The sum of the taps that fall inside a line of ``n`` pixels, at each pixel (``separable_taps`` of ones)."""
+    """The sum of the taps that fall inside a line of ``n`` pixels, at each pixel (the filter of ones)."""
     r = taps.shape[0] // 2
     out = np.empty(n, np.float32)
     for i in range(n):

@@ -1,4 +1,4 @@
-"""``python -m ilv_engine bench`` end to end, shrunk by the hidden ``--tiny`` (one scene, 16-32 px).
+"""``python -m benchmarks.bench`` end to end, shrunk by the hidden ``--tiny`` (one scene, 16-32 px).
 
 Checks the JSON's structure, that every curve has points with the fields its chart needs, that the
 charts and the summary exist; not the values (they depend on the machine)."""
@@ -8,8 +8,8 @@ import time
 
 import pytest
 
+from benchmarks.bench import main
 from ilv_engine.blender import reference
-from ilv_engine.cli import main
 
 CURVE_KEYS = {"seconds", "relmse", "flip", "label"}
 FRAME_KEYS = {"frame", "ms", "pixels"}
@@ -28,7 +28,7 @@ def bench_run(tmp_path_factory):
     reference.CACHE = str(tmp / "references")  # fresh references: the run renders them itself
     try:
         t0 = time.perf_counter()
-        rc = main(["bench", "--tiny", "--out", str(tmp / "out")])
+        rc = main(["--tiny", "--out", str(tmp / "out")])
         seconds = time.perf_counter() - t0
     finally:
         reference.CACHE = saved

@@ -1,7 +1,11 @@
 """The command line end to end on a sample scene (tiny sizes)."""
 import json
+import os
+import subprocess
+import sys
 
 import numpy as np
+import pytest
 
 from ilv_engine.cli import main
 from ilv_engine.imageio import read_exr, read_rgb
@@ -34,3 +38,23 @@ def test_orbit_writes_frames_and_per_frame_stats(factory, tmp_path):
     assert stats["frames"][0]["pixels"] == 256 and stats["frames"][1]["pixels"] == round(0.2 * 256)
     for k in range(3):
         assert read_rgb(tmp_path / "frames" / f"frame_{k:04d}.exr").shape == (16, 16, 3)
+
+
+def test_help_lists_the_product_commands_only(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    assert "{render,orbit,accuracy,cycles,compare}" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exc:  # the benchmarks left the product (benchmarks/)
+        main(["bench", "--tiny"])
+    assert exc.value.code == 2
+
+
+def test_module_entry_point_runs_without_the_benchmarks():
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    proc = subprocess.run([sys.executable, "-m", "ilv_engine", "--help"], cwd=root, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert "render" in proc.stdout and "accuracy" in proc.stdout
+    probe = "import sys, ilv_engine.cli; print(sorted(m for m in sys.modules if m.startswith('benchmarks')))"
+    proc = subprocess.run([sys.executable, "-c", probe], cwd=root, capture_output=True, text=True)
+    assert proc.returncode == 0 and proc.stdout.strip() == "[]", proc.stdout + proc.stderr

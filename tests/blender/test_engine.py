@@ -1,4 +1,7 @@
 """The RenderEngine through Blender's own render operator, and the F12 session with a stand-in engine."""
+import os
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -226,3 +229,62 @@ def test_second_f12_after_a_camera_move_reuses_the_ilv_cache(addon, factory):
                                                                                                       0.5, 1)
     final_render.render_final(StandInEngine(), bpy.context.evaluated_depsgraph_get())
     assert final_render._LAST_CACHE["cache"] is not cache
+
+
+# F12 in a separate process (``blender -b`` as a Python module): the extension registered from the
+# repository, Cornell Box 1 at 8 x 8 rendered through ``bpy.ops.render.render`` into an EXR.
+# argv: repository root, output path, and whether to force ``bl_use_gpu_context = True``.
+_F12_SCRIPT = """
+import importlib, importlib.util, os, sys
+root, out, force_gpu = sys.argv[1], sys.argv[2], sys.argv[3] == "1"
+sys.path.insert(0, root)
+import bpy
+name = "ilv_preview_f12"
+spec = importlib.util.spec_from_file_location(name, os.path.join(root, "__init__.py"),
+                                              submodule_search_locations=[root])
+module = importlib.util.module_from_spec(spec)
+sys.modules[name] = module
+spec.loader.exec_module(module)
+if force_gpu:
+    importlib.import_module(name + ".ilv_engine.blender.engine").ILVPreviewRenderEngine.bl_use_gpu_context = True
+module.register()
+import sample_scenes
+bpy.ops.wm.read_factory_settings(use_empty=True)
+scene = sample_scenes.build("cornell_box_1", resolution=(8, 8))
+p = scene.ilv_preview
+p.gather_m, p.gather_n, p.pixel_samples, p.light_samples = 4, 8, 1, 1
+scene.render.engine = "ILV_PREVIEW"
+scene.render.filepath = out
+scene.render.use_file_extension = False
+scene.render.image_settings.file_format = "OPEN_EXR"
+bpy.ops.render.render(write_still=True)
+module.unregister()
+"""
+
+
+def test_f12_renders_where_no_gpu_context_can_be_made(tmp_path):
+    """``blender -b`` F12 on a machine without a usable EGL: the engine asks for no GPU context
+    (``bl_use_gpu_context = False``), so the render runs on the CPU and writes its image.
+
+    No EGL vendor (``__EGL_VENDOR_LIBRARY_FILENAMES`` naming a missing file, no X display) makes
+    GPU context creation fail here; with the flag forced on, Blender aborts in that environment
+    (libepoxy: "Couldn't find current GLX or EGL context", SIGABRT), which shows the
+    environment does deny the context."""
+    from ilv_engine.blender.engine import ILVPreviewRenderEngine
+
+    assert ILVPreviewRenderEngine.bl_use_gpu_context is False
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    env["__EGL_VENDOR_LIBRARY_FILENAMES"] = str(tmp_path / "no-egl-vendor.json")
+
+    def f12(out, force_gpu):
+        return subprocess.run([sys.executable, "-c", _F12_SCRIPT, root, str(out), "1" if force_gpu else "0"],
+                              env=env, capture_output=True, text=True, timeout=300)
+
+    res = f12(tmp_path / "f12.exr", False)
+    assert res.returncode == 0, res.stderr[-3000:]
+    img = read_rgb(tmp_path / "f12.exr")
+    assert img.shape == (8, 8, 3) and np.isfinite(img).all() and img.mean() > 0.05
+    # the control: the same render asking for a GPU context cannot run here
+    res = f12(tmp_path / "gpu.exr", True)
+    assert res.returncode != 0 and not (tmp_path / "gpu.exr").exists(), res.stdout[-2000:]

@@ -1,25 +1,38 @@
 """The Render properties panels' draw() with a recording layout (headless Blender has no UI to draw into).
 
 Every property a panel shows must exist on the settings it is drawn from, every button's operator
-must be registered, and the panels show only when ILV Preview is the engine.
+must be registered, and the panels show only when ILV Preview is the engine. What a user reads:
+distinct labels that fit Blender's default properties width, quality presets that set what they
+document, and property defaults that are the core's defaults (the README's figures were measured
+with them).
 """
+import dataclasses
+import re
+import sys
 import types
 
 import pytest
+
+# Blender 4.3's window (1280 x 800, default layout) clipped "Normal Threshold (S curv)" to "Normal Thre…",
+# "Minimum Records" to "Minimum Re…" and "Zenith Cells (M)" to "Zenith Cells …": 75-76 px in Blender's
+# UI font at 11 pt with the ellipsis, so a label up to 75 px is shown whole there.
+LABEL_FONT_SIZE = 11
+LABEL_MAX_PX = 75.0
 
 
 class _Layout:
     """Stands in for bpy.types.UILayout: records what is drawn and checks it against RNA."""
 
-    def __init__(self, bpy, record):
-        self._bpy, self._record = bpy, record
+    def __init__(self, bpy, record, labels):
+        self._bpy, self._record, self._labels = bpy, record, labels
         self.use_property_split = self.use_property_decorate = False
         self.active = self.enabled = True
 
-    def prop(self, data, name, **kwargs):
+    def prop(self, data, name, text=None, **kwargs):
         rna = data.bl_rna.properties
         assert name in rna, f"{type(data).__name__} has no property {name!r}"
         self._record.append(("prop", name))
+        self._labels.append((rna[name].name if text is None else text, name))
 
     def operator(self, idname, **kwargs):
         group, op = idname.split(".")
@@ -27,7 +40,7 @@ class _Layout:
         self._record.append(("operator", idname))
 
     def _sub(self, *args, **kwargs):
-        return _Layout(self._bpy, self._record)
+        return _Layout(self._bpy, self._record, self._labels)
 
     column = row = box = split = _sub
 
@@ -38,21 +51,34 @@ class _Layout:
         pass
 
 
-def _draw(bpy, panel, scene):
+def _draw(bpy, panel, scene, labels=None):
     record = []
-    fake = types.SimpleNamespace(layout=_Layout(bpy, record))
+    fake = types.SimpleNamespace(layout=_Layout(bpy, record, [] if labels is None else labels))
     fake.begin = types.MethodType(panel.begin, fake)
     context = types.SimpleNamespace(scene=scene, engine=scene.render.engine)
     panel.draw(fake, context)
     return record
 
 
+def _module(addon, name):
+    """A module of the registered extension (its classes are the ones Blender knows)."""
+    return sys.modules[f"{addon.__name__}.ilv_engine.{name}"]
+
+
+def _draw_all(bpy, addon, scene):
+    """{panel label: record} of every panel, and [(label, property)] of everything drawn."""
+    ui = _module(addon, "blender.ui")
+    drawn, labels = {}, []
+    for panel in ui.classes:
+        drawn[panel.bl_label] = _draw(bpy, panel, scene, labels)
+    return drawn, labels
+
+
 @pytest.mark.parametrize("method", ["RT", "ILV"])
 @pytest.mark.parametrize("budget", ["FRACTION", "TIME"])
 def test_every_panel_draws_existing_properties_and_operators(addon, factory, method, budget):
     bpy = factory
-    from ilv_engine.blender import ui
-
+    ui = _module(addon, "blender.ui")
     scene = bpy.context.scene
     scene.render.engine = "ILV_PREVIEW"
     props = scene.ilv_preview
@@ -62,6 +88,7 @@ def test_every_panel_draws_existing_properties_and_operators(addon, factory, met
     for panel in ui.classes:
         assert panel.poll(types.SimpleNamespace(engine="ILV_PREVIEW"))
         assert not panel.poll(types.SimpleNamespace(engine="CYCLES"))
+        assert getattr(bpy.types, panel.__name__) is panel, f"{panel.__name__} is not registered"
         drawn[panel.bl_label] = _draw(bpy, panel, scene)
     viewport = drawn["Viewport"]
     assert ("prop", "viewport_fraction" if budget == "FRACTION" else "viewport_budget_ms") in viewport
@@ -69,12 +96,154 @@ def test_every_panel_draws_existing_properties_and_operators(addon, factory, met
         assert ("prop", name) in viewport
     assert ("operator", "ilv_preview.clear_caches") in viewport
     assert ("operator", "ilv_preview.compare_cycles") in viewport
-    assert ("prop", "gather_m") in drawn["Sampling"] and ("prop", "s_dir") in drawn["Indirect Light Vectors"]
+    assert ("prop", "gather_m") in drawn["Advanced"] and ("prop", "s_dir") in drawn["Light Vectors"]
+
+
+def test_the_panels_are_laid_out_as_cycles_does(addon, factory):
+    """Sampling first with what a user understands; the method's internals in closed sub-panels."""
+    bpy = factory
+    ui = _module(addon, "blender.ui")
+    scene = bpy.context.scene
+    scene.render.engine = "ILV_PREVIEW"
+    by_name = {panel.__name__: panel for panel in ui.classes}
+    order = [panel.__name__ for panel in ui.classes]
+    for panel in ui.classes:
+        parent = getattr(panel, "bl_parent_id", None)
+        if parent:  # a sub-panel registers after its parent
+            assert parent in by_name and order.index(parent) < order.index(panel.__name__), panel.__name__
+    drawn, _ = _draw_all(bpy, addon, scene)
+    assert drawn["Sampling"][:3] == [("prop", "method"), ("prop", "quality"), ("prop", "pixel_samples")]
+    assert ui.ILVPREVIEW_PT_viewport.bl_parent_id == "ILVPREVIEW_PT_sampling"
+    assert "DEFAULT_CLOSED" not in getattr(ui.ILVPREVIEW_PT_viewport, "bl_options", set())
+    for panel in (ui.ILVPREVIEW_PT_light_vectors, ui.ILVPREVIEW_PT_advanced, ui.ILVPREVIEW_PT_light_paths,
+                  ui.ILVPREVIEW_PT_performance):
+        assert "DEFAULT_CLOSED" in panel.bl_options, panel.__name__
+    criteria = {"record_gather_m", "record_gather_n", "irradiance_change", "s_curv", "s_dir", "min_records",
+                "min_radius_pixels", "max_radius_pixels", "seed_fraction"}
+    assert criteria <= {name for kind, name in drawn["Light Vectors"] if kind == "prop"}
+    assert not criteria & {name for kind, name in drawn["Sampling"] + drawn["Viewport"] if kind == "prop"}
+    light_paths = {name for _, name in drawn["Light Paths"]}
+    assert light_paths == {"max_bounces", "diffuse_bounces", "glossy_bounces", "transmission_bounces"}
+
+
+@pytest.mark.parametrize("mode", ["AUTO", "FIXED"])
+def test_the_threads_panel_draws_blenders_render_threads_which_the_core_uses(addon, factory, mode):
+    bpy = factory
+    ui = _module(addon, "blender.ui")
+    properties = _module(addon, "blender.properties")
+    scene = bpy.context.scene
+    scene.render.engine = "ILV_PREVIEW"
+    scene.render.threads_mode = mode
+    if mode == "FIXED":
+        scene.render.threads = 3
+    record = _draw(bpy, ui.ILVPREVIEW_PT_performance_threads, scene)
+    assert record == [("prop", "threads_mode"), ("prop", "threads")]
+    assert ui.ILVPREVIEW_PT_performance_threads.bl_parent_id == "ILVPREVIEW_PT_performance"
+    st, _, _ = properties.session_settings(scene)
+    assert st.threads == scene.render.threads
+    if mode == "FIXED":
+        assert st.threads == 3
+    assert not hasattr(scene.ilv_preview, "threads")  # one thread setting: Blender's
+
+
+def test_no_two_properties_share_a_label_and_every_label_fits(addon, factory):
+    import blf
+
+    bpy = factory
+    scene = bpy.context.scene
+    scene.render.engine = "ILV_PREVIEW"
+    props = scene.ilv_preview
+    names = [p.name for p in props.bl_rna.properties if p.identifier != "rna_type"]
+    assert len(names) == len(set(names)), sorted(n for n in names if names.count(n) > 1)
+    drawn = {}
+    for method in ("ILV", "RT"):
+        for budget in ("FRACTION", "TIME"):
+            props.method, props.viewport_budget = method, budget
+            for label, name in _draw_all(bpy, addon, scene)[1]:
+                drawn.setdefault(label, set()).add(name)
+    shared = {label: names for label, names in drawn.items() if len(names) > 1}
+    assert not shared, shared
+    assert "viewport_budget_ms" in drawn["Frame Time"] and "seed" in drawn["Seed"]
+    assert drawn["Seed Pixels"] == {"seed_fraction"}
+    blf.size(0, LABEL_FONT_SIZE)
+    widths = {label: blf.dimensions(0, label)[0] for label in drawn}
+    assert blf.dimensions(0, "Normal Threshold (S curv)")[0] > LABEL_MAX_PX  # the measure sees the old clipping
+    too_wide = {label: w for label, w in widths.items() if w > LABEL_MAX_PX}
+    assert not too_wide, too_wide
+
+
+def _documented_presets(doc):
+    """{preset key: {property: value}} read from the table in properties.py's docstring."""
+    rows = re.findall(r"^(Final|Preview|Draft)\s+(\d+)\s+(\d+)\s+(\d+) x (\d+)\s+(\d+) x (\d+)\s", doc, re.M)
+    keys = ("pixel_samples", "light_samples", "gather_m", "gather_n", "record_gather_m", "record_gather_n")
+    return {row[0].upper(): dict(zip(keys, map(int, row[1:]))) for row in rows}
+
+
+def test_each_quality_preset_sets_what_it_documents_and_an_edit_shows_custom(addon, factory):
+    bpy = factory
+    properties = _module(addon, "blender.properties")
+    props = bpy.context.scene.ilv_preview
+    documented = _documented_presets(properties.__doc__)
+    assert documented == properties.QUALITY_PRESETS
+    assert props.quality == "FINAL"  # a new scene holds the defaults
+    for key, values in properties.QUALITY_PRESETS.items():
+        props.quality = key
+        assert {name: getattr(props, name) for name in values} == values
+        assert props.quality == key
+        before = {name: getattr(props, name) for name in ("s_curv", "max_bounces", "viewport_fraction")}
+        props.pixel_samples = values["pixel_samples"] + 1  # a manual edit afterwards
+        assert props.quality == "CUSTOM"
+        props.quality = "CUSTOM"  # choosing Custom changes nothing
+        assert props.pixel_samples == values["pixel_samples"] + 1
+        props.pixel_samples = values["pixel_samples"]
+        assert props.quality == key
+        assert {name: getattr(props, name) for name in before} == before  # presets leave the rest alone
+    final = properties.QUALITY_PRESETS["FINAL"]
+    for key in ("DRAFT", "PREVIEW"):  # cheaper than Final in every ray count, cheaper in one at least
+        preset = properties.QUALITY_PRESETS[key]
+        costs = [(preset[a] * preset[b], final[a] * final[b]) for a, b in
+                 (("pixel_samples", "light_samples"), ("gather_m", "gather_n"),
+                  ("record_gather_m", "record_gather_n"))]
+        assert all(c <= f for c, f in costs) and any(c < f for c, f in costs), key
+
+
+def test_a_preset_takes_effect_through_session_settings(addon, factory):
+    bpy = factory
+    properties = _module(addon, "blender.properties")
+    scene = bpy.context.scene
+    scene.ilv_preview.quality = "DRAFT"
+    st, method, ilv = properties.session_settings(scene, viewport=True)
+    draft = properties.QUALITY_PRESETS["DRAFT"]
+    assert (st.pixel_samples, st.light_samples, st.gather_m, st.gather_n) == (
+        draft["pixel_samples"], draft["light_samples"], draft["gather_m"], draft["gather_n"])
+    assert (ilv.gather_m, ilv.gather_n) == (draft["record_gather_m"], draft["record_gather_n"])
+    assert method == "ilv"
+
+
+def test_the_default_properties_are_the_cores_defaults(addon, factory):
+    bpy = factory
+    properties = _module(addon, "blender.properties")
+    settings = _module(addon, "settings")
+    ilv = _module(addon, "ilv")
+    scene = bpy.data.scenes.new("fresh")
+    props = scene.ilv_preview
+    expected = settings.RenderSettings(threads=properties.render_threads(scene.render))
+    assert properties.settings_from_properties(props, scene.render).as_dict() == expected.as_dict()
+    assert dataclasses.asdict(properties.ilv_settings_from_properties(props)) == dataclasses.asdict(ilv.ILVSettings())
+    final = properties.QUALITY_PRESETS["FINAL"]  # Final is the defaults, literally
+    assert {k: final[k] for k in ("pixel_samples", "light_samples", "gather_m", "gather_n")} == {
+        k: getattr(settings.RenderSettings(), k) for k in ("pixel_samples", "light_samples", "gather_m", "gather_n")}
+    assert (final["record_gather_m"], final["record_gather_n"]) == (ilv.ILVSettings().gather_m,
+                                                                    ilv.ILVSettings().gather_n)
+    assert props.method == "ILV" and props.quality == "FINAL"
+    props.s_curv, props.seed_fraction = 0.93, 0.0125  # float32 in Blender: what was typed reaches the core
+    read = properties.ilv_settings_from_properties(props)
+    assert (read.criteria.s_curv, read.seed_fraction) == (0.93, 0.0125)
 
 
 def test_a_misspelt_property_is_caught_by_the_recording_layout(addon, factory):
     bpy = factory
-    layout = _Layout(bpy, [])
+    layout = _Layout(bpy, [], [])
     with pytest.raises(AssertionError):
         layout.prop(bpy.context.scene.ilv_preview, "no_such_setting")
     with pytest.raises(AssertionError):

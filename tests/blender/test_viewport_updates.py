@@ -104,3 +104,82 @@ def test_re_exports_after_edits_name_exactly_what_changed(factory):
     light = next(o for o in bpy.data.objects if o.type == "LIGHT")
     light.data.energy *= 2
     assert diff_scenes(d, export()).full
+
+
+class _PostRecorder:
+    """The ViewportWorker methods view_update calls, recorded (no thread, no session)."""
+
+    version = 0
+
+    def __init__(self):
+        self.posts, self.paused = [], None
+
+    def post(self, **kwargs):
+        self.posts.append(kwargs)
+
+    def set_paused(self, paused):
+        self.paused = paused
+
+    def stop(self, timeout=2.0):
+        pass
+
+
+class _Engine:
+    def __init__(self):
+        self.reports = []
+
+    def report(self, level, message):
+        self.reports.append((set(level), message))
+
+
+def test_view_update_posts_the_scene_settings_whenever_they_change(addon, factory):
+    """The viewport re-reads ``session_settings(scene, viewport=True)`` on every update (as Cycles
+    does) and hands them to the worker when they differ from the last ones it handed over."""
+    from ilv_engine.blender import viewport
+    from ilv_engine.blender.properties import session_settings
+
+    bpy = factory
+    scene = sample_scenes.build("cornell_box_1", resolution=(16, 16))
+    controller = viewport.ViewportController()
+    controller.worker = worker = _PostRecorder()
+    engine = _Engine()
+
+    def update():
+        worker.posts.clear()
+        bpy.context.view_layer.update()
+        controller.view_update(engine, bpy.context, bpy.context.evaluated_depsgraph_get())
+        return [p["settings"] for p in worker.posts if "settings" in p]
+
+    try:
+        first = update()
+        assert first == [session_settings(scene, viewport=True)] and worker.paused is False
+        assert update() == []  # nothing changed: nothing posted (the caches stay)
+        light = scene.ilv_preview.light_samples
+        scene.ilv_preview.light_samples = light + 3
+        (posted,) = update()
+        assert posted[0].light_samples == light + 3 and posted[0] != first[0][0]
+        assert posted[1:] == first[0][1:]
+        assert update() == []
+        before = posted
+        scene.ilv_preview.irradiance_change = 0.3  # an ILV criterion
+        (posted,) = update()
+        assert posted[2].criteria.irradiance_change == pytest.approx(0.3) != before[2].criteria.irradiance_change
+        assert posted[:2] == before[:2]
+        # Blender's render threads (Properties > Performance) are the session's threads
+        scene.render.threads_mode = "FIXED"
+        scene.render.threads = 3
+        (posted,) = update()
+        assert posted[0].threads == 3
+        scene.render.threads = 1
+        (posted,) = update()
+        assert posted[0].threads == 1
+        # the viewport has no RT: the render cache alone stands in for it
+        scene.ilv_preview.method = "RT"
+        (posted,) = update()
+        assert posted[1] == "rc"
+        scene.ilv_preview.viewport_pause = True
+        assert update() == [] and worker.paused is True  # pausing is not a settings change
+        assert not engine.reports
+    finally:
+        controller.worker = None
+        viewport.stop_redraw_timer()

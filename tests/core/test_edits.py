@@ -115,7 +115,8 @@ def test_moving_an_object_keeps_what_it_cannot_reach_and_converges_to_the_edited
     for _ in range(60):
         ref = fresh.step(c).image
     assert img.mean() == pytest.approx(ref.mean(), rel=0.05)
-    assert np.abs(img - ref).mean() / ref.mean() < 0.2
+    # measured 0.0125 (rc) and 0.0385 (ilv)
+    assert np.abs(img - ref).mean() / ref.mean() < {"rc": 0.025, "ilv": 0.08}[method]
     # the block's new place shows red: its own points, not the floor's
     from ilv_engine.camera import project
 
@@ -163,4 +164,5 @@ def test_an_edit_far_from_most_of_the_view_keeps_most_of_its_cached_light(method
     for _ in range(48):
         ref = fresh.step(HALL_CAM).image
     assert img.mean() == pytest.approx(ref.mean(), rel=0.05)
-    assert np.abs(img - ref).mean() / ref.mean() < 0.2
+    # measured 0.020 (rc) and 0.047 (ilv)
+    assert np.abs(img - ref).mean() / ref.mean() < {"rc": 0.04, "ilv": 0.095}[method]

@@ -50,7 +50,7 @@ def test_glossy_indirect_follows_the_view_direction(ctx):
     assert rt_low > 1.5 * rt_high > 0, "the scene must make the floor's indirect light view-dependent"
     res_low, cache = render(ctx, low, "ilv")
     res_high, cache = render(ctx, high, "ilv", cache=cache)
-    assert cache.ico.face_count >= 20 and len(cache.pair_rec) > 0, "glossy records are filed by direction"
+    assert cache.ico.face_count >= 20 and len(cache.store.glossy.pair_rec) > 0, "glossy records are filed by direction"
     ilv_low = res_low.passes["indirect"].mean()
     ilv_high = res_high.passes["indirect"].mean()
     assert ilv_low == pytest.approx(rt_low, rel=0.15)
@@ -82,7 +82,7 @@ def test_glossy_records_are_not_reused_for_a_distant_direction(ctx):
 
 
 def test_the_query_benchmark_runs_both_kinds():
-    from ilv_engine.bench_query import run
+    from benchmarks.bench_query import run
 
     rows = run(records=(300,), directions=(1, 8), queries=500)
     kinds = [(r["kind"], r["directions"]) for r in rows]

@@ -13,7 +13,7 @@ import pytest
 
 from core_util import build, quad, surface_below
 from ilv_engine.ilv import ILVCache, ILVSettings
-from ilv_engine.ilv.cache import luminance_gradient, translational_gradient
+from ilv_engine.ilv.records import luminance_gradient, translational_gradient
 from ilv_engine.scene import SceneModel
 from ilv_engine.settings import RenderSettings
 

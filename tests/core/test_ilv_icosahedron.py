@@ -1,4 +1,5 @@
-"""The recursive icosahedron over directions (paper section 3.2, figure 4) against brute force.
+"""The recursive icosahedron over directions (paper section 3.2, figure 4) and the filing of glossy
+records under its leaves (``GlossyIndex``, the product's path) against brute force.
 
 Containment is tested with the face's own great-circle planes, computed here from the
 vertices (not with the class's cached edge normals), oriented towards the face's third
@@ -7,7 +8,7 @@ vertex so that the test does not depend on the winding the class chose.
 import numpy as np
 import pytest
 
-from ilv_engine.ilv.icosahedron import Icosahedron
+from ilv_engine.ilv.icosahedron import GlossyIndex, Icosahedron
 
 
 def random_directions(rng, n):
@@ -121,12 +122,28 @@ def check_assignment(ico, d, face):
     np.testing.assert_array_equal(ico.leaf_of(centroid), leaves)
 
 
-def test_assign_one_batch():
+def file_all(glossy, d, ids):
+    """File records ``ids`` of directions ``d`` (every record's, by id) as the store does; returns
+    each record's leaf (-1: not filed). With S_dir = 1 (no cone) a record sits in one leaf only."""
+    glossy.file(ids, d, np.zeros((len(d), 3)), np.full(len(d), 0.1))
+    face = np.full(len(d), -1)
+    assert len(np.unique(glossy.pair_rec)) == len(glossy.pair_rec), "a record in two leaves"
+    face[glossy.pair_rec] = glossy.pair_face
+    return face
+
+
+def point_filing(split_threshold, max_depth):
+    """The glossy records' filing with S_dir = 1: each record in the leaf of its direction."""
+    return GlossyIndex(1.0, split_threshold, 1.0 / 4096, np.zeros(3), max_depth=max_depth)
+
+
+def test_filing_one_batch():
     rng = np.random.default_rng(5)
-    ico = Icosahedron(split_threshold=4, max_depth=3)
+    glossy = point_filing(split_threshold=4, max_depth=3)
+    ico = glossy.ico
     d = random_directions(rng, 3000)
-    face, split = ico.assign(d, np.full(len(d), -1))
-    assert len(split) > 20 and len(set(split)) == len(split)
+    face = file_all(glossy, d, np.arange(len(d)))
+    assert (ico.children[:, 0] >= 0).sum() > 20  # faces that split
     assert ico.depth.max() == 3
     # with 3000 directions over at most 1280 depth-3 leaves some leaves must stay above the threshold
     leaves = ico.leaves
@@ -134,10 +151,11 @@ def test_assign_one_batch():
     check_assignment(ico, d, face)
 
 
-def test_assign_incremental_batches():
-    """Records added in batches, as the cache does: old records keep their face unless it splits."""
+def test_filing_incremental_batches():
+    """Records filed in batches, as the cache does: old records keep their face unless it splits."""
     rng = np.random.default_rng(6)
-    ico = Icosahedron(split_threshold=3, max_depth=5)
+    glossy = point_filing(split_threshold=3, max_depth=5)
+    ico = glossy.ico
     d = np.zeros((0, 3))
     face = np.zeros(0, np.int64)
     for size in (1, 7, 50, 400, 1500):
@@ -147,20 +165,52 @@ def test_assign_incremental_batches():
         new /= np.linalg.norm(new, axis=1, keepdims=True)
         d = np.concatenate([d, new])
         old_face = face
-        face, split = ico.assign(d, np.concatenate([face, np.full(size, -1)]))
+        face = file_all(glossy, d, np.arange(len(d) - size, len(d)))
         moved = face[:len(old_face)] != old_face
         # only records of faces that split move, and they move to descendants
-        assert np.isin(old_face[moved], split).all()
+        assert (ico.children[old_face[moved], 0] >= 0).all()
+        up = face[:len(old_face)][moved]
+        while (ico.depth[up] > ico.depth[old_face[moved]]).any():
+            up = np.where(ico.depth[up] > ico.depth[old_face[moved]], ico.parent[up], up)
+        np.testing.assert_array_equal(up, old_face[moved])
         check_assignment(ico, d, face)
     assert ico.depth.max() == 5
 
 
-def test_remove_counts():
+def test_forget_counts():
     rng = np.random.default_rng(8)
-    ico = Icosahedron(split_threshold=10, max_depth=4)
+    glossy = point_filing(split_threshold=10, max_depth=4)
+    ico = glossy.ico
     d = random_directions(rng, 500)
-    face, _ = ico.assign(d, np.full(len(d), -1))
+    face = file_all(glossy, d, np.arange(len(d)))
     gone = np.arange(0, 500, 3)
-    ico.remove(face[gone])
+    glossy.forget(gone)
     keep = np.setdiff1d(np.arange(500), gone)
     np.testing.assert_array_equal(ico.count[ico.leaves], np.bincount(face[keep], minlength=ico.face_count)[ico.leaves])
+    assert set(glossy.pair_rec.tolist()) == set(keep.tolist())
+
+
+def test_a_record_is_filed_under_every_leaf_its_cone_reaches():
+    """Section 4.2.2 searches only the leaf of omega: every omega within S_dir of a record's sigma
+    must find the record there, across face edges and through splits."""
+    rng = np.random.default_rng(9)
+    s_dir = 0.995  # a 5.7 degree cone: leaves down to depth 3
+    glossy = GlossyIndex(s_dir, 8, 1.0 / 4096, np.zeros(3))
+    sigma = random_directions(rng, 1500)
+    sigma[:500] = random_directions(rng, 500) * 0.1 + np.array([0.0, 0.6, 0.8])  # a cluster: deep splits
+    sigma /= np.linalg.norm(sigma, axis=1, keepdims=True)
+    for a in range(0, 1500, 250):
+        glossy.file(np.arange(a, a + 250), sigma, np.zeros((1500, 3)), np.full(1500, 0.1))
+    assert glossy.ico.depth.max() == glossy.ico.max_depth == 3
+    # directions at random angles inside each record's cone (up to its rim)
+    rec = np.repeat(np.arange(1500), 20)
+    t = np.cross(sigma[rec], random_directions(rng, len(rec)))
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    angle = np.arccos(s_dir) * np.sqrt(rng.random(len(rec))) * 0.999
+    omega = np.cos(angle)[:, None] * sigma[rec] + np.sin(angle)[:, None] * t
+    filed = set(zip(glossy.pair_rec.tolist(), glossy.pair_face.tolist()))
+    leaf = glossy.ico.leaf_of(omega)
+    missing = [(r, f) for r, f in zip(rec.tolist(), leaf.tolist()) if (r, f) not in filed]
+    assert not missing, f"{len(missing)} of {len(rec)} directions miss their record"
+    np.testing.assert_array_equal(glossy.ico.count, np.bincount(glossy.pair_face, minlength=glossy.ico.face_count))
+

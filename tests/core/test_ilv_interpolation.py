@@ -1,6 +1,6 @@
 """Interpolation of hand-made records through ``ILVCache.lookup`` (paper sections 4.2-4.4).
 
-Records go in with ``cache._insert(fields)``; lookups take hand-made ``Surface`` batches. The
+Records go in with ``cache.insert(fields)``; lookups take hand-made ``Surface`` batches. The
 expected values are brute force over every record with the criteria's formula.
 """
 import numpy as np
@@ -95,7 +95,7 @@ def test_constant_field_reproduced(ctx):
     cache = make_cache(ctx)
     pos = plane_points(rng, 200, 1.0)
     radius = rng.uniform(0.1, 0.4, len(pos))
-    cache._insert(fields(pos, radius, irradiance=(1.5, 0.7, 0.2), caustic=(0.1, 0.2, 0.3)))
+    cache.insert(fields(pos, radius, irradiance=(1.5, 0.7, 0.2), caustic=(0.1, 0.2, 0.3)))
     assert len(cache) == 200
     s = surface(plane_points(rng, 500, 1.1))
     look = cache.lookup(s)
@@ -114,7 +114,7 @@ def test_linear_field_reproduced_with_gradients(ctx):
     rng = np.random.default_rng(32)
     cache = make_cache(ctx)
     _, f = linear_records(rng)
-    cache._insert(f)
+    cache.insert(f)
     q = plane_points(rng, 600, 0.9)
     look = cache.lookup(surface(q))
     assert (look.count >= 2).mean() > 0.9
@@ -126,7 +126,7 @@ def test_linear_field_without_gradients_is_the_weighted_mean(ctx):
     rng = np.random.default_rng(32)
     cache = make_cache(ctx, use_gradient=False)
     pos, f = linear_records(rng)
-    cache._insert(f)
+    cache.insert(f)
     q = plane_points(rng, 600, 0.9)
     s = surface(q)
     look = cache.lookup(s)
@@ -152,7 +152,7 @@ def test_count_and_weight_against_brute_force(ctx):
     pos[60:80, 2] = 0.2  # records above the plane: query points lie behind them
     f = fields(pos, radius, irradiance=(1.0, 1.0, 1.0), gradient=grad)
     f["normal"] = normal.astype(np.float32)
-    cache._insert(f)
+    cache.insert(f)
     q = np.concatenate([plane_points(rng, 400, 1.0), [[1.9, 1.9, 0.0], [-1.9, 1.8, 0.0], [0.0, -1.95, 0.0]]])
     s = surface(q)
     look = cache.lookup(s)
@@ -215,7 +215,7 @@ def glossy_setup(ctx, s_dir, seed):
     f.update(material=mats.astype(np.int32), sigma=sigma.astype(np.float32), light_vector=lv.astype(np.float32),
              glossy_magnitude=mg.astype(np.float32))
     for a, b in ((0, 5), (5, 100), (100, 420), (420, 800)):  # batches: faces split between them
-        cache._insert({k: v[a:b] for k, v in f.items()})
+        cache.insert({k: v[a:b] for k, v in f.items()})
     return cache, rng, axis, mats, sigma, lv, mg
 
 
@@ -310,7 +310,7 @@ def test_glossy_lookup_face_records_and_cone(ctx):
                glossy_magnitude=[(1.0, 1.0, 1.0), (3.0, 3.0, 3.0), (100.0, 100.0, 100.0)])
     f["sigma"] = sig.astype(np.float32)
     f["normal"] = np.tile(np.float32(omega), (3, 1))  # tangent planes facing omega: A = B passes
-    cache._insert(f)
+    cache.insert(f)
     s = surface(np.zeros((1, 3)), mat=GLOSSY, normal=omega, wo=omega)
     look = cache.lookup(s)
     wd = directional_weight(cache.settings.criteria, np.tile(omega, (3, 1)), sig)
@@ -324,10 +324,9 @@ def test_glossy_lookup_face_records_and_cone(ctx):
 
 
 def test_the_change_rate_is_derived_at_insertion(ctx):
-    """Lookups read |grad E| / E from the record; ``_insert`` derives it from the gradient and E,
-    and the spatial weight from it is the one from the gradient and E."""
-    from ilv_engine.ilv.cache import luminance_gradient
-    from ilv_engine.ilv.criteria import spatial_weight_rate
+    """Lookups read |grad E| / E from the record; ``insert`` derives it from the gradient and E,
+    and the weights lookups apply with it are section 4.2.1's from the gradient and E."""
+    from ilv_engine.ilv.records import luminance_gradient
     from ilv_engine.sampling import luminance
 
     rng = np.random.default_rng(3)
@@ -336,14 +335,43 @@ def test_the_change_rate_is_derived_at_insertion(ctx):
     f["irradiance"] = f["irradiance"] * rng.uniform(0.2, 2.0, (50, 1)).astype(np.float32)
     f["gradient"] = rng.normal(size=(50, 3, 3)).astype(np.float32)
     cache = make_cache(ctx)
-    cache._insert(f)
+    cache.insert(f)
     grad = np.linalg.norm(luminance_gradient(f["gradient"]), axis=1)
     e = luminance(f["irradiance"])
     np.testing.assert_allclose(cache.records.change_rate, grad / e, rtol=1e-5)
+    # the weights lookups apply, against section 4.2.1's formula written out here from the gradient
+    # and E (coplanar records and points, equal normals: the curvature factor is 1, none is behind)
     a = (pos + rng.normal(size=(50, 3)) * [0.1, 0.1, 0.0]).astype(np.float32)
-    n = np.tile(np.float32([0, 0, 1]), (50, 1))
-    r = np.full(50, 0.5, np.float32)
-    w1 = spatial_weight(Criteria(), a, n, f["position"], n, r, r, grad, e, None)
-    w2 = spatial_weight_rate(Criteria(), a, n, f["position"], n, r, cache.records.change_rate, None)
-    np.testing.assert_allclose(w1, w2, rtol=1e-4, atol=1e-6)
-    assert (w1 > 0).any()
+    look = cache.lookup(surface(a))
+    radius = cache.records.radius.astype(np.float64)
+    dist = np.linalg.norm(a[:, None, :].astype(np.float64) - pos[None], axis=2)  # (points, records)
+    change = dist * (grad / e)[None]
+    valid = (dist < radius[None]) & (change < Criteria().irradiance_change)
+    w = np.where(valid, (1.0 - dist / radius[None]) / (1.0 + change), 0.0)
+    assert ((dist < radius[None]) & ~valid).sum() > 20, "the change criterion must reject some records"
+    np.testing.assert_array_equal(look.count, valid.sum(axis=1))
+    np.testing.assert_allclose(look.weight, w.sum(axis=1) / np.maximum(valid.sum(axis=1), 1), rtol=1e-4, atol=1e-6)
+    assert (look.weight > 0).sum() > 40
+
+
+def test_irradiance_lookup_matches_the_oracle(rng):
+    """The diffuse lookup's compiled pass (containment, weights w_B and the weighted sums) against
+    the numpy oracle: the same valid records and uses, the same sums to float rounding."""
+    from oracles import ilv as oracle
+    from test_ilv_render import rendered_cache
+
+    cache = rendered_cache()
+    rec = cache.records
+    pick = rng.integers(0, len(rec), 4000)
+    p = (rec.position[pick] + rng.normal(0, 0.03, (4000, 3))).astype(np.float32)
+    n = rec.normal[pick] + rng.normal(0, 0.2, (4000, 3)).astype(np.float32)
+    n = (n / np.linalg.norm(n, axis=1, keepdims=True)).astype(np.float32)
+    s = Surface(p, n, n, n, n, rec.material[pick], n, None)
+    count, weight, irradiance, caustic, uses = oracle.lookup_irradiance(cache, s)
+    before = rec.uses.copy()
+    look = cache.lookup(s)
+    assert (count > 0).mean() > 0.5 and (count == 0).any()  # most points find records, some none
+    np.testing.assert_array_equal(look.count, count)
+    np.testing.assert_array_equal(rec.uses - before, uses)
+    for name, want in (("irradiance", irradiance), ("caustic", caustic), ("weight", weight)):
+        np.testing.assert_allclose(getattr(look, name), want, rtol=1e-5, atol=1e-9, err_msg=name)

@@ -1,4 +1,6 @@
 """The ILV cache inside whole renders (``methods.render``): accuracy against RT, reuse, invalidation."""
+import functools
+
 import numpy as np
 import pytest
 
@@ -30,6 +32,16 @@ def settings(seed=1):
     return RenderSettings(pixel_samples=4, light_samples=4, threads=1, seed=seed, tile_size=10, **GATHER)
 
 
+@functools.cache
+def rendered_cache():
+    """An ILV cache filled by an F12 render of the room at 64 x 48 (records of many radii), for the
+    tests that compare the cache's compiled searches with their oracles (``oracles/ilv.py``)."""
+    cam = Camera.look_at((0.0, -0.95, 1.0), (0.0, 1.0, 0.7), fov_deg=70, width=64, height=48)
+    st = RenderSettings(light_samples=1, threads=1, gather_m=8, gather_n=16)
+    _, cache = methods.render(build(room()), cam, st, "ilv", ilv_settings=ILVSettings(gather_m=8, gather_n=16))
+    return cache
+
+
 @pytest.fixture(scope="module")
 def ctx():
     return build(room())
@@ -56,6 +68,12 @@ def test_ilv_image_close_to_rt(ctx, first):
     assert ind_rt > 0.5 * ref.mean(), "the scene should be lit mostly indirectly"
     np.testing.assert_allclose(img.mean(), ref.mean(), rtol=0.04)
     np.testing.assert_allclose(ind_ilv, ind_rt, rtol=0.05)
+    # per pixel too: measured relMSE 0.0021 and largest error 0.158 (RT's own noise mostly, the
+    # direct pass being identical); the gradient's sign flipped gives 0.0065 and 0.342
+    from ilv_engine.metrics import relmse
+
+    assert relmse(img, ref) < 0.0045
+    assert np.abs(img - ref).max() < 0.32
     # the direct light does not go through the cache: identical seeds, identical direct pass
     np.testing.assert_allclose(ilv.passes["direct"], rt.passes["direct"], rtol=1e-5, atol=1e-7)
     # per-channel means too (colour bleeding from the red block)
@@ -126,3 +144,21 @@ def test_a_changed_ilv_setting_gives_the_image_a_fresh_cache_gives(ctx, change):
     fresh, _ = methods.render(ctx, camera(), settings(), "ilv", ilv_settings=new)
     assert cache2 is not cache
     np.testing.assert_array_equal(again.combined, fresh.combined)
+
+
+def test_the_cache_computes_its_own_key(ctx):
+    """The key is the cache's own (scene without camera + settings): the seed and the work's split
+    leave it, any other setting changes it, and a rebind to an edited scene takes the new scene's."""
+    from ilv_engine.ilv import ILVCache
+
+    ilv = ILVSettings(**GATHER)
+    cache = ILVCache(ctx, settings(), ilv)
+    assert cache.key == ILVCache.key_for(ctx.scene, settings(), ilv)
+    assert ILVCache.key_for(ctx.scene, settings(seed=9).with_(threads=2, max_rays_per_batch=1000), ilv) == cache.key
+    assert ILVCache.key_for(ctx.scene, settings().with_(light_samples=8), ilv) != cache.key
+    assert ILVCache.key_for(ctx.scene, settings(), ILVSettings(**GATHER, split_threshold=8)) != cache.key
+    edited = build(room(wall=(0.5, 0.6, 0.7)))
+    cache.rebind(edited, settings())
+    assert cache.key == ILVCache.key_for(edited.scene, settings(), ilv) != ILVCache.key_for(ctx.scene, settings(), ilv)
+    assert ILVCache.reuse_or_new(cache, edited, settings(), ilv) is cache
+    assert ILVCache.reuse_or_new(cache, ctx, settings(), ilv) is not cache

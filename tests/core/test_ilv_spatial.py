@@ -1,18 +1,11 @@
-"""The multi-level hashed grid of validity spheres against brute-force containment."""
+"""The multi-level hashed grid of validity spheres against brute-force containment, and its compiled
+search (``Snapshot.contains``) against the numpy oracle (``oracles/ilv.py``)."""
 import numpy as np
 import pytest
 
-from ilv_engine import jit
 from ilv_engine.ilv.spatial import SpatialIndex
-
-
-@pytest.fixture(autouse=True, params=["numpy", "compiled"])
-def form(request):
-    """Every test here runs on both forms of the containment search (``ilv_engine.jit``)."""
-    if request.param == "compiled":
-        assert jit.available(), jit.status()
-    with jit.use(request.param == "compiled"):
-        yield request.param
+from oracles import ilv as oracle
+from test_ilv_render import rendered_cache
 
 H0 = 1.0 / 4096  # the cache's base cell for a scene of unit diagonal
 
@@ -43,7 +36,8 @@ def brute_pairs(points, centres, radii):
 
 
 def pairs(index, points):
-    q, r = index.candidates(points)
+    """The grid's candidate pairs (every record entered under the points' cells) as a set."""
+    q, r = oracle.candidates(index.snapshot(), points)
     assert q.dtype.kind == "i" and r.dtype.kind == "i" and len(q) == len(r)
     got = list(zip(q.tolist(), r.tolist()))
     assert len(got) == len(set(got)), "duplicate (query, record) pairs"
@@ -165,7 +159,36 @@ def test_points_outside_everything():
     # every sphere lies in [-1.4, 2.4]^3 and its cells (at most 2 r or 4 r wide) within [-5, 6]^3
     far = np.concatenate([rng.uniform(12, 30, size=(200, 3)), -rng.uniform(12, 30, size=(200, 3)),
                           np.array([[25.0, -20.0, 15.0]])])
-    q, r = idx.candidates(far)
+    q, r = oracle.candidates(idx.snapshot(), far)
     assert len(q) == 0 and len(r) == 0
     idx.clear()
     assert len(idx) == 0 and pairs(idx, centres) == set()
+
+
+def test_record_search_matches_the_oracle(rng):
+    """The ILV cache's spatial index (irradiance records, and by icosahedron face as the glossy
+    records' channel): the compiled search gives the oracle's pairs in the oracle's order."""
+    cache = rendered_cache()
+    assert len(cache.records) > 20
+    pts = cache.records.position[rng.integers(0, len(cache.records), 3000)] + rng.normal(0, 0.05, (3000, 3))
+    snap = cache.spatial.snapshot()
+    qa, ra = oracle.contains(snap, pts)
+    qb, rb = snap.contains(pts)
+    assert len(qa) > 3000
+    np.testing.assert_array_equal(qa, qb)
+    np.testing.assert_array_equal(ra, rb)
+    faces = rng.integers(0, 80, 3000)
+    qa, ra = oracle.contains(snap, pts, faces)
+    qb, rb = cache.spatial.contains(pts, faces)
+    np.testing.assert_array_equal(qa, qb)
+    np.testing.assert_array_equal(ra, rb)
+    # the same for a whole index of random spheres at every scale, and the far points of none
+    centres, radii = random_records(rng, 2000, [2 * H0, 0.01, 0.1, 0.4])
+    idx = SpatialIndex(H0)
+    for a in range(0, 2000, 300):  # a merged main table and a side table
+        idx.insert(np.arange(a, min(a + 300, 2000)), centres[a:a + 300], radii[a:a + 300])
+    pts = np.concatenate([query_points(rng, centres, radii, 3000, 500), rng.uniform(12, 30, (50, 3))])
+    (qa, ra), (qb, rb) = oracle.contains(idx.snapshot(), pts), idx.contains(pts)
+    assert len(qa) > 3000
+    np.testing.assert_array_equal(qa, qb)
+    np.testing.assert_array_equal(ra, rb)

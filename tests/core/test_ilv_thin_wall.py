@@ -13,7 +13,7 @@ import pytest
 from core_util import build, quad, surface_below
 from ilv_engine import methods
 from ilv_engine.ilv import ILVCache, ILVSettings
-from ilv_engine.ilv.cache import luminance_gradient
+from ilv_engine.ilv.records import luminance_gradient
 from ilv_engine.ilv.criteria import spatial_weight
 from ilv_engine.integrator import gather_cells, indirect_gather
 from ilv_engine.sampling import luminance

@@ -1,11 +1,13 @@
-"""The RT integrator against closed-form answers: furnaces, glass, mirrors, caustics, bookkeeping."""
+"""The RT integrator against closed-form answers (furnaces, glass, mirrors, caustics, bookkeeping), and its
+compiled passes against their numpy oracles."""
 import numpy as np
 import pytest
 
 from core_util import box, build, quad, surface_below
 from ilv_engine.camera import generate_rays
 from ilv_engine.integrator import (COMPONENTS, PASSES, Cancelled, continue_paths, direct_light, gather_cells,
-                                   indirect_gather, render_image, shade_pixels)
+                                   indirect_gather, render_image, shade_pixels, surface_at)
+from oracles import integrator as oracle
 from ilv_engine.scene import POINT, Camera, SceneModel
 from ilv_engine.settings import RenderSettings
 
@@ -328,3 +330,140 @@ def test_direct_light_samples_average():
     for k in (1, 4, 9, 16):
         out = direct_light(ctx, s, np.random.default_rng(0), samples_per_light=k)
         np.testing.assert_allclose(out[:, 0], expected, rtol=1e-5)
+
+
+# -- the compiled passes against their numpy oracles (tests/core/oracles/integrator.py) ---------------
+def _room_camera(width=48, height=36):
+    return Camera.look_at((0.0, -0.95, 1.0), (0.0, 1.0, 0.7), fov_deg=70, width=width, height=height)
+
+
+@pytest.mark.parametrize("kind, soft, radius, glossy", [
+    ("POINT", False, 0.4, False),   # a sphere light (Cornell Box 1's)
+    ("POINT", True, 0.05, True),    # a disk with soft falloff, GGX lobes
+    ("POINT", False, 0.0, True),    # a true point
+    ("SPOT", True, 0.1, True),
+    ("SPOT", False, 0.0, False),
+])
+def test_next_event_estimation_matches_its_oracle(kind, soft, radius, glossy):
+    from ilv_engine.scene import LIGHT_KIND_NAMES
+
+    sc = _room()
+    L = sc.lights
+    L.kind[0], L.soft_falloff[0], L.radius[0] = LIGHT_KIND_NAMES[kind], soft, radius
+    if kind == "SPOT":
+        L.direction[0] = np.array([0.2, 0.1, -1.0]) / np.linalg.norm([0.2, 0.1, -1.0])
+        L.spot_size[0], L.spot_blend[0] = 1.2, 0.3
+    if glossy:
+        sc.materials.specular[:], sc.materials.roughness[:] = 0.5, 0.3
+    ctx = build(sc)
+    yy, xx = np.mgrid[0:36, 0:48]
+    o, d = generate_rays(_room_camera(), xx.ravel() + 0.5, yy.ravel() + 0.5)
+    s = surface_at(ctx, o, d, ctx.tracer.intersect(o, d))
+    for k in (1, 16):
+        a = oracle.direct_light(ctx, s, np.random.default_rng(1), k)
+        b = direct_light(ctx, s, np.random.default_rng(1), k)
+        assert a.max() > 0 and (a == 0).any() if kind == "SPOT" else a.min() >= 0
+        # the same random numbers, float32 in another order: equal to a few ulps of the brightest
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5 * a.max())
+
+
+def _room(glossy_block=False):
+    """A closed room with a block (red diffuse, or blue glossy) and a small point light (test_session's room)."""
+    sc = SceneModel()
+    w = sc.materials.add("wall", base_color=(0.7, 0.7, 0.7), specular=0.0)
+    if glossy_block:
+        b = sc.materials.add("glossy", base_color=(0.3, 0.5, 0.8), roughness=0.25, specular=0.8)
+    else:
+        b = sc.materials.add("red", base_color=(0.8, 0.2, 0.2), specular=0.0)
+    sc.add_mesh(box((-1, -1, 0), (1, 1, 2)), w, name="Room")
+    sc.add_mesh(box((-0.4, -0.2, 0), (0.1, 0.3, 0.7)), b, name="Block")
+    sc.lights.add(POINT, position=(0.3, -0.2, 1.7), power=(60.0,) * 3, radius=0.05)
+    return sc
+
+
+def _glossy_room():
+    """The test room with a glossy block and a spot light beside the point light."""
+    from ilv_engine.scene import SPOT
+
+    sc = _room(glossy_block=True)
+    sc.lights.add(SPOT, position=(-0.5, 0.5, 1.8), direction=(0.2, -0.3, -1.0), power=(40.0,) * 3, radius=0.1)
+    return sc
+
+
+def _delta_room():
+    """The glossy room with a glass block, a mirror panel, an area light and a lamp (emitters seen
+    through delta events: caustic chains)."""
+    from ilv_engine.scene import AREA
+
+    sc = _glossy_room()
+    gl = sc.materials.add("glass", base_color=(0.9, 0.95, 1.0), transmission=1.0, ior=1.5, roughness=0.0)
+    sc.add_mesh(box((0.3, 0.2, 0.05), (0.7, 0.6, 0.5)), gl, name="Glass")  # off the floor: no coplanar faces
+    mir = sc.materials.add("mirror", base_color=(0.9, 0.8, 0.7), metallic=1.0, roughness=0.0)
+    sc.add_mesh(quad((0.0, 0.99, 1.0), (0.6, 0, 0), (0, 0, 0.5)), mir, name="Mirror")
+    emitter(sc, (-0.4, 0.0, 1.99), (0.5, 0, 0), (0, 0.6, 0), 5.0)
+    sc.lights.add(AREA, position=(0.5, 0.4, 1.9), direction=(0, 0, -1), power=(30.0,) * 3, size_u=0.6, size_v=0.6)
+    return sc
+
+
+def _gather_rays(ctx, rng, n=6000):
+    """Cosine-distributed rays leaving the room's surfaces seen from the camera (gather rays)."""
+    from ilv_engine.sampling import cosine_hemisphere, to_world
+    from ilv_engine.tracer import offset_origin
+
+    o, d = generate_rays(_room_camera(64, 48), rng.random(n) * 64, rng.random(n) * 48)
+    hits = ctx.tracer.intersect(o, d)
+    a = oracle.surface_at(ctx, o, d, hits)
+    b = surface_at(ctx, o, d, hits)
+    for name in ("p", "ng", "ns", "ng_raw", "ns_raw", "mat", "wo", "prim"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    keep = np.nonzero(~ctx.materials.delta[b.mat])[0]  # gather rays leave non-delta vertices
+    p, ng, ns = b.p[keep], b.ng[keep], b.ns[keep]
+    wi = to_world(cosine_hemisphere(rng.random(len(p)), rng.random(len(p))).astype(np.float32), ns)
+    wi = wi.astype(np.float32)
+    return offset_origin(p, ng, wi), wi
+
+
+def _both_continuations(ctx, org, wi, st):
+    out = []
+    for fn in (oracle.continue_paths, continue_paths):
+        first = np.empty(len(org), np.float32)
+        prim = np.empty(len(org), np.int32)
+        ind, caus = fn(ctx, st, org, wi, np.random.default_rng(9), None, first_hit=first, first_prim=prim)
+        out.append((ind, caus, first, prim))
+    return out
+
+
+def test_surfaces_and_path_continuation_match_their_oracles(rng):
+    ctx = build(_glossy_room())
+    assert not ctx.materials.delta.any() and ctx.materials.spec_on.any()
+    org, wi = _gather_rays(ctx, rng)
+    # gather rays from those points through several bounces (Russian roulette from the third)
+    (ia, ca, fa, pa), (ib, cb, fb, pb) = _both_continuations(ctx, org, wi, RenderSettings(diffuse_bounces=4))
+    np.testing.assert_array_equal(fa, fb)
+    np.testing.assert_array_equal(pa, pb)
+    assert not ca.any() and not cb.any()  # no delta material: no caustic paths
+    assert ia.mean() > 0
+    # the same random numbers in the same order: each path's radiance agrees to float rounding
+    close = np.all(np.abs(ia - ib) <= 1e-4 * (np.abs(ia) + 1e-3), axis=1)
+    assert close.mean() > 0.999
+    np.testing.assert_allclose(ia.mean(axis=0), ib.mean(axis=0), rtol=1e-4)
+
+
+def test_path_continuation_through_glass_and_mirrors_matches_its_oracle(rng):
+    """One compiled form serves scenes with delta materials: glass and a mirror refract and reflect
+    gather rays into lamps and lights (caustics) and on to further surfaces."""
+    ctx = build(_delta_room())
+    assert ctx.materials.glass.any() and ctx.materials.mirror.any()
+    org, wi = _gather_rays(ctx, rng)
+    st = RenderSettings(diffuse_bounces=4)
+    (ia, ca, fa, pa), (ib, cb, fb, pb) = _both_continuations(ctx, org, wi, st)
+    np.testing.assert_array_equal(fa, fb)
+    np.testing.assert_array_equal(pa, pb)
+    delta_first = ctx.materials.delta[ctx.scene.material_index[pa[pa >= 0]]]
+    assert delta_first.mean() > 0.05  # many gather rays meet glass or the mirror first
+    assert (ca.sum(axis=1) > 0).sum() > 10 and ia.mean() > 0  # caustic paths, and indirect ones
+    for a, b in ((ia, ib), (ca, cb)):
+        close = np.all(np.abs(a - b) <= 1e-4 * (np.abs(a) + 1e-3), axis=1)
+        assert close.mean() > 0.999
+    np.testing.assert_allclose(ia.mean(axis=0), ib.mean(axis=0), rtol=1e-4)
+    np.testing.assert_allclose(ca.mean(axis=0), cb.mean(axis=0), rtol=1e-4)

@@ -3,8 +3,12 @@ import numpy as np
 import pytest
 
 from ilv_engine import materials as bsdf
-from ilv_engine.materials import MaterialTable, fresnel_dielectric
+from ilv_engine.materials import MaterialTable
 from ilv_engine.scene import Materials
+from oracles import integrator as oracle
+
+# the compiled helper takes scalars (float64 here); vectorized over the tests' arrays
+fresnel_dielectric = np.vectorize(bsdf.fresnel_dielectric)
 
 N_UP = np.array([0.0, 0.0, 1.0])
 
@@ -287,3 +291,28 @@ def test_material_table_build():
     assert not mt.delta.any()
     # an empty material list still gives a usable table
     assert len(MaterialTable.build(Materials()).kd) == 1
+
+
+def test_delta_scatter_matches_its_oracle():
+    """Glass (entering, leaving, total internal reflection) and mirrors on either stored side, with
+    shading normals off the geometric ones: the compiled form against the numpy oracle."""
+    mt = glass_table(base=(0.64, 0.81, 0.25))
+    rng = np.random.default_rng(8)
+    n = 20000
+
+    def unit(x):
+        return (x / np.linalg.norm(x, axis=1, keepdims=True)).astype(np.float32)
+
+    ng = unit(rng.normal(size=(n, 3)))
+    ns = unit(ng + 0.2 * rng.normal(size=(n, 3)))
+    d = unit(rng.normal(size=(n, 3)))
+    u, mat = rng.random(n), rng.integers(0, 2, n)
+    a_dir, a_tint, a_refr = oracle.delta_scatter(mt, mat, ng, ns, d, u)
+    b_dir, b_tint, b_refr = bsdf.delta_scatter(mt, mat, ng, ns, d, u)
+    assert b_dir.dtype == b_tint.dtype == np.float32 and b_refr.dtype == bool
+    glass = mat == 0
+    assert 0.3 < b_refr[glass].mean() < 0.9 and not b_refr[~glass].any()  # glass refracts (TIR: not all); mirrors never
+    np.testing.assert_array_equal(a_refr, b_refr)
+    np.testing.assert_allclose(b_dir, a_dir, atol=1e-6)
+    np.testing.assert_allclose(b_tint, a_tint, rtol=1e-6, atol=1e-7)
+

@@ -1,49 +1,33 @@
-"""Render cache building blocks (Walter et al. 1999/2002): points, reprojection, culling, filling, priority, dithering."""
+"""Render cache building blocks (Walter et al. 1999/2002): points, reprojection, culling, filling, priority,
+dithering, the display filter; and each pass's kernel against its numpy oracle (tests/core/oracles/render_cache.py).
+
+The oracle comparisons take their points from a real session orbiting a room with a block
+(disocclusions, edges, thin geometry), so every rule of the z-buffer and the depth culling is exercised.
+"""
+import copy
+
 import numpy as np
 import pytest
 
-from ilv_engine import jit
 from ilv_engine.camera import generate_rays
 from ilv_engine.render_cache.dither import error_diffusion
+from ilv_engine.render_cache.holes import fill_holes
 from ilv_engine.render_cache.points import MAX_AGE, PointCache
 from ilv_engine.render_cache.priority import choose_samples, priority_image
-from ilv_engine.render_cache.reproject import fill_holes, reproject
+from ilv_engine.render_cache.reconstruction import pixel_filter
+from ilv_engine.render_cache.reproject import Frame, reproject
 from ilv_engine.scene import Camera
+from ilv_engine.session import ViewportSession, orbit_cameras
+from oracles import render_cache as oracle
+from test_session import ILV, SETTINGS, room
 
-
-@pytest.fixture(autouse=True, params=["numpy", "compiled"])
-def form(request):
-    """Every test here runs on both forms of the passes (``ilv_engine.jit``)."""
-    if request.param == "compiled":
-        assert jit.available(), jit.status()  # numba is in requirements-dev.txt
-    with jit.use(request.param == "compiled"):
-        yield request.param
-
-
-def classic_floyd_steinberg(v, threshold=0.5):
-    v = v.astype(np.float64).copy()
-    H, W = v.shape
-    out = np.zeros((H, W), bool)
-    for y in range(H):
-        for x in range(W):
-            on = v[y, x] >= threshold
-            out[y, x] = on
-            e = v[y, x] - on
-            if x + 1 < W:
-                v[y, x + 1] += e * 7 / 16
-            if y + 1 < H:
-                if x > 0:
-                    v[y + 1, x - 1] += e * 3 / 16
-                v[y + 1, x] += e * 5 / 16
-                if x + 1 < W:
-                    v[y + 1, x + 1] += e * 1 / 16
-    return out
+FIELDS = ("color", "depth", "point", "age", "weight", "count")
 
 
 @pytest.mark.parametrize("shape", [(1, 1), (5, 9), (13, 17), (32, 8)])
-def test_wavefront_diffusion_equals_the_classic_loop(shape, rng):
+def test_error_diffusion_equals_the_classic_loop(shape, rng):
     v = rng.random(shape)
-    np.testing.assert_array_equal(error_diffusion(v), classic_floyd_steinberg(v))
+    np.testing.assert_array_equal(error_diffusion(v), oracle.error_diffusion(v))
 
 
 def test_choose_samples_gives_the_count_and_the_density(rng):
@@ -222,9 +206,7 @@ def naive_fill(color, has):
 
 @pytest.mark.parametrize("hole_share", [0.05, 0.6, 0.97])
 def test_hole_filling_matches_the_definition(hole_share, rng):
-    # few holes take the gather path, many the whole-image filters: both must give the definition
-    from ilv_engine.render_cache.reproject import Frame
-
+    # few holes and many (the oracle's gather and whole-image paths): both must give the definition
     H, W = 23, 31
     has = rng.random((H, W)) >= hole_share
     color = np.where(has[..., None], rng.random((H, W, 3)), 0.0).astype(np.float32)
@@ -232,13 +214,14 @@ def test_hole_filling_matches_the_definition(hole_share, rng):
     f = Frame(color, np.zeros((H, W), np.float32), point, np.zeros((H, W), np.uint8), np.zeros((H, W), np.float32),
               has.astype(np.int32))
     color = color + 0.01 * has[..., None]  # every point has some colour
-    f.color = color.copy()
-    filled = fill_holes(f).color
     want = naive_fill(color, has)
     defined = want.max(axis=-1) > 0  # the 3x3 and 7x7 filters reach these
-    np.testing.assert_allclose(filled[defined], want[defined], rtol=1e-5, atol=1e-6)
-    # farther from every point (a sparse first picture) the filled region grows until it covers all
-    assert (filled.max(axis=-1) > 0).all()
+    for fill in (fill_holes, oracle.fill_holes):  # the product's kernel and its oracle
+        f.color = color.copy()
+        filled = fill(f).color
+        np.testing.assert_allclose(filled[defined], want[defined], rtol=1e-5, atol=1e-6)
+        # farther from every point (a sparse first picture) the filled region grows until it covers all
+        assert (filled.max(axis=-1) > 0).all()
 
 
 def test_aging_and_eviction():
@@ -299,7 +282,6 @@ def test_filtering_one_sample_pixels_brings_edges_closer_to_the_filtered_image()
     # an edge at x = 10.3 px; each pixel holds one sample taken anywhere inside it (a render-cache
     # point: 0 or 1 here), against the exact Blackman-Harris-filtered pixels (what F12 and Cycles
     # estimate): the pixel filter on the shown image more than halves the squared error
-    from ilv_engine.render_cache.reconstruction import pixel_filter
     from ilv_engine.sampling import _blackman_harris
 
     rng = np.random.default_rng(0)
@@ -314,3 +296,192 @@ def test_filtering_one_sample_pixels_brings_edges_closer_to_the_filtered_image()
     flat = np.full((6, 7, 3), 0.25, np.float32)
     assert np.allclose(pixel_filter(flat), 0.25)  # renormalised at the border
     assert pixel_filter(img, 1.0, "BOX") is img  # a one-pixel box filter leaves the image alone
+
+
+# -- each pass's kernel against its numpy oracle (tests/core/oracles/render_cache.py) ------------
+@pytest.fixture(scope="module")
+def orbit():
+    sc = room()
+    c = Camera.look_at((0.0, -0.95, 1.0), (0.0, 1.0, 0.7), fov_deg=70, width=64, height=48)
+    cams = orbit_cameras(c, sc, 12, 40.0)
+    s = ViewportSession(sc, SETTINGS, "ilv", copy.deepcopy(ILV), fraction=0.1, seed=2)
+    for cam in cams[:8]:
+        s.step(cam)
+    return s, cams
+
+
+def assert_same_frames(a, b, what=""):
+    for k in FIELDS:
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=f"{k} {what}")
+
+
+@pytest.mark.parametrize("threads", [1, 3])
+@pytest.mark.parametrize("case", ["next view", "current view", "no view id", "edit region", "orthographic"])
+def test_reprojection_matches_its_oracle(orbit, case, threads):
+    s, cams = orbit
+    cam, view, suspect = cams[9], 10_000, None
+    if case == "current view":
+        cam, view = cams[7], s.view_id
+    elif case == "no view id":
+        view = None
+    elif case == "edit region":
+        region = np.zeros((cam.height, cam.width), bool)
+        region[10:30, 20:50] = True
+        suspect = (region, s.view_id - 2)
+    elif case == "orthographic":
+        cam = Camera.look_at((0.3, -0.9, 1.1), (0.0, 1.0, 0.7), width=64, height=48, ortho_scale=2.5)
+    asked = []
+
+    def occluded(camera, positions, normals):
+        asked.append(positions.copy())
+        return s._occluded(camera, positions, normals)
+
+    a = oracle.reproject(s.points, cam, view=view, occluded=occluded, suspect=suspect)
+    b = reproject(s.points, cam, view=view, occluded=occluded, suspect=suspect, threads=threads)
+    assert (a.point >= 0).sum() > 0.3 * a.point.size
+    assert_same_frames(a, b)
+    assert len(asked[0]) > 0
+    np.testing.assert_array_equal(asked[0], asked[1])  # the same pixels were sent to the ray test
+
+
+@pytest.mark.parametrize("drop", [0.0, 0.6, 0.995])
+def test_hole_filling_matches_its_oracle(orbit, drop):
+    s, cams = orbit
+    frame = reproject(s.points, cams[10], view=10_000)
+    frame.point[np.random.default_rng(4).random(frame.point.shape) < drop] = -1
+    a = oracle.fill_holes(copy.deepcopy(frame)).color
+    b = fill_holes(copy.deepcopy(frame)).color
+    assert np.isfinite(b).all()
+    np.testing.assert_allclose(a, b, rtol=2e-3, atol=1e-6)  # float32 sums in another order
+    has = frame.point >= 0
+    np.testing.assert_array_equal(a[has], frame.color[has])
+    np.testing.assert_array_equal(b[has], frame.color[has])
+
+
+@pytest.mark.parametrize("shape, density", [((48, 64), 0.08), ((7, 300), 0.5), ((200, 3), 0.95)])
+def test_error_diffusion_matches_its_oracle(shape, density, rng):
+    v = np.clip(rng.random(shape) * 2 * density, 0, 1)
+    np.testing.assert_array_equal(error_diffusion(v), oracle.error_diffusion(v))
+
+
+@pytest.mark.parametrize("density", [0.3, 1.0, 3.0])
+def test_reprojection_rules_on_random_points(density, rng):
+    """Random points with few distinct depths, ages and views (ties everywhere), sparse and dense,
+    random normals (facing tests, disagreeing neighbourhoods), some mixed."""
+    cam = Camera.look_at((0.0, -3.0, 0.0), (0.0, 0.0, 0.0), width=40, height=30)
+    n = int(density * 40 * 30)
+    pc = PointCache(n + 50)
+    xz = rng.uniform(-1.2, 1.2, (n, 2))
+    y = rng.integers(0, 4, n) * 0.5 - 0.5  # four depths: ties
+    pos = np.stack([xz[:, 0], y, xz[:, 1]], 1).astype(np.float32)
+    nrm = rng.normal(size=(n, 3)).astype(np.float32)
+    nrm[:, 1] = -np.abs(nrm[:, 1]) * (rng.random(n) < 0.8) + np.abs(nrm[:, 1]) * (rng.random(n) < 0.1)
+    slots = pc.add(pos, rng.random((n, 3)).astype(np.float32), weight=rng.random(n).astype(np.float32),
+                   normal=nrm)
+    pc.age[slots] = rng.integers(0, 4, n)
+    pc.view[slots] = rng.integers(5, 8, n)
+    pc.mixed[slots] = rng.random(n) < 0.1
+    pc.alive[slots[::17]] = False
+    region = rng.random((30, 40)) < 0.3
+    hide = rng.random(1 << 16) < 0.5
+
+    def occluded(camera, positions, normals):  # a fixed pseudo-random answer per position
+        key = (np.abs(positions[:, 0] * 1e4).astype(np.int64) ^ np.abs(positions[:, 2] * 1e4).astype(np.int64))
+        return hide[key & 0xFFFF]
+
+    for view in (6, None):
+        for suspect in (None, (region, 7)):
+            a = oracle.reproject(pc, cam, view=view, occluded=occluded, suspect=suspect, depth_tolerance=0.05)
+            for threads in (1, 2, 5):  # 5: more z-buffers than runs of slots hold points
+                b = reproject(pc, cam, view=view, occluded=occluded, suspect=suspect, depth_tolerance=0.05,
+                              threads=threads)
+                assert_same_frames(a, b, f"view={view} threads={threads}")
+
+
+@pytest.mark.parametrize("width, kind", [(1.5, "BLACKMAN_HARRIS"), (2.5, "GAUSSIAN"), (3.0, "BOX")])
+@pytest.mark.parametrize("shape", [(1, 1), (2, 7), (37, 53)])
+def test_display_filter_matches_its_oracle(width, kind, shape, rng):
+    img = (rng.random(shape + (3,)) ** 4 * 50).astype(np.float32)
+    np.testing.assert_array_equal(pixel_filter(img, width, kind), oracle.pixel_filter(img, width, kind))
+
+
+@pytest.mark.parametrize("still", [False, True])
+@pytest.mark.parametrize("use_weight", [False, True])
+def test_priority_image_matches_its_oracle(orbit, still, use_weight, rng):
+    s, cams = orbit
+    frame = reproject(s.points, cams[8], view=s.view_id + 1)
+    frame.point[rng.random(frame.point.shape) < 0.2] = -1  # scattered holes as well as the disoccluded ones
+    frame.age[frame.point < 0] = 255
+    frame.weight[frame.point < 0] = 0
+    frame.weight[rng.random(frame.point.shape) < 0.05] = 0  # W = 0 points
+    assert frame.empty.mean() > 0.2 and (frame.age < 255).any()
+    np.testing.assert_array_equal(priority_image(frame, use_weight=use_weight, still=still),
+                                  oracle.priority_image(frame, use_weight=use_weight, still=still))
+    for shape in ((1, 1), (1, 5), (4, 1)):
+        small = reproject(s.points, Camera(cams[8].view_matrix, cams[8].projection_matrix, shape[1], shape[0], False))
+        np.testing.assert_array_equal(priority_image(small, use_weight=use_weight, still=still),
+                                      oracle.priority_image(small, use_weight=use_weight, still=still))
+
+
+@pytest.mark.parametrize("dead_share", [0.0, 0.01, 0.5])
+def test_point_cache_slots_and_aging_match_their_oracle(dead_share):
+    def run(add, grow_older):
+        cache = PointCache(5000)
+        add(cache, np.zeros((5000, 3), np.float32), np.zeros((5000, 3), np.float32))
+        cache.age[:] = np.random.default_rng(3).integers(0, 40, 5000)  # many equal ages
+        cache.alive[np.random.default_rng(4).random(5000) < dead_share] = False
+        slots = [add(cache, np.ones((k, 3), np.float32), np.ones((k, 3), np.float32)) for k in (10, 700, 3000)]
+        grow_older(cache, None, 250)  # the points left from before the adds, ages 5 and up, reach MAX_AGE
+        grow_older(cache, None, 1)
+        grow_older(cache, slots[0][::2], 2)  # some of the newest, by slot
+        return slots, cache.age.copy(), cache.alive.copy()
+
+    (sa, aa, la) = run(oracle.add, oracle.grow_older)
+    (sb, ab, lb) = run(PointCache.add, lambda c, slots, amount: c.grow_older(slots, amount))
+    for x, y in zip(sa, sb):
+        np.testing.assert_array_equal(x, y)
+    np.testing.assert_array_equal(aa, ab)
+    np.testing.assert_array_equal(la, lb)
+    assert 0 < la.sum() < 5000  # some aged out
+    assert (aa[sa[0][::2]] == 253).all() and (aa[sa[0][1::2]] == 251).all()
+
+
+def test_point_cache_stores_match_their_oracle(rng):
+    """The viewport's add (W, normal, view id) over live, dead, refined and mixed slots, and the
+    resize's add (W and object ids, no view id)."""
+    data = [(rng.random((k, 3), dtype=np.float32), rng.random((k, 3), dtype=np.float32),
+             rng.random(k, dtype=np.float32), rng.standard_normal((k, 3)).astype(np.float32)) for k in (300, 900)]
+
+    def run(add):
+        cache = PointCache(1000)
+        add(cache, np.zeros((1000, 3), np.float32), np.zeros((1000, 3), np.float32), obj=np.arange(1000))
+        cache.age[:] = np.random.default_rng(3).integers(0, 40, 1000)
+        cache.alive[::7] = False
+        cache.mixed[::5] = True
+        cache.samples[::3] = 9
+        slots = [add(cache, p, r, w, view=v, normal=n) for v, (p, r, w, n) in enumerate(data, start=4)]
+        p, r, w, _ = data[0]
+        slots.append(add(cache, p[:50], r[:50], w[:50], np.arange(50) + 7, normal=None))
+        fields = ("position", "radiance", "age", "weight", "object", "normal", "samples", "view", "mixed", "alive")
+        return slots, [getattr(cache, f).copy() for f in fields]
+
+    sa, fa = run(oracle.add)
+    sb, fb = run(PointCache.add)
+    for x, y in zip(sa + fa, sb + fb):
+        np.testing.assert_array_equal(x, y)
+    assert (fa[1] == 0).any() and (fa[7] == 5).any() and (fa[4] == -1).any() and fa[8].any()
+    assert (fa[4] >= 7).sum() >= 50 and (fa[7] == -1).sum() >= 50  # the resize's object ids and view
+
+
+def test_a_session_gives_the_same_frames_from_the_same_seed():
+    """The render cache's passes add no randomness and no dependence on timing (one thread)."""
+    sc = room()
+    c = Camera.look_at((0.0, -0.95, 1.0), (0.0, 1.0, 0.7), fov_deg=70, width=40, height=30)
+    cams = orbit_cameras(c, sc, 5, 20.0)
+
+    def run():
+        s = ViewportSession(sc, SETTINGS, "rc", fraction=0.1, seed=5)
+        return [s.step(cam).image for cam in cams]
+
+    for x, y in zip(run(), run()):
+        np.testing.assert_array_equal(x, y)

@@ -56,7 +56,12 @@ def test_a_still_camera_converges_to_the_f12_image():
     ref, _ = render(RenderContext.build(sc), c, SETTINGS.with_(pixel_samples=16, gather_m=16, gather_n=32), "rt")
     assert img.mean() == pytest.approx(ref.combined.mean(), rel=0.05)
     err = np.abs(img - ref.combined).mean() / ref.combined.mean()
-    assert err < 0.25
+    # measured 0.036 and relMSE 0.0037 (the 16-sample reference's noise and the session's); a
+    # display filter 2.5 times too wide gives relMSE 0.018
+    assert err < 0.07
+    from ilv_engine.metrics import relmse
+
+    assert relmse(img, ref.combined) < 0.0075
 
 
 def test_determinism_under_a_fixed_seed():
@@ -181,7 +186,7 @@ def test_progressive_start_shows_a_first_picture_at_once_then_converges():
     assert first.stats["pixels"] == round(0.25 * 16 * 12)
     assert first.stats["records_created"] <= 3
     assert np.isfinite(first.image).all() and (first.image.max(axis=-1) > 0).all()
-    assert s.cache.record_budget is None  # the budget is only for the frame
+    assert "record_budget" not in vars(s.cache)  # the budget is the frame's argument (RecordPolicy), not kept
     for _ in range(150):
         res = s.step(c)
         assert res.stats["records_created"] <= 3
@@ -431,3 +436,52 @@ def test_a_moving_frame_ends_the_records_work_of_the_one_before_and_errors_come_
         s._join_records()
     s.step(cams[2])
     s.close()  # logs the last failure, raises nothing
+
+
+@pytest.mark.parametrize("method", ["rc", "ilv"])
+def test_configure_keeps_the_caches_for_equal_settings_and_starts_them_again_for_new_ones(method):
+    """The viewport re-reads its settings on every update (``ViewportSession.configure``): equal
+    settings keep every cached point and record; new ones drop them, and the next frame is the one
+    a fresh session with the new settings (same seed) computes."""
+    c = cam(16, 12)
+    moves = iter(orbit_cameras(c, room(), 4, 6.0)[1:])
+    s = ViewportSession(room(), SETTINGS.with_(seed=5), method, ILV, fraction=0.25)
+    for _ in range(4):
+        s.step(c)
+    points, cache, alive = s.points, s.cache, int(s.points.alive.sum())
+    records = len(cache) if cache is not None else 0
+    assert alive > 0 and (method == "rc" or records > 0)
+    assert s.configure(SETTINGS.with_(seed=5), method, ILVSettings(gather_m=8, gather_n=16)) is False  # equal, not the same
+    assert s.configure(s.settings) is False  # method and ILV settings default to the current ones
+    assert s.points is points and int(points.alive.sum()) == alive and s.last_frame is not None
+    assert s.cache is cache and (cache is None or len(cache) == records)
+    assert s.step(c).stats["pixels"] == round(0.25 * 16 * 12)  # refinement goes on
+    for new, ilv in [(SETTINGS.with_(seed=5, light_samples=3), ILV),
+                     (SETTINGS.with_(seed=5, pixel_samples=2), ILV),
+                     (SETTINGS.with_(seed=5), ILVSettings(gather_m=8, gather_n=16, max_radius_pixels=24.0))]:
+        if method == "rc" and ilv is not ILV:
+            continue  # the render cache alone has no ILV cache
+        assert s.configure(new, method, ilv) is True
+        assert s.settings == new and s.ilv_settings == ilv
+        assert len(s.points) == 0 and s.last_frame is None
+        if method == "ilv":
+            assert s.cache is not cache and len(s.cache) == 0 and s.cache.settings == ilv
+            assert s.cache.key != cache.key
+        assert s.sample_settings.light_samples == new.light_samples * new.pixel_samples
+        assert s.motion_settings.light_samples == new.light_samples
+        moved = next(moves)  # (the same camera again would be refined as a still one)
+        got = s.step(moved)
+        fresh = ViewportSession(room(), new, method, ilv, fraction=0.25)
+        want = fresh.step(moved)
+        assert got.stats["pixels"] == 16 * 12  # a first picture again: every pixel
+        np.testing.assert_array_equal(got.image, want.image)
+        if method == "ilv":
+            assert len(s.cache) == len(fresh.cache) > 0
+        cache = s.cache
+        fresh.close()
+    # threads: a new count gets a new shading pool
+    pool = s._pool
+    assert s.configure(s.settings.with_(threads=2)) is True
+    assert s._pool is not pool and pool._shutdown and s._pool._max_workers == 2
+    assert np.isfinite(s.step(c).image).all()
+    s.close()

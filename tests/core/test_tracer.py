@@ -179,12 +179,14 @@ def test_offset_origin_prevents_self_hits_far_from_origin():
         assert np.all(h.t <= 1.01 * (1e-4 + 1e-5 * np.abs(p).max())) and np.all(h.t >= 0.5 * own)
 
 
-def test_two_thread_split_equals_one_thread(monkeypatch):
+@pytest.mark.parametrize("threads", [2, 3, 7])
+def test_a_split_batch_equals_one_thread(monkeypatch, threads):
     rng = np.random.default_rng(11)
-    tris, o, d = random_scene(rng, n_tris=80, n_rays=10001)  # odd count: unequal halves
-    assert len(o) > tracer_mod._MIN_SPLIT
+    tris, o, d = random_scene(rng, n_tris=80, n_rays=10001)  # odd count: unequal parts
+    assert len(o) // tracer_mod._MIN_PART == 4  # at most four parts of at least _MIN_PART rays
+    parts = min(threads, 4)
     one = Tracer(tris, threads=1)
-    two = Tracer(tris, threads=2)
+    two = Tracer(tris, threads=threads)
     submitted = []
     pool = tracer_mod._pool()
 
@@ -195,12 +197,13 @@ def test_two_thread_split_equals_one_thread(monkeypatch):
 
     monkeypatch.setattr(tracer_mod, "_pool", lambda: Counting())
     h1, h2 = one.intersect(o, d), two.intersect(o, d)
-    assert len(submitted) == 2  # the split path ran
+    assert len(submitted) == parts - 1  # the split path ran: the first part on this thread
+    assert submitted[-1][1] == len(o) and all(b - a >= tracer_mod._MIN_PART for a, b in submitted)
     for a in ("t", "prim", "u", "v"):
         np.testing.assert_array_equal(getattr(h1, a), getattr(h2, a))
     tmax = (rng.uniform(0, 4, len(o))).astype(np.float32)
     occ1, occ2 = one.occluded(o, d, tmax), two.occluded(o, d, tmax)
-    assert len(submitted) == 4
+    assert len(submitted) == 2 * (parts - 1)
     np.testing.assert_array_equal(occ1, occ2)
     # and per-ray tmax survives the split: compare with the closest hit
     expect = h1.t < tmax
@@ -209,4 +212,12 @@ def test_two_thread_split_equals_one_thread(monkeypatch):
     sh = two.intersect(o, d, tmax=tmax)
     np.testing.assert_array_equal(sh.hit[clear], expect[clear])
     assert 0.2 < expect.mean() < 0.8
-    assert two.rays_traced == 3 * len(o)
+    two.intersect(o[:2 * tracer_mod._MIN_PART - 1], d[:2 * tracer_mod._MIN_PART - 1])
+    assert len(submitted) == 3 * (parts - 1)  # a small batch: one thread
+    assert two.rays_traced == 3 * len(o) + 2 * tracer_mod._MIN_PART - 1
+
+
+def test_the_default_thread_count_is_the_machine_s(monkeypatch):
+    monkeypatch.setattr(tracer_mod.os, "cpu_count", lambda: 5)
+    assert Tracer(np.zeros((0, 3, 3), np.float32)).threads == 5
+    assert Tracer(np.zeros((0, 3, 3), np.float32), threads=3).threads == 3

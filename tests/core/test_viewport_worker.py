@@ -164,3 +164,59 @@ def test_after_an_edit_a_converged_view_refines_again():
         assert worker.error is None
     finally:
         worker.stop()
+
+
+def test_new_settings_posted_to_the_worker_make_its_next_frames_and_equal_ones_keep_the_caches(monkeypatch):
+    """``post(settings=...)`` (the viewport re-reads them on every update): equal settings keep
+    every cached point and record; changed light samples, pixel samples or an ILV criterion
+    start the caches again, and the frames after are shaded with the new settings and refined
+    again until the view converges."""
+    import ilv_engine.session as session_module
+    from ilv_engine.ilv import Criteria, ILVSettings
+
+    seen = []  # the light samples of every shading call (the worker's thread)
+    real = session_module.shade_pixels
+
+    def spy(ctx, st, *args, **kwargs):
+        seen.append(st.light_samples)
+        return real(ctx, st, *args, **kwargs)
+
+    monkeypatch.setattr(session_module, "shade_pixels", spy)
+    worker = ViewportWorker(lambda scene: ViewportSession(scene, SETTINGS, "ilv", ILV))
+    try:
+        c = cam(12, 10)
+        worker.post(camera=c, scene=room(), settings=(SETTINGS, "ilv", ILV), fraction=0.5)
+        assert wait(lambda: worker.idle, timeout=60)
+        s = worker.session
+        resets = []
+        reset = s._reset_caches
+        s._reset_caches = lambda: (resets.append(worker.latest()[1]), reset())[1]
+        cache, points = s.cache, s.points
+        records, alive = len(cache), int(points.alive.sum())
+        assert records > 0 and alive > 0
+        # equal settings (a new but equal tuple, as view_update builds on every update): nothing restarts
+        v = worker.latest()[1]
+        worker.post(settings=(SETTINGS.with_(), "ilv", ILVSettings(gather_m=8, gather_n=16)))
+        assert wait(lambda: worker.latest()[1] > v) and wait(lambda: worker.idle, timeout=60)
+        assert not resets and s.cache is cache and len(cache) >= records and s.points is points
+        assert worker.session is s and worker.error is None
+        for st, ilv in [(SETTINGS.with_(light_samples=3), ILV),
+                        (SETTINGS.with_(light_samples=3, pixel_samples=2), ILV),
+                        (SETTINGS.with_(light_samples=3, pixel_samples=2),
+                         ILVSettings(gather_m=8, gather_n=16, criteria=Criteria(s_curv=0.99)))]:
+            v, n = worker.latest()[1], len(resets)
+            seen.clear()
+            worker.post(settings=(st, "ilv", ilv))
+            assert wait(lambda: worker.idle and worker.latest()[1] > v, timeout=60), (st, worker.error, worker.idle, worker.latest()[1] - v)
+            assert len(resets) == n + 1 and worker.session is s and worker.error is None
+            assert s.settings == st and s.ilv_settings == ilv and s.cache is not cache
+            assert s.cache.settings == ilv and len(s.cache) > 0
+            # every frame after the change is shaded with the new settings: the first picture and
+            # the still view's refinement (a whole F12 pixel's light samples a sample)
+            assert set(seen) <= {st.light_samples, st.light_samples * st.pixel_samples}
+            assert st.light_samples * st.pixel_samples in seen
+            # refined again from the first picture on (not one frame's samples)
+            assert worker.latest()[1] - v >= ViewportWorker._refine_frames({"fraction": 0.5})
+            cache = s.cache
+    finally:
+        worker.stop()

@@ -1,7 +1,7 @@
 """The paper's section 3 experiment, batched: 5D lookup cost against records and directions.
 
-    python -m ilv_engine bench-query [--records 1000 10000 100000 1000000] [--directions 1 10 100 1000]
-                                     [--queries 100000] [--json OUT.json]
+    .venv/bin/python benchmarks/bench_query.py [--records 1000 10000 100000 1000000]
+        [--directions 1 10 100 1000] [--queries 100000] [--json OUT.json]
 
 Records sit at random points of a unit cube, each computed for one of D view
 directions; radii are set so that a point is inside about 8 records' spheres whatever
@@ -16,17 +16,23 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import sys
 import time
 
 import numpy as np
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+
+from ilv_engine.ilv import ILVCache, ILVSettings  # noqa: E402
+from ilv_engine.integrator import RenderContext, Surface  # noqa: E402
+from ilv_engine.scene import SceneModel  # noqa: E402
+from ilv_engine.settings import RenderSettings  # noqa: E402
+
 
 def _cache(n_records, n_dirs, rng, kind="glossy"):
-    from .ilv import ILVCache, ILVSettings  # noqa: PLC0415
-    from .integrator import RenderContext  # noqa: PLC0415
-    from .scene import SceneModel  # noqa: PLC0415
-    from .settings import RenderSettings  # noqa: PLC0415
-
     scene = SceneModel()
     if kind == "glossy":  # a rough metal: view-dependent, only the 5D (position x direction) lookup
         mat = scene.materials.add("glossy", base_color=(0.8, 0.8, 0.8), metallic=1.0, roughness=0.3)
@@ -61,14 +67,12 @@ def _cache(n_records, n_dirs, rng, kind="glossy"):
     t0 = time.perf_counter()
     step = 100_000  # records arrive in batches, as they do between frames
     for a in range(0, n, step):
-        cache._insert({k: v[a:a + step] for k, v in fields.items()})
+        cache.insert({k: v[a:a + step] for k, v in fields.items()})
     return cache, dirs, time.perf_counter() - t0
 
 
 def run(records=(1000, 10000, 100000, 1000000), directions=(1, 10, 100, 1000), queries=100_000, seed=0,
         kinds=("glossy", "diffuse")):
-    from .integrator import Surface  # noqa: PLC0415
-
     rng = np.random.default_rng(seed)
     rows = []
     for kind, n, d in ((k, n, d) for k in kinds for n in records for d in (directions if k == "glossy" else [1])):
@@ -116,7 +120,7 @@ def mathutils_kdtree_baseline(n_records=100_000, queries=20_000, seed=0):
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(prog="python -m ilv_engine bench-query", description=__doc__,
+    p = argparse.ArgumentParser(prog="benchmarks/bench_query.py", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--records", type=int, nargs="+", default=[1000, 10000, 100000, 1000000])
     p.add_argument("--directions", type=int, nargs="+", default=[1, 10, 100, 1000])
@@ -138,3 +142,7 @@ def main(argv=None):
         with open(args.json, "w") as f:
             json.dump({"rows": rows, "mathutils_kdtree": base}, f, indent=2)
     return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,40 @@
+"""The benchmark suite: every figure of the project in one JSON, with charts and a summary table.
+
+    .venv/bin/python -m benchmarks.bench [--scenes cornell_box_1 ...] [--quick] [--out out/bench]
+                                         [--parts f12 orbit table1 scaling] [--f12-resolution N]
+                                         [--orbit-resolution N] [--reference-samples N]
+
+(run from the repository root). Parts (all run by default; everything in this one process, one
+measurement after the other), one module each:
+
+* ``f12``:    per scene, error against wall time of a whole image: the RT at a ladder of
+  hemisphere resolutions (gather M x N), the ILV at a ladder of accuracy settings, Cycles (CPU)
+  at 1..1024 samples with and without OpenImageDenoise, all against one cached Cycles reference.
+  relMSE (eps 0.01) and HDR-FLIP.
+* ``orbit``:  per scene, an orbit through the viewport session (``ViewportSession`` and
+  ``orbit_cameras``, as ``python -m ilv_engine orbit`` runs it) for rt, rc and ilv, beside
+  Cycles restarting at 1 sample on every frame (with and without OpenImageDenoise): per-frame
+  milliseconds for every frame, per-frame error at every k-th frame (and the last one) against a
+  cached Cycles reference of that frame's view.
+* ``table1``: the paper's Table 1 from the orbit: first picture and next ones (median) for RT,
+  RT + RC and RC + 5D ILV, with this machine's ratios beside the paper's, and the error of each.
+* ``scaling``: frame time against resolution (Cornell Box 1), against triangles (sphere flake
+  levels), against ILV records (the ``benchmarks/bench_query.py`` lookup), each with the peak
+  resident memory of the measurement (VmHWM after resetting it through /proc/self/clear_refs; else
+  the process-wide ru_maxrss, which never falls: the JSON says which).
+
+The other modules: ``common`` (scene loading, Cycles renders and references, errors, memory),
+``profiles`` (what each mode runs), ``charts``, ``summary`` (the markdown table), ``driver``
+(arguments, the run, the output files).
+
+Writes DIR/bench.json (every figure and the settings used), DIR/summary.md (the markdown summary,
+also printed and stored in the JSON as ``summary_markdown``) and charts DIR/*.png and DIR/*.svg
+(matplotlib, a development dependency imported only here, only when the charts are drawn).
+
+``--quick`` shrinks every part to finish in a few minutes on a 2-core machine (small images, a
+smaller Cycles reference, few points per curve); the JSON's ``settings`` say exactly what ran.
+The hidden ``--tiny`` (or ILV_BENCH_TINY=1) shrinks it further for the test suite.
+"""
+from .driver import main, run
+
+__all__ = ["main", "run"]

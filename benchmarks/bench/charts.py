@@ -1,0 +1,134 @@
+"""The bench's charts (matplotlib, a development dependency imported only when the charts are drawn)."""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+STYLE = {"rt": ("tab:blue", "o"), "rc": ("tab:orange", "s"), "ilv": ("tab:green", "^"),
+         "cycles": ("tab:gray", "x"), "cycles_oidn": ("tab:purple", "D"),
+         "cycles_1spp": ("tab:gray", "x"), "cycles_1spp_oidn": ("tab:purple", "D"),
+         "diffuse": ("tab:brown", "o"), "glossy": ("tab:pink", "s")}
+
+
+def _plt():
+    import matplotlib  # noqa: PLC0415  (development dependency: only the benchmark draws)
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    return plt
+
+
+def _save(fig, out, stem):
+    paths = []
+    for ext in ("png", "svg"):
+        p = os.path.join(out, f"{stem}.{ext}")
+        fig.savefig(p, dpi=110, bbox_inches="tight")
+        paths.append(p)
+    return paths
+
+
+def _pos(v):
+    return v is not None and np.isfinite(v) and v > 0
+
+
+def chart_f12(name, f12, out):
+    """Error against wall time, relMSE and HDR-FLIP side by side: f12_<scene>.png / .svg."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6), layout="constrained")
+    for ax, metric, title in ((axes[0], "relmse", "relMSE (eps 0.01)"), (axes[1], "flip", "HDR-FLIP")):
+        for curve, pts in f12["curves"].items():
+            xy = [(p["seconds"], p[metric], p["label"]) for p in pts if _pos(p.get(metric)) and _pos(p["seconds"])]
+            if not xy:
+                continue
+            c, mk = STYLE.get(curve, ("k", "o"))
+            ax.plot([a for a, _, _ in xy], [b for _, b, _ in xy], marker=mk, color=c, label=curve)
+            for a, b, lab in xy:
+                ax.annotate(lab.replace(" + OIDN", ""), (a, b), fontsize=6, xytext=(3, 3), textcoords="offset points")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("wall time (s)")
+        ax.set_ylabel(title)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend(fontsize=8)
+    r = f12["resolution"]
+    fig.suptitle(f"{name} F12 {r[0]}x{r[1]}: error vs time (reference Cycles {f12['reference']['samples']} spp)")
+    paths = _save(fig, out, f"f12_{name}")
+    plt.close(fig)
+    return paths
+
+
+def chart_orbit(name, orbit, out):
+    """Per-frame milliseconds, relMSE and HDR-FLIP along the orbit: orbit_<scene>.png / .svg."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.6), layout="constrained")
+    for curve, pts in orbit["curves"].items():
+        c, mk = STYLE.get(curve, ("k", "o"))
+        axes[0].plot([p["frame"] for p in pts], [p["ms"] for p in pts], marker=mk, ms=3, color=c, label=curve)
+        for ax, metric in ((axes[1], "relmse"), (axes[2], "flip")):
+            xy = [(p["frame"], p[metric]) for p in pts if _pos(p.get(metric))]
+            if xy:
+                ax.plot([a for a, _ in xy], [b for _, b in xy], marker=mk, color=c, label=curve)
+    for ax, lab in zip(axes, ("ms per frame", "relMSE (eps 0.01) vs Cycles view reference", "HDR-FLIP")):
+        ax.set_yscale("log")
+        ax.set_xlabel("frame")
+        ax.set_ylabel(lab)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend(fontsize=8)
+    r = orbit["resolution"]
+    fig.suptitle(f"{name} orbit {r[0]}x{r[1]}, {orbit['degrees']} degrees in {orbit['frames']} frames "
+                 f"(errors at frames {orbit['reference']['frames']})")
+    paths = _save(fig, out, f"orbit_{name}")
+    plt.close(fig)
+    return paths
+
+
+def chart_scaling(sc, out):
+    """Frame time and memory growth against pixels, triangles and records: scaling.png / .svg."""
+    plt = _plt()
+    fig, axes = plt.subplots(2, 3, figsize=(16, 9), layout="constrained")
+    for col, part, xkey, xlabel in ((0, "resolution", "pixels", "pixels"), (1, "triangles", "triangles", "triangles")):
+        pts = sc[part]["points"]
+        for method in ("rt", "rc", "ilv"):
+            sel = [p for p in pts if p["method"] == method]
+            if not sel:
+                continue
+            c, mk = STYLE[method]
+            axes[0, col].plot([p[xkey] for p in sel], [p["next_ms"] for p in sel], marker=mk, color=c,
+                              label=f"{method} next frame" if method != "rt" else "rt frame")
+            if method != "rt":  # RT frames all cost the same: one is measured
+                axes[0, col].plot([p[xkey] for p in sel], [p["first_ms"] for p in sel], marker=mk, color=c, ls=":",
+                                  label=f"{method} first frame")
+            axes[1, col].plot([p[xkey] for p in sel], [p["growth_mb"] for p in sel], marker=mk, color=c,
+                              label=method)
+        axes[0, col].set_ylabel("ms per frame")
+        axes[0, col].set_title(f"frame time vs {part}")
+        axes[1, col].set_ylabel("peak RSS growth (MiB)")
+        for ax in (axes[0, col], axes[1, col]):
+            ax.set_xscale("log")
+            ax.set_xlabel(xlabel)
+    rp = sc["records"]["points"]
+    for kind in ("diffuse", "glossy"):
+        sel = [p for p in rp if p["kind"] == kind]
+        if not sel:
+            continue
+        c, mk = STYLE[kind]
+        lab = kind + (f" ({sel[0]['directions']} directions)" if kind == "glossy" else "")
+        axes[0, 2].plot([p["records"] for p in sel], [p["us_per_query"] for p in sel], marker=mk, color=c, label=lab)
+        axes[1, 2].plot([p["records"] for p in sel], [p["growth_mb"] for p in sel], marker=mk, color=c, label=lab)
+    axes[0, 2].set_ylabel("us per query")
+    axes[0, 2].set_title("ILV lookup vs records")
+    axes[1, 2].set_ylabel("peak RSS growth (MiB)")
+    for ax in (axes[0, 2], axes[1, 2]):
+        ax.set_xscale("log")
+        ax.set_xlabel("records")
+    for ax in axes[0]:
+        ax.set_yscale("log")
+    for ax in axes.ravel():
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"scaling (memory: {sc['memory_method'].split(' (')[0]})")
+    paths = _save(fig, out, "scaling")
+    plt.close(fig)
+    return paths

@@ -1,0 +1,143 @@
+"""The bench's driver: the command line, the run of every part, and the output files."""
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import os
+import platform
+import shutil
+import sys
+import tempfile
+import time
+
+from .charts import chart_f12, chart_orbit, chart_scaling
+from .common import ROOT, Log, Memory, bpy_module, check_oidn, reference_frames
+from .f12 import bench_f12
+from .orbit import bench_orbit
+from .profiles import ALL_SCENES, PARTS, PROFILES, SCHEMA
+from .scaling import bench_scaling, scaling_point
+from .summary import summary_markdown
+from .table1 import table1_row
+
+
+def _profile(args):
+    mode = "tiny" if (args.tiny or os.environ.get("ILV_BENCH_TINY") == "1") else ("quick" if args.quick else "full")
+    prof = copy.deepcopy(PROFILES[mode])
+    if args.scenes:
+        unknown = [s for s in args.scenes if s not in ALL_SCENES]
+        if unknown:
+            raise SystemExit(f"unknown scene(s) {', '.join(unknown)}: choose from {', '.join(ALL_SCENES)}")
+        prof["scenes"] = list(args.scenes)
+    if args.f12_resolution:
+        prof["f12"]["resolution"] = args.f12_resolution
+    if args.orbit_resolution:
+        prof["orbit"]["resolution"] = args.orbit_resolution
+    if args.reference_samples:
+        prof["f12"]["reference_samples"] = args.reference_samples
+    prof["parts"] = [p for p in PARTS if p in (args.parts or PARTS)]
+    if "table1" in prof["parts"] and "orbit" not in prof["parts"]:
+        prof["parts"].insert(prof["parts"].index("table1"), "orbit")
+    # JSON-friendly ILV ladder
+    prof["f12"]["ilv"] = [list(x) for x in prof["f12"]["ilv"]]
+    return mode, prof
+
+
+def _write_outputs(data, prof, mode, out, t_start, partial):
+    """Notes, charts, summary and bench.json of what ``data`` holds (again after every scene)."""
+    data["seconds"] = time.perf_counter() - t_start
+    data["partial"] = partial
+    data["charts"] = []
+    notes = data["notes"] = []
+    if prof["f12"]["reference_samples"] < 2048:
+        notes.append(f"{mode} mode: the F12 reference has {prof['f12']['reference_samples']} spp (< 2048), so its "
+                     "own noise floors the errors of the best images")
+    o = prof["orbit"]
+    notes.append(f"orbit errors only at frames {reference_frames(o['frames'], o['reference_every'])} (every "
+                 f"{o['reference_every']} frames and the last), each against a Cycles {o['reference_samples']} spp "
+                 "render of that frame's view")
+    if not o.get("rt_all_frames"):
+        notes.append("the orbit's RT (whose frames do not depend on each other) runs frames 0, 1 and the "
+                     "reference frames only")
+    notes.append("Cycles times are whole bpy.ops.render.render calls (scene sync included), CPU, threads AUTO; "
+                 f"the other methods' are the render calls only; {os.cpu_count()} cores, load average at the start "
+                 f"{data['machine']['load_average_start'][0]:.1f}")
+    data["process_peak_rss_mb"] = Memory.process_peak()
+    data["machine"]["load_average_end"] = list(os.getloadavg())
+    try:
+        for name, v in data["scenes"].items():
+            if "f12" in v:
+                data["charts"] += chart_f12(name, v["f12"], out)
+            if "orbit" in v:
+                data["charts"] += chart_orbit(name, v["orbit"], out)
+        if "scaling" in data:
+            data["charts"] += chart_scaling(data["scaling"], out)
+    except ImportError as e:
+        data["charts_error"] = f"matplotlib is needed for the charts: {e}"
+    data["charts"] = [os.path.relpath(p, out) for p in data["charts"]]
+    data["summary_markdown"] = summary_markdown(data)
+    with open(os.path.join(out, "bench.json"), "w") as f:
+        json.dump(data, f, indent=1, default=float)
+        f.write("\n")
+    with open(os.path.join(out, "summary.md"), "w") as f:
+        f.write(data["summary_markdown"])
+
+
+def run(args):
+    """The whole bench as ``args`` say (see ``main``); writes its outputs and returns the data of bench.json."""
+    mode, prof = _profile(args)
+    out = os.path.abspath(args.out)
+    os.makedirs(out, exist_ok=True)
+    log = Log()
+    tmp = tempfile.mkdtemp(prefix="ilv_bench_")
+    bpy = bpy_module()
+    t_start = time.perf_counter()
+    data = {"schema": SCHEMA, "mode": mode, "settings": prof, "started": time.strftime("%Y-%m-%d %H:%M:%S"),
+            "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
+                        "bpy": bpy.app.version_string, "load_average_start": list(os.getloadavg())},
+            "scenes": {}, "table1": [], "charts": []}
+    try:
+        oidn = data["oidn"] = check_oidn(tmp)
+        log(f"OpenImageDenoise available: {oidn['available']}")
+        for name in prof["scenes"]:
+            entry = data["scenes"].setdefault(name, {})
+            if "f12" in prof["parts"]:
+                entry["f12"] = bench_f12(name, prof, log, tmp, oidn)
+            if "orbit" in prof["parts"]:
+                entry["orbit"] = bench_orbit(name, prof, log, tmp, oidn)
+            if "table1" in prof["parts"]:
+                data["table1"].append(table1_row(name, entry["orbit"]))
+            # what is measured so far, in case a long run is cut off (``partial`` says so)
+            _write_outputs(data, prof, mode, out, t_start, partial=True)
+        if "scaling" in prof["parts"]:
+            data["scaling"] = bench_scaling(prof, log, tmp)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    _write_outputs(data, prof, mode, out, t_start, partial=False)
+    log(f"wrote {os.path.join(out, 'bench.json')}, summary.md and {len(data['charts'])} charts")
+    return data
+
+
+def main(argv=None):
+    """Command-line entry (``python -m benchmarks.bench``); also the ``--scaling-point`` child's."""
+    p = argparse.ArgumentParser(prog="python -m benchmarks.bench", description=sys.modules[__package__].__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scenes", nargs="+", metavar="SCENE", help=f"default: all of {', '.join(ALL_SCENES)}")
+    p.add_argument("--quick", action="store_true", help="small images, few points: a few minutes on 2 cores")
+    p.add_argument("--tiny", action="store_true", help=argparse.SUPPRESS)  # the test suite's size
+    p.add_argument("--out", default=os.path.join(ROOT, "out", "bench"), help="output folder (default out/bench)")
+    p.add_argument("--parts", nargs="+", choices=PARTS, help="only these parts (table1 needs orbit)")
+    p.add_argument("--f12-resolution", type=int, metavar="N", help="square size of the F12 part")
+    p.add_argument("--orbit-resolution", type=int, metavar="N", help="square size of the orbit / Table 1 part")
+    p.add_argument("--reference-samples", type=int, metavar="N", help="samples of the F12 Cycles reference")
+    p.add_argument("--scaling-point", help=argparse.SUPPRESS)  # a child process: one scaling measurement
+    p.add_argument("--result", help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.scaling_point:
+        result = scaling_point(json.loads(args.scaling_point))
+        with open(args.result, "w") as f:
+            json.dump(result, f, default=float)
+        return 0
+    data = run(args)
+    print(data["summary_markdown"])
+    return 0

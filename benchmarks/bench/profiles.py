@@ -1,0 +1,66 @@
+"""What each mode of the bench runs: the scenes, and each part's sizes, ladders and sample counts.
+
+``full`` is the default; ``quick`` (``--quick``) finishes in a few minutes on 2 cores; ``tiny``
+(the hidden ``--tiny``, or ILV_BENCH_TINY=1) is the test suite's size. The JSON's ``settings``
+hold the profile that ran (after the command-line overrides).
+"""
+ALL_SCENES = ("cornell_box_1", "cornell_box_2", "sphere_flake_1", "sphere_flake_3")
+PARTS = ("f12", "orbit", "table1", "scaling")
+SCHEMA = 1
+
+# RT ladder: 16 pixel samples, 4 light samples, hemisphere cells M x N (shared by a pixel's samples).
+_RT_COMMON = {"pixel_samples": 16, "light_samples": 4}
+# ILV ladder: (label, render settings, ILV cache settings).
+_ILV_LADDER = [
+    ("16x32 4spp", {"pixel_samples": 4, "light_samples": 4}, {"gather_m": 16, "gather_n": 32}),
+    ("32x64 8spp", {"pixel_samples": 8, "light_samples": 8}, {"gather_m": 32, "gather_n": 64}),
+    ("48x96 16spp", {"pixel_samples": 16, "light_samples": 16}, {"gather_m": 48, "gather_n": 96}),
+    ("64x128 16spp r2", {"pixel_samples": 16, "light_samples": 16},
+     {"gather_m": 64, "gather_n": 128, "min_radius_pixels": 2.0}),
+]
+
+PROFILES = {
+    "full": {
+        "scenes": list(ALL_SCENES),
+        "f12": {"resolution": 256, "reference_samples": 2048,
+                "rt": {"common": _RT_COMMON, "gathers": [[4, 8], [8, 16], [16, 32], [32, 32], [32, 64]]},
+                "ilv": _ILV_LADDER,
+                "cycles_samples": [1, 4, 16, 64, 256, 1024], "cycles_seed": 1},
+        "orbit": {"resolution": 256, "frames": 40, "degrees": 20.0, "fraction": 0.08,
+                  "reference_every": 8, "reference_samples": 1024, "rt_all_frames": False},
+        "scaling": {"scene": "cornell_box_1", "resolutions": [256, 512, 768, 1024], "next_frames": 2,
+                    "degrees_per_frame": 0.5,
+                    "levels": [1, 2, 3, 4, 5], "level_resolution": 128,
+                    "records": {"diffuse": [1000, 10000, 100000, 1000000], "glossy": [1000, 10000, 100000],
+                                "directions": 100, "queries": 100000}},
+    },
+    "quick": {
+        "scenes": list(ALL_SCENES),
+        "f12": {"resolution": 48, "reference_samples": 1024,
+                "rt": {"common": _RT_COMMON, "gathers": [[4, 8], [8, 16], [16, 32]]},
+                "ilv": _ILV_LADDER[:2],
+                "cycles_samples": [1, 4, 16, 64, 256], "cycles_seed": 1},
+        "orbit": {"resolution": 48, "frames": 8, "degrees": 3.5, "fraction": 0.08,
+                  "reference_every": 4, "reference_samples": 256, "rt_all_frames": False},
+        "scaling": {"scene": "cornell_box_1", "resolutions": [128, 256], "next_frames": 2,
+                    "degrees_per_frame": 0.5,
+                    "levels": [1, 2, 3, 4], "level_resolution": 32,
+                    "records": {"diffuse": [1000, 10000, 100000], "glossy": [1000, 10000],
+                                "directions": 10, "queries": 20000}},
+    },
+    "tiny": {
+        "scenes": ["cornell_box_1"],
+        "f12": {"resolution": 24, "reference_samples": 64,
+                "rt": {"common": {"pixel_samples": 4, "light_samples": 2}, "gathers": [[2, 4], [4, 8]]},
+                "ilv": [("8x16 2spp", {"pixel_samples": 2, "light_samples": 2}, {"gather_m": 8, "gather_n": 16})],
+                "cycles_samples": [1, 4], "cycles_seed": 1},
+        "orbit": {"resolution": 24, "frames": 5, "degrees": 2.0, "fraction": 0.2,
+                  "reference_every": 3, "reference_samples": 32, "rt_all_frames": False},
+        "scaling": {"scene": "cornell_box_1", "resolutions": [16, 32], "next_frames": 1,
+                    "degrees_per_frame": 0.5,
+                    "levels": [1, 2], "level_resolution": 16,
+                    "records": {"diffuse": [500, 2000], "glossy": [500], "directions": 4, "queries": 1000}},
+        "rt_settings": {"pixel_samples": 1, "gather_m": 4, "gather_n": 8, "light_samples": 1},
+        "ilv_settings": {"gather_m": 8, "gather_n": 16},
+    },
+}

@@ -1,0 +1,172 @@
+"""The scaling part: frame time and peak memory against resolution, triangles (sphere flake levels) and
+ILV records (the ``benchmarks/bench_query.py`` lookup). Every (point, method) runs in a fresh child
+process (``--scaling-point``), so that its peak resident memory is its own.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+from benchmarks.bench_query import run as query_run
+from ilv_engine.ilv import ILVSettings
+from ilv_engine.integrator import RenderContext
+from ilv_engine.session import ViewportSession, orbit_cameras
+from ilv_engine.settings import RenderSettings
+
+from .common import ROOT, Memory, export, load, median
+
+
+def _session_times(model, method, st, ilv, frames, deg_per_frame, fraction):
+    """The stats of each frame of a short orbit through a fresh viewport session."""
+    cams = orbit_cameras(model.camera, model, frames, deg_per_frame * (frames - 1))
+    session = ViewportSession(model, st, method, ilv, fraction=fraction, seed=0)
+    out = []
+    for cam in cams:
+        r = session.step(cam)
+        out.append(r.stats)
+    session.close()
+    return out
+
+
+def _methods_rows(model, spec, base, mem):
+    """RT (one frame: its frames all cost the same), RC and ILV (first picture and next ones) on ``model``."""
+    st = RenderSettings(**spec["rt_settings"])
+    ilv = ILVSettings(**spec["ilv_settings"])
+    rows = []
+    for method in spec.get("methods", ("rt", "rc", "ilv")):
+        before = mem.start()
+        frames = _session_times(model, method, st, ilv, 1 if method == "rt" else 1 + spec["next_frames"],
+                                spec["degrees_per_frame"], spec["fraction"])
+        row = dict(base, method=method, first_ms=frames[0]["ms"],
+                   next_ms=median([f["ms"] for f in frames[1:]]) if len(frames) > 1 else frames[0]["ms"],
+                   rss_before_mb=before, peak_rss_mb=mem.peak())
+        row["growth_mb"] = row["peak_rss_mb"] - before
+        if "records" in frames[-1]:
+            row["records"] = frames[-1]["records"]
+        rows.append(row)
+    return rows
+
+
+def scaling_point(spec):
+    """One point of the scaling part, run in a fresh process (``--scaling-point``) so that its memory is its own."""
+    mem = Memory()
+    baseline = mem.rss()
+    kind = spec["kind"]
+    if kind == "resolution":
+        r = spec["resolution"]
+        load(spec["scene"], r)
+        rows = _methods_rows(export(), spec, {"resolution": r, "pixels": r * r}, mem)
+    elif kind == "level":
+        if ROOT not in sys.path:
+            sys.path.insert(0, ROOT)
+        from sample_scenes import sphere_flake  # noqa: PLC0415
+
+        res = spec["resolution"]
+        before = mem.start()
+        t0 = time.perf_counter()
+        sphere_flake.build(level=spec["level"], resolution=(res, res))
+        t_build = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        model = export()
+        t_export = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        RenderContext.build(model)
+        t_ctx = time.perf_counter() - t0
+        base = {"level": spec["level"], "triangles": model.triangle_count, "resolution": res, "pixels": res * res,
+                "build_seconds": t_build, "export_seconds": t_export, "context_seconds": t_ctx,
+                "scene_rss_before_mb": before, "scene_peak_rss_mb": mem.peak()}
+        rows = _methods_rows(model, spec, base, mem)
+    elif kind == "records":
+        before = mem.start()
+        row = query_run(records=(spec["records"],), directions=(spec["directions"],), queries=spec["queries"],
+                        kinds=(spec["material"],))[0]
+        row.update(rss_before_mb=before, peak_rss_mb=mem.peak())
+        row["growth_mb"] = row["peak_rss_mb"] - before
+        rows = [row]
+    else:
+        raise ValueError(f"unknown scaling point {kind!r}")
+    return {"rows": rows, "baseline_rss_mb": baseline, "process_peak_rss_mb": Memory.process_peak()}
+
+
+def _run_point(spec, tmp):
+    """``scaling_point(spec)`` in a child ``python -m benchmarks.bench --scaling-point``; its result or an error."""
+    fd, path = tempfile.mkstemp(suffix=".json", dir=tmp)
+    os.close(fd)
+    cmd = [sys.executable, "-m", "benchmarks.bench", "--scaling-point", json.dumps(spec), "--result", path]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    seconds = time.perf_counter() - t0
+    if proc.returncode != 0:
+        return {"error": f"exit {proc.returncode}: {proc.stderr.strip().splitlines()[-1:] or ''}",
+                "spec": spec, "seconds": seconds}
+    with open(path) as f:
+        out = json.load(f)
+    out["seconds"] = seconds
+    return out
+
+
+def bench_scaling(prof, log, tmp):
+    """Frame time and peak memory against resolution, triangles and ILV records, a child process a point."""
+    cfg = prof["scaling"]
+    common = {"rt_settings": prof.get("rt_settings", {}), "ilv_settings": prof.get("ilv_settings", {}),
+              "fraction": prof["orbit"]["fraction"], "next_frames": cfg["next_frames"],
+              "degrees_per_frame": cfg["degrees_per_frame"]}
+    out = {"memory_method": Memory().method + "; every (point, method) runs in a fresh process; growth_mb = peak - "
+                                               "RSS before the measurement (after the scene is built and exported)",
+           "process": "one `python -m benchmarks.bench --scaling-point` child per point and method", "errors": []}
+
+    def collect(part, specs, describe):
+        pts, procs = [], []
+        for spec in specs:
+            r = _run_point(dict(common, **spec), tmp)
+            if "error" in r:
+                out["errors"].append(dict(r, part=part))
+                log(f"scaling {part} {spec}: FAILED {r['error']}")
+                continue
+            pts += r["rows"]
+            procs.append({k: v for k, v in r.items() if k != "rows"} | {"spec": spec})
+            log(f"scaling {part} {describe(r['rows'])} ({r['seconds']:.0f} s)")
+        return pts, procs
+
+    methods = ("rt", "rc", "ilv")  # one process each: each method's memory is its own
+    pts, procs = collect("resolution", [{"kind": "resolution", "scene": cfg["scene"], "resolution": r, "methods": [m]}
+                                        for r in cfg["resolutions"] for m in methods],
+                         lambda rows: f"{rows[0]['resolution']} px: " + ", ".join(
+                             f"{x['method']} {x['first_ms']:.0f}/{x['next_ms']:.0f} ms +{x['growth_mb']:.0f} MiB"
+                             for x in rows))
+    out["resolution"] = {"scene": cfg["scene"], "next_frames": cfg["next_frames"], "fraction": common["fraction"],
+                         "settings": "F12 defaults (RenderSettings(), ILVSettings())" if not common["rt_settings"]
+                         else {"render": common["rt_settings"], "ilv": common["ilv_settings"]},
+                         "points": pts, "processes": procs}
+    pts, procs = collect("triangles", [{"kind": "level", "level": lv, "resolution": cfg["level_resolution"],
+                                        "methods": [m]} for lv in cfg["levels"] for m in methods],
+                         lambda rows: f"level {rows[0]['level']} ({rows[0]['triangles']} triangles): " + ", ".join(
+                             f"{x['method']} {x['first_ms']:.0f}/{x['next_ms']:.0f} ms +{x['growth_mb']:.0f} MiB"
+                             for x in rows))
+    out["triangles"] = {"scene": "sphere_flake (level parameter of sample_scenes/sphere_flake.py build())",
+                        "resolution": cfg["level_resolution"], "next_frames": cfg["next_frames"], "points": pts,
+                        "processes": procs}
+    rc = cfg["records"]
+    specs = ([{"kind": "records", "material": "diffuse", "records": n, "directions": 1, "queries": rc["queries"]}
+              for n in rc["diffuse"]]
+             + [{"kind": "records", "material": "glossy", "records": n, "directions": rc["directions"],
+                 "queries": rc["queries"]} for n in rc["glossy"]])
+    pts, procs = collect("records", specs, lambda rows: f"{rows[0]['kind']} {rows[0]['records']}: "
+                         f"{rows[0]['us_per_query']:.2f} us/query, insert {rows[0]['insert_seconds']:.2f} s, "
+                         f"+{rows[0]['growth_mb']:.0f} MiB")
+    out["records"] = {"what": "benchmarks/bench_query.py: one batched ILVCache.lookup of `queries` points",
+                      "queries": rc["queries"], "points": pts, "processes": procs}
+    mpts = []
+    for part in ("resolution", "triangles"):
+        for p in out[part]["points"]:
+            mpts.append({"part": part, "x": p["resolution"] if part == "resolution" else p["triangles"],
+                         "method": p["method"], "peak_rss_mb": p["peak_rss_mb"], "growth_mb": p["growth_mb"]})
+    for p in out["records"]["points"]:
+        mpts.append({"part": "records", "x": p["records"], "method": p["kind"], "peak_rss_mb": p["peak_rss_mb"],
+                     "growth_mb": p["growth_mb"]})
+    out["memory"] = {"method": out["memory_method"], "points": mpts}
+    return out

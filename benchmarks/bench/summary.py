@@ -1,0 +1,109 @@
+"""The bench's markdown summary (printed, written to summary.md, stored in bench.json, pasted into the README)."""
+from __future__ import annotations
+
+import json
+
+from .common import reference_frames
+
+def _f(v, fmt="{:.4f}"):
+    return "-" if v is None else fmt.format(v)
+
+
+def _t(seconds):
+    if seconds is None:
+        return "-"
+    if seconds >= 60:
+        return f"{seconds / 60:.1f} min"
+    if seconds >= 1:
+        return f"{seconds:.2f} s"
+    return f"{1000 * seconds:.0f} ms"
+
+
+def summary_markdown(data):
+    """The markdown summary of a bench result (what the README can paste)."""
+    s = data["settings"]
+    lines = [f"Benchmark `python -m benchmarks.bench{' --quick' if data['mode'] == 'quick' else ''}` "
+             f"({data['mode']} mode, {data['machine']['cpus']} cores, {_t(data['seconds'])} in all). "
+             "relMSE with eps 0.01 and HDR-FLIP against Cycles CPU references (no denoising, no adaptive sampling); "
+             "OpenImageDenoise: " + ("available" if data["oidn"].get("available") else
+                                     f"not available ({data['oidn'].get('error', 'no change')})") + "."]
+    if data.get("partial"):
+        lines[0] += " **Partial**: the run had not finished when this was written."
+    scenes = data["scenes"]
+    if any("f12" in v for v in scenes.values()):
+        f = s["f12"]
+        lines += ["", f"F12, {f['resolution']} x {f['resolution']}, reference Cycles {f['reference_samples']} spp; "
+                  f"RT {f['rt']['common']['pixel_samples']} spp at M x N cells; Cycles N spp (+ OIDN):", "",
+                  "| scene | method | settings | seconds | relMSE | HDR-FLIP |", "|---|---|---|---|---|---|"]
+        for name, v in scenes.items():
+            if "f12" not in v:
+                continue
+            c = v["f12"]["curves"]
+            for m in ("rt", "ilv"):
+                for p in c[m]:
+                    lines.append(f"| {name} | {m} | {p['label']} | {_t(p['seconds'])} | {_f(p['relmse'])} | "
+                                 f"{_f(p.get('flip'), '{:.3f}')} |")
+            den = {p["samples"]: p for p in c.get("cycles_oidn", [])}
+            for p in c["cycles"]:
+                d = den.get(p["samples"])
+                if d:
+                    lines.append(f"| {name} | cycles | {p['label']} (+ OIDN) | {_t(p['seconds'])} "
+                                 f"({_t(d['seconds'])}) | "
+                                 f"{_f(p['relmse'])} ({_f(d['relmse'])}) | {_f(p.get('flip'), '{:.3f}')} "
+                                 f"({_f(d.get('flip'), '{:.3f}')}) |")
+                else:
+                    lines.append(f"| {name} | cycles | {p['label']} | {_t(p['seconds'])} | {_f(p['relmse'])} | "
+                                 f"{_f(p.get('flip'), '{:.3f}')} |")
+    if data.get("table1"):
+        o = s["orbit"]
+        lines += ["", f"Table 1 on this machine: orbits of {o['degrees']} degrees in {o['frames']} frames, "
+                  f"{o['resolution']} x {o['resolution']}, {100 * o['fraction']:.0f} % of the pixels a frame; "
+                  f"first picture / next ones (median); error = mean relMSE over the next frames' reference views "
+                  f"(frames {', '.join(map(str, reference_frames(o['frames'], o['reference_every'])))}: "
+                  f"every {o['reference_every']} frames and the last; Cycles {o['reference_samples']} spp). "
+                  "Paper: Athlon 1.2 GHz, 512 x 512.", "",
+                  "| scene | RT | RT + RC | RC + 5D ILV | Cycles 1 spp / frame | RT / ILV next (paper) | "
+                  "RC / ILV next (paper) | relMSE RT / RC / ILV / Cycles 1 spp |", "|---|---|---|---|---|---|---|---|"]
+        for r in data["table1"]:
+            p = r.get("paper", {})
+            cyc = r.get("cycles_1spp", {})
+            lines.append(
+                f"| {r['scene']} | {_t(r['rt']['first_s'])} / {_t(r['rt']['next_s'])} | "
+                f"{_t(r['rc']['first_s'])} / {_t(r['rc']['next_s'])} | {_t(r['ilv']['first_s'])} / "
+                f"{_t(r['ilv']['next_s'])} | {_t(cyc.get('next_s'))} | {r['ratios']['rt_over_ilv_next']:.1f}x "
+                f"({_f(p.get('rt_over_ilv_next'), '{:.1f}x')}) | {r['ratios']['rc_over_ilv_next']:.2f}x "
+                f"({_f(p.get('rc_over_ilv_next'), '{:.2f}x')}) | {_f(r['rt']['relmse_next'], '{:.3f}')} / "
+                f"{_f(r['rc']['relmse_next'], '{:.3f}')} / {_f(r['ilv']['relmse_next'], '{:.3f}')} / "
+                f"{_f(cyc.get('relmse_next'), '{:.3f}')} |")
+    sc = data.get("scaling")
+    if sc:
+        sset = sc["resolution"].get("settings")
+        sset = sset if isinstance(sset, str) else "settings " + json.dumps(sset)
+        lines += ["", f"Scaling (frame times of the viewport session, {sset}; "
+                  f"first picture / next ones, {100 * sc['resolution']['fraction']:.0f} % of the pixels a frame; "
+                  f"memory: {sc['memory_method']}):", "",
+                  "| axis | value | RT frame | RC first / next | ILV first / next | ILV records | "
+                  "peak RSS RT / RC / ILV (MiB) | growth RT / RC / ILV (MiB) |", "|---|---|---|---|---|---|---|---|"]
+        for part, key in (("resolution", "resolution"), ("triangles", "triangles")):
+            by = {}
+            for p in sc[part]["points"]:
+                by.setdefault(p[key], {})[p["method"]] = p
+            for x, m in by.items():
+                def g(method, field, scale=1.0, fmt=None):
+                    v = m.get(method, {}).get(field)
+                    return "-" if v is None else (fmt.format(v) if fmt else _t(v * scale))
+                any_row = next(iter(m.values()))
+                extra = f" (level {any_row['level']})" if part == "triangles" else f" x {x}"
+                lines.append(
+                    f"| {part} | {x}{extra} | {g('rt', 'first_ms', 1e-3)} | {g('rc', 'first_ms', 1e-3)} / "
+                    f"{g('rc', 'next_ms', 1e-3)} | {g('ilv', 'first_ms', 1e-3)} / {g('ilv', 'next_ms', 1e-3)} | "
+                    f"{g('ilv', 'records', fmt='{}')} | " + " / ".join(g(k, "peak_rss_mb", fmt="{:.0f}") for k in
+                                                                       ("rt", "rc", "ilv"))
+                    + " | " + " / ".join(g(k, "growth_mb", fmt="{:.0f}") for k in ("rt", "rc", "ilv")) + " |")
+        lines += ["", f"ILV lookup against records ({sc['records']['queries']} queries in one batch):", "",
+                  "| material | records | directions | us / query | insert s | peak RSS (MiB) | growth (MiB) |",
+                  "|---|---|---|---|---|---|---|"]
+        for p in sc["records"]["points"]:
+            lines.append(f"| {p['kind']} | {p['records']} | {p['directions']} | {p['us_per_query']:.2f} | "
+                         f"{p['insert_seconds']:.2f} | {p['peak_rss_mb']:.0f} | {p['growth_mb']:.0f} |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,62 @@
+"""What every piece of the RT integrator shares: the per-scene context, the pass names of eq. (4), cancellation.
+
+Every module of ``integrator/`` imports from here (and from ``..surface``), never from one another's
+siblings above it in the chain render -> camera_paths -> gather -> paths -> nee, so the split makes
+no import circle.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..lights import LightSet
+from ..materials import MaterialTable
+from ..sampling import normalize
+from ..tracer import Tracer
+
+# component of eq. (4) -> render pass name (Blender 5.0's standard names where the meaning coincides;
+# compat.pass_name gives 4.x's short names)
+PASSES = {
+    "emission": "Emission",                   # Le seen directly (surfaces and lights)
+    "environment": "Environment",             # background seen directly
+    "direct": "Diffuse Direct",               # Ldir at shading points seen directly
+    "indirect": "Diffuse Indirect",           # Lind at shading points seen directly
+    "caustics": "Caustics",                   # Lcaust at shading points seen directly (no Blender equivalent)
+    "specular": "Glossy Indirect",            # everything seen through a first mirror/glass reflection (Lspec)
+    "transmission": "Transmission Indirect",  # everything seen through a first refraction (Lspec)
+}
+COMPONENTS = tuple(PASSES)
+
+
+class Cancelled(Exception):
+    """Raised inside the integrator when the caller asked to stop."""
+
+
+@dataclass
+class RenderContext:
+    """Everything built once per scene and shared by every render of it."""
+
+    scene: object
+    tracer: Tracer
+    materials: MaterialTable
+    lights: LightSet
+    tri_ng: np.ndarray          # (T, 3) unit geometric normals as stored
+
+    @staticmethod
+    def build(scene, tracer_threads=1):
+        """``tracer_threads`` splits each ray batch; the F12 renderer already runs two tiles at once."""
+        mt = MaterialTable.build(scene.materials)
+        tris = scene.triangles.astype(np.float32)
+        if len(tris):
+            ng = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+            ng = normalize(ng).astype(np.float32)
+        else:
+            ng = np.zeros((0, 3), np.float32)
+        return RenderContext(scene, Tracer(tris, threads=tracer_threads), mt, LightSet(scene, mt), ng)
+
+
+def check_cancel(cancel):
+    """Raise :class:`Cancelled` when ``cancel()`` says so."""
+    if cancel is not None and cancel():
+        raise Cancelled()

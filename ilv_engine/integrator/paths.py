@@ -1,0 +1,182 @@
+"""Path continuation: the radiance a gather ray of eq. (5) brings back (section 3, Lind and Lcaust of eq. 4).
+
+A ray leaving a non-delta vertex is followed bounce by bounce, all paths of a batch together, up to
+Cycles' bounce limits (diffuse, glossy, transmission, total), so the gather converges to Cycles'
+multi-bounce result. At each non-delta vertex next-event estimation (:func:`.nee.direct_light`) adds
+the light arriving straight from the lights, then one BSDF sample (Russian roulette after two
+non-delta bounces) makes the next ray; at a delta vertex (mirror, glass) the ray is reflected or
+refracted. Emitters and lights are seen by rays only after delta events (elsewhere next-event
+estimation covers them); the background by every ray that escapes. Light reached through delta
+events only (a light seen through glass or in a mirror) is the caustic component Lcaust.
+
+One compiled kernel (``_bounce_kernel``) makes every path's next ray, at delta and non-delta
+vertices alike, so one form serves every scene.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .. import jit
+from ..materials import delta_scatter_helper, sample_kernel
+from ..settings import RenderSettings
+from ..surface import subset_of, surface_at
+from .context import check_cancel
+from .nee import direct_light
+
+
+def continue_paths(ctx, st: RenderSettings, o, d, rng, cancel, diffuse_done=1, first_hit=None, first_prim=None):
+    """Radiance arriving along rays (o, d) that leave a non-delta vertex.
+
+    Returns (indirect, caustic), (n, 3) float32 each: light that met another non-delta surface on
+    the way, and light reached through delta events only. ``diffuse_done`` counts the non-delta
+    bounces already taken (1 for a gather ray). ``first_hit``, an (n,) array, receives the
+    distance to the first surface (inf for misses); ``first_prim`` its triangle (-1 for misses).
+
+    Per bounce the random numbers are next-event estimation's, then four arrays (lobe or Fresnel
+    choice, u1, u2, roulette) over the vertices that scatter (delta ones and non-delta ones within
+    the limits), in the order of the rays.
+    """
+    n = len(o)
+    ind = np.zeros((n, 3), np.float32)
+    caus = np.zeros((n, 3), np.float32)
+    idx = np.arange(n)                        # the path of each ray of the batch
+    beta = np.ones((n, 3), np.float32)        # throughput
+    nd = np.full(n, diffuse_done, np.int32)   # non-delta bounces taken
+    ngl = np.zeros(n, np.int32)               # delta reflections
+    ntr = np.zeros(n, np.int32)               # delta refractions
+    prev_delta = np.zeros(n, np.bool_)        # the ray leaves a delta vertex
+    chain = np.ones(n, np.bool_)              # still only delta events since the shading point
+    seen_delta = np.zeros(n, np.bool_)        # ... and at least one (else it is not a caustic)
+    mt = ctx.materials
+    world = ctx.scene.world.astype(np.float32)
+    has_world = world.max() > 0
+    has_lights = any(i >= 0 for i in ctx.lights.ids)
+    depth = 0
+    while len(idx):
+        hits = _trace_bounce(ctx, o, d, depth, cancel, first_hit, first_prim)
+        if has_lights and prev_delta.any():  # lights seen after delta events
+            pd = np.nonzero(prev_delta)[0]
+            le = ctx.lights.intersect(o[pd], d[pd], hits.t[pd]) * beta[pd]
+            _accumulate(ind, caus, idx[pd], le, chain[pd] & seen_delta[pd])
+        if has_world:
+            m = np.nonzero(~hits.hit)[0]
+            if len(m):
+                _accumulate(ind, caus, idx[m], beta[m] * world, chain[m] & seen_delta[m])
+        sel = np.nonzero(hits.hit)[0]
+        if len(sel) == 0:
+            break
+        s = surface_at(ctx, o, d, hits, sel)
+        pd_s = prev_delta[sel]
+        if pd_s.any():  # emissive surfaces seen after delta events
+            e = np.nonzero(pd_s & mt.emissive[s.mat])[0]
+            if len(e):
+                g = sel[e]
+                _accumulate(ind, caus, idx[g], beta[g] * mt.emission[s.mat[e]], chain[g] & seen_delta[g])
+        is_delta = mt.delta[s.mat]
+        nd_s = nd[sel]
+        ci = np.nonzero(~is_delta & (nd_s <= st.diffuse_bounces))[0]
+        if len(ci):
+            g = sel[ci]
+            ind[idx[g]] += beta[g] * direct_light(ctx, subset_of(s, ci), rng, 1)
+        go = np.nonzero(is_delta | ((nd_s < st.diffuse_bounces) & (depth < st.max_bounces)))[0]
+        if len(go) == 0:
+            break
+        k = len(go)
+        u_lobe, u1, u2, u_rr = rng.random(k), rng.random(k), rng.random(k), rng.random(k)
+        gb = sel[go]
+        new_o = np.empty((k, 3), np.float32)
+        new_d = np.empty((k, 3), np.float32)
+        new_beta = np.empty((k, 3), np.float32)
+        survive = np.empty(k, np.bool_)
+        _bounce_kernel(s.p, s.ng, s.ns, s.ng_raw, s.ns_raw, s.wo, s.mat, d, go, gb, beta, nd, ngl, ntr, prev_delta,
+                       chain, seen_delta, u_lobe, u1, u2, u_rr, mt.kd, mt.f0, mt.spec_on, mt.alpha, mt.p_spec,
+                       mt.delta, mt.glass, mt.mirror, mt.ior, mt.tint, st.glossy_bounces, st.transmission_bounces,
+                       depth < st.max_bounces, new_o, new_d, new_beta, survive)
+        keep = gb[survive]
+        o, d, beta = new_o[survive], new_d[survive], new_beta[survive]
+        idx, nd, ngl, ntr = idx[keep], nd[keep], ngl[keep], ntr[keep]
+        prev_delta, chain, seen_delta = prev_delta[keep], chain[keep], seen_delta[keep]
+        depth += 1
+    return ind, caus
+
+
+def _trace_bounce(ctx, o, d, depth, cancel, first_hit, first_prim):
+    """One bounce's closest hits; the first bounce's distances and triangles go to ``first_hit`` /
+    ``first_prim`` when given."""
+    check_cancel(cancel)
+    hits = ctx.tracer.intersect(o, d)
+    if depth == 0 and first_hit is not None:
+        first_hit[:] = hits.t
+    if depth == 0 and first_prim is not None:
+        first_prim[:] = hits.prim
+    return hits
+
+
+@jit.kernel
+def _bounce_kernel(p, ng, ns, ng_raw, ns_raw, wo, mat, d, go, gb, beta, nd, ngl, ntr, prev_delta, chain, seen_delta,
+                   u_lobe, u1, u2, u_rr, kd, f0, spec_on, alpha, p_spec, delta, glass, mirror, ior, tint,
+                   max_glossy, max_transmission, below_max, new_o, new_d, new_beta, survive):
+    """The next ray of each path ``gb`` (batch rows; its surface point ``go``, a row of ``p``).
+
+    A delta vertex reflects or refracts (``delta_scatter_helper``, u_lobe choosing by Fresnel) while
+    the glossy / transmission limits allow; a non-delta vertex takes one BSDF sample, with Russian
+    roulette after two non-delta bounces. The path's counters and flags are updated in place; the new
+    ray starts off the surface on the side it leaves to (``tracer.offset_origin``).
+    """
+    for j in range(go.shape[0]):
+        i = go[j]
+        g = gb[j]
+        m = mat[i]
+        px, py, pz = p[i, 0], p[i, 1], p[i, 2]
+        big = max(max(abs(px), abs(py)), abs(pz))
+        eps = np.float32(1e-4) + np.float32(1e-5) * big
+        if delta[m]:
+            ix, iy, iz, tr, tg, tb, refr = delta_scatter_helper(glass, mirror, ior, tint, m, ng_raw[i, 0],
+                                                                ng_raw[i, 1], ng_raw[i, 2], ns_raw[i, 0],
+                                                                ns_raw[i, 1], ns_raw[i, 2], d[g, 0], d[g, 1],
+                                                                d[g, 2], u_lobe[j])
+            if refr:
+                ntr[g] += 1
+            else:
+                ngl[g] += 1
+            prev_delta[g] = True
+            seen_delta[g] = True
+            survive[j] = ngl[g] <= max_glossy and ntr[g] <= max_transmission and below_max
+            if not survive[j]:
+                continue
+            gnx, gny, gnz = ng_raw[i, 0], ng_raw[i, 1], ng_raw[i, 2]
+            if gnx * ix + gny * iy + gnz * iz < 0:
+                eps = -eps
+            new_o[j, 0], new_o[j, 1], new_o[j, 2] = px + gnx * eps, py + gny * eps, pz + gnz * eps
+            new_d[j, 0], new_d[j, 1], new_d[j, 2] = ix, iy, iz
+            new_beta[j, 0], new_beta[j, 1], new_beta[j, 2] = beta[g, 0] * tr, beta[g, 1] * tg, beta[g, 2] * tb
+            continue
+        ix, iy, iz, wr, wg, wb, valid = sample_kernel(kd, f0, spec_on, alpha, p_spec, m, ns[i, 0], ns[i, 1],
+                                                      ns[i, 2], wo[i, 0], wo[i, 1], wo[i, 2], u_lobe[j], u1[j], u2[j])
+        gnx, gny, gnz = ng[i, 0], ng[i, 1], ng[i, 2]
+        valid = valid and gnx * ix + gny * iy + gnz * iz > 0
+        br, bg, bb = beta[g, 0] * wr, beta[g, 1] * wg, beta[g, 2] * wb
+        q = 1.0
+        if nd[g] >= 2:
+            q = min(max(max(max(br, bg), bb), 0.05), 1.0)
+        nd[g] += 1
+        prev_delta[g] = False
+        chain[g] = False
+        survive[j] = valid and u_rr[j] < q
+        if not survive[j]:
+            continue
+        new_o[j, 0], new_o[j, 1], new_o[j, 2] = px + gnx * eps, py + gny * eps, pz + gnz * eps  # ng . wi > 0
+        new_d[j, 0], new_d[j, 1], new_d[j, 2] = ix, iy, iz
+        inv = np.float32(1.0 / q)
+        new_beta[j, 0], new_beta[j, 1], new_beta[j, 2] = br * inv, bg * inv, bb * inv
+
+
+def _accumulate(ind, caus, rows, value, chain):
+    """Add per-path ``value`` to caustic or indirect radiance (``rows`` are unique: one per live path)."""
+    if chain.all():
+        caus[rows] += value
+    elif not chain.any():
+        ind[rows] += value
+    else:
+        caus[rows[chain]] += value[chain]
+        ind[rows[~chain]] += value[~chain]

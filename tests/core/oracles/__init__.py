@@ -1,0 +1,1 @@
+"""numpy oracles of the product's compiled kernels (tests only)."""

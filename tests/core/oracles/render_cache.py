@@ -1,0 +1,413 @@
+"""numpy forms of the render cache's compiled passes, kept as test oracles (issue 17: one form per pass).
+
+Each function computes, array at a time, what the product's kernel computes (Walter et al. 1999,
+2002; ``ilv_engine/render_cache/``):
+
+* :func:`reproject`        ``reproject.reproject`` (z-buffer, back faces, depth culling, the edge ray test)
+* :func:`fill_holes`       ``holes.fill_holes`` (3x3 tent, 7x7 box prefilter, growth passes)
+* :func:`priority_image`   ``priority.priority_image``
+* :func:`error_diffusion`  ``dither.error_diffusion`` (the classical Floyd-Steinberg loop, in Python)
+* :func:`pixel_filter`     ``reconstruction.pixel_filter``
+* :func:`add`, :func:`grow_older`  ``points.PointCache.add`` and ``grow_older``
+
+The kernels of ``reproject``, ``priority_image``, ``error_diffusion``, ``pixel_filter`` and the point
+cache add in these functions' order and give the same bits; the hole filling sums in another order.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ilv_engine.camera import inverse4, project
+from ilv_engine.render_cache.points import MAX_AGE
+from ilv_engine.render_cache.reproject import ISOLATED, Frame
+from ilv_engine.sampling import pixel_taps
+
+FILL_3X3 = ((1, 2, 1), (2, 4, 2), (1, 2, 1))
+BOX_3X3 = ((1, 1, 1), (1, 1, 1), (1, 1, 1))
+
+
+def _neighbour_sum(a, weights):
+    """Sum over the 3x3 neighbourhood with a 3x3 weight table (zero padding).
+
+    Separable tables (an outer product of one 3-tap row with itself, as every table used
+    here is) take two 3-tap passes; others the nine shifted products.
+    """
+    wt = np.asarray(weights, np.float32)
+    row = wt[1]
+    if row[1] != 0 and np.allclose(np.outer(row, row) / row[1], wt):
+        t = row / np.sqrt(row[1])
+        return separable_taps(separable_taps(np.asarray(a, np.float32), t, 0), t, 1)
+    H, W = a.shape[:2]
+    pad = np.pad(a, ((1, 1), (1, 1)) + ((0, 0),) * (a.ndim - 2))
+    out = np.zeros_like(a, dtype=np.float32)
+    for dy in range(3):
+        for dx in range(3):
+            w = wt[dy][dx]
+            if w:
+                out += w * pad[dy:dy + H, dx:dx + W]
+    return out
+
+
+def separable_taps(a, taps, axis):
+    """Filter ``a`` along ``axis`` (0: y, 1: x) with odd-length ``taps`` (centre in the middle), zero padding."""
+    r = len(taps) // 2
+    out = a * np.float32(taps[r])
+    n = a.shape[axis]
+    for k in range(1, min(r, n - 1) + 1):
+        lo = [slice(None)] * a.ndim
+        hi = [slice(None)] * a.ndim
+        lo[axis], hi[axis] = slice(0, n - k), slice(k, n)
+        lo, hi = tuple(lo), tuple(hi)
+        if taps[r - k]:
+            out[hi] += np.float32(taps[r - k]) * a[lo]   # the neighbour k before
+        if taps[r + k]:
+            out[lo] += np.float32(taps[r + k]) * a[hi]   # the neighbour k after
+    return out
+
+
+def _min3x3(a):
+    """Minimum over each pixel's 3x3 neighbourhood (inf outside the image)."""
+    m = a.copy()
+    m[1:] = np.minimum(m[1:], a[:-1])
+    m[:-1] = np.minimum(m[:-1], a[1:])
+    out = m.copy()
+    out[:, 1:] = np.minimum(out[:, 1:], m[:, :-1])
+    out[:, :-1] = np.minimum(out[:, :-1], m[:, 1:])
+    return out
+
+
+def _box(a, radius, axis):
+    """Box sum of width 2 radius + 1 along ``axis`` by a running sum (zero padding)."""
+    n = a.shape[axis]
+    c = np.cumsum(a, axis=axis, dtype=np.float32)
+    c = np.concatenate([np.zeros_like(np.take(c, [0], axis=axis)), c], axis=axis)
+    hi = np.minimum(np.arange(n) + radius + 1, n)
+    lo = np.maximum(np.arange(n) - radius, 0)
+    return np.take(c, hi, axis=axis) - np.take(c, lo, axis=axis)
+
+
+def _nearer_neighbours(depth, has, factor):
+    """How many of each pixel's 3x3 neighbours (itself not counted) hold a point nearer than its depth / factor."""
+    H, W = depth.shape
+    pad = np.pad(np.where(has, depth, np.float32(np.inf)).astype(np.float32), 1, constant_values=np.inf)
+    n = np.zeros((H, W), np.int32)
+    for dy in range(3):
+        for dx in range(3):
+            if dy != 1 or dx != 1:
+                n += pad[dy:dy + H, dx:dx + W] * factor < depth
+    return n
+
+
+def _facing(camera, position, normal):
+    """n . (p - eye) for perspective cameras, n . view direction for orthographic ones: > 0 where a
+    point's stored normal (the side it was seen from) faces away from ``camera``."""
+    cam_to_world = inverse4(camera.view_matrix)
+    nx, ny, nz = normal[:, 0], normal[:, 1], normal[:, 2]
+    if camera.is_ortho:
+        v = (-cam_to_world[:3, 2]).astype(np.float32)  # the view direction
+        return nx * v[0] + ny * v[1] + nz * v[2]
+    e = cam_to_world[:3, 3].astype(np.float32)  # n . (p - eye), written out
+    return nx * (position[:, 0] - e[0]) + ny * (position[:, 1] - e[1]) + nz * (position[:, 2] - e[2])
+
+
+
+def reproject(points, camera, depth_tolerance=0.1, view=None, occluded=None, suspect=None):
+    """``reproject.reproject``: project the live points of ``points`` into ``camera``; z-buffer and depth-cull them.
+
+    ``view``: the id of the current camera view; points computed for it are never culled.
+    ``occluded`` (optional): ``occluded(camera, positions, normals) -> bool`` tells whether something
+    hides each position from the camera (a ray test). It is asked only about older points
+    whose 3x3 neighbourhood holds points of another orientation (edges and corners, where
+    depth cannot tell a point just behind a wall's edge from a visible one: a corner seen
+    from outside).
+
+    ``suspect`` (optional, with ``occluded``): ``(region, before)``, an (H, W) bool image and a view
+    id; points in that region computed before that view are ray-tested too (the places where a
+    scene edit may have put an object in front of them, see ``edits``).
+
+    Every slot of the cache is projected, dead or alive (the cache is nearly full after a few
+    frames, and gathering the live ones first cost more than projecting the rest).
+    """
+    H, W = camera.height, camera.width
+    npx = H * W
+    depth_img = np.full(npx, np.inf, np.float32)
+    point_img = np.full(npx, -1, np.int64)
+    count = np.zeros(npx, np.int32)
+    if points.alive.any():
+        px, py, depth = project(camera, points.position)
+        near = 0.0 if camera.is_ortho else 1e-6
+        # comparisons with NaN are false, so non-finite projections drop out here too
+        ok = points.alive & (px >= 0) & (px < W) & (py >= 0) & (py < H) & (depth > near) & (depth < np.inf)
+        ok &= _facing(camera, points.position, points.normal) <= 0
+        # a mixed point (a silhouette pixel's average of two surfaces) serves only its own view
+        ok &= ~(points.mixed & ((points.view != view) if view is not None else True))
+        slots = np.flatnonzero(ok)
+        pix = py[slots].astype(np.int64) * W + px[slots].astype(np.int64)  # floor: both are >= 0
+        depth = depth[slots]
+        count = np.bincount(pix, minlength=npx).astype(np.int32)
+        # a point computed for the current view was hit by its own pixel's ray: it wins that pixel
+        zkey = depth if view is None else np.where(points.view[slots] == view, np.float32(-1.0), depth)
+        zbuf = np.full(npx, np.inf, np.float32)
+        np.minimum.at(zbuf, pix, zkey)
+        win = np.flatnonzero(zkey <= zbuf[pix])
+        wpix = pix[win]
+        np.minimum.at(depth_img, wpix, depth[win])
+        point_img[wpix] = slots[win]
+        # ties (equal depth, or several points of the current view): the youngest point of the pixel
+        tie = np.bincount(wpix, minlength=npx)[wpix] > 1
+        if tie.any():
+            tw = win[tie]
+            tpix, tage = pix[tw], points.age[slots[tw]]
+            youngest = np.full(npx, MAX_AGE + 1, np.int16)
+            np.minimum.at(youngest, tpix, tage)
+            sel = tw[tage == youngest[tpix]]
+            point_img[pix[sel]] = slots[sel]
+    depth2 = depth_img.reshape(H, W)
+    point2 = point_img.reshape(H, W)
+    # depth culling: farther than the 3x3 neighbourhood's average depth by more than the tolerance
+    has = point2 >= 0
+    dsum = _neighbour_sum(np.where(has, depth2, 0.0).astype(np.float32), BOX_3X3)
+    dcnt = _neighbour_sum(has.astype(np.float32), BOX_3X3)
+    avg = dsum / np.maximum(dcnt, 1)
+    # points computed for the previous frame (age 0) are exempt: shot through their own pixel, they
+    # are right at silhouettes, where the average mixes near and far depths (else they would be
+    # culled and recomputed forever there)
+    slot = np.where(has, point2, 0)
+    fresh = has & ((points.age[slot] == 0) | ((points.view[slot] == view) if view is not None else False))
+    factor = np.float32(1.0 + depth_tolerance)
+    behind = depth2 > avg * factor
+    # a background point (no normal) lies 1e4 scene sizes away: one near neighbour alone pulls the
+    # average below it (an old point among background, or a surface's last sample at its edge), and
+    # the background around that one point would be culled and filled with its colour. It is
+    # culled only when most of its neighbours lie clearly in front of it.
+    nrm = np.where(has[..., None], np.take(points.normal, slot, axis=0), np.float32(0.0))
+    background = has & (np.einsum("hwc,hwc->hw", nrm, nrm) == 0)
+    if background.any():
+        behind = np.where(background, 2 * _nearer_neighbours(depth2, has, factor) > dcnt - 1, behind)
+    culled = has & ~fresh & behind & (dcnt >= 3)
+    # ... and a fresh point occludes older points in its 3x3 neighbourhood that lie farther: where a
+    # surface without cached points (the outside of a wall the camera moved past) now hides older
+    # points, its first few samples are too sparse for the average test above
+    near_fresh = _min3x3(_min3x3(np.where(fresh, depth2, np.inf).astype(np.float32)))
+    culled |= has & ~fresh & (depth2 > near_fresh * (1.0 + depth_tolerance))
+    if occluded is not None:
+        around = _neighbour_sum(nrm, BOX_3X3)  # the neighbourhood's normals
+        # mean cosine between a point's normal and its neighbours' (background points, without a
+        # normal, count as disagreeing): below 0.9 at edges, corners and silhouettes
+        agree = np.einsum("hwc,hwc->hw", around, nrm) / np.maximum(dcnt, 1)
+        # ... and a point nearly alone in its 3x3 (a few old points among holes): the surface that hides
+        # it may have no cached points yet (the outside of a wall that just came into view), and
+        # hole filling would spread its colour over that surface
+        doubt = (agree < 0.9) | (dcnt < ISOLATED)
+        if suspect is not None:
+            region, before = suspect
+            doubt |= region & (points.view[slot] < before)
+        ask = has & ~fresh & ~culled & doubt & (np.einsum("hwc,hwc->hw", nrm, nrm) > 0)
+        if ask.any():
+            hidden = np.zeros((H, W), bool)
+            hidden[ask] = occluded(camera, points.position[point2[ask]], nrm[ask])
+            culled |= hidden
+    point2 = np.where(culled, -1, point2)
+    depth2 = np.where(culled, np.inf, depth2).astype(np.float32)
+    has = point2 >= 0
+    slot = np.where(has, point2, 0)
+    color = np.where(has[..., None], np.take(points.radiance, slot, axis=0), np.float32(0.0))
+    age = np.where(has, points.age[slot], np.uint8(MAX_AGE))
+    weight = np.where(has, points.weight[slot], np.float32(0.0))
+    return Frame(color, depth2, point2, age, weight, count.reshape(H, W))
+
+
+
+def _gather(weighted, hasf, ys, xs, radius, weights=None):
+    """Weighted colour sum and weight of each pixel (ys, xs)'s neighbourhood (zero outside the image)."""
+    H, W = hasf.shape
+    Wp = W + 2 * radius
+    cp = np.pad(weighted, ((radius, radius), (radius, radius), (0, 0))).reshape(-1, 3)
+    hp = np.pad(hasf, radius).ravel()
+    at = (ys + radius) * Wp + (xs + radius)  # flat indices into the padded image
+    num = np.zeros((len(ys), 3), np.float32)
+    den = np.zeros(len(ys), np.float32)
+    for dy in range(-radius, radius + 1):
+        for dx in range(-radius, radius + 1):
+            w = 1.0 if weights is None else weights[dy + 1][dx + 1]
+            k = at + (dy * Wp + dx)
+            if w == 1.0:
+                num += np.take(cp, k, axis=0)
+                den += np.take(hp, k)
+            else:
+                num += np.float32(w) * np.take(cp, k, axis=0)
+                den += np.float32(w) * np.take(hp, k)
+    return num, den
+
+
+def fill_holes(frame):
+    """``holes.fill_holes``: 3x3 weighted, 7x7 prefilter where sparse, then growth passes.
+
+    Each filter runs as a gather over the pixels that need it when they are few (a sixth of a
+    jittered point set's pixels end up empty after a small camera move), over the whole image
+    when they are many.
+    """
+    has = ~frame.empty
+    hole = ~has
+    n_holes = int(hole.sum())
+    if n_holes == 0 or n_holes == hole.size:  # nothing to fill, or nothing to fill from
+        return frame
+    hasf = has.astype(np.float32)
+    weighted = frame.color * hasf[..., None]
+    color = frame.color.copy()
+    if n_holes < hole.size // 8:
+        ys, xs = np.nonzero(hole)
+        num, den = _gather(weighted, hasf, ys, xs, 1, FILL_3X3)
+        ok = den > 0
+        color[ys[ok], xs[ok]] = num[ok] / den[ok, None]
+        sparse = np.zeros(hole.shape, bool)
+        sparse[ys[~ok], xs[~ok]] = True
+    else:
+        num = _neighbour_sum(weighted, FILL_3X3)
+        den = _neighbour_sum(hasf, FILL_3X3)
+        near = hole & (den > 0)
+        color = np.where(near[..., None], num / np.maximum(den, np.float32(1e-30))[..., None], color)
+        sparse = hole & (den == 0)
+    n_sparse = int(sparse.sum())
+    if n_sparse == 0:
+        frame.color = color
+        return frame
+    # 7x7 box prefilter
+    if n_sparse < hole.size // 32:
+        sy, sx = np.nonzero(sparse)
+        num, den = _gather(weighted, hasf, sy, sx, 3)
+        ok = den > 0
+        color[sy[ok], sx[ok]] = num[ok] / den[ok, None]
+        left = np.zeros(hole.shape, bool)
+        left[sy[~ok], sx[~ok]] = True
+    else:
+        n = _box(_box(weighted, 3, 0), 3, 1)
+        d = _box(_box(hasf, 3, 0), 3, 1)
+        ok = sparse & (d > 0)
+        color[ok] = n[ok] / d[ok, None]
+        left = sparse & ~ok
+    # still empty (a sparse first picture, a wide disocclusion): grow the filled region 3 pixels a pass
+    # (a gather where few are left, else box filters within the bounding box of what is left)
+    known = ~left
+    H, W = known.shape
+    for _ in range(16):
+        ys, xs = np.nonzero(~known)
+        if len(ys) == 0:
+            break
+        if len(ys) < known.size // 32:  # few: gather each one's 7x7
+            kf = known.astype(np.float32)
+            num, den = _gather(color * kf[..., None], kf, ys, xs, 3)
+            ok = den > 0
+            if not ok.any():
+                break
+            color[ys[ok], xs[ok]] = num[ok] / den[ok, None]
+            known[ys[ok], xs[ok]] = True
+            continue
+        y0, y1 = max(ys.min() - 3, 0), min(ys.max() + 4, H)
+        x0, x1 = max(xs.min() - 3, 0), min(xs.max() + 4, W)
+        kw, cw = known[y0:y1, x0:x1], color[y0:y1, x0:x1]
+        kf = kw.astype(np.float32)
+        n = _box(_box(cw * kf[..., None], 3, 0), 3, 1)
+        d = _box(_box(kf, 3, 0), 3, 1)
+        ok = ~kw & (d > 0)
+        if not ok.any():
+            break
+        cw[ok] = n[ok] / d[ok, None]
+        kw |= ok
+    frame.color = color
+    return frame
+
+
+def priority_image(frame, use_weight=True, still=False):
+    """``priority.priority_image``: age, density, 1 / W; holes from their 3x3's emptiness or neighbours."""
+    has = ~frame.empty
+    p = frame.age.astype(np.float32) / MAX_AGE
+    inside = _neighbour_sum(np.ones(has.shape, np.float32), BOX_3X3)  # fewer neighbours at the border
+    around = _neighbour_sum(has.astype(np.float32), BOX_3X3)  # points in each 3x3
+    density = around / inside
+    p = np.maximum(p, 1.0 - density)
+    if use_weight:
+        w = frame.weight
+        p = np.where(w > 0, p / np.maximum(w, 1e-6), 1.0)
+    if still:
+        p = np.where(has, p, 1.0)
+    else:
+        nb = _neighbour_sum(np.where(has, p, 0.0).astype(np.float32), BOX_3X3) / np.maximum(around, 1)
+        p = np.where(has, p, np.maximum(1.0 - density, nb))
+    return np.clip(p, 0.0, 1.0).astype(np.float32)
+
+
+def error_diffusion(values, threshold=0.5):
+    """``dither.error_diffusion``: the classical loop (Floyd & Steinberg 1976), pushing each error forward."""
+    v = np.asarray(values, np.float64).copy()
+    H, W = v.shape
+    out = np.zeros((H, W), bool)
+    for y in range(H):
+        for x in range(W):
+            on = v[y, x] >= threshold
+            out[y, x] = on
+            e = v[y, x] - on
+            if x + 1 < W:
+                v[y, x + 1] += e * 7 / 16
+            if y + 1 < H:
+                if x > 0:
+                    v[y + 1, x - 1] += e * 3 / 16
+                v[y + 1, x] += e * 5 / 16
+                if x + 1 < W:
+                    v[y + 1, x + 1] += e * 1 / 16
+    return out
+
+
+def pixel_filter(image, filter_width=1.5, filter_type="BLACKMAN_HARRIS"):
+    """``reconstruction.pixel_filter``: two separable passes of shifted sums, renormalised at the border."""
+    taps = pixel_taps(float(filter_width), str(filter_type))
+    if len(taps) == 1:
+        return image
+    img = np.asarray(image, np.float32)
+    H, W = img.shape[:2]
+    out = separable_taps(separable_taps(img, taps, 0), taps, 1)
+    ones = np.ones(max(H, W), np.float32)
+    norm = np.outer(separable_taps(ones[:H], taps, 0), separable_taps(ones[:W], taps, 0))
+    return out / norm[..., None]
+
+
+def add(points, position, radiance, weight=None, obj=None, view=-1, normal=None):
+    """``PointCache.add`` on ``points``: dead slots first (in slot order), then the oldest live ones."""
+    n = len(position)
+    if n == 0:
+        return np.zeros(0, np.int64)
+    cap = points.capacity
+    if n > cap:
+        position, radiance = position[-cap:], radiance[-cap:]
+        weight = None if weight is None else weight[-cap:]
+        obj = None if obj is None else obj[-cap:]
+        normal = None if normal is None else normal[-cap:]
+        n = cap
+    free = np.nonzero(~points.alive)[0]
+    if len(free) >= n:
+        slots = free[:n]
+    else:
+        alive = np.nonzero(points.alive)[0]
+        oldest = alive[np.argsort(-points.age[alive].astype(np.int16), kind="stable")[:n - len(free)]]
+        slots = np.concatenate([free, oldest])
+    points.position[slots] = position
+    points.radiance[slots] = radiance
+    points.age[slots] = 0
+    points.weight[slots] = 1.0 if weight is None else weight
+    points.object[slots] = -1 if obj is None else obj
+    points.normal[slots] = 0.0 if normal is None else normal
+    points.samples[slots] = 1
+    points.view[slots] = view
+    points.mixed[slots] = False
+    points.alive[slots] = True
+    return slots
+
+
+def grow_older(points, slots=None, amount=1):
+    """``PointCache.grow_older`` on ``points``: the live ones (among ``slots``) age; MAX_AGE evicts."""
+    idx = np.nonzero(points.alive)[0]
+    if slots is not None:
+        idx = np.intersect1d(idx, np.asarray(slots))
+    a = points.age[idx].astype(np.int16) + int(amount)
+    points.age[idx] = np.minimum(a, MAX_AGE).astype(np.uint8)
+    points.alive[idx[a >= MAX_AGE]] = False
