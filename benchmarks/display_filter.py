@@ -35,7 +35,8 @@ def main():
     from ilv_engine.cli import ilv_settings_for, settings_for  # noqa: PLC0415
     from ilv_engine.blender.export import export_scene  # noqa: PLC0415
     from ilv_engine.imageio import read_rgb  # noqa: PLC0415
-    from ilv_engine.session import ViewportSession, orbit_cameras  # noqa: PLC0415
+    from ilv_engine.camera import orbit_cameras  # noqa: PLC0415
+    from ilv_engine.session import ViewportSession  # noqa: PLC0415
     from orbit_table import cycles_view  # noqa: PLC0415
 
     os.makedirs(args.out, exist_ok=True)

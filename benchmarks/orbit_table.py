@@ -52,7 +52,7 @@ def main():
     from ilv_engine.imageio import read_rgb  # noqa: PLC0415
     from ilv_engine.metrics import relmse  # noqa: PLC0415
     from ilv_engine.blender.reference import render_cycles  # noqa: PLC0415
-    from ilv_engine.session import orbit_cameras  # noqa: PLC0415
+    from ilv_engine.camera import orbit_cameras  # noqa: PLC0415
 
     os.makedirs(args.out, exist_ok=True)
     w, h = args.resolution

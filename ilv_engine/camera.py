@@ -78,3 +78,24 @@ def project(camera, points):
     px = (cx / w + 1.0) * (0.5 * camera.width)
     py = (1.0 - cy / w) * (0.5 * camera.height)
     return px, py, -view_z
+
+
+def orbit_cameras(camera, scene, frames, degrees):
+    """Frame k: ``camera`` rotated about the world Z axis through the centre of the bounding box of the
+    mesh geometry by degrees * k / (frames - 1), counter-clockwise seen from +Z."""
+    from .scene import Camera  # noqa: PLC0415  (scene imports this module)
+
+    b = scene.bounds()
+    centre = np.zeros(3) if b is None else 0.5 * (np.asarray(b[0], np.float64) + np.asarray(b[1], np.float64))
+    cam_to_world = np.linalg.inv(camera.view_matrix)
+    out = []
+    for k in range(frames):
+        a = np.radians(degrees * k / max(frames - 1, 1))
+        rz = np.eye(4)
+        rz[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+        t, ti = np.eye(4), np.eye(4)
+        t[:3, 3], ti[:3, 3] = centre, -centre
+        m = t @ rz @ ti @ cam_to_world
+        out.append(Camera(np.linalg.inv(m), camera.projection_matrix.copy(), camera.width, camera.height,
+                          camera.is_ortho))
+    return out

@@ -171,7 +171,8 @@ def cmd_orbit(args):
     """Frames of an orbit through the viewport session (the same code the viewport uses)."""
     from .blender.export import export_scene  # noqa: PLC0415
     from .imageio import write_exr  # noqa: PLC0415
-    from .session import ViewportSession, orbit_cameras  # noqa: PLC0415
+    from .camera import orbit_cameras  # noqa: PLC0415
+    from .session import ViewportSession  # noqa: PLC0415
 
     bpy = _import_bpy()
     scene = load_scene(args.scene, args.resolution)

@@ -60,6 +60,22 @@ def _load():
 _PACKAGE = __name__.rsplit(".", 1)[0]  # "ilv_engine", or "bl_ext.<repo>.ilv_preview.ilv_engine" in Blender
 
 
+def _package_stamp():
+    """(path, mtime, size) of every Python source of the package, read once a process."""
+    stamp = _state.get("stamp")
+    if stamp is None:
+        root = os.path.dirname(os.path.abspath(__file__))
+        rows = []
+        for folder, dirs, files in os.walk(root):
+            dirs[:] = sorted(d for d in dirs if d != "__pycache__")
+            for f in sorted(files):
+                if f.endswith(".py"):
+                    st = os.stat(os.path.join(folder, f))
+                    rows.append((os.path.relpath(os.path.join(folder, f), root), st.st_mtime_ns, st.st_size))
+        stamp = _state["stamp"] = tuple(rows)
+    return stamp
+
+
 def _install_locator():
     """Keep the cached machine code of this package's kernels apart per import name.
 
@@ -67,8 +83,9 @@ def _install_locator():
     module it was compiled under: one written while the code was ``ilv_engine`` (the command line)
     fails to load under ``bl_ext.<repo>.ilv_preview.ilv_engine`` (the add-on) or a test's name,
     with "No module named ...". This locator is numba's own, with the module's name added to the
-    file names, so each import name keeps its own entries; other packages' functions are left to
-    numba's locators."""
+    file names, so each import name keeps its own entries, and with a source stamp that covers
+    every source file of the package (numba's covers the kernel's own file only, not the helpers
+    it inlines from other files); other packages' functions are left to numba's locators."""
     import hashlib  # noqa: PLC0415
 
     from numba.core import caching  # noqa: PLC0415
@@ -97,6 +114,11 @@ def _install_locator():
 
         def get_disambiguator(self):
             return f"{self._inner.get_disambiguator()}-{self._tag}"
+
+        def get_source_stamp(self):
+            # a kernel inlines helpers and kernels of other files: its machine code is stale when
+            # any source of the package changed (a developer's edit, an extension update)
+            return self._inner.get_source_stamp(), _package_stamp()
 
         def __getattr__(self, name):  # ensure_cache_path, get_cache_path, get_source_stamp ...
             return getattr(self._inner, name)
@@ -242,3 +264,12 @@ def _helper_pool():
 
 
 _HELPER = None
+
+
+def shutdown():
+    """Stop the helper threads (add-on unregister); a later pass starts them again."""
+    global _HELPER
+    with _lock:
+        pool, _HELPER = _HELPER, None
+    if pool is not None:
+        pool.shutdown(wait=True)

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .camera import generate_rays, inverse4, project
+from .edits import edit_region
 from .ilv import ILVCache, ILVSettings, RecordPolicy
 from .integrator import COMPONENTS, RenderContext, render_image, shade_pixels
 from .render_cache.points import PointCache
@@ -129,6 +130,8 @@ class ViewportSession:
             self._pool.shutdown(wait=True)
             self._pool = ThreadPoolExecutor(max_workers=self._threads, thread_name_prefix="ilv-shade")
         self.rng = np.random.default_rng([self.settings.seed, 11])
+        self.frame_index = 0
+        self._camera = None  # the next frame is a first picture, as in a fresh session
         self._sec_per_pixel = None  # a pixel's cost changes with the settings
         self._reset_caches()
         return True
@@ -201,28 +204,13 @@ class ViewportSession:
         return edit
 
     def _suspect(self, camera):
-        """(region, before) for ``reproject``: the screen rectangles of the recent edits' boxes."""
+        """(region, before) for ``reproject``: where the recent edits' boxes are on screen."""
         if not self._edits or self.points is None:
             return None
-        P = self.points
-        alive = P.alive
-        oldest = int(P.view[alive].min()) if alive.any() else self.view_id
+        alive = self.points.alive
+        oldest = int(self.points.view[alive].min()) if alive.any() else self.view_id
         self._edits = [e for e in self._edits if oldest < e[1]]  # no point from before it is left
-        if not self._edits:
-            return None
-        H, W = camera.height, camera.width
-        region = np.zeros((H, W), bool)
-        for boxes, _ in self._edits:
-            for lo, hi in boxes:
-                corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-                px, py, depth = project(camera, corners)
-                if (depth <= 0).any() or not np.isfinite(px).all():
-                    region[:] = True  # the box reaches behind the camera: anywhere
-                    continue
-                x0, x1 = int(np.clip(np.floor(px.min()) - 1, 0, W)), int(np.clip(np.ceil(px.max()) + 1, 0, W))
-                y0, y1 = int(np.clip(np.floor(py.min()) - 1, 0, H)), int(np.clip(np.ceil(py.max()) + 1, 0, H))
-                region[y0:y1, x0:x1] = True
-        return region, max(e[1] for e in self._edits)
+        return edit_region(self._edits, camera)
 
     def close(self):
         """Stop the shading threads (the session cannot step afterwards). An error of the records
@@ -361,28 +349,12 @@ class ViewportSession:
         image = frame.color
         self.points.grow_older()  # every point ages a frame; the ones computed now start at 0
         # progressive refinement while the camera stays: average into the pixel's own point
-        cam_eye = inverse4(camera.view_matrix)[:3, 3].astype(np.float32)
-        slot = frame.point.ravel()[idx]
-        # only into a point computed for this view: a point reprojected from another view that won
-        # the pixel lies on whatever surface that view saw (a wall the new sample may miss entirely)
-        refine = ((slot >= 0) & (self.points.view[np.maximum(slot, 0)] == self.view_id) if still
-                  else np.zeros(len(idx), bool))
-        if refine.any():
-            s = slot[refine]
-            # a sample of another surface than the point's (at a silhouette: one hits the wall, one
-            # the background) still refines this view's pixel, but the point is marked mixed: its
-            # radiance no longer belongs to its position alone, and other views do not reproject it
-            P = self.points
-            old_d = np.linalg.norm(P.position[s] - cam_eye, axis=1)
-            new_d = np.linalg.norm(position[refine] - cam_eye, axis=1)
-            P.mixed[s] |= np.abs(new_d - old_d) > 0.01 * np.minimum(old_d, new_d)
-            n = self.points.samples[s].astype(np.float32)
-            self.points.radiance[s] = (self.points.radiance[s] * n[:, None] + radiance[refine]) / (n + 1)[:, None]
-            self.points.samples[s] = np.minimum(self.points.samples[s].astype(np.int64) + 1, 2 ** 31 - 1)
-            self.points.age[s] = 0
-            self.points.weight[s] = weight[refine]
-            radiance = radiance.copy()
-            radiance[refine] = self.points.radiance[s]
+        if still:
+            cam_eye = inverse4(camera.view_matrix)[:3, 3].astype(np.float32)
+            refine, radiance = self.points.refine(frame.point.ravel()[idx], self.view_id, cam_eye, position,
+                                                  radiance, weight)
+        else:
+            refine = np.zeros(len(idx), bool)
         new = ~refine
         self.points.add(position[new], radiance[new], weight[new], view=self.view_id, normal=normal[new])
         flat = image.reshape(-1, 3)
@@ -481,23 +453,3 @@ class ViewportSession:
             normal[hit] = np.where((np.einsum("ij,ij->i", ng, d[hit]) > 0)[:, None], -ng, ng)
         return radiance, position, weights.astype(np.float32), normal
 
-
-def orbit_cameras(camera, scene, frames, degrees):
-    """Frame k: ``camera`` rotated about the world Z axis through the centre of the bounding box of the
-    mesh geometry by degrees * k / (frames - 1), counter-clockwise seen from +Z."""
-    from .scene import Camera  # noqa: PLC0415
-
-    b = scene.bounds()
-    centre = np.zeros(3) if b is None else 0.5 * (np.asarray(b[0], np.float64) + np.asarray(b[1], np.float64))
-    cam_to_world = np.linalg.inv(camera.view_matrix)
-    out = []
-    for k in range(frames):
-        a = np.radians(degrees * k / max(frames - 1, 1))
-        rz = np.eye(4)
-        rz[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
-        t, ti = np.eye(4), np.eye(4)
-        t[:3, 3], ti[:3, 3] = centre, -centre
-        m = t @ rz @ ti @ cam_to_world
-        out.append(Camera(np.linalg.inv(m), camera.projection_matrix.copy(), camera.width, camera.height,
-                          camera.is_ortho))
-    return out

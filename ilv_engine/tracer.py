@@ -38,6 +38,15 @@ def _pool():
         return _POOL
 
 
+def shutdown():
+    """Stop the tracing threads (add-on unregister); a later query starts them again."""
+    global _POOL
+    with _POOL_LOCK:
+        pool, _POOL = _POOL, None
+    if pool is not None:
+        pool.shutdown(wait=True)
+
+
 @dataclass
 class Hits:
     """Closest hits of a batch of rays; ``prim < 0`` marks a miss."""

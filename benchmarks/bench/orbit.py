@@ -4,7 +4,8 @@ from __future__ import annotations
 import numpy as np
 
 from ilv_engine.ilv import ILVSettings
-from ilv_engine.session import ViewportSession, orbit_cameras
+from ilv_engine.camera import orbit_cameras
+from ilv_engine.session import ViewportSession
 from ilv_engine.settings import RenderSettings
 
 from .common import cycles, errors, export, load, median, reference_frames, set_camera, view_reference

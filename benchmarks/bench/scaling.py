@@ -14,7 +14,8 @@ import time
 from benchmarks.bench_query import run as query_run
 from ilv_engine.ilv import ILVSettings
 from ilv_engine.integrator import RenderContext
-from ilv_engine.session import ViewportSession, orbit_cameras
+from ilv_engine.camera import orbit_cameras
+from ilv_engine.session import ViewportSession
 from ilv_engine.settings import RenderSettings
 
 from .common import ROOT, Memory, export, load, median

@@ -8,7 +8,7 @@
 
 ``register`` / ``unregister`` also own the lifetimes: numba's on-disk cache goes to the
 extension's user directory, the last F12 cache is freed on file load and on unregister,
-and unregister stops the viewport workers and the redraw timer.
+and unregister stops the viewport workers, the redraw timer and the thread pools.
 """
 from __future__ import annotations
 
@@ -52,13 +52,15 @@ def register(package=None):
 def unregister():
     import bpy  # noqa: PLC0415
 
-    from .. import worker  # noqa: PLC0415
+    from .. import jit, tracer, worker  # noqa: PLC0415
     from . import engine, final_render, properties, ui  # noqa: PLC0415
 
     if _on_load_pre in bpy.app.handlers.load_pre:
         bpy.app.handlers.load_pre.remove(_on_load_pre)
     worker.stop_all()
     final_render.free_last_cache()
+    jit.shutdown()
+    tracer.shutdown()
     ui.unregister()
     engine.unregister()
     properties.unregister()

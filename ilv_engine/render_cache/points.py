@@ -63,6 +63,33 @@ class PointCache:
         slots = np.zeros(0, np.int64) if every else np.ascontiguousarray(slots, np.int64).ravel()
         _grow_older_kernel(self.alive, self.age, slots, every, int(amount), MAX_AGE)
 
+    def refine(self, slot, view, eye, position, radiance, weight):
+        """A still camera's new samples averaged into the points they land on (progressive
+        refinement: each point's radiance is the mean of its samples).
+
+        ``slot``: the point shown in each sample's pixel (-1: none). Only a point computed for this
+        ``view`` is refined: one reprojected from another view that won the pixel lies on whatever
+        surface that view saw (a wall the new sample may miss entirely). A sample of another surface
+        than the point's (at a silhouette one hits the wall, one the background; told apart by the
+        distance from the camera ``eye``) still refines it, but the point is marked mixed: its
+        radiance no longer belongs to its position alone, and other views do not reproject it.
+        Returns (which samples refined a point, the radiance to show for each sample)."""
+        refine = (slot >= 0) & (self.view[np.maximum(slot, 0)] == view)
+        if not refine.any():
+            return refine, radiance
+        s = slot[refine]
+        old_d = np.linalg.norm(self.position[s] - eye, axis=1)
+        new_d = np.linalg.norm(position[refine] - eye, axis=1)
+        self.mixed[s] |= np.abs(new_d - old_d) > 0.01 * np.minimum(old_d, new_d)
+        n = self.samples[s].astype(np.float32)
+        self.radiance[s] = (self.radiance[s] * n[:, None] + radiance[refine]) / (n + 1)[:, None]
+        self.samples[s] = np.minimum(self.samples[s].astype(np.int64) + 1, 2 ** 31 - 1)
+        self.age[s] = 0
+        self.weight[s] = weight[refine]
+        radiance = radiance.copy()
+        radiance[refine] = self.radiance[s]
+        return refine, radiance
+
     def invalidate(self, mask):
         """Drop points (e.g. those on an edited object, or near an edit)."""
         self.alive &= ~np.asarray(mask, bool)

@@ -12,6 +12,8 @@ import pytest
 
 from ilv_engine import jit
 
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
 
 def _run_python(code):
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -101,3 +103,51 @@ def test_the_viewport_reports_a_missing_numba_in_one_line(monkeypatch, caplog):
     assert worker.error == jit.status() and "no numba here" in worker.error
     assert not made  # no session was made
     assert "Traceback" not in caplog.text and "zip built for this platform" in caplog.text
+
+
+_KERNEL_RUN = r"""
+import importlib, importlib.util, os, sys
+import numpy as np
+root, name = sys.argv[1], sys.argv[2]
+if name == "ilv_engine":
+    sys.path.insert(0, root)
+else:  # the same files under another package name, as Blender (bl_ext.<repo>.ilv_preview) or a test loads them
+    spec = importlib.util.spec_from_file_location(name, os.path.join(root, "__init__.py"),
+                                                  submodule_search_locations=[root])
+    sys.modules[name] = importlib.util.module_from_spec(spec)
+dither = importlib.import_module(("" if name == "ilv_engine" else name + ".") + "ilv_engine.render_cache.dither")
+out = dither.error_diffusion(np.random.default_rng(0).random((16, 20)))
+hits = sum(dither._diffuse_kernel.dispatcher().stats.cache_hits.values())
+print("RESULT", int(out.sum()), hits)
+"""
+
+
+def _run_kernel(root, name, cache_dir):
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache_dir))
+    res = subprocess.run([sys.executable, "-c", _KERNEL_RUN, root, name], env=env, capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    line = next(l for l in res.stdout.splitlines() if l.startswith("RESULT"))
+    _, ones, hits = line.split()
+    return int(ones), int(hits)
+
+
+def test_cached_kernels_load_under_every_import_name_and_follow_every_source(tmp_path):
+    """numba's cache names the module a kernel was compiled under: a process that imports the
+    package under another name (the add-on in Blender, a test) must not load that entry (it failed
+    with "No module named ...") but keep its own; and an edit of any source of the package (a
+    helper a kernel inlines lives in another file) makes the cached machine code stale."""
+    import shutil
+
+    root = tmp_path / "src"
+    shutil.copytree(ROOT, root, ignore=shutil.ignore_patterns(".git", ".venv*", "__pycache__", "out", "dist", "tests",
+                                                               "wheels", ".cache", "gui_harness", "benchmarks"))
+    cache = tmp_path / "numba"
+    first = _run_kernel(str(root), "ilv_engine", cache)
+    assert first[1] == 0  # compiled
+    assert _run_kernel(str(root), "ilv_engine", cache) == (first[0], 1)  # loaded from the cache
+    assert _run_kernel(str(root), "addon_under_another_name", cache) == (first[0], 0)  # its own entry
+    assert _run_kernel(str(root), "addon_under_another_name", cache) == (first[0], 1)
+    helper = root / "ilv_engine" / "sampling.py"  # not the kernel's file
+    helper.write_text(helper.read_text() + "\n# edited\n")
+    assert _run_kernel(str(root), "ilv_engine", cache) == (first[0], 0)  # compiled again

@@ -17,7 +17,8 @@ from ilv_engine.render_cache.priority import choose_samples, priority_image
 from ilv_engine.render_cache.reconstruction import pixel_filter
 from ilv_engine.render_cache.reproject import Frame, reproject
 from ilv_engine.scene import Camera
-from ilv_engine.session import ViewportSession, orbit_cameras
+from ilv_engine.camera import orbit_cameras
+from ilv_engine.session import ViewportSession
 from oracles import render_cache as oracle
 from test_session import ILV, SETTINGS, room
 

@@ -6,7 +6,8 @@ from core_util import box
 from ilv_engine.ilv import ILVSettings
 from ilv_engine.methods import render
 from ilv_engine.scene import POINT, Camera, SceneModel
-from ilv_engine.session import ViewportSession, orbit_cameras
+from ilv_engine.camera import orbit_cameras
+from ilv_engine.session import ViewportSession
 from ilv_engine.settings import RenderSettings
 
 

@@ -4,7 +4,8 @@ import time
 import numpy as np
 
 from test_session import ILV, SETTINGS, cam, room
-from ilv_engine.session import ViewportSession, orbit_cameras
+from ilv_engine.camera import orbit_cameras
+from ilv_engine.session import ViewportSession
 from ilv_engine.worker import ViewportWorker
 
 
