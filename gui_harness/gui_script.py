@@ -378,6 +378,34 @@ def edit_phase(area, rec):
     say("edit: " + json.dumps(out, default=str))
 
 
+def settings_phase(area, rec):
+    """Change a render setting (Light Samples) in the window while the ILV view runs, then set it
+    back: each change must reach the worker's session on the next update (settings are live, as
+    in Cycles: ``view_update`` re-reads them) and be followed by a new image."""
+    props = bpy.context.scene.ilv_preview
+    w = STATE["controller"].worker
+    out = rec["settings_change"] = {"steps": []}
+    start = int(props.light_samples)
+    for value in (start + 3, start):
+        v0, t0 = w.latest()[1], now()
+        props.light_samples = value
+        area.tag_redraw()
+        applied = None
+        while now() - t0 < 20.0:
+            sess = w.session
+            if applied is None and sess is not None and sess.settings.light_samples == value:
+                applied = now() - t0
+            if applied is not None and w.latest()[1] > v0 and any(d[0] > t0 + applied and d[2] > v0 for d in DRAWS):
+                break
+            yield 0.1
+        out["steps"].append({"light_samples": value, "applied_s": applied,
+                             "image_after_s": next((d[0] - t0 for d in DRAWS
+                                                    if applied is not None and d[0] > t0 + applied and d[2] > v0),
+                                                   None)})
+        yield 1.0
+    say("settings: " + json.dumps(out, default=str))
+
+
 # -- the run -------------------------------------------------------------------------------
 def run():
     yield ARGS.startup_s
@@ -469,6 +497,9 @@ def run():
         if mode == "ilv" and ARGS.edit_object and STATE["controller"] is not None:
             yield 0.5
             yield from edit_phase(area, rec)
+        if mode == "ilv" and STATE["controller"] is not None:
+            yield 0.5
+            yield from settings_phase(area, rec)
         rec["region"] = {"x": region.x, "y": region.y, "width": region.width, "height": region.height}
         yield 0.5
         space.shading.type = "SOLID"  # frees the render engine

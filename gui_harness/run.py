@@ -531,6 +531,12 @@ def evaluate(report, scenes, out):
                   {"edits": [{k: e[k] for k in ("full", "objects", "points_kept", "points_dropped", "records_dropped")}
                              for e in seen[:2]],
                    "steps": steps})
+        # a render setting changed in the window while the ILV view runs reaches the session and
+        # gives a new image (settings are live), and so does setting it back
+        sc_steps = (modes.get("ilv", {}).get("settings_change") or {}).get("steps", [])
+        check(report, pre + "viewport_settings_live",
+              len(sc_steps) == 2 and all(st.get("applied_s") is not None and st.get("image_after_s") is not None
+                                         for st in sc_steps), {"steps": sc_steps})
         # converged viewport image vs headless replay of the same view
         final = modes.get("ilv", {}).get("final") or {}
         gui_npy = os.path.join(d, "ilv_converged.npy")

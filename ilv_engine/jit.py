@@ -61,13 +61,14 @@ _PACKAGE = __name__.rsplit(".", 1)[0]  # "ilv_engine", or "bl_ext.<repo>.ilv_pre
 
 
 def _package_stamp():
-    """(path, mtime, size) of every Python source of the package, read once a process."""
+    """(path, mtime, size) of every Python source of the core, read once a process (the Blender
+    glue in ``blender/`` holds no kernel and no helper: an edit there recompiles nothing)."""
     stamp = _state.get("stamp")
     if stamp is None:
         root = os.path.dirname(os.path.abspath(__file__))
         rows = []
         for folder, dirs, files in os.walk(root):
-            dirs[:] = sorted(d for d in dirs if d != "__pycache__")
+            dirs[:] = sorted(d for d in dirs if d not in ("__pycache__", "blender"))
             for f in sorted(files):
                 if f.endswith(".py"):
                     st = os.stat(os.path.join(folder, f))
@@ -84,8 +85,8 @@ def _install_locator():
     fails to load under ``bl_ext.<repo>.ilv_preview.ilv_engine`` (the add-on) or a test's name,
     with "No module named ...". This locator is numba's own, with the module's name added to the
     file names, so each import name keeps its own entries, and with a source stamp that covers
-    every source file of the package (numba's covers the kernel's own file only, not the helpers
-    it inlines from other files); other packages' functions are left to numba's locators."""
+    every source file of the core (numba's covers the kernel's own file only, not the helpers it
+    inlines from other files); other packages' functions are left to numba's locators."""
     import hashlib  # noqa: PLC0415
 
     from numba.core import caching  # noqa: PLC0415

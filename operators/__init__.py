@@ -136,12 +136,4 @@ class ILVPREVIEW_OT_compare_cycles(bpy.types.Operator):
 
 classes = (ILVPREVIEW_OT_clear_caches, ILVPREVIEW_OT_compare_cycles)
 
-
-def register():
-    for cls in classes:
-        bpy.utils.register_class(cls)
-
-
-def unregister():
-    for cls in reversed(classes):
-        bpy.utils.unregister_class(cls)
+register, unregister = bpy.utils.register_classes_factory(classes)

@@ -140,12 +140,4 @@ class ILVPREVIEW_PT_performance_threads(ILVPreviewPanel, bpy.types.Panel):
 classes = (ILVPREVIEW_PT_sampling, ILVPREVIEW_PT_viewport, ILVPREVIEW_PT_light_vectors, ILVPREVIEW_PT_advanced,
            ILVPREVIEW_PT_light_paths, ILVPREVIEW_PT_performance, ILVPREVIEW_PT_performance_threads)
 
-
-def register():
-    for cls in classes:
-        bpy.utils.register_class(cls)
-
-
-def unregister():
-    for cls in reversed(classes):
-        bpy.utils.unregister_class(cls)
+register, unregister = bpy.utils.register_classes_factory(classes)
