@@ -387,7 +387,7 @@ def settings_phase(area, rec):
     out = rec["settings_change"] = {"steps": []}
     start = int(props.light_samples)
     for value in (start + 3, start):
-        v0, t0 = w.latest()[1], now()
+        v0, t0, n_up = w.latest()[1], now(), len(UPDATES)
         props.light_samples = value
         area.tag_redraw()
         applied = None
@@ -398,7 +398,7 @@ def settings_phase(area, rec):
             if applied is not None and w.latest()[1] > v0 and any(d[0] > t0 + applied and d[2] > v0 for d in DRAWS):
                 break
             yield 0.1
-        out["steps"].append({"light_samples": value, "applied_s": applied,
+        out["steps"].append({"light_samples": value, "applied_s": applied, "view_updates": len(UPDATES) - n_up,
                              "image_after_s": next((d[0] - t0 for d in DRAWS
                                                     if applied is not None and d[0] > t0 + applied and d[2] > v0),
                                                    None)})

@@ -65,9 +65,7 @@ class ViewportController:
             changed = True
         else:
             changed = any(_affects_light_transport(u) for u in depsgraph.updates)
-        if settings != self._settings:
-            self._settings = settings
-            self.worker.post(settings=settings)
+        self._post_settings(settings)
         self.worker.set_paused(props.viewport_pause)
         if changed:
             try:
@@ -81,13 +79,23 @@ class ViewportController:
                     engine.report({"WARNING"}, "ILV Preview: " + m)
             self.worker.post(scene=model)
 
+    def _post_settings(self, settings):
+        """Hand the worker the render settings when they differ from the last ones handed over."""
+        if settings != self._settings:
+            self._settings = settings
+            self.worker.post(settings=settings)
+
     def view_draw(self, engine, context, depsgraph):
         from ..worker import stats_line  # noqa: PLC0415
         from .draw import ImageTexture  # noqa: PLC0415
         from .export import camera_from_view  # noqa: PLC0415
+        from .properties import session_settings  # noqa: PLC0415
 
         if self.worker is None:
             return
+        # the settings once more (view_update reads them too): a change reaches the next frame
+        # whether or not Blender sent a depsgraph update for it (cheap: a few dozen properties)
+        self._post_settings(session_settings(depsgraph.scene, viewport=True))
         region, rv3d = context.region, context.region_data
         props = depsgraph.scene.ilv_preview
         ps = max(1, int(props.viewport_pixel_size))

@@ -183,3 +183,37 @@ def test_view_update_posts_the_scene_settings_whenever_they_change(addon, factor
     finally:
         controller.worker = None
         viewport.stop_redraw_timer()
+
+
+def test_view_draw_posts_changed_settings_without_a_view_update(addon, factory):
+    """Blender 4.3's window sends no view_update when a script sets a render property (the GUI
+    harness counted none): view_draw reads the settings too, so the next frame uses them."""
+    import types
+
+    from ilv_engine.blender import viewport
+    from ilv_engine.blender.properties import session_settings
+
+    bpy = factory
+    scene = sample_scenes.build("cornell_box_1", resolution=(16, 16))
+    controller = viewport.ViewportController()
+    controller.worker = worker = _PostRecorder()
+    worker.latest = lambda: (None, 0, {})
+    worker.error = None
+    eye = np.eye(4)
+    context = types.SimpleNamespace(region=types.SimpleNamespace(width=32, height=24),
+                                    region_data=types.SimpleNamespace(view_matrix=eye, window_matrix=eye,
+                                                                      is_perspective=True))
+    depsgraph = types.SimpleNamespace(scene=scene)
+    try:
+        controller.view_draw(_Engine(), context, depsgraph)
+        first = [p["settings"] for p in worker.posts if "settings" in p]
+        assert first == [session_settings(scene, viewport=True)]
+        worker.posts.clear()
+        controller.view_draw(_Engine(), context, depsgraph)
+        assert not any("settings" in p for p in worker.posts)  # unchanged: nothing posted
+        scene.ilv_preview.light_samples += 3
+        controller.view_draw(_Engine(), context, depsgraph)
+        (posted,) = [p["settings"] for p in worker.posts if "settings" in p]
+        assert posted[0].light_samples == first[0][0].light_samples + 3
+    finally:
+        controller.worker = None
