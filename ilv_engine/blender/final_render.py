@@ -22,6 +22,7 @@ log = logging.getLogger("ilv_preview")
 # The ILV cache of the last F12 render: kept while geometry, lights and materials do not change,
 # so a render after only the camera moved reuses its records.
 _LAST_CACHE = {"cache": None}
+POLL_SECONDS = 0.05
 
 
 def free_last_cache():
@@ -30,8 +31,6 @@ def free_last_cache():
     had = _LAST_CACHE["cache"] is not None
     _LAST_CACHE["cache"] = None
     return had
-
-POLL_SECONDS = 0.05
 
 
 def pass_names():
