@@ -39,9 +39,11 @@ def direct_light(ctx, s: Surface, rng, samples_per_light=1):
     return out
 
 
-def _sampled_light(ctx, s, rng, light_id, gx, gy, out):
+def _sampled_light(ctx, s, rng, light_id, gx, gy, out, sample=None):
     """``direct_light`` for a sun, an area light or the emissive triangles (``LightSet.sample``):
-    adds the mean of each point's k = gx * gy unblocked samples to ``out``."""
+    adds the mean of each point's k = gx * gy unblocked samples to ``out``. ``sample(light_id, p,
+    u1, u2, k) -> (wi, dist, contrib)`` replaces ``LightSet.sample`` (the tests' numpy oracle of
+    the point-light kernel goes through here)."""
     n, k = len(s.p), gx * gy
     # k stratified samples per point: an (n*k) batch
     if k == 1:
@@ -55,7 +57,10 @@ def _sampled_light(ctx, s, rng, light_id, gx, gy, out):
         u2 = ((jy + rng.random(n * k)) / gy).astype(np.float32)
         rep = np.repeat(np.arange(n), k)
         p, ng, ns, wo, mat = (np.repeat(a, k, axis=0) for a in (s.p, s.ng, s.ns, s.wo, s.mat))
-    wi, dist, contrib = ctx.lights.sample(light_id, s.p, u1, u2, per_point=k)
+    if sample is None:
+        wi, dist, contrib = ctx.lights.sample(light_id, s.p, u1, u2, per_point=k)
+    else:
+        wi, dist, contrib = sample(light_id, s.p, u1, u2, k)
     # contributions are >= 0, so their sum is > 0 where any channel is (a column sum is much
     # faster than a reduction along the short axis)
     ok = (dot(ng, wi) > 0) & ((contrib[:, 0] + contrib[:, 1] + contrib[:, 2]) > 0)

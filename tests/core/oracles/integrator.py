@@ -115,74 +115,23 @@ def sample_point(lightset, light_id, p, u1, u2, k):
 
 
 def direct_light(ctx, s, rng, samples_per_light=1):
-    """Ldir by next-event estimation over every light, all in numpy (``integrator.nee.direct_light``)."""
+    """Ldir by next-event estimation over every light, all in numpy (``integrator.nee.direct_light``):
+    point and spot lights sampled by ``sample_point`` instead of the compiled kernel, through the
+    product's numpy driver of the other lights (the same random numbers, BSDF and shadow rays)."""
+    from ilv_engine.integrator.nee import _sampled_light
+
     n = len(s.p)
     out = np.zeros((n, 3), np.float32)
     if n == 0 or len(ctx.lights) == 0:
         return out
     gx, gy = grid_shape(samples_per_light)
-    k = gx * gy
+
+    def point(light_id, p, u1, u2, k):
+        return sample_point(ctx.lights, light_id, p, u1, u2, k)
+
     for light_id in ctx.lights.ids:
-        # k stratified samples per point: (n*k) batch
-        if k == 1:
-            u1, u2 = rng.random(n).astype(np.float32), rng.random(n).astype(np.float32)
-            rep = np.arange(n)
-            p, ng, ns, wo, mat = s.p, s.ng, s.ns, s.wo, s.mat
-        else:
-            jx = np.tile(np.repeat(np.arange(gx), gy), n)
-            jy = np.tile(np.tile(np.arange(gy), gx), n)
-            u1 = ((jx + rng.random(n * k)) / gx).astype(np.float32)
-            u2 = ((jy + rng.random(n * k)) / gy).astype(np.float32)
-            rep = np.repeat(np.arange(n), k)
-            p, ng, ns, wo, mat = (np.repeat(a, k, axis=0) for a in (s.p, s.ng, s.ns, s.wo, s.mat))
-        if light_id != MESH_LIGHT and int(ctx.lights.lights.kind[light_id]) in (POINT, SPOT):
-            wi, dist, contrib = sample_point(ctx.lights, light_id, s.p, u1, u2, k)
-        else:
-            wi, dist, contrib = ctx.lights.sample(light_id, s.p, u1, u2, per_point=k)
-        # contributions are >= 0, so their sum is > 0 where any channel is (a column sum is much
-        # faster than a reduction along the short axis)
-        ok = (dot(ng, wi) > 0) & ((contrib[:, 0] + contrib[:, 1] + contrib[:, 2]) > 0)
-        if ok.all():  # the common case (a point facing the light): no gathers
-            idx, p_i, ng_i, wi_i, di = np.arange(len(ok)), p, ng, wi, dist
-            val = bsdf.evaluate(ctx.materials, mat, ns, wo, wi) * contrib
-        else:
-            if not ok.any():
-                continue
-            idx = np.flatnonzero(ok)
-            # row gathers with take (several times faster than fancy indexing of (n, 3) arrays)
-            wi_i, p_i, ng_i = np.take(wi, idx, axis=0), np.take(p, idx, axis=0), np.take(ng, idx, axis=0)
-            f = bsdf.evaluate(ctx.materials, mat[idx], np.take(ns, idx, axis=0), np.take(wo, idx, axis=0), wi_i)
-            val = f * np.take(contrib, idx, axis=0)
-            di = dist[idx]
-        live = (val[:, 0] + val[:, 1] + val[:, 2]) > 0
-        if not live.all():
-            idx, val, wi_i, p_i, ng_i, di = idx[live], val[live], wi_i[live], p_i[live], ng_i[live], di[live]
-        if len(idx) == 0:
-            continue
-        origin = offset_origin(p_i, ng_i, wi_i)
-        # aim from the offset origin at the sampled light point, so an emissive triangle
-        # close to the surface does not shadow its own sample
-        finite = np.isfinite(di)
-        if finite.all():
-            seg = p_i + wi_i * di[:, None] - origin
-            seg_len = np.sqrt(dot(seg, seg))
-            sdir = seg / np.maximum(seg_len, np.float32(1e-30))[:, None]
-            tmax = seg_len * np.float32(1 - 1e-4)
-        else:
-            target = p_i + wi_i * np.where(finite, di, 0.0)[:, None]
-            seg = target - origin
-            seg_len = np.sqrt(dot(seg, seg))
-            sdir = np.where(finite[:, None], seg / np.maximum(seg_len, 1e-30)[:, None], wi_i)
-            tmax = np.where(finite, seg_len * (1 - 1e-4), np.inf)
-        blocked = ctx.tracer.occluded(origin, sdir.astype(np.float32), tmax)
-        val[blocked] = 0.0
-        if k == 1:
-            out[idx] += val
-        elif len(idx) == n * k:  # every sample traced: the k of each point are consecutive
-            out += val.reshape(n, k, 3).sum(axis=1) * np.float32(1.0 / k)
-        else:
-            for c in range(3):
-                out[:, c] += np.bincount(rep[idx], weights=val[:, c], minlength=n)[:n] / k
+        is_point = light_id != MESH_LIGHT and int(ctx.lights.lights.kind[light_id]) in (POINT, SPOT)
+        _sampled_light(ctx, s, rng, light_id, gx, gy, out, sample=point if is_point else None)
     return out
 
 
