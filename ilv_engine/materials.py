@@ -82,6 +82,13 @@ class MaterialTable:
                              ior.astype(np.float32), tint.astype(np.float32), emission, p_spec.astype(np.float32))
 
 
+def concat_tables(tables):
+    """One :class:`MaterialTable` of the rows of ``tables``, in order (per-point rows of several batches)."""
+    if len(tables) == 1:
+        return tables[0]
+    return MaterialTable(*(np.concatenate([getattr(t, f) for t in tables]) for f in MaterialTable.__dataclass_fields__))
+
+
 # -- GGX pieces ---------------------------------------------------------------------
 def _ggx_d(cos_h, a2):
     d = cos_h * cos_h * (a2 - 1.0) + 1.0

@@ -175,6 +175,13 @@ class SceneModel:
     materials: Materials = field(default_factory=Materials)
     lights: Lights = field(default_factory=Lights)
     world: np.ndarray = field(default_factory=lambda: np.zeros(3, np.float32))  # background radiance
+    # -- what textured materials and image worlds need (empty for a scene of constant materials) --
+    # per-corner attributes, each (T, 3, C) float32 aligned with ``triangles``: "uv:<map>" (C=2),
+    # "tangent:<map>" (C=4: world tangent xyz, bitangent sign), "generated" and "object" (C=3)
+    attributes: dict = field(default_factory=dict)
+    images: list = field(default_factory=list)            # textures.images.ImageTexture, shared by index
+    material_graphs: dict = field(default_factory=dict)   # material row -> textures.graph.ShaderGraph
+    environment: object = None                            # environment.Environment (an image world) or None
     camera: Camera | None = None
     messages: list = field(default_factory=list)  # warnings for the user (one per problem)
 

@@ -26,6 +26,16 @@ class Surface:
     mat: np.ndarray     # (n,) material index
     wo: np.ndarray      # (n, 3) direction back to the ray origin
     prim: np.ndarray = None  # (n,) triangle index
+    bary: np.ndarray = None  # (n, 2) barycentric (u, v) of the hit in its triangle (weights 1-u-v, u, v)
+    bsdf: object = None      # per-point BSDF table (``MaterialTable``) where textures vary it; None: the scene's
+    row: np.ndarray = None   # (n,) row of each point in ``bsdf`` (None with it)
+
+    def lobes(self, materials):
+        """``(table, rows)``: the BSDF rows of the points, in ``bsdf`` where textures made
+        per-point rows, else the scene's ``materials`` at the points' material indices."""
+        if self.bsdf is None:
+            return materials, self.mat
+        return self.bsdf, self.row
 
 
 def surface_at(ctx, o, d, hits, sel=None):
@@ -43,7 +53,10 @@ def surface_at(ctx, o, d, hits, sel=None):
     prim = hits.prim[sel]
     _surface_kernel(o, d, hits.t, hits.u, hits.v, sel, prim, ctx.scene.normals, ctx.tri_ng, *out)
     p, ng, ns, ng_raw, ns_raw, wo = out
-    return Surface(p, ng, ns, ng_raw, ns_raw, ctx.scene.material_index[prim], wo, prim)
+    bary = np.stack([hits.u[sel], hits.v[sel]], axis=1).astype(np.float32)
+    s = Surface(p, ng, ns, ng_raw, ns_raw, ctx.scene.material_index[prim], wo, prim, bary)
+    shading = getattr(ctx, "shading", None)
+    return s if shading is None else shading.resolve(s)
 
 
 @jit.kernel
@@ -81,13 +94,45 @@ def subset_of(s: Surface, i):
     """The interactions ``i`` of ``s`` (``s`` itself when ``i`` selects all of them in order)."""
     if len(i) == len(s.p) and (len(i) == 0 or (i[0] == 0 and i[-1] == len(i) - 1)):
         return s
-    return Surface(*(None if a is None else a[i] for a in (s.p, s.ng, s.ns, s.ng_raw, s.ns_raw, s.mat, s.wo, s.prim)))
+    return Surface(*(None if a is None else a[i] for a in (s.p, s.ng, s.ns, s.ng_raw, s.ns_raw, s.mat, s.wo, s.prim,
+                                                           s.bary)), bsdf=s.bsdf,
+                   row=None if s.row is None else s.row[i])
 
 
-def concat_surfaces(parts):
-    """One :class:`Surface` of the interactions of ``parts`` (a non-empty list), in order."""
-    return Surface(*(None if getattr(parts[0], f) is None else np.concatenate([getattr(q, f) for q in parts])
-                     for f in Surface.__dataclass_fields__))
+def repeat_surface(s: Surface, a, b, k):
+    """The interactions a..b-1 of ``s``, each repeated ``k`` times in a row (a gather's rays)."""
+    return Surface(*(None if x is None else np.repeat(x[a:b], k, axis=0)
+                     for x in (s.p, s.ng, s.ns, s.ng_raw, s.ns_raw, s.mat, s.wo, s.prim, s.bary)), bsdf=s.bsdf,
+                   row=None if s.row is None else np.repeat(s.row[a:b], k))
+
+
+_ARRAYS = ("p", "ng", "ns", "ng_raw", "ns_raw", "mat", "wo", "prim", "bary")
+
+
+def concat_surfaces(parts, materials=None):
+    """One :class:`Surface` of the interactions of ``parts`` (a non-empty list), in order.
+
+    Parts with per-point BSDF rows are joined into one table (``materials``, the scene's
+    table, stands for the parts without: it is needed only when some part has rows)."""
+    out = Surface(*(None if getattr(parts[0], f) is None else np.concatenate([getattr(q, f) for q in parts])
+                    for f in _ARRAYS))
+    if all(q.bsdf is None for q in parts):
+        return out
+    if all(q.bsdf is parts[0].bsdf for q in parts):
+        out.bsdf, out.row = parts[0].bsdf, np.concatenate([q.row for q in parts])
+        return out
+    if materials is None:
+        raise ValueError("concat_surfaces: parts with per-point rows need the scene's material table")
+    tables, rows, offset = [], [], 0
+    for q in parts:
+        tab, r = q.lobes(materials)
+        tables.append(tab)
+        rows.append(np.asarray(r, np.int64) + offset)
+        offset += len(tab.kd)
+    from .materials import concat_tables  # noqa: PLC0415
+
+    out.bsdf, out.row = concat_tables(tables), np.concatenate(rows).astype(np.int32)
+    return out
 
 
 def empty_surface():

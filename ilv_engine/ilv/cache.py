@@ -147,9 +147,6 @@ class ILVCache:
     def covered(self, s, look: Lookup):
         return interpolation.covered(self.ctx.materials, self.settings.criteria, s, look)
 
-    def needs_irradiance(self, mat):
-        return interpolation.needs_irradiance(self.ctx.materials, mat)
-
     def radiance(self, s, look: Lookup):
         """(Lind, Lcaust) at shading points from their lookups."""
         return interpolation.radiance(self.ctx.materials, s, look)

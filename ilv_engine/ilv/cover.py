@@ -21,6 +21,7 @@ import threading
 import numpy as np
 
 from ..integrator import Cancelled, gather_cells, indirect_gather
+from ..sampling import luminance
 from ..surface import concat_surfaces, subset_of
 
 # Points left without records when a frame's record budget is spent get a small RT gather
@@ -79,7 +80,8 @@ def indirect(cache, s, rng, cancel=None, policy=None):
         # points with no valid record at all (diffuse or glossy part) get the RT gather
         mat = cache.ctx.materials
         glossy = mat.spec_on[s.mat[todo]]
-        none = todo[((look.count[todo] == 0) & cache.needs_irradiance(s.mat[todo]))
+        tab, rows = s.lobes(mat)
+        none = todo[((look.count[todo] == 0) & (luminance(tab.kd[rows[todo]]) > 0))
                     | (glossy & (look.glossy_count[todo] == 0))]
         if len(none):
             rt = cache.rt
@@ -133,7 +135,7 @@ def create_deferred(cache, pending, rng, camera=None, budget=None, cancel=None, 
     pending = [p for p in pending if len(p.p)]
     if not pending:
         return 0
-    s = concat_surfaces(pending)
+    s = concat_surfaces(pending, cache.ctx.materials)
     order = np.lexsort(np.asarray(s.p, np.float64).T[::-1])
     s = subset_of(s, order)
     look = cache.lookup(s)

@@ -56,13 +56,19 @@ def needs_irradiance(materials, mat):
     return luminance(materials.kd[mat]) > 0
 
 
+def _diffuse_at(materials, s):
+    """Whether each shading point has a diffuse lobe (its own BSDF row: a texture may vary it)."""
+    tab, rows = s.lobes(materials)
+    return needs_irradiance(tab, rows)
+
+
 def lookup(store, materials, settings, s) -> Lookup:
     """Interpolate the records of ``store`` at shading points ``s`` (seen from s.wo); counts each
     record's uses. ``settings``: the cache's ``ILVSettings`` (criteria, use_gradient)."""
     n = len(s.p)
     rec = store.records
     result = Lookup.empty(n)
-    di = np.nonzero(needs_irradiance(materials, s.mat))[0]
+    di = np.nonzero(_diffuse_at(materials, s))[0]
     # the irradiance lookup runs outside the lock, on a snapshot of the index (the shading
     # threads would otherwise take turns here); records are only appended, so the ones the
     # snapshot names stay as they are while another thread inserts
@@ -82,14 +88,15 @@ def covered(materials, criteria, s, look):
     """Whether each point has at least ``min_records`` valid records (figure 2), in its diffuse
     part where it has one and in its glossy part where it has one."""
     need = criteria.min_records
-    ok = (look.count >= need) | ~needs_irradiance(materials, s.mat)
+    ok = (look.count >= need) | ~_diffuse_at(materials, s)
     glossy = materials.spec_on[s.mat]
     return ok & (~glossy | (look.glossy_count >= need))
 
 
 def radiance(materials, s, look):
     """(Lind, Lcaust) at shading points from their lookups (equations 2-3, see the module docstring)."""
-    kd = materials.kd[s.mat]
+    tab, rows = s.lobes(materials)
+    kd = tab.kd[rows]  # a texture modulates the cached irradiance here, at each point
     lind = kd / np.pi * look.irradiance + look.glossy
     lcaus = kd / np.pi * look.caustic
     return lind.astype(np.float32), lcaus.astype(np.float32)
@@ -146,7 +153,7 @@ def _lookup_glossy(store, materials, crit, s, gi, result):
     G = np.stack([np.bincount(q, weights=w * lg[:, c], minlength=m) for c in range(3)], 1)
     result.glossy_count[gi] = count
     result.glossy[gi] = G / wsum
-    only = ~needs_irradiance(materials, s.mat[gi])  # W of pure glossy points: their glossy records' weight
+    only = ~_diffuse_at(materials, s)[gi]  # W of pure glossy points: their glossy records' weight
     if only.any():
         g_only = gi[only]
         result.weight[g_only] = np.where(count[only] > 0, wsum[only, 0] / np.maximum(count[only], 1), 0.0)

@@ -69,10 +69,11 @@ def camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel, first=N
         if len(sel) == 0:
             break
         s = surface_at(ctx, o, d, hits, sel)
-        em = ctx.materials.emission[s.mat]
+        tab, rows = s.lobes(ctx.materials)
+        em = tab.emission[rows]
         if em.max() > 0:
             _to_passes(out, pixel[sel], tag[sel], wbeta[sel] * em, "emission")
-        is_delta = ctx.materials.delta[s.mat]
+        is_delta = tab.delta[rows]
         nl = np.nonzero(~is_delta)[0]
         if len(nl):
             g = sel[nl]
@@ -81,7 +82,7 @@ def camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel, first=N
         if len(dl) == 0:
             break
         g = sel[dl]
-        dirs, tint, refr = bsdf.delta_scatter(ctx.materials, s.mat[dl], s.ng_raw[dl], s.ns_raw[dl], d[g],
+        dirs, tint, refr = bsdf.delta_scatter(tab, rows[dl], s.ng_raw[dl], s.ns_raw[dl], d[g],
                                               rng.random(len(dl)).astype(np.float32))
         ngl[g] += ~refr
         ntr[g] += refr
@@ -97,7 +98,7 @@ def camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel, first=N
     if not found:
         return ShadingPoints(empty_surface(), np.zeros((0, 3), np.float32), np.zeros(0, np.int64), np.zeros(0, np.int64),
                              np.zeros(0, np.int8))
-    surf = concat_surfaces([f.surface for f in found])
+    surf = concat_surfaces([f.surface for f in found], ctx.materials)
     sp = ShadingPoints(surf, np.concatenate([f.beta for f in found]), np.concatenate([f.pixel for f in found]),
                        np.concatenate([f.sample for f in found]), np.concatenate([f.tag for f in found]))
     return sp

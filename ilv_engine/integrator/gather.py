@@ -13,7 +13,7 @@ import numpy as np
 from .. import materials as bsdf
 from ..sampling import dot
 from ..settings import RenderSettings
-from ..surface import Surface
+from ..surface import Surface, repeat_surface
 from ..tracer import offset_origin
 from .paths import continue_paths
 
@@ -54,9 +54,9 @@ def indirect_gather(ctx, st, s: Surface, u1, u2, rng, cancel):
     for a in range(0, n, step):
         b = min(n, a + step)
         rep = np.repeat(np.arange(a, b), C)
-        sub = Surface(*(None if x is None else np.repeat(x[a:b], C, axis=0)
-                        for x in (s.p, s.ng, s.ns, None, None, s.mat, s.wo)))
-        wi, w, valid = bsdf.sample(ctx.materials, sub.mat, sub.ns, sub.wo, rng.random(len(rep)),
+        sub = repeat_surface(s, a, b, C)
+        mt, rows = sub.lobes(ctx.materials)
+        wi, w, valid = bsdf.sample(mt, rows, sub.ns, sub.wo, rng.random(len(rep)),
                                    u1[a:b].ravel(), u2[a:b].ravel())
         valid &= dot(sub.ng, wi) > 0
         vi = np.nonzero(valid)[0]

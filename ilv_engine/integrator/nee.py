@@ -45,18 +45,19 @@ def _sampled_light(ctx, s, rng, light_id, gx, gy, out, sample=None):
     u1, u2, k) -> (wi, dist, contrib)`` replaces ``LightSet.sample`` (the tests' numpy oracle of
     the point-light kernel goes through here)."""
     n, k = len(s.p), gx * gy
+    mt, rows = s.lobes(ctx.materials)
     # k stratified samples per point: an (n*k) batch
     if k == 1:
         u1, u2 = rng.random(n).astype(np.float32), rng.random(n).astype(np.float32)
         rep = np.arange(n)
-        p, ng, ns, wo, mat = s.p, s.ng, s.ns, s.wo, s.mat
+        p, ng, ns, wo, mat = s.p, s.ng, s.ns, s.wo, rows
     else:
         jx = np.tile(np.repeat(np.arange(gx), gy), n)
         jy = np.tile(np.tile(np.arange(gy), gx), n)
         u1 = ((jx + rng.random(n * k)) / gx).astype(np.float32)
         u2 = ((jy + rng.random(n * k)) / gy).astype(np.float32)
         rep = np.repeat(np.arange(n), k)
-        p, ng, ns, wo, mat = (np.repeat(a, k, axis=0) for a in (s.p, s.ng, s.ns, s.wo, s.mat))
+        p, ng, ns, wo, mat = (np.repeat(a, k, axis=0) for a in (s.p, s.ng, s.ns, s.wo, rows))
     if sample is None:
         wi, dist, contrib = ctx.lights.sample(light_id, s.p, u1, u2, per_point=k)
     else:
@@ -66,14 +67,14 @@ def _sampled_light(ctx, s, rng, light_id, gx, gy, out, sample=None):
     ok = (dot(ng, wi) > 0) & ((contrib[:, 0] + contrib[:, 1] + contrib[:, 2]) > 0)
     if ok.all():  # the common case (a point facing the light): no gathers
         idx, p_i, ng_i, wi_i, di = np.arange(len(ok)), p, ng, wi, dist
-        val = bsdf.evaluate(ctx.materials, mat, ns, wo, wi) * contrib
+        val = bsdf.evaluate(mt, mat, ns, wo, wi) * contrib
     else:
         if not ok.any():
             return
         idx = np.flatnonzero(ok)
         # row gathers with take (several times faster than fancy indexing of (n, 3) arrays)
         wi_i, p_i, ng_i = np.take(wi, idx, axis=0), np.take(p, idx, axis=0), np.take(ng, idx, axis=0)
-        f = bsdf.evaluate(ctx.materials, mat[idx], np.take(ns, idx, axis=0), np.take(wo, idx, axis=0), wi_i)
+        f = bsdf.evaluate(mt, mat[idx], np.take(ns, idx, axis=0), np.take(wo, idx, axis=0), wi_i)
         val = f * np.take(contrib, idx, axis=0)
         di = dist[idx]
     live = (val[:, 0] + val[:, 1] + val[:, 2]) > 0
@@ -117,8 +118,8 @@ def _point_light(ctx, s, rng, light_id, gx, gy, out):
     tmax = np.empty(n * k, np.float32)
     val = np.empty((n * k, 3), np.float32)
     owner = np.empty(n * k, np.int64)
-    mt = ctx.materials
-    m = _nee_point_kernel(s.p, s.ng, s.ns, s.wo, s.mat, r1, r2, gx, gy, *point_light_params(ctx.lights, light_id),
+    mt, rows = s.lobes(ctx.materials)
+    m = _nee_point_kernel(s.p, s.ng, s.ns, s.wo, rows, r1, r2, gx, gy, *point_light_params(ctx.lights, light_id),
                           mt.kd, mt.f0, mt.spec_on, mt.alpha, origin, sdir, tmax, val, owner)
     if m == 0:
         return

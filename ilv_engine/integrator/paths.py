@@ -47,7 +47,6 @@ def continue_paths(ctx, st: RenderSettings, o, d, rng, cancel, diffuse_done=1, f
     prev_delta = np.zeros(n, np.bool_)        # the ray leaves a delta vertex
     chain = np.ones(n, np.bool_)              # still only delta events since the shading point
     seen_delta = np.zeros(n, np.bool_)        # ... and at least one (else it is not a caustic)
-    mt = ctx.materials
     world = ctx.scene.world.astype(np.float32)
     has_world = world.max() > 0
     has_lights = any(i >= 0 for i in ctx.lights.ids)
@@ -66,13 +65,14 @@ def continue_paths(ctx, st: RenderSettings, o, d, rng, cancel, diffuse_done=1, f
         if len(sel) == 0:
             break
         s = surface_at(ctx, o, d, hits, sel)
+        mt, rows = s.lobes(ctx.materials)
         pd_s = prev_delta[sel]
         if pd_s.any():  # emissive surfaces seen after delta events
-            e = np.nonzero(pd_s & mt.emissive[s.mat])[0]
+            e = np.nonzero(pd_s & mt.emissive[rows])[0]
             if len(e):
                 g = sel[e]
-                _accumulate(ind, caus, idx[g], beta[g] * mt.emission[s.mat[e]], chain[g] & seen_delta[g])
-        is_delta = mt.delta[s.mat]
+                _accumulate(ind, caus, idx[g], beta[g] * mt.emission[rows[e]], chain[g] & seen_delta[g])
+        is_delta = mt.delta[rows]
         nd_s = nd[sel]
         ci = np.nonzero(~is_delta & (nd_s <= st.diffuse_bounces))[0]
         if len(ci):
@@ -88,7 +88,7 @@ def continue_paths(ctx, st: RenderSettings, o, d, rng, cancel, diffuse_done=1, f
         new_d = np.empty((k, 3), np.float32)
         new_beta = np.empty((k, 3), np.float32)
         survive = np.empty(k, np.bool_)
-        _bounce_kernel(s.p, s.ng, s.ns, s.ng_raw, s.ns_raw, s.wo, s.mat, d, go, gb, beta, nd, ngl, ntr, prev_delta,
+        _bounce_kernel(s.p, s.ng, s.ns, s.ng_raw, s.ns_raw, s.wo, rows, d, go, gb, beta, nd, ngl, ntr, prev_delta,
                        chain, seen_delta, u_lobe, u1, u2, u_rr, mt.kd, mt.f0, mt.spec_on, mt.alpha, mt.p_spec,
                        mt.delta, mt.glass, mt.mirror, mt.ior, mt.tint, st.glossy_bounces, st.transmission_bounces,
                        depth < st.max_bounces, new_o, new_d, new_beta, survive)
