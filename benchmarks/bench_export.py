@@ -1,16 +1,23 @@
 """Export benchmark: build a ~N-triangle scene in headless Blender and time ``export_scene``.
 
     .venv/bin/python benchmarks/bench_export.py [--triangles N] [--instances K] [--repeat R]
+    .venv/bin/python benchmarks/bench_export.py --textured [--images 20] [--size 2048]
 
 With ``--instances 1`` (default) the scene is one subdivided grid of ~N triangles. With
 K > 1 it is one grid of ~N/K triangles shown through K collection instances (one
-evaluation, K numpy transforms). Scene building and depsgraph evaluation are not timed.
+evaluation, K numpy transforms). ``--textured``: K (default 20) grids of ~N/K triangles, each with
+its own material whose Base Color is an Image Texture of its own packed SIZE x SIZE image
+(generated pixels), read through the render-active UV map; the report adds the images' memory
+(each image once) and the peak memory of one export (tracemalloc: numpy's arrays included).
+Scene building and depsgraph evaluation are not timed; the median of the runs is reported.
 """
 import argparse
 import math
 import os
+import statistics
 import sys
 import time
+import tracemalloc
 
 import numpy as np
 
@@ -68,18 +75,60 @@ def build_scene(bpy, triangles, instances):
     scene.camera = cam
 
 
+def textured_scene(bpy, triangles, images, size):
+    """``images`` grids of ~triangles / images triangles, each with a material textured by its
+    own packed ``size`` x ``size`` image on Base Color."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    side = int(math.ceil(math.sqrt(images)))
+    y, x = np.mgrid[0:size, 0:size].astype(np.float32) / size
+    for i in range(images):
+        img = bpy.data.images.new(f"Tex{i}", size, size, alpha=True)
+        px = np.empty((size, size, 4), np.float32)
+        px[..., 0] = 0.5 + 0.5 * np.sin((i + 1) * 6.0 * x)
+        px[..., 1] = 0.5 + 0.5 * np.cos((i + 2) * 5.0 * y)
+        px[..., 2] = (x + y + i / images) % 1.0
+        px[..., 3] = 1.0
+        img.pixels.foreach_set(px.ravel())
+        img.pack()
+        mat = bpy.data.materials.new(f"Mat{i}")
+        tree = mat.node_tree
+        bsdf = next(n for n in tree.nodes if n.type == "BSDF_PRINCIPLED")
+        tex = tree.nodes.new("ShaderNodeTexImage")
+        tex.image = img
+        tree.links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+        mesh = grid_mesh(bpy, f"Grid{i}", triangles / images)
+        layer = mesh.uv_layers.new(name="UVMap")
+        co = np.empty(3 * len(mesh.vertices), np.float32)
+        mesh.vertices.foreach_get("co", co)
+        corner_vert = np.empty(len(mesh.loops), np.int32)
+        mesh.loops.foreach_get("vertex_index", corner_vert)
+        uv = (co.reshape(-1, 3)[corner_vert, :2] + 1.0) / 2.0
+        layer.uv.foreach_set("vector", uv.ravel())
+        mesh.materials.append(mat)
+        obj = bpy.data.objects.new(f"Grid{i}", mesh)
+        obj.location = (2.5 * (i % side), 2.5 * (i // side), 0.0)
+        scene.collection.objects.link(obj)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--triangles", type=int, default=1_000_000)
     ap.add_argument("--instances", type=int, default=1)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--textured", action="store_true", help="20 materials with a 2K image each")
+    ap.add_argument("--images", type=int, default=20)
+    ap.add_argument("--size", type=int, default=2048)
     args = ap.parse_args()
 
     import bpy
     from ilv_engine.blender.export import export_scene
 
     t0 = time.perf_counter()
-    build_scene(bpy, args.triangles, max(1, args.instances))
+    if args.textured:
+        textured_scene(bpy, args.triangles, max(1, args.images), args.size)
+    else:
+        build_scene(bpy, args.triangles, max(1, args.instances))
     depsgraph = bpy.context.evaluated_depsgraph_get()
     print(f"build + evaluate: {time.perf_counter() - t0:.2f} s")
     times = []
@@ -87,10 +136,19 @@ def main():
         t0 = time.perf_counter()
         model = export_scene(depsgraph)
         times.append(time.perf_counter() - t0)
+    tracemalloc.start()
+    model = export_scene(depsgraph)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
     print(f"triangles: {model.triangle_count}  instances: {args.instances}  "
-          f"materials: {len(model.materials)}  lights: {len(model.lights)}  messages: {model.messages}")
-    print(f"export seconds: best {min(times):.3f}  mean {sum(times) / len(times):.3f}  "
+          f"materials: {len(model.materials)}  graphs: {len(model.material_graphs)}  "
+          f"images: {len(model.images)}  lights: {len(model.lights)}  messages: {model.messages}")
+    image_mb = sum(t.nbytes for t in model.images) / 2 ** 20
+    attr_mb = sum(a.nbytes for a in model.attributes.values()) / 2 ** 20
+    print(f"export seconds: median {statistics.median(times):.3f}  best {min(times):.3f}  "
           f"(runs: {', '.join(f'{t:.3f}' for t in times)})")
+    print(f"memory: images {image_mb:.1f} MiB (each once), attributes {attr_mb:.1f} MiB, "
+          f"peak during one export {peak / 2 ** 20:.1f} MiB (tracemalloc)")
 
 
 if __name__ == "__main__":

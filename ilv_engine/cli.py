@@ -86,6 +86,8 @@ def run_render(args):
     t_build = time.perf_counter() - t_build
     result, _ = render(ctx, model.camera, st, args.method, ilv_settings=ilv_settings_for(scene, args),
                        diagnostics=getattr(args, "diagnostics", False))
+    for m in ctx.shading.messages if ctx.shading is not None else ():
+        print("ILV Preview:", m, file=sys.stderr)
     layers = {"": result.combined}
     layers.update({PASSES[c]: img for c, img in result.passes.items()})
     layers.update({name: img[..., None] for name, img in result.diagnostics.items()})

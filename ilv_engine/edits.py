@@ -57,19 +57,39 @@ def _lights_equal(a, b):
     return len(a) == len(b) and all(np.array_equal(getattr(a, n), getattr(b, n)) for n in names)
 
 
-def _materials_equal_rows(a, b):
-    """Per material row, whether it is unchanged (None when the table itself changed)."""
+def _materials_equal_rows(old, new):
+    """Per material row, whether it is unchanged (None when the table itself changed): its
+    constants, and for a textured material its node graph and the pixels of the images it reads,
+    so that an edit of one image or one node value reaches only the objects using it."""
+    a, b = old.materials, new.materials
     if a.names != b.names:
         return None
     same = np.ones(len(a), bool)
-    for n in ("base_color", "emission", "roughness", "metallic", "specular", "transmission", "ior"):
-        x, y = getattr(a, n), getattr(b, n)
+    for n in ("base_color", "emission", "roughness", "metallic", "specular", "transmission", "ior", "alpha"):
+        x, y = getattr(a, n, None), getattr(b, n, None)
+        if x is None or y is None:
+            continue
         same &= (x == y).reshape(len(a), -1).all(axis=1)
+    for row in range(len(a)):
+        if same[row] and material_key(old, row) != material_key(new, row):
+            same[row] = False
     return same
 
 
+def material_key(scene, row):
+    """What a material's per-point shading depends on beyond its constant row: its graph's digest
+    and the digests of the images the graph reads (None for a constant material)."""
+    graph = scene.material_graphs.get(row)
+    if graph is None:
+        return None
+    images = sorted({node.props.get("image") for node in graph.nodes
+                     if isinstance(node.props.get("image"), int)})
+    return graph.digest(), tuple(scene.images[i].digest for i in images if 0 <= i < len(scene.images))
+
+
 def _objects(scene):
-    """name -> (triangles, normals, material_index) of each object (names repeat for instances: kept apart)."""
+    """name -> (triangles, normals, material_index, per-corner attributes) of each object (names
+    repeat for instances: kept apart)."""
     out = {}
     order = np.argsort(scene.object_index, kind="stable")
     idx = scene.object_index[order]
@@ -80,8 +100,17 @@ def _objects(scene):
         k = 1
         while key in out:  # the same name twice (instances): number them
             key, k = f"{name}#{k}", k + 1
-        out[key] = (scene.triangles[sel], scene.normals[sel], scene.material_index[sel])
+        attrs = tuple((k, scene.attributes[k][sel]) for k in sorted(scene.attributes))
+        out[key] = (scene.triangles[sel], scene.normals[sel], scene.material_index[sel], attrs)
     return out
+
+
+def _attributes_equal(a, b):
+    return len(a) == len(b) and all(ka == kb and np.array_equal(va, vb) for (ka, va), (kb, vb) in zip(a, b))
+
+
+def _digest(environment):
+    return None if environment is None else environment.digest
 
 
 def _box(tris):
@@ -93,11 +122,11 @@ def diff_scenes(old, new) -> SceneEdit:
     """What changed from scene model ``old`` to ``new`` (the camera is not compared)."""
     if old is None:
         return SceneEdit(True, "no scene before")
-    if not np.array_equal(old.world, new.world):
+    if not np.array_equal(old.world, new.world) or _digest(old.environment) != _digest(new.environment):
         return SceneEdit(True, "the world changed")
     if not _lights_equal(old.lights, new.lights):
         return SceneEdit(True, "a light changed")
-    same_rows = _materials_equal_rows(old.materials, new.materials)
+    same_rows = _materials_equal_rows(old, new)
     if same_rows is None:
         return SceneEdit(True, "materials were added or removed")
     a, b = _objects(old), _objects(new)
@@ -106,7 +135,8 @@ def diff_scenes(old, new) -> SceneEdit:
         before, after = a.get(name), b.get(name)
         if before is not None and after is not None:
             same = (np.array_equal(before[0], after[0]) and np.array_equal(before[1], after[1])
-                    and np.array_equal(before[2], after[2]) and bool(same_rows[after[2]].all()))
+                    and np.array_equal(before[2], after[2]) and bool(same_rows[after[2]].all())
+                    and _attributes_equal(before[3], after[3]))
             if same:
                 continue
         if before is not None and len(before[0]):

@@ -14,6 +14,9 @@ Conventions (checked against Cycles' source, see README "Units"):
 * sun of strength S and angular diameter a: radiance ``S / (pi sin^2(a/2))`` over the
   cone of half-angle a/2, so the irradiance on a surface facing it is S.
 * emissive triangles: two-sided emitters of their material's emission (colour x strength).
+* the world (``environment.Environment``): an image world is a light at infinity, importance
+  sampled over its map (light id ``ENV_LIGHT``); a constant world is not a light (Cycles disables
+  the background light of a world that does not vary with direction): rays that escape collect it.
 
 ``sample`` returns for each shading point a direction, the distance to the
 sample point and ``Le * cos_l / (dist^2 pdf_area)`` (the estimator of the
@@ -24,11 +27,13 @@ from __future__ import annotations
 import numpy as np
 
 from . import jit
+from .environment import Environment
 from .sampling import concentric_disk, dot, luminance, to_world, uniform_cone
 from .scene import AREA, ELLIPSE, POINT, SPOT, SUN
 
 INV_4PI = 1.0 / (4.0 * np.pi)
 MESH_LIGHT = -1  # light id of the emissive-triangle group
+ENV_LIGHT = -2   # light id of an importance-sampled world
 
 
 def spot_attenuation(cos_angle, spot_size, spot_blend):
@@ -71,22 +76,35 @@ class LightSet:
             self.mesh_cdf = np.cumsum(w) / w.sum()
             self.mesh_pmf = w / w.sum()
             self.ids.append(MESH_LIGHT)
+        # The world: seen by escaping rays, and a light of its own when it is an image
+        self.environment = Environment.from_scene(scene)
+        if self.environment.importance_sampled:
+            self.ids.append(ENV_LIGHT)
+
+    @property
+    def samples_environment(self):
+        """Whether next-event estimation covers the world (then only camera rays and rays after
+        delta events collect it when they escape)."""
+        return ENV_LIGHT in self.ids
 
     def __len__(self):
         return len(self.ids)
 
     # -- next-event estimation ------------------------------------------------------
     def sample(self, light_id, p, u1, u2, per_point=1):
-        """Sample light ``light_id`` (a sun, an area light or the emissive triangles) from points
-        ``p`` (n, 3). Returns (wi, dist, contribution).
+        """Sample light ``light_id`` (a sun, an area light, the emissive triangles or the world)
+        from points ``p`` (n, 3). Returns (wi, dist, contribution); the world's dist is inf.
 
         ``per_point`` k > 1: ``p`` holds each point once and (u1, u2) k numbers per point (the
         point's samples one after another); the results are per sample. Point and spot lights
         are sampled inside next-event estimation's kernel (:func:`point_sample_kernel`).
         """
         L = self.lights
-        if light_id != MESH_LIGHT and int(L.kind[light_id]) in (POINT, SPOT):
+        if light_id >= 0 and int(L.kind[light_id]) in (POINT, SPOT):
             raise ValueError("point and spot lights are sampled by point_sample_kernel")
+        if light_id == ENV_LIGHT:
+            wi, dist, le, pdf = self.sample_environment(u1, u2)
+            return wi, dist, (le / np.maximum(pdf, np.float32(1e-30))[:, None]).astype(np.float32)
         if per_point > 1:
             p = np.repeat(p, int(per_point), axis=0)
         if light_id == MESH_LIGHT:
@@ -122,6 +140,13 @@ class LightSet:
             return wi.astype(np.float32), (d * (1 - 1e-4)).astype(np.float32), contrib.astype(np.float32)
         raise ValueError(f"unknown light kind {kind}")
 
+    def sample_environment(self, u1, u2):
+        """Directions toward the world for numbers (u1, u2): (wi, dist = inf, radiance Le, pdf in
+        solid angle), one per number (the world does not depend on the point)."""
+        wi, pdf = self.environment.sample(u1, u2)
+        le = self.environment.radiance(wi)
+        return wi, np.full(len(wi), np.inf, np.float32), le, pdf
+
     def _sample_mesh(self, p, u1, u2):
         # Pick a triangle with u1 (rescaled so the remainder stays uniform), a point with (u1', u2).
         idx = np.minimum(np.searchsorted(self.mesh_cdf, u1, side="right"), len(self.mesh_cdf) - 1)
@@ -151,7 +176,7 @@ class LightSet:
         out = np.zeros((n, 3), np.float32)
         L = self.lights
         for i in self.ids:
-            if i == MESH_LIGHT or (camera_ray and not L.camera_visible[i]):
+            if i < 0 or (camera_ray and not L.camera_visible[i]):  # triangles and the world: not here
                 continue
             kind = int(L.kind[i])
             if kind in (POINT, SPOT) and L.radius[i] > 0:

@@ -45,41 +45,66 @@ class MaterialTable:
     tint: np.ndarray         # (K, 3) refraction tint (glass) / F0 (mirror)
     emission: np.ndarray     # (K, 3) radiance
     p_spec: np.ndarray       # (K,) probability of sampling the GGX lobe
+    opacity: np.ndarray = None  # (K,) float32 in [0, 1]: Principled Alpha (1 opaque; the tracer's alpha test)
 
     def __post_init__(self):
         self.delta = self.glass | self.mirror
         self.emissive = self.emission.max(axis=1) > 0
+        if self.opacity is None:
+            self.opacity = np.ones(len(self.kd), np.float32)
 
     @staticmethod
     def build(materials):
-        k = len(materials)
-        if k == 0:  # never index an empty table
+        """The table of a ``scene.Materials`` (a default grey row for an empty one)."""
+        if len(materials) == 0:  # never index an empty table
             from .scene import Materials
 
             materials = Materials()
             materials.add("Default")
-        base = np.clip(np.nan_to_num(materials.base_color.astype(np.float32), nan=0.8), 0, 1)
-        metallic = np.clip(np.nan_to_num(materials.metallic, nan=0.0), 0, 1)[:, None]
-        transmission = np.clip(np.nan_to_num(materials.transmission, nan=0.0), 0, 1)[:, None]
-        rough = np.clip(np.nan_to_num(materials.roughness, nan=0.5), 0, 1)
-        ior = np.clip(np.nan_to_num(materials.ior, nan=1.5), 1.0001, 10.0)
-        spec = np.clip(np.nan_to_num(materials.specular, nan=0.5), 0, 1)
+        alpha = materials.alpha if len(materials.alpha) == len(materials) else np.ones(len(materials), np.float32)
+        return MaterialTable.from_principled(materials.base_color, materials.roughness, materials.metallic,
+                                             materials.specular, materials.transmission, materials.ior,
+                                             materials.emission, alpha)
+
+    @staticmethod
+    def from_principled(base_color, roughness, metallic, specular, transmission, ior, emission, alpha):
+        """The reduction of Principled BSDF inputs to table rows, for n rows at once (module docstring).
+
+        ``base_color`` and ``emission`` (n, 3) (emission = Emission Color x Strength), the rest (n,):
+        Roughness, Metallic, Specular IOR Level, Transmission Weight, IOR, Alpha. NaN inputs take
+        Blender's defaults; every input is clamped to its socket's range.
+        """
+        base = np.clip(np.nan_to_num(np.asarray(base_color).astype(np.float32), nan=0.8), 0, 1)
+        metallic = np.clip(np.nan_to_num(metallic, nan=0.0), 0, 1)[:, None]
+        transmission = np.clip(np.nan_to_num(transmission, nan=0.0), 0, 1)[:, None]
+        rough = np.clip(np.nan_to_num(roughness, nan=0.5), 0, 1)
+        ior = np.clip(np.nan_to_num(ior, nan=1.5), 1.0001, 10.0)
+        spec = np.clip(np.nan_to_num(specular, nan=0.5), 0, 1)
         f0_d = np.clip(((ior - 1) / (ior + 1)) ** 2 * 2.0 * spec, 0.0, 1.0)[:, None]
         glass = transmission[:, 0] > 0.5
         mirror = ~glass & (metallic[:, 0] > 0.5) & (rough < MIRROR_ROUGHNESS)
         kd = base * (1 - metallic) * (1 - transmission) * (1 - f0_d)
         f0 = f0_d * (1 - metallic) + base * metallic
         f0 = f0 * np.where(glass, 0.0, 1.0)[:, None]
+        tint = np.where(glass[:, None], np.sqrt(base), np.where(mirror[:, None], base, 0.0))
+        emission = np.clip(np.nan_to_num(np.asarray(emission).astype(np.float32), nan=0.0), 0, None)
+        opacity = np.clip(np.nan_to_num(np.asarray(alpha, np.float32), nan=1.0), 0, 1)
+        return MaterialTable.from_lobes(kd, f0, rough ** 2, glass, mirror, ior, tint, emission, opacity)
+
+    @staticmethod
+    def from_lobes(kd, f0, alpha, glass, mirror, ior, tint, emission, opacity):
+        """Rows from the lobes themselves (n rows): Lambert albedo ``kd``, GGX ``f0`` and ``alpha``
+        (widened to :data:`MIN_ALPHA`), the delta flags with their ``ior`` / ``tint``, ``emission``
+        and ``opacity``; the GGX lobe's existence and its sampling probability follow from them."""
         spec_on = (luminance(f0) > 1e-6) & ~glass & ~mirror
         lum_kd, lum_s = luminance(kd), np.where(spec_on, luminance(f0), 0.0)
         p_spec = np.where(lum_kd + lum_s > 0, lum_s / np.maximum(lum_kd + lum_s, 1e-12), 0.0)
         p_spec = np.where(spec_on, np.clip(p_spec, 0.1, 0.9), 0.0)
         p_spec = np.where(spec_on & (lum_kd <= 1e-6), 1.0, p_spec)
-        tint = np.where(glass[:, None], np.sqrt(base), np.where(mirror[:, None], base, 0.0))
-        emission = np.clip(np.nan_to_num(materials.emission.astype(np.float32), nan=0.0), 0, None)
-        return MaterialTable(kd.astype(np.float32), f0.astype(np.float32), spec_on,
-                             np.maximum(rough ** 2, MIN_ALPHA).astype(np.float32), glass, mirror,
-                             ior.astype(np.float32), tint.astype(np.float32), emission, p_spec.astype(np.float32))
+        f32 = np.float32
+        return MaterialTable(kd.astype(f32), f0.astype(f32), spec_on, np.maximum(alpha, MIN_ALPHA).astype(f32),
+                             glass, mirror, ior.astype(f32), tint.astype(f32), emission.astype(f32, copy=False),
+                             p_spec.astype(f32), np.asarray(opacity, f32))
 
 
 def concat_tables(tables):

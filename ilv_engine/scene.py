@@ -41,18 +41,19 @@ class Materials:
     specular: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))  # Principled "Specular IOR Level" (0.5 neutral)
     transmission: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
     ior: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    alpha: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))  # Principled "Alpha" (1 opaque)
 
     def __len__(self):
         return len(self.names)
 
     def add(self, name, base_color=(0.8, 0.8, 0.8), emission=(0.0, 0.0, 0.0), roughness=0.5,
-            metallic=0.0, specular=0.5, transmission=0.0, ior=1.5):
+            metallic=0.0, specular=0.5, transmission=0.0, ior=1.5, alpha=1.0):
         """Append one material and return its index."""
         self.names.append(name)
         self.base_color = np.vstack([self.base_color, np.asarray(base_color, np.float32)[:3]])
         self.emission = np.vstack([self.emission, np.asarray(emission, np.float32)[:3]])
         for attr, value in (("roughness", roughness), ("metallic", metallic), ("specular", specular),
-                            ("transmission", transmission), ("ior", ior)):
+                            ("transmission", transmission), ("ior", ior), ("alpha", alpha)):
             setattr(self, attr, np.append(getattr(self, attr), np.float32(value)))
         return len(self.names) - 1
 
@@ -189,8 +190,11 @@ class SceneModel:
     def triangle_count(self):
         return int(self.triangles.shape[0])
 
-    def add_mesh(self, triangles, material, normals=None, name="Mesh"):
-        """Append world-space triangles (n, 3, 3) with one material; flat normals if none given."""
+    def add_mesh(self, triangles, material, normals=None, name="Mesh", attributes=None):
+        """Append world-space triangles (n, 3, 3) with one material; flat normals if none given.
+
+        ``attributes``: per-corner arrays (n, 3, C) by key (``SceneModel.attributes``); a key the
+        scene lacks is created with zeros for the triangles before, a key missing here gets zeros."""
         tris = np.asarray(triangles, np.float32).reshape(-1, 3, 3)
         if normals is None:
             n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
@@ -201,6 +205,12 @@ class SceneModel:
         self.normals = np.concatenate([self.normals, np.asarray(normals, np.float32).reshape(-1, 3, 3)])
         self.material_index = np.concatenate([self.material_index, np.full(len(tris), material, np.int32)])
         self.object_index = np.concatenate([self.object_index, np.full(len(tris), len(self.object_names) - 1, np.int32)])
+        attributes = attributes or {}
+        for key in set(self.attributes) | set(attributes):
+            width = (attributes[key] if key in attributes else self.attributes[key]).shape[-1]
+            before = self.attributes.get(key, np.zeros((len(self.triangles) - len(tris), 3, width), np.float32))
+            new = np.asarray(attributes.get(key, np.zeros((len(tris), 3, width))), np.float32).reshape(-1, 3, width)
+            self.attributes[key] = np.concatenate([before, new])
 
     def bounds(self):
         """(min, max) corners of the triangles' bounding box, or None for an empty scene."""
@@ -244,12 +254,22 @@ def fingerprint(scene: SceneModel, *extra) -> str:
     h = hashlib.blake2b(digest_size=16)
     m, lt = scene.materials, scene.lights
     arrays = [scene.triangles, scene.normals, scene.material_index, scene.world,
-              m.base_color, m.emission, m.roughness, m.metallic, m.specular, m.transmission, m.ior,
+              m.base_color, m.emission, m.roughness, m.metallic, m.specular, m.transmission, m.ior, m.alpha,
               lt.kind, lt.position, lt.direction, lt.axis_u, lt.axis_v, lt.power, lt.radius, lt.size_u,
               lt.size_v, lt.shape, lt.spot_size, lt.spot_blend, lt.angle, lt.soft_falloff]
     for a in arrays:
         a = np.ascontiguousarray(a)
         h.update(str((a.dtype.str, a.shape)).encode())
         h.update(a.tobytes())
+    for key in sorted(scene.attributes):
+        a = np.ascontiguousarray(scene.attributes[key])
+        h.update(f"{key}{a.dtype.str}{a.shape}".encode())
+        h.update(a.tobytes())
+    for row in sorted(scene.material_graphs):
+        h.update(f"graph{row}:{scene.material_graphs[row].digest()}".encode())
+    for image in scene.images:
+        h.update(image.digest.encode())
+    if scene.environment is not None:
+        h.update(scene.environment.digest.encode())
     h.update(repr(extra).encode())
     return h.hexdigest()

@@ -75,25 +75,60 @@ def offset_origin(points, normal, toward):
 
 
 class Tracer:
-    """Batched closest-hit and occlusion queries over a scene's triangles."""
+    """Batched closest-hit and occlusion queries over a scene's triangles.
 
-    def __init__(self, triangles, threads=None):
-        """``threads``: how many threads trace a batch (the machine's cores by default)."""
-        from embreex import rtcore_scene
-        from embreex.mesh_construction import TriangleMesh
+    **Alpha test** (``opacity``, optional): triangles flagged in ``cutout`` may be partly
+    transparent (leaves, fences, decals). A ray meeting one with opacity a treats it as a hit
+    with probability a (Cycles' stochastic transparency for shadow and camera rays alike) and
+    otherwise continues past it. The decision is a hash of the ray's origin and direction bits
+    and the triangle (:func:`_uniform_hash`), so a frame is reproducible and a ray re-meeting the
+    same triangle gets the same answer. The cut-out triangles get a BVH of their own beside the
+    opaque ones: a ray is traced once against the opaque BVH, then only the rays that met a rejected
+    cut-out hit are re-traced in the cut-out BVH from just past it, up to the opaque hit, for at
+    most :data:`MAX_ALPHA_LAYERS` layers (the last one is then kept as a hit). Without ``opacity``
+    there is one BVH and no extra step.
+    """
 
+    def __init__(self, triangles, threads=None, opacity=None, cutout=None):
+        """``threads``: how many threads trace a batch (the machine's cores by default).
+
+        ``opacity(prim, bary, wo) -> (n,)`` float32 in [0, 1]: the opacity of triangles ``prim``
+        at barycentric (u, v) ``bary`` (n, 2), seen from the unit directions ``wo`` (n, 3);
+        ``cutout`` (T,) bool: the triangles it is asked about (all of them when None)."""
         tris = np.ascontiguousarray(triangles, dtype=np.float32).reshape(-1, 3, 3)
         self.triangle_count = len(tris)
         self.threads = max(1, int(threads or os.cpu_count() or 1))
-        self._scene = None
         self.rays_traced = 0
         self._count_lock = threading.Lock()
-        if self.triangle_count:
-            self._scene = rtcore_scene.EmbreeScene()
-            self._mesh = TriangleMesh(self._scene, tris)
+        self._opacity = opacity
+        self._meshes = []  # the embreex meshes stay referenced while their scenes live
+        if opacity is None or not self.triangle_count:
+            self._opacity = None
+            self._scene = self._bvh(tris)
+            return
+        cut = np.ones(len(tris), bool) if cutout is None else np.asarray(cutout, bool).reshape(len(tris))
+        self._opaque_ids = np.nonzero(~cut)[0].astype(np.int32)
+        self._cut_ids = np.nonzero(cut)[0].astype(np.int32)
+        self._scene = self._bvh(tris[self._opaque_ids])       # the opaque triangles
+        self._cut_scene = self._bvh(tris[self._cut_ids])      # the cut-outs
+        if self._cut_scene is None:
+            self._opacity = None
+            self._scene = self._bvh(tris)
+
+    def _bvh(self, tris):
+        """An Embree scene of ``tris`` (None for none)."""
+        if not len(tris):
+            return None
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+
+        scene = rtcore_scene.EmbreeScene()
+        self._meshes.append(TriangleMesh(scene, np.ascontiguousarray(tris)))
+        return scene
 
     # -- internals ---------------------------------------------------------
-    def _run(self, origins, dirs, dists, query):
+    def _run(self, origins, dirs, dists, query, scene=None):
+        scene = self._scene if scene is None else scene
         o = np.ascontiguousarray(origins, dtype=np.float32)
         d = np.ascontiguousarray(dirs, dtype=np.float32)
         n = len(o)
@@ -109,7 +144,7 @@ class Tracer:
             kw = {k: v[a:b] for k, v in kwargs.items() if k == "dists"}
             if "output" in kwargs:
                 kw["output"] = 1
-            return self._scene.run(o[a:b], d[a:b], query=query, **kw)
+            return scene.run(o[a:b], d[a:b], query=query, **kw)
 
         parts = max(1, min(self.threads, n // _MIN_PART))
         if parts == 1:
@@ -118,28 +153,98 @@ class Tracer:
         futures = [_pool().submit(job, a, b) for a, b in zip(cuts[1:-1], cuts[2:])]
         return [job(0, cuts[1])] + [f.result() for f in futures]
 
-    # -- queries -----------------------------------------------------------
-    def intersect(self, origins, dirs, tmax=None) -> Hits:
-        """Closest hit of each ray (``dirs`` need not be unit length; ``t`` is in units of |dir|)."""
+    def _closest(self, origins, dirs, tmax, scene, ids=None):
+        """Closest hits in ``scene`` (global triangle ids through ``ids``) as a :class:`Hits`."""
         n = len(origins)
-        if self._scene is None or n == 0:
+        if scene is None or n == 0:
             return Hits(np.full(n, np.inf, np.float32), np.full(n, -1, np.int32),
                         np.zeros(n, np.float32), np.zeros(n, np.float32))
-        parts = self._run(origins, dirs, tmax, "INTERSECT")
+        parts = self._run(origins, dirs, tmax, "INTERSECT", scene)
         prim = np.concatenate([p["primID"] for p in parts]).astype(np.int32)
         t = np.concatenate([p["tfar"] for p in parts]).astype(np.float32)
         u = np.concatenate([p["u"] for p in parts]).astype(np.float32)
         v = np.concatenate([p["v"] for p in parts]).astype(np.float32)
         miss = prim < 0
         t[miss] = np.inf
+        if ids is not None:
+            prim = np.where(miss, np.int32(-1), ids[np.maximum(prim, 0)]).astype(np.int32)
         return Hits(t, prim, u, v)
+
+    def _cutout_hits(self, o, d, tmax):
+        """The first accepted cut-out hit of each ray (o, d) before ``tmax`` (inf: none), as a :class:`Hits`."""
+        o = np.ascontiguousarray(o, np.float32)
+        d = np.ascontiguousarray(d, np.float32)
+        n = len(o)
+        out = Hits(np.full(n, np.inf, np.float32), np.full(n, -1, np.int32),
+                   np.zeros(n, np.float32), np.zeros(n, np.float32))
+        a = np.abs(o)
+        # the step past a rejected hit, in units of |d| (offset_origin's scale along the ray)
+        step = ((1e-4 + 1e-5 * np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2]))
+                / np.maximum(np.linalg.norm(d, axis=1), 1e-30)).astype(np.float32)
+        wo = -d / np.maximum(np.linalg.norm(d, axis=1), 1e-30)[:, None]
+        start = np.zeros(n, np.float32)          # how far along each ray the current segment begins
+        live = np.arange(n)
+        for layer in range(MAX_ALPHA_LAYERS):
+            seg = tmax[live] - start[live]
+            h = self._closest(o[live] + d[live] * start[live, None], d[live],
+                              np.where(np.isfinite(seg), np.maximum(seg, 0), np.float32(1e30)), self._cut_scene,
+                              self._cut_ids)
+            met = h.hit & (seg > 0)
+            live, h_t, h_prim, h_u, h_v = live[met], h.t[met], h.prim[met], h.u[met], h.v[met]
+            if not len(live):
+                break
+            a = np.clip(np.nan_to_num(self._opacity(h_prim, np.stack([h_u, h_v], axis=1), wo[live]), nan=1.0), 0, 1)
+            keep = (_uniform_hash(o[live], d[live], h_prim) < a) | (layer == MAX_ALPHA_LAYERS - 1)
+            k = live[keep]
+            out.t[k], out.prim[k], out.u[k], out.v[k] = start[k] + h_t[keep], h_prim[keep], h_u[keep], h_v[keep]
+            live = live[~keep]
+            start[live] += h_t[~keep] + step[live]
+        return out
+
+    # -- queries -----------------------------------------------------------
+    def intersect(self, origins, dirs, tmax=None) -> Hits:
+        """Closest hit of each ray (``dirs`` need not be unit length; ``t`` is in units of |dir|)."""
+        if self._opacity is None:
+            return self._closest(origins, dirs, tmax, self._scene)
+        hits = self._closest(origins, dirs, tmax, self._scene, self._opaque_ids)
+        limit = hits.t if tmax is None else np.minimum(hits.t, np.asarray(tmax, np.float32))
+        cut = self._cutout_hits(origins, dirs, limit)
+        nearer = cut.t < hits.t
+        for f in ("t", "prim", "u", "v"):
+            getattr(hits, f)[nearer] = getattr(cut, f)[nearer]
+        return hits
 
     def occluded(self, origins, dirs, tmax):
         """True where something lies on the segment origin + t*dir, 0 < t < tmax."""
         n = len(origins)
-        if self._scene is None or n == 0:
+        if self._scene is None and self._opacity is None or n == 0:
             return np.zeros(n, bool)
         tmax = np.asarray(tmax, np.float32)
         finite = np.where(np.isfinite(tmax), tmax, np.float32(1e30))
-        parts = self._run(origins, dirs, finite, "OCCLUDED")
-        return np.concatenate(parts) >= 0
+        if self._opacity is None:
+            return np.concatenate(self._run(origins, dirs, finite, "OCCLUDED")) >= 0
+        blocked = (np.concatenate(self._run(origins, dirs, finite, "OCCLUDED")) >= 0 if self._scene is not None
+                   else np.zeros(n, bool))
+        rest = np.nonzero(~blocked)[0]
+        if len(rest):
+            o, d = np.asarray(origins, np.float32)[rest], np.asarray(dirs, np.float32)[rest]
+            blocked[rest] = self._cutout_hits(o, d, np.broadcast_to(finite, (n,))[rest]).prim >= 0
+        return blocked
+
+
+MAX_ALPHA_LAYERS = 64  # cut-out layers a ray passes at most; the 64th is kept as a hit (Cycles' transparent bounces)
+
+
+def _uniform_hash(o, d, prim):
+    """(n,) float32 in [0, 1): a hash of the float bits of ray origins ``o``, directions ``d`` (n, 3) and
+    triangles ``prim`` (splitmix64's finalizer, Steele et al. 2014, chained over the seven words)."""
+    words = np.concatenate([np.ascontiguousarray(o, np.float32).view(np.uint32),
+                            np.ascontiguousarray(d, np.float32).view(np.uint32),
+                            np.asarray(prim, np.uint32)[:, None]], axis=1).astype(np.uint64)
+    h = np.full(len(words), 0x9E3779B97F4A7C15, np.uint64)
+    for j in range(words.shape[1]):
+        h = h ^ words[:, j]
+        h = (h ^ (h >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        h = (h ^ (h >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        h = h ^ (h >> np.uint64(31))
+    return ((h >> np.uint64(40)).astype(np.float32) * np.float32(1.0 / (1 << 24))).astype(np.float32)

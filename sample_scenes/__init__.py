@@ -1,5 +1,6 @@
-"""Sample scenes of the paper (section 5), as builder scripts that run in every
-supported Blender (4.2-5.0): build the .blend with the Blender that will read it.
+"""Sample scenes of the paper (section 5) and three user scenes (textures, normal and bump maps,
+alpha cut-outs, HDRI worlds), as builder scripts that run in every supported Blender (4.2-5.0):
+build the .blend with the Blender that will read it.
 
     from sample_scenes import build
     scene = build("cornell_box_1", resolution=(512, 512))
@@ -17,7 +18,13 @@ SCENES = {
     "cornell_box_2": ".cornell_box_2",  # scene B: the tall block in glass
     "sphere_flake_1": ".sphere_flake_1",  # scene C: 10 glass spheres, room, area light
     "sphere_flake_3": ".sphere_flake_3",  # scene D: 820 glass spheres
+    "textured_interior": ".textured_interior",  # textured room, HDRI through a window, area light
+    "product_shot": ".product_shot",  # metal, glass and rubber on a gradient backdrop, studio HDRI
+    "foliage": ".foliage",  # alpha cut-out leaves on branches over textured ground, sun and sky
 }
+# the paper's scenes (its figures and tables, the benchmark) and the user scenes (textured, not in the paper)
+PAPER_SCENES = ("cornell_box_1", "cornell_box_2", "sphere_flake_1", "sphere_flake_3")
+USER_SCENES = ("textured_interior", "product_shot", "foliage")
 
 
 def load(name):

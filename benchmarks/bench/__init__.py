@@ -19,7 +19,8 @@ measurement after the other), one module each:
 * ``table1``: the paper's Table 1 from the orbit: first picture and next ones (median) for RT,
   RT + RC and RC + 5D ILV, with this machine's ratios beside the paper's, and the error of each.
 * ``scaling``: frame time against resolution (Cornell Box 1), against triangles (sphere flake
-  levels), against ILV records (the ``benchmarks/bench_query.py`` lookup), each with the peak
+  levels), against ILV records (the ``benchmarks/bench_query.py`` lookup), the ns per image-texture
+  lookup (Closest / Linear / Cubic on a 2K 8-bit and a 2K float image), each with the peak
   resident memory of the measurement (VmHWM after resetting it through /proc/self/clear_refs; else
   the process-wide ru_maxrss, which never falls: the JSON says which).
 

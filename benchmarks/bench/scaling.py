@@ -1,6 +1,7 @@
 """The scaling part: frame time and peak memory against resolution, triangles (sphere flake levels) and
-ILV records (the ``benchmarks/bench_query.py`` lookup). Every (point, method) runs in a fresh child
-process (``--scaling-point``), so that its peak resident memory is its own.
+ILV records (the ``benchmarks/bench_query.py`` lookup), and the cost of one image-texture lookup
+(``textures.images.lookup``). Every (point, method) runs in a fresh child process
+(``--scaling-point``), so that its peak resident memory is its own.
 """
 from __future__ import annotations
 
@@ -11,12 +12,15 @@ import sys
 import tempfile
 import time
 
+import numpy as np
+
 from benchmarks.bench_query import run as query_run
 from ilv_engine.ilv import ILVSettings
 from ilv_engine.integrator import RenderContext
 from ilv_engine.camera import orbit_cameras
 from ilv_engine.session import ViewportSession
 from ilv_engine.settings import RenderSettings
+from ilv_engine.textures.images import ImageTexture, lookup
 
 from .common import ROOT, Memory, export, load, median
 
@@ -49,6 +53,33 @@ def _methods_rows(model, spec, base, mem):
         if "records" in frames[-1]:
             row["records"] = frames[-1]["records"]
         rows.append(row)
+    return rows
+
+
+TEXTURE_INTERPOLATIONS = ("Closest", "Linear", "Cubic")
+
+
+def texture_lookups(size, lookups, repeats=3, seed=0):
+    """Nanoseconds per ``lookup`` of ``lookups`` random texture coordinates on a ``size`` x ``size``
+    8-bit sRGB image and a float image (REPEAT), per interpolation: the median of ``repeats``
+    calls after one warm-up call (which compiles the kernel, or loads it from numba's cache)."""
+    rng = np.random.default_rng(seed)
+    uv = rng.random((lookups, 2), dtype=np.float32)
+    rows = []
+    for kind, is_float in (("uint8 sRGB", False), ("float32", True)):
+        pixels = rng.random(size * size * 4, dtype=np.float32)
+        tex = ImageTexture.from_pixels(kind, pixels, size, size, is_float=is_float, srgb=True)
+        del pixels
+        for interpolation in TEXTURE_INTERPOLATIONS:
+            lookup(tex, uv, interpolation)
+            times = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                lookup(tex, uv, interpolation)
+                times.append(time.perf_counter() - t0)
+            rows.append({"data": kind, "interpolation": interpolation, "extension": "REPEAT", "size": size,
+                         "lookups": lookups, "ns_per_lookup": 1e9 * median(times) / lookups,
+                         "best_ns_per_lookup": 1e9 * min(times) / lookups, "image_mb": tex.nbytes / 2 ** 20})
     return rows
 
 
@@ -88,6 +119,11 @@ def scaling_point(spec):
         row.update(rss_before_mb=before, peak_rss_mb=mem.peak())
         row["growth_mb"] = row["peak_rss_mb"] - before
         rows = [row]
+    elif kind == "textures":
+        before = mem.start()
+        rows = texture_lookups(spec["size"], spec["lookups"])
+        for row in rows:
+            row.update(rss_before_mb=before, peak_rss_mb=mem.peak(), load_average=os.getloadavg()[0])
     else:
         raise ValueError(f"unknown scaling point {kind!r}")
     return {"rows": rows, "baseline_rss_mb": baseline, "process_peak_rss_mb": Memory.process_peak()}
@@ -161,6 +197,14 @@ def bench_scaling(prof, log, tmp):
                          f"+{rows[0]['growth_mb']:.0f} MiB")
     out["records"] = {"what": "benchmarks/bench_query.py: one batched ILVCache.lookup of `queries` points",
                       "queries": rc["queries"], "points": pts, "processes": procs}
+    tx = cfg["textures"]
+    pts, procs = collect("textures", [{"kind": "textures", "size": tx["size"], "lookups": tx["lookups"]}],
+                         lambda rows: "texture lookups: " + ", ".join(
+                             f"{x['data']} {x['interpolation']} {x['ns_per_lookup']:.0f} ns" for x in rows))
+    out["textures"] = {"what": "textures.images.lookup of `lookups` random uv (REPEAT) on a `size` x `size` image, "
+                               "ns per lookup: median of 3 calls after one warm-up call, one thread",
+                       "size": tx["size"], "lookups": tx["lookups"], "target_ns_linear": 50, "points": pts,
+                       "processes": procs}
     mpts = []
     for part in ("resolution", "triangles"):
         for p in out[part]["points"]:

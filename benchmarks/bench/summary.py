@@ -106,4 +106,15 @@ def summary_markdown(data):
         for p in sc["records"]["points"]:
             lines.append(f"| {p['kind']} | {p['records']} | {p['directions']} | {p['us_per_query']:.2f} | "
                          f"{p['insert_seconds']:.2f} | {p['peak_rss_mb']:.0f} | {p['growth_mb']:.0f} |")
+        tx = sc.get("textures")
+        if tx:
+            by = {}
+            for p in tx["points"]:
+                by.setdefault(p["data"], {})[p["interpolation"]] = p["ns_per_lookup"]
+            lines += ["", f"Texture lookups ({tx['lookups']} random uv on a {tx['size']} x {tx['size']} image, ns per "
+                      f"lookup, one thread; target Linear <= {tx['target_ns_linear']} ns):", "",
+                      "| data | Closest | Linear | Cubic |", "|---|---|---|---|"]
+            for data_kind, m in by.items():
+                lines.append(f"| {data_kind} | " + " | ".join(_f(m.get(k), "{:.0f}") for k in ("Closest", "Linear", "Cubic"))
+                             + " |")
     return "\n".join(lines) + "\n"

@@ -15,6 +15,7 @@ import traceback
 import numpy as np
 
 from .compat import pass_name
+from ..environment import Environment
 from ..integrator import COMPONENTS, PASSES, Cancelled, RenderContext
 from ..methods import render
 
@@ -116,7 +117,8 @@ def render_final(engine, depsgraph):
         return
     if model.triangle_count == 0 and len(model.lights) == 0:
         _report(engine, "WARNING", "nothing to render: the image shows the world only")
-    elif len(model.lights) == 0 and not (model.materials.emission.max(initial=0) > 0) and model.world.max() <= 0:
+    elif (len(model.lights) == 0 and not (model.materials.emission.max(initial=0) > 0)
+          and Environment.from_scene(model).is_black):
         _report(engine, "WARNING", "the scene has no lights, no emissive materials and a black world: the image is black")
     props = getattr(scene, "ilv_preview", None)
     if props is not None:
@@ -184,6 +186,8 @@ def render_final(engine, depsgraph):
         _report(engine, "INFO", "render cancelled")
         return
     result = outcome["result"]
+    for message in ctx.shading.messages if ctx.shading is not None else ():  # met while shading (once each)
+        _report(engine, "WARNING", message)
     _write_image(engine, width, height, result.passes, result.combined, result.diagnostics)
     stats = result.stats
     line = f"ILV Preview | {method.upper()} | {stats['seconds']:.2f} s | {stats['rays'] / 1e6:.1f} M rays"

@@ -51,7 +51,8 @@ def camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel, first=N
     tag = np.zeros(n, np.int8)
     ngl = np.zeros(n, np.int32)
     ntr = np.zeros(n, np.int32)
-    world = ctx.scene.world.astype(np.float32)
+    env = ctx.lights.environment  # camera rays and rays after delta events see it, whatever it is
+    has_world = not env.is_black
     found = []
     depth = 0
     while len(o):
@@ -63,8 +64,8 @@ def camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel, first=N
         le = ctx.lights.intersect(o, d, hits.t, camera_ray=depth == 0)
         _to_passes(out, pixel, tag, wbeta * le, "emission")
         miss = np.nonzero(~hits.hit)[0]
-        if len(miss) and world.max() > 0:
-            _to_passes(out, pixel[miss], tag[miss], wbeta[miss] * world, "environment")
+        if len(miss) and has_world:
+            _to_passes(out, pixel[miss], tag[miss], wbeta[miss] * env.radiance(d[miss]), "environment")
         sel = np.nonzero(hits.hit)[0]
         if len(sel) == 0:
             break

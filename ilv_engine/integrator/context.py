@@ -42,6 +42,9 @@ class RenderContext:
     materials: MaterialTable
     lights: LightSet
     tri_ng: np.ndarray          # (T, 3) unit geometric normals as stored
+    # per-point BSDF rows and the alpha test (``textures.shading.Shading``); None for a scene of
+    # constant, opaque materials (the paper's scenes): then nothing of it runs
+    shading: object = None
 
     @staticmethod
     def build(scene, tracer_threads=1):
@@ -53,7 +56,15 @@ class RenderContext:
             ng = normalize(ng).astype(np.float32)
         else:
             ng = np.zeros((0, 3), np.float32)
-        return RenderContext(scene, Tracer(tris, threads=tracer_threads), mt, LightSet(scene, mt), ng)
+        shading = None
+        if scene.material_graphs or (mt.opacity < 1).any():
+            from ..textures.shading import Shading  # noqa: PLC0415
+
+            shading = Shading.build(scene, mt)
+        alpha = shading is not None and shading.has_cutouts
+        tracer = Tracer(tris, threads=tracer_threads, opacity=shading.opacity if alpha else None,
+                        cutout=shading.cutout if alpha else None)
+        return RenderContext(scene, tracer, mt, LightSet(scene, mt), ng, shading)
 
 
 def check_cancel(cancel):

@@ -4,6 +4,11 @@ Point and spot lights (the common case) are sampled, evaluated against the BSDF 
 shadow rays in one compiled pass (``_nee_point_kernel``), their unblocked samples averaged in a
 second (``_nee_accumulate_kernel``). Suns, area lights and emissive triangles go through
 ``LightSet.sample`` and the numpy BSDF (their only form: vectorized numpy is as fast there).
+
+An image world (``ENV_LIGHT``) is estimated completely here: light samples from its importance map
+and as many BSDF samples, each weighted by the power heuristic (Veach 1997) of the two strategies'
+pdfs, both traced as shadow rays to infinity; so no path that leaves a non-delta vertex collects it
+when it escapes (``paths``), and no escape needs a pdf.
 """
 from __future__ import annotations
 
@@ -11,7 +16,7 @@ import numpy as np
 
 from .. import jit
 from .. import materials as bsdf
-from ..lights import point_light_params, point_sample_kernel
+from ..lights import ENV_LIGHT, point_light_params, point_sample_kernel
 from ..materials import evaluate_kernel
 from ..sampling import dot, grid_shape
 from ..scene import POINT, SPOT
@@ -32,7 +37,9 @@ def direct_light(ctx, s: Surface, rng, samples_per_light=1):
         return out
     gx, gy = grid_shape(samples_per_light)
     for light_id in ctx.lights.ids:
-        if light_id >= 0 and int(ctx.lights.lights.kind[light_id]) in (POINT, SPOT):
+        if light_id == ENV_LIGHT:
+            _environment_light(ctx, s, rng, gx, gy, out)
+        elif light_id >= 0 and int(ctx.lights.lights.kind[light_id]) in (POINT, SPOT):
             _point_light(ctx, s, rng, light_id, gx, gy, out)
         else:
             _sampled_light(ctx, s, rng, light_id, gx, gy, out)
@@ -47,17 +54,8 @@ def _sampled_light(ctx, s, rng, light_id, gx, gy, out, sample=None):
     n, k = len(s.p), gx * gy
     mt, rows = s.lobes(ctx.materials)
     # k stratified samples per point: an (n*k) batch
-    if k == 1:
-        u1, u2 = rng.random(n).astype(np.float32), rng.random(n).astype(np.float32)
-        rep = np.arange(n)
-        p, ng, ns, wo, mat = s.p, s.ng, s.ns, s.wo, rows
-    else:
-        jx = np.tile(np.repeat(np.arange(gx), gy), n)
-        jy = np.tile(np.tile(np.arange(gy), gx), n)
-        u1 = ((jx + rng.random(n * k)) / gx).astype(np.float32)
-        u2 = ((jy + rng.random(n * k)) / gy).astype(np.float32)
-        rep = np.repeat(np.arange(n), k)
-        p, ng, ns, wo, mat = (np.repeat(a, k, axis=0) for a in (s.p, s.ng, s.ns, s.wo, rows))
+    u1, u2 = _strata(rng, n, gx, gy)
+    rep, (p, ng, ns, wo, mat) = _per_sample(n, k, (s.p, s.ng, s.ns, s.wo, rows))
     if sample is None:
         wi, dist, contrib = ctx.lights.sample(light_id, s.p, u1, u2, per_point=k)
     else:
@@ -106,6 +104,66 @@ def _sampled_light(ctx, s, rng, light_id, gx, gy, out, sample=None):
     else:
         for c in range(3):
             out[:, c] += np.bincount(rep[idx], weights=val[:, c], minlength=n)[:n] / k
+
+
+def _strata(rng, n, gx, gy):
+    """Two arrays of n * k numbers (k = gx * gy), float32: sample j of a point in the stratum
+    (j // gy, j % gy) of the gx x gy grid (the k samples of a point consecutive)."""
+    if gx * gy == 1:
+        return rng.random(n).astype(np.float32), rng.random(n).astype(np.float32)
+    jx = np.tile(np.repeat(np.arange(gx), gy), n)
+    jy = np.tile(np.tile(np.arange(gy), gx), n)
+    u1 = ((jx + rng.random(n * gx * gy)) / gx).astype(np.float32)
+    u2 = ((jy + rng.random(n * gx * gy)) / gy).astype(np.float32)
+    return u1, u2
+
+
+def _per_sample(n, k, arrays):
+    """(the point of each of the n * k samples, ``arrays`` repeated k times each row)."""
+    if k == 1:
+        return np.arange(n), tuple(arrays)
+    return np.repeat(np.arange(n), k), tuple(np.repeat(a, k, axis=0) for a in arrays)
+
+
+def _environment_light(ctx, s, rng, gx, gy, out):
+    """``direct_light`` for an image world: per point k = gx * gy stratified samples of its
+    importance map and k stratified BSDF samples (``materials.sample``), combined by the power
+    heuristic (equal counts: w = p_a^2 / (p_a^2 + p_b^2)); both kinds are shadow rays to infinity.
+    Adds the two strategies' means over each point's weighted, unblocked samples to ``out``."""
+    n, k = len(s.p), gx * gy
+    env = ctx.lights.environment
+    mt, rows = s.lobes(ctx.materials)
+    rep, (p, ng, ns, wo, mat) = _per_sample(n, k, (s.p, s.ng, s.ns, s.wo, rows))
+    # the light strategy
+    u1, u2 = _strata(rng, n, gx, gy)
+    wi_l, _, le_l, pdf_l = ctx.lights.sample_environment(u1, u2)
+    il = np.flatnonzero((dot(ng, wi_l) > 0) & (pdf_l > 0))
+    wi_l = wi_l[il]
+    f = bsdf.evaluate(mt, mat[il], ns[il], wo[il], wi_l)
+    pb = bsdf.pdf(mt, mat[il], ns[il], wo[il], wi_l).astype(np.float64)
+    pl = pdf_l[il].astype(np.float64)
+    val_l = f * le_l[il] * (pl / (pl * pl + pb * pb)).astype(np.float32)[:, None]  # f Le w_l / p_l
+    # the BSDF strategy
+    v1, v2 = _strata(rng, n, gx, gy)
+    wi_b, weight, valid = bsdf.sample(mt, mat, ns, wo, rng.random(n * k), v1, v2)
+    ib = np.flatnonzero(valid & (dot(ng, wi_b) > 0))
+    wi_b = wi_b[ib]
+    pb = bsdf.pdf(mt, mat[ib], ns[ib], wo[ib], wi_b).astype(np.float64)
+    pl = env.pdf(wi_b).astype(np.float64)
+    val_b = weight[ib] * env.radiance(wi_b) * (pb * pb / (pb * pb + pl * pl)).astype(np.float32)[:, None]
+    # both through shadow rays to infinity
+    idx = np.concatenate([il, ib])
+    wi = np.concatenate([wi_l, wi_b])
+    val = np.concatenate([val_l, val_b]).astype(np.float32)
+    live = np.flatnonzero((val[:, 0] + val[:, 1] + val[:, 2]) > 0)
+    if len(live) == 0:
+        return
+    idx, wi, val = idx[live], wi[live], val[live]
+    origin = offset_origin(p[idx], ng[idx], wi)
+    blocked = ctx.tracer.occluded(origin, wi, np.full(len(idx), np.inf, np.float32))
+    val[blocked] = 0.0
+    for c in range(3):
+        out[:, c] += np.bincount(rep[idx], weights=val[:, c], minlength=n)[:n] / k
 
 
 def _point_light(ctx, s, rng, light_id, gx, gy, out):

@@ -6,8 +6,10 @@ multi-bounce result. At each non-delta vertex next-event estimation (:func:`.nee
 the light arriving straight from the lights, then one BSDF sample (Russian roulette after two
 non-delta bounces) makes the next ray; at a delta vertex (mirror, glass) the ray is reflected or
 refracted. Emitters and lights are seen by rays only after delta events (elsewhere next-event
-estimation covers them); the background by every ray that escapes. Light reached through delta
-events only (a light seen through glass or in a mirror) is the caustic component Lcaust.
+estimation covers them); so is an image world (a light of ``LightSet``), while a constant world,
+which is no light, is collected by every ray that escapes (``Environment.radiance`` either way).
+Light reached through delta events only (a light seen through glass or in a mirror) is the caustic
+component Lcaust.
 
 One compiled kernel (``_bounce_kernel``) makes every path's next ray, at delta and non-delta
 vertices alike, so one form serves every scene.
@@ -47,8 +49,9 @@ def continue_paths(ctx, st: RenderSettings, o, d, rng, cancel, diffuse_done=1, f
     prev_delta = np.zeros(n, np.bool_)        # the ray leaves a delta vertex
     chain = np.ones(n, np.bool_)              # still only delta events since the shading point
     seen_delta = np.zeros(n, np.bool_)        # ... and at least one (else it is not a caustic)
-    world = ctx.scene.world.astype(np.float32)
-    has_world = world.max() > 0
+    env = ctx.lights.environment
+    has_world = not env.is_black
+    world_after_delta_only = ctx.lights.samples_environment  # next-event estimation covers the rest
     has_lights = any(i >= 0 for i in ctx.lights.ids)
     depth = 0
     while len(idx):
@@ -58,9 +61,9 @@ def continue_paths(ctx, st: RenderSettings, o, d, rng, cancel, diffuse_done=1, f
             le = ctx.lights.intersect(o[pd], d[pd], hits.t[pd]) * beta[pd]
             _accumulate(ind, caus, idx[pd], le, chain[pd] & seen_delta[pd])
         if has_world:
-            m = np.nonzero(~hits.hit)[0]
+            m = np.nonzero(~hits.hit & prev_delta if world_after_delta_only else ~hits.hit)[0]
             if len(m):
-                _accumulate(ind, caus, idx[m], beta[m] * world, chain[m] & seen_delta[m])
+                _accumulate(ind, caus, idx[m], beta[m] * env.radiance(d[m]), chain[m] & seen_delta[m])
         sel = np.nonzero(hits.hit)[0]
         if len(sel) == 0:
             break

@@ -505,8 +505,8 @@ def test_world(factory):
     assert not [m for m in model.messages if m.startswith("World")]
 
     world.color = (0.1, 0.2, 0.3)
-    sky = world.node_tree.nodes.new("ShaderNodeTexSky")
-    world.node_tree.links.new(sky.outputs["Color"], bg.inputs["Color"])
+    noise = world.node_tree.nodes.new("ShaderNodeTexNoise")  # (a Sky Texture gives a sky map now)
+    world.node_tree.links.new(noise.outputs["Color"], bg.inputs["Color"])
     model = _export(bpy)
     np.testing.assert_allclose(model.world, [0.1, 0.2, 0.3], atol=1e-6)
     assert len([m for m in model.messages if m.startswith("World")]) == 1

@@ -4,10 +4,13 @@ The only code that reads scene data from bpy, and it only *reads*: the model hol
 arrays, lists and strings. ``bpy`` is never imported at module level, so the package can be
 imported (and its pure helpers tested) without Blender. One job per module:
 
-* :mod:`.geometry`  meshes, instances, transforms, the per-object geometry key
-* :mod:`.materials` material datablocks reduced to the method's BSDF inputs (on :mod:`.nodes`)
+* :mod:`.geometry`  meshes, instances, transforms, the per-object geometry key, the per-corner
+  attributes (UV maps, tangents, Generated, Object) the materials' graphs read
+* :mod:`.materials` material datablocks reduced to the method's BSDF inputs, or shader graphs
+  (:mod:`.graphs`) with a constant row, on the tree readers of :mod:`.nodes`
+* :mod:`.images`    image datablocks -> ``ImageTexture``, each once (``SceneModel.images``)
 * :mod:`.lights`    light rows (area light fields included)
-* :mod:`.world`     the world's background radiance
+* :mod:`.world`     the world's background radiance, or an image / sky environment
 * :mod:`.camera`    the scene camera, camera objects, viewport matrices, the render resolution
 * :mod:`.values`    the finite / clamped / colour / vector / matrix readers they share
 
@@ -24,7 +27,7 @@ from .camera import camera_from_object, camera_from_view, render_resolution, sce
 from .geometry import GEOMETRY_TYPES, InstanceGroups
 from .lights import object_light_row
 from .materials import MaterialTable
-from .world import world_radiance
+from .world import world_background
 
 __all__ = ["export_scene", "render_resolution", "camera_from_object", "camera_from_view"]
 
@@ -38,7 +41,7 @@ def export_scene(depsgraph, camera=True) -> SceneModel:
     model = ex.model
     world = depsgraph.scene_eval.world
     try:
-        model.world = world_radiance(world, model.messages)
+        model.world, model.environment = world_background(world, ex.materials.images, model.messages)
     except Exception as exc:
         model.messages.append(f"World '{world.name}' skipped: {type(exc).__name__}: {exc}")
     if camera:
@@ -73,14 +76,15 @@ class _Exporter:
             self.model.messages.append(f"Object '{name}' skipped: {type(exc).__name__}: {exc}")
 
     def add_geometry(self, obj, inst):
-        key, local = self.geometry.local_mesh(obj)
+        slots = self.materials.slot_map(obj)
+        keys = self.materials.attribute_keys(slots)
+        key, local = self.geometry.local_mesh(obj, keys, self.model.messages)
         if local is None:
             return
-        slots = self.materials.slot_map(obj)
         matrix = np.array(inst.matrix_world, np.float64)
         names = self.model.object_names
         names.append(f"{inst.parent.name}/{obj.name}" if inst.is_instance and inst.parent else obj.name)
-        self.geometry.add(key, slots, matrix, len(names) - 1)
+        self.geometry.add(key, slots, matrix, len(names) - 1, keys)
 
     def finish_geometry(self):
         self.geometry.fill(self.model)

@@ -1,15 +1,21 @@
 """Material datablocks -> rows of :class:`~ilv_engine.scene.Materials`.
 
-The shader feeding the Material Output's Surface is reduced to the few numbers the method's BSDF
-uses (``ilv_engine/materials.py``): Principled, Diffuse, Glossy (and the pre-4.0 Anisotropic),
-Glass / Refraction and Emission / Background. Principled socket names are the 4.0+ ones. Anything
-else (an unknown or muted shader, a linked input, no node tree, no output) falls back to the
-material's viewport colour, with a message that says why; an unconnected Surface renders black,
-as in Cycles.
+A Surface closure tree with a linked input on the way (a texture, a math node, a Mix Shader of
+two BSDFs) becomes a :class:`~ilv_engine.textures.graph.ShaderGraph` (``SceneModel.material_graphs``,
+built by :mod:`.graphs`) when every node on the way is supported, plus a constant row: the graph at
+one point with each image replaced by its mean colour. A constant tree is reduced to the few numbers
+the method's BSDF uses (``ilv_engine/materials.py``): Principled, Diffuse, Glossy (and the pre-4.0
+Anisotropic), Glass / Refraction and Emission / Background. Principled socket names are the 4.0+
+ones. Anything else (an unsupported or muted node, no node tree, no output) falls back to the
+material's viewport colour with one message that names the node; an unconnected Surface renders
+black, as in Cycles.
 """
 from __future__ import annotations
 
-from .nodes import Unsupported, input_value, node_tree_in_use, surface_node
+from ...textures.graph import GraphError
+from .graphs import GraphBuilder, attribute_keys, graph_constants
+from .images import ImageCache
+from .nodes import Unsupported, input_value, is_linked, linked_node, node_tree_in_use, output_node
 from .values import EMISSION_MAX, clamped, finite, rgb
 
 DEFAULT_MATERIAL = "Default"
@@ -17,43 +23,51 @@ DEFAULT_COLOR = (0.8, 0.8, 0.8)
 
 
 # --------------------------------------------------------------------------- shader reductions
+# Each reduction reads a shader's inputs through ``get(input name) -> constant or None`` (None: the
+# input is absent; the reduction's default applies): from a bpy node (:func:`node_getter`) for a
+# constant material, from a graph evaluated at one point for the constant row of a textured one.
 
-def _principled(node):
-    strength = finite(input_value(node, "Emission Strength"), 0.0)
+def _principled(get):
+    strength = finite(get("Emission Strength"), 0.0)
     emission = (0.0, 0.0, 0.0)
     if strength != 0.0:
-        ec = rgb(input_value(node, "Emission Color"), (0.0, 0.0, 0.0), 0.0, EMISSION_MAX)
+        ec = rgb(get("Emission Color"), (0.0, 0.0, 0.0), 0.0, EMISSION_MAX)
         emission = tuple(min(max(c * strength, 0.0), EMISSION_MAX) for c in ec)
-    return dict(base_color=rgb(input_value(node, "Base Color"), DEFAULT_COLOR),
-                roughness=clamped(input_value(node, "Roughness"), 0.5, 0.0, 1.0),
-                metallic=clamped(input_value(node, "Metallic"), 0.0, 0.0, 1.0),
-                specular=clamped(input_value(node, "Specular IOR Level"), 0.5, 0.0, 1.0),
-                transmission=clamped(input_value(node, "Transmission Weight"), 0.0, 0.0, 1.0),
-                ior=clamped(input_value(node, "IOR"), 1.5, 1.0, 10.0),
-                emission=emission)
+    return dict(base_color=rgb(get("Base Color"), DEFAULT_COLOR),
+                roughness=clamped(get("Roughness"), 0.5, 0.0, 1.0),
+                metallic=clamped(get("Metallic"), 0.0, 0.0, 1.0),
+                specular=clamped(get("Specular IOR Level"), 0.5, 0.0, 1.0),
+                transmission=clamped(get("Transmission Weight"), 0.0, 0.0, 1.0),
+                ior=clamped(get("IOR"), 1.5, 1.0, 10.0),
+                emission=emission,
+                alpha=clamped(get("Alpha"), 1.0, 0.0, 1.0))
 
 
-def emitter(node):
+def emitter(get):
     """An Emission or Background node as a black surface emitting colour x strength."""
-    strength = clamped(input_value(node, "Strength"), 1.0, 0.0, EMISSION_MAX)
-    color = rgb(input_value(node, "Color"), (1.0, 1.0, 1.0), 0.0, EMISSION_MAX)
+    strength = clamped(get("Strength"), 1.0, 0.0, EMISSION_MAX)
+    color = rgb(get("Color"), (1.0, 1.0, 1.0), 0.0, EMISSION_MAX)
     return dict(base_color=(0.0, 0.0, 0.0), specular=0.0,
                 emission=tuple(min(c * strength, EMISSION_MAX) for c in color))
 
 
-def _diffuse(node):
-    return dict(base_color=rgb(input_value(node, "Color"), DEFAULT_COLOR), specular=0.0, roughness=1.0)
+def _diffuse(get):
+    return dict(base_color=rgb(get("Color"), DEFAULT_COLOR), specular=0.0, roughness=1.0)
 
 
-def _glossy(node):
-    return dict(base_color=rgb(input_value(node, "Color"), DEFAULT_COLOR), metallic=1.0,
-                roughness=clamped(input_value(node, "Roughness"), 0.5, 0.0, 1.0))
+def _glossy(get):
+    return dict(base_color=rgb(get("Color"), DEFAULT_COLOR), metallic=1.0,
+                roughness=clamped(get("Roughness"), 0.5, 0.0, 1.0))
 
 
-def _glass(node):
-    return dict(base_color=rgb(input_value(node, "Color"), (1.0, 1.0, 1.0)), transmission=1.0,
-                roughness=clamped(input_value(node, "Roughness"), 0.0, 0.0, 1.0),
-                ior=clamped(input_value(node, "IOR"), 1.5, 1.0, 10.0))
+def _glass(get):
+    return dict(base_color=rgb(get("Color"), (1.0, 1.0, 1.0)), transmission=1.0,
+                roughness=clamped(get("Roughness"), 0.0, 0.0, 1.0),
+                ior=clamped(get("IOR"), 1.5, 1.0, 10.0))
+
+
+def _transparent(get):
+    return dict(base_color=(0.0, 0.0, 0.0), specular=0.0, alpha=0.0)
 
 
 _SHADERS = {
@@ -66,6 +80,15 @@ _SHADERS = {
     "EMISSION": emitter,
     "BACKGROUND": emitter,
 }
+# closures that only a graph's constant row meets (a constant material with them falls back)
+_GRAPH_SHADERS = dict(_SHADERS, BSDF_TRANSPARENT=_transparent)
+_ROW_DEFAULTS = dict(base_color=DEFAULT_COLOR, emission=(0.0, 0.0, 0.0), roughness=0.5, metallic=0.0,
+                     specular=0.5, transmission=0.0, ior=1.5, alpha=1.0)
+
+
+def node_getter(node):
+    """``get(name)`` of a bpy node's unlinked inputs (:class:`Unsupported` for a missing or linked one)."""
+    return lambda name: input_value(node, name)
 
 
 def viewport_material(material):
@@ -73,27 +96,70 @@ def viewport_material(material):
     return dict(base_color=rgb(material.diffuse_color, DEFAULT_COLOR), specular=0.0, roughness=1.0)
 
 
-def reduce_material(material):
-    """``(Materials.add keyword arguments, warning or None)`` for one material datablock."""
+def reduce_material(material, images=None):
+    """``(Materials.add keyword arguments, ShaderGraph or None, messages)`` for one material datablock.
+
+    A Surface tree with a linked input on the way becomes a :class:`ShaderGraph` (when every node
+    on the way is supported) whose constant row comes from :func:`.graphs.graph_constants`; a
+    constant tree is reduced as before. ``images``: the export's :class:`~.images.ImageCache`
+    (None: no graphs, every material reduced to constants)."""
     name = material.name
     tree = node_tree_in_use(material)
     fallback = viewport_material(material)
     if tree is None:
-        return fallback, f"Material '{name}' does not use nodes; using its viewport colour"
-    found, node = surface_node(tree, "OUTPUT_MATERIAL")
-    if not found:
-        return fallback, f"Material '{name}' has no Material Output; using its viewport colour"
+        return fallback, None, [f"Material '{name}' does not use nodes; using its viewport colour"]
+    out = output_node(tree, "OUTPUT_MATERIAL")
+    if out is None:
+        return fallback, None, [f"Material '{name}' has no Material Output; using its viewport colour"]
+    surface = out.inputs.get("Surface")
+    node = linked_node(surface) if surface is not None else None
     if node is None:  # Cycles renders an unconnected Surface black
-        return (dict(base_color=(0.0, 0.0, 0.0), specular=0.0),
-                f"Material '{name}' has no Surface shader connected; rendering it black")
+        return (dict(base_color=(0.0, 0.0, 0.0), specular=0.0), None,
+                [f"Material '{name}' has no Surface shader connected; rendering it black"])
+    notes = []
+    constant = node.type in _SHADERS and not node.mute and not any(
+        s.enabled and is_linked(s) for s in node.inputs)
+    if images is not None and not constant:
+        decided, values, graph, notes = _graph_material(material, surface, images)
+        if decided:
+            return (fallback if values is None else values), graph, notes
     reduce = _SHADERS.get(node.type)
     if reduce is None or node.mute:
         why = "a muted node" if node.mute else node.bl_label
-        return fallback, f"Material '{name}': {why} is not supported; using its viewport colour"
+        return fallback, None, notes + [f"Material '{name}': {why} is not supported; using its viewport colour"]
     try:
-        return reduce(node), None
+        return reduce(node_getter(node)), None, notes
     except Unsupported as exc:
-        return fallback, f"Material '{name}': {exc}; using its viewport colour"
+        return fallback, None, notes + [f"Material '{name}': {exc}; using its viewport colour"]
+
+
+def _graph_material(material, surface, images):
+    """``(decided, constant row or None, graph or None, messages)``. Not decided: the tree is
+    constant and the caller reduces it; decided with no row: the viewport-colour fallback."""
+    name = material.name
+    builder = GraphBuilder(name, lambda image: images.index_of(image, f"Material '{name}': Image Texture"))
+    try:
+        graph = builder.build(surface)
+    except Unsupported as exc:
+        feeds = getattr(exc, "feeds", None)
+        where = f" (it feeds '{feeds[0]}' of node '{feeds[1]}')" if feeds else ""
+        return True, None, None, [f"Material '{name}': {exc}{where}; using its viewport colour"]
+    except GraphError as exc:
+        return True, None, None, [f"Material '{name}': {exc}; using its viewport colour"]
+    except Exception as exc:  # an odd node or socket: one message, never a traceback
+        return True, None, None, [f"Material '{name}': its node tree cannot be read "
+                                  f"({type(exc).__name__}: {exc}); using its viewport colour"]
+    notes = [f"Material '{name}': {note}" for note in builder.notes]
+    if graph is None:
+        return False, None, None, notes
+    try:
+        values, messages = graph_constants(graph, images.model.images, _GRAPH_SHADERS, _ROW_DEFAULTS)
+    except (Unsupported, GraphError) as exc:
+        return True, None, None, notes + [f"Material '{name}': {exc}; using its viewport colour"]
+    except Exception as exc:
+        return True, None, None, notes + [f"Material '{name}': its graph cannot be evaluated "
+                                          f"({type(exc).__name__}: {exc}); using its viewport colour"]
+    return True, values, graph, notes + [m for m in messages if m not in notes]
 
 
 # --------------------------------------------------------------------------- the model's rows
@@ -104,8 +170,10 @@ class MaterialTable:
 
     def __init__(self, model):
         self.model = model
+        self.images = ImageCache(model)
         self.rows = {}        # original material pointer (None: no material) -> row
         self.slot_maps = {}   # (original object pointer, data pointer) -> tuple of rows
+        self.keys = {}        # row -> attribute keys its graph reads (rows with a graph only)
 
     def slot_map(self, obj):
         """Material row of each of an evaluated object's slots (the default row when it has none)."""
@@ -126,9 +194,15 @@ class MaterialTable:
             row = self.model.materials.add(DEFAULT_MATERIAL, base_color=DEFAULT_COLOR, specular=0.0,
                                            roughness=1.0)
         else:
-            values, warning = reduce_material(material)
-            if warning:
-                self.model.messages.append(warning)
+            values, graph, messages = reduce_material(material, self.images)
+            self.model.messages.extend(messages)
             row = self.model.materials.add(material.name, **values)
+            if graph is not None:
+                self.model.material_graphs[row] = graph
+                self.keys[row] = attribute_keys(graph)
         self.rows[key] = row
         return row
+
+    def attribute_keys(self, rows):
+        """The attribute keys the graphs of material ``rows`` read (a sorted tuple)."""
+        return tuple(sorted(set().union(*(self.keys.get(r, ()) for r in rows))))

@@ -10,6 +10,7 @@ used there) and are only read on older versions.
 from __future__ import annotations
 
 from ..compat import blender_version
+from .values import finite
 
 
 class Unsupported(Exception):
@@ -42,24 +43,59 @@ def _live_link(socket):
     return None
 
 
+def live_link(socket):
+    """The unmuted, valid link feeding ``socket``, or None. Blender marks a link that would close
+    a node loop invalid; Cycles ignores such links, and so does the exporter."""
+    return _live_link(socket)
+
+
+def invalid_link(socket):
+    """An unmuted link into ``socket`` that Blender marks invalid (a node loop or a type mismatch), or None."""
+    for link in socket.links:
+        if not link.is_muted and not link.is_valid:
+            return link
+    return None
+
+
+def socket_value(socket):
+    """An unlinked socket's default value as a plain constant: a float, or a tuple of floats
+    (colours 4, vectors 3; non-finite components 0); None for closures and text sockets."""
+    if not hasattr(socket, "default_value"):
+        return None
+    value = socket.default_value
+    if isinstance(value, str):
+        return None
+    if isinstance(value, (bool, int, float)):
+        return finite(value, 0.0)
+    try:
+        return tuple(finite(v, 0.0) for v in value)
+    except TypeError:
+        return None
+
+
 def is_linked(socket):
     """Whether a live (unmuted, valid) link feeds ``socket``."""
     return _live_link(socket) is not None
 
 
-def linked_node(socket):
-    """The node feeding ``socket``, following reroutes; None when unconnected."""
+def linked_output(socket):
+    """``(node, output socket)`` feeding ``socket``, following reroutes; ``(None, None)`` when unconnected."""
     seen = 0
     while socket is not None and seen < 256:
         link = _live_link(socket)
         if link is None:
-            return None
+            return None, None
         node = link.from_node
         if node.type != "REROUTE":
-            return node
+            return node, link.from_socket
         socket = node.inputs[0] if node.inputs else None
         seen += 1
-    return None
+    return None, None
+
+
+def linked_node(socket):
+    """The node feeding ``socket``, following reroutes; None when unconnected."""
+    return linked_output(socket)[0]
 
 
 def surface_node(tree, output_type):
