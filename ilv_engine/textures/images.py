@@ -192,6 +192,8 @@ def lookup(tex, uv, interpolation="Linear", extension="REPEAT"):
 
 
 _BLOCK = 32  # lookups per block: pass 1 requests the texel rows of all of them before pass 2 reads any
+# (the helpers below take and return scalars: an array passed to an inlined helper per lookup costs
+# reference counting there, so arrays reach helpers once per block at most)
 
 
 @jit.helper
@@ -220,69 +222,87 @@ def _tap(i, size, extension, weight):
 
 
 @jit.helper
-def _position(c, size, offset):
-    """(floor, fraction) of c * size - offset in float32, as Cycles' ``frac`` (clamped to +-2^30)."""
-    x = min(max(c * np.float32(size) - offset, np.float32(-_LIMIT)), np.float32(_LIMIT))
+def _axis(c, size, interpolation):
+    """(first tap, 4 weights) along one axis at coordinate c (0..1 over ``size`` pixels), in float32
+    as Cycles' ``frac``: Closest the pixel floor(c size); Linear pixels i, i + 1 at x = c size - 0.5;
+    Cubic pixels i - 1 .. i + 2 with Cycles' SET_CUBIC_SPLINE_WEIGHTS. x is clamped to +-2^30."""
+    zero, one, half = np.float32(0.0), np.float32(1.0), np.float32(0.5)
+    x = c * np.float32(size)
+    if interpolation != CLOSEST:
+        x = x - half
+    x = min(max(x, np.float32(-_LIMIT)), np.float32(_LIMIT))
     fx = np.floor(x)
-    return np.int64(fx), x - fx
+    i = np.int64(fx)
+    t = x - fx
+    if interpolation == CLOSEST:
+        return i, one, zero, zero, zero
+    if interpolation == LINEAR:
+        return i, one - t, t, zero, zero
+    sixth = np.float32(1.0 / 6.0)
+    return (i - 1, ((-sixth * t + half) * t - half) * t + sixth, ((half * t - one) * t) * t + np.float32(2.0 / 3.0),
+            ((-half * t + half) * t + half) * t + sixth, sixth * t * t * t)
 
 
 @jit.helper
-def _decode(lut, mask, channel, code):
-    """An interpolated 8-bit code value (0..255) of ``channel`` as linear: the decode table read
-    linearly between entries where ``mask`` has the channel's bit, else code / 255."""
-    if not (mask >> channel) & 1:
-        return code * np.float32(1.0 / 255.0)
-    code = max(code, np.float32(0.0))
-    i = np.int64(code)
-    if i >= 255:
-        return lut[channel, 255]
-    f = code - np.float32(i)
-    return lut[channel, i] + f * (lut[channel, i + 1] - lut[channel, i])
-
-
-@jit.helper
-def _store(out, n, r, g, b, a, lut, mask):
-    """out[n] = (r, g, b, a), decoded first for 8-bit data (``mask`` >= 0)."""
-    if mask >= 0:
-        r, g, b, a = _decode(lut, mask, 0, r), _decode(lut, mask, 1, g), _decode(lut, mask, 2, b), _decode(lut, mask, 3, a)
-    out[n, 0], out[n, 1], out[n, 2], out[n, 3] = r, g, b, a
-
-
-@jit.helper
-def _finite(uv, n):
-    return np.isfinite(uv[n, 0]) and np.isfinite(uv[n, 1])
+def _decode_block(out, ok, start, m, lut, mask):
+    """8-bit data: out[start:start + m] (interpolated code values, 0..255) as linear values: the
+    decode table read linearly between entries for the channels in ``mask``, else code / 255."""
+    scale = np.float32(1.0 / 255.0)
+    for j in range(m):
+        if not ok[j]:
+            continue
+        n = start + j
+        for c in range(4):
+            code = out[n, c]
+            if (mask >> c) & 1:
+                code = max(code, np.float32(0.0))
+                i = np.int64(code)
+                if i >= 255:
+                    out[n, c] = lut[c, 255]
+                else:
+                    out[n, c] = lut[c, i] + (code - np.float32(i)) * (lut[c, i + 1] - lut[c, i])
+            else:
+                out[n, c] = code * scale
 
 
 @jit.kernel
 def _closest_kernel(data, lut, mask, uv, extension, out):
-    """Closest: out[n] = the pixel floor(u W), floor(v H) (zeros where uv is not finite)."""
+    """Closest: out[n] = the pixel floor(u W), floor(v H); zeros where uv is not finite. ``mask``:
+    -1 for float data, else the channels ``lut`` decodes (8-bit data, per block of lookups)."""
     h, w = data.shape[0], data.shape[1]
-    zero, one = np.float32(0.0), np.float32(1.0)
-    for n in range(uv.shape[0]):
-        if not _finite(uv, n):
-            out[n, 0] = out[n, 1] = out[n, 2] = out[n, 3] = zero
-            continue
-        x, wx = _tap(_position(uv[n, 0], w, zero)[0], w, extension, one)
-        y, wy = _tap(_position(uv[n, 1], h, zero)[0], h, extension, one)
-        s = wx * wy
-        _store(out, n, s * np.float32(data[y, x, 0]), s * np.float32(data[y, x, 1]), s * np.float32(data[y, x, 2]),
-               s * np.float32(data[y, x, 3]), lut, mask)
-
-
-@jit.helper
-def _bilinear(data, ch, x0, x1, y0, y1, w00, w10, w01, w11):
-    """Channel ``ch`` of the weighted four texels of a bilinear lookup."""
-    return (w00 * np.float32(data[y0, x0, ch]) + w10 * np.float32(data[y0, x1, ch])
-            + w01 * np.float32(data[y1, x0, ch]) + w11 * np.float32(data[y1, x1, ch]))
+    zero = np.float32(0.0)
+    ok = np.zeros(_BLOCK, np.bool_)
+    total = uv.shape[0]
+    for start in range(0, total, _BLOCK):
+        m = min(_BLOCK, total - start)
+        for j in range(m):
+            n = start + j
+            u, v = uv[n, 0], uv[n, 1]
+            ok[j] = np.isfinite(u) and np.isfinite(v)
+            if not ok[j]:
+                out[n, 0] = out[n, 1] = out[n, 2] = out[n, 3] = zero
+                continue
+            ix = _axis(u, w, CLOSEST)[0]
+            iy = _axis(v, h, CLOSEST)[0]
+            x, wx = _tap(ix, w, extension, np.float32(1.0))
+            y, wy = _tap(iy, h, extension, np.float32(1.0))
+            s = wx * wy
+            out[n, 0] = s * np.float32(data[y, x, 0])
+            out[n, 1] = s * np.float32(data[y, x, 1])
+            out[n, 2] = s * np.float32(data[y, x, 2])
+            out[n, 3] = s * np.float32(data[y, x, 3])
+        if mask >= 0:
+            _decode_block(out, ok, start, m, lut, mask)
 
 
 @jit.kernel
 def _linear_kernel(data, lut, mask, uv, extension, out):
-    """Linear: bilinear between the four nearest pixel centres, in blocks of ``_BLOCK`` lookups
-    (pass 1: taps, and a first read of each texel row so that the block's cache misses overlap)."""
+    """Linear: bilinear between the four nearest pixel centres, as ``_closest_kernel`` otherwise.
+    Pass 1 of a block finds the taps and reads one texel of each tap row, so that the block's
+    cache misses overlap; pass 2 filters."""
     h, w = data.shape[0], data.shape[1]
-    zero, one, half = np.float32(0.0), np.float32(1.0), np.float32(0.5)
+    zero = np.float32(0.0)
+    ok = np.zeros(_BLOCK, np.bool_)
     xs = np.zeros((_BLOCK, 2), np.int64)
     ys = np.zeros((_BLOCK, 2), np.int64)
     ws = np.zeros((_BLOCK, 4), np.float32)
@@ -290,45 +310,41 @@ def _linear_kernel(data, lut, mask, uv, extension, out):
     total = uv.shape[0]
     for start in range(0, total, _BLOCK):
         m = min(_BLOCK, total - start)
-        for k in range(m):
-            if not _finite(uv, start + k):
+        for j in range(m):
+            u, v = uv[start + j, 0], uv[start + j, 1]
+            ok[j] = np.isfinite(u) and np.isfinite(v)
+            if not ok[j]:
                 continue
-            ix, tx = _position(uv[start + k, 0], w, half)
-            iy, ty = _position(uv[start + k, 1], h, half)
-            x0, a0 = _tap(ix, w, extension, one - tx)
-            x1, a1 = _tap(ix + 1, w, extension, tx)
-            y0, b0 = _tap(iy, h, extension, one - ty)
-            y1, b1 = _tap(iy + 1, h, extension, ty)
-            xs[k, 0], xs[k, 1], ys[k, 0], ys[k, 1] = x0, x1, y0, y1
-            ws[k, 0], ws[k, 1], ws[k, 2], ws[k, 3] = a0 * b0, a1 * b0, a0 * b1, a1 * b1
+            ix, a0, a1, _, _ = _axis(u, w, LINEAR)
+            iy, b0, b1, _, _ = _axis(v, h, LINEAR)
+            x0, a0 = _tap(ix, w, extension, a0)
+            x1, a1 = _tap(ix + 1, w, extension, a1)
+            y0, b0 = _tap(iy, h, extension, b0)
+            y1, b1 = _tap(iy + 1, h, extension, b1)
+            xs[j, 0], xs[j, 1], ys[j, 0], ys[j, 1] = x0, x1, y0, y1
+            ws[j, 0], ws[j, 1], ws[j, 2], ws[j, 3] = a0 * b0, a1 * b0, a0 * b1, a1 * b1
             touched += np.float32(data[y0, x0, 0]) + np.float32(data[y1, x0, 0])
-        for k in range(m):
-            n = start + k
-            if not _finite(uv, n):
+        for j in range(m):
+            n = start + j
+            if not ok[j]:
                 out[n, 0] = out[n, 1] = out[n, 2] = out[n, 3] = zero
                 continue
-            x0, x1, y0, y1 = xs[k, 0], xs[k, 1], ys[k, 0], ys[k, 1]
-            w00, w10, w01, w11 = ws[k, 0], ws[k, 1], ws[k, 2], ws[k, 3]
-            _store(out, n, _bilinear(data, 0, x0, x1, y0, y1, w00, w10, w01, w11),
-                   _bilinear(data, 1, x0, x1, y0, y1, w00, w10, w01, w11),
-                   _bilinear(data, 2, x0, x1, y0, y1, w00, w10, w01, w11),
-                   _bilinear(data, 3, x0, x1, y0, y1, w00, w10, w01, w11), lut, mask)
+            x0, x1, y0, y1 = xs[j, 0], xs[j, 1], ys[j, 0], ys[j, 1]
+            w00, w10, w01, w11 = ws[j, 0], ws[j, 1], ws[j, 2], ws[j, 3]
+            for c in range(4):
+                out[n, c] = (w00 * np.float32(data[y0, x0, c]) + w10 * np.float32(data[y0, x1, c])
+                             + w01 * np.float32(data[y1, x0, c]) + w11 * np.float32(data[y1, x1, c]))
+        if mask >= 0:
+            _decode_block(out, ok, start, m, lut, mask)
     return touched
-
-
-@jit.helper
-def _cubic_weights(t):
-    """Cycles' SET_CUBIC_SPLINE_WEIGHTS: the uniform cubic B-spline weights of taps -1, 0, 1, 2."""
-    sixth, half, one = np.float32(1.0 / 6.0), np.float32(0.5), np.float32(1.0)
-    return (((-sixth * t + half) * t - half) * t + sixth, ((half * t - one) * t) * t + np.float32(2.0 / 3.0),
-            ((-half * t + half) * t + half) * t + sixth, sixth * t * t * t)
 
 
 @jit.kernel
 def _cubic_kernel(data, lut, mask, uv, extension, out):
     """Cubic: Cycles' cubic B-spline over the 4 x 4 nearest pixels, in blocks as ``_linear_kernel``."""
     h, w = data.shape[0], data.shape[1]
-    zero, half = np.float32(0.0), np.float32(0.5)
+    zero = np.float32(0.0)
+    ok = np.zeros(_BLOCK, np.bool_)
     xs = np.zeros((_BLOCK, 4), np.int64)
     ys = np.zeros((_BLOCK, 4), np.int64)
     wx = np.zeros((_BLOCK, 4), np.float32)
@@ -337,33 +353,39 @@ def _cubic_kernel(data, lut, mask, uv, extension, out):
     total = uv.shape[0]
     for start in range(0, total, _BLOCK):
         m = min(_BLOCK, total - start)
-        for k in range(m):
-            if not _finite(uv, start + k):
+        for j in range(m):
+            u, v = uv[start + j, 0], uv[start + j, 1]
+            ok[j] = np.isfinite(u) and np.isfinite(v)
+            if not ok[j]:
                 continue
-            ix, tx = _position(uv[start + k, 0], w, half)
-            iy, ty = _position(uv[start + k, 1], h, half)
-            ax = _cubic_weights(tx)
-            ay = _cubic_weights(ty)
+            ix, a0, a1, a2, a3 = _axis(u, w, CUBIC)
+            iy, b0, b1, b2, b3 = _axis(v, h, CUBIC)
+            xs[j, 0], wx[j, 0] = _tap(ix, w, extension, a0)
+            xs[j, 1], wx[j, 1] = _tap(ix + 1, w, extension, a1)
+            xs[j, 2], wx[j, 2] = _tap(ix + 2, w, extension, a2)
+            xs[j, 3], wx[j, 3] = _tap(ix + 3, w, extension, a3)
+            ys[j, 0], wy[j, 0] = _tap(iy, h, extension, b0)
+            ys[j, 1], wy[j, 1] = _tap(iy + 1, h, extension, b1)
+            ys[j, 2], wy[j, 2] = _tap(iy + 2, h, extension, b2)
+            ys[j, 3], wy[j, 3] = _tap(iy + 3, h, extension, b3)
             for q in range(4):
-                xs[k, q], wx[k, q] = _tap(ix - 1 + q, w, extension, ax[q])
-                ys[k, q], wy[k, q] = _tap(iy - 1 + q, h, extension, ay[q])
-                touched += np.float32(data[ys[k, q], xs[k, 0], 0])
-        for k in range(m):
-            n = start + k
-            if not _finite(uv, n):
-                out[n, 0] = out[n, 1] = out[n, 2] = out[n, 3] = zero
-                continue
+                touched += np.float32(data[ys[j, q], xs[j, 0], 0])
+        for j in range(m):
+            n = start + j
             r = g = b = a = zero
-            for qy in range(4):
-                y = ys[k, qy]
-                for qx in range(4):
-                    x = xs[k, qx]
-                    s = wy[k, qy] * wx[k, qx]
-                    r += s * np.float32(data[y, x, 0])
-                    g += s * np.float32(data[y, x, 1])
-                    b += s * np.float32(data[y, x, 2])
-                    a += s * np.float32(data[y, x, 3])
-            _store(out, n, r, g, b, a, lut, mask)
+            if ok[j]:
+                for qy in range(4):
+                    y = ys[j, qy]
+                    for qx in range(4):
+                        x = xs[j, qx]
+                        s = wy[j, qy] * wx[j, qx]
+                        r += s * np.float32(data[y, x, 0])
+                        g += s * np.float32(data[y, x, 1])
+                        b += s * np.float32(data[y, x, 2])
+                        a += s * np.float32(data[y, x, 3])
+            out[n, 0], out[n, 1], out[n, 2], out[n, 3] = r, g, b, a
+        if mask >= 0:
+            _decode_block(out, ok, start, m, lut, mask)
     return touched
 
 
