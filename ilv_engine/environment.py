@@ -147,6 +147,12 @@ class Environment:
             return np.tile(self.color, (n, 1))
         uv = np.empty((n, 2), np.float32)
         _equirect_uv_kernel(np.ascontiguousarray(d, np.float32), self.rotation, uv)
+        return self.radiance_at(uv)
+
+    def radiance_at(self, uv):
+        """(n, 3) float32 radiance of an image world at its texture coordinates ``uv`` (n, 2)
+        float32 (:func:`equirect_uv` of the directions): the lookup, times the strength, with
+        negative and non-finite values as 0."""
         rgb = lookup(self.image, uv, self.interpolation, "REPEAT")[:, :3] * self.strength
         return np.maximum(np.nan_to_num(rgb, nan=0.0, posinf=0.0), 0.0).astype(np.float32)
 
@@ -167,7 +173,7 @@ class Environment:
         n = len(u1)
         wi = np.empty((n, 3), np.float32)
         pdf = np.empty(n, np.float32)
-        _sample_kernel(t["marginal"], t["conditional"], t["pdf"], t["z_edges"], self.rotation, u1, u2, wi, pdf)
+        _sample_kernel(*self.sampling_arrays(), u1, u2, wi, pdf)
         return wi, pdf
 
     def pdf(self, wi):
@@ -179,6 +185,15 @@ class Environment:
         out = np.empty(len(wi), np.float32)
         _pdf_kernel(t["pdf"], self.rotation, np.ascontiguousarray(wi, np.float32), out)
         return out
+
+    def sampling_arrays(self):
+        """The sampling table of an image world as the compiled samplers take it: (marginal,
+        conditional, pdf, z_edges, rotation), the arguments of :func:`sample_direction` before its
+        numbers (:func:`direction_pdf` takes pdf and rotation, :func:`equirect_uv` the rotation)."""
+        t = self._sampling_table()
+        if t is None:
+            raise ValueError("a constant world has no sampling table (it is sampled uniformly)")
+        return t["marginal"], t["conditional"], t["pdf"], t["z_edges"], self.rotation
 
     def _sampling_table(self):
         """The piecewise-constant distribution (built once), or None for a constant world."""
@@ -274,15 +289,6 @@ def _texture_direction(rot, x, y, z):
     return bx, by, bz
 
 
-@jit.kernel
-def _equirect_uv_kernel(d, rot, uv):
-    """Cycles' ``direction_to_equirectangular`` of rot @ d (module docstring), per row."""
-    for k in range(d.shape[0]):
-        bx, by, bz = _texture_direction(rot, np.float64(d[k, 0]), np.float64(d[k, 1]), np.float64(d[k, 2]))
-        uv[k, 0] = (np.arctan2(by, bx) - np.pi) / (-2.0 * np.pi)
-        uv[k, 1] = (np.arccos(min(max(bz, -1.0), 1.0)) - np.pi) / (-np.pi)
-
-
 @jit.helper
 def _upper_bound(cdf, lo, hi, x):
     """The last index i in [lo, hi) with cdf[i] <= x (cdf ascending, cdf[lo] <= x)."""
@@ -295,47 +301,78 @@ def _upper_bound(cdf, lo, hi, x):
     return lo
 
 
+@jit.helper
+def sample_direction(marginal, cond, pdf_table, z_edges, rot, u1, u2):
+    """One sample of the table for numbers (u1, u2) (float64): u1 picks a row by the marginal CDF
+    (its remainder z inside the row), u2 a column by the row's conditional CDF (its remainder
+    phi); the direction is uniform in solid angle inside the cell, turned back by rot^T.
+    Returns (wx, wy, wz, pdf, u, v): the direction, its pdf and its texture coordinates."""
+    rows, cols = pdf_table.shape
+    a = min(max(u1, 0.0), 1.0)
+    j = min(_upper_bound(marginal, 0, rows + 1, a), rows - 1)
+    span = marginal[j + 1] - marginal[j]
+    t = min(max((a - marginal[j]) / span, 0.0), 1.0) if span > 0 else 0.5
+    z = z_edges[j] + t * (z_edges[j + 1] - z_edges[j])
+    b = min(max(u2, 0.0), 1.0)
+    i = min(_upper_bound(cond[j], 0, cols + 1, b), cols - 1)
+    span = cond[j, i + 1] - cond[j, i]
+    s = min(max((b - cond[j, i]) / span, 0.0), 1.0) if span > 0 else 0.5
+    u = (i + s) / cols
+    phi = np.pi - 2.0 * np.pi * u
+    r = np.sqrt(min(max(1.0 - z * z, 0.0), 1.0))
+    bx, by, bz = r * np.cos(phi), r * np.sin(phi), z
+    # rot^T b
+    return (rot[0, 0] * bx + rot[1, 0] * by + rot[2, 0] * bz, rot[0, 1] * bx + rot[1, 1] * by + rot[2, 1] * bz,
+            rot[0, 2] * bx + rot[1, 2] * by + rot[2, 2] * bz, pdf_table[j, i], u,
+            (np.arccos(min(max(z, -1.0), 1.0)) - np.pi) / (-np.pi))
+
+
+@jit.helper
+def equirect_uv(rot, x, y, z):
+    """Cycles' ``direction_to_equirectangular`` of rot @ (x, y, z) (module docstring): (u, v) float64."""
+    bx, by, bz = _texture_direction(rot, x, y, z)
+    return (np.arctan2(by, bx) - np.pi) / (-2.0 * np.pi), (np.arccos(min(max(bz, -1.0), 1.0)) - np.pi) / (-np.pi)
+
+
+@jit.helper
+def cell_pdf(pdf_table, u, v):
+    """The table's value in the cell of texture coordinates (u, v)."""
+    rows, cols = pdf_table.shape
+    i = min(max(np.int64(u * cols), 0), cols - 1)
+    j = min(max(np.int64(v * rows), 0), rows - 1)
+    return pdf_table[j, i]
+
+
+@jit.helper
+def direction_pdf(pdf_table, rot, x, y, z):
+    """The table's value in the cell of the direction (x, y, z) (float64; 0 for a zero direction)."""
+    if not (x * x + y * y + z * z > 0):
+        return 0.0
+    u, v = equirect_uv(rot, x, y, z)
+    return cell_pdf(pdf_table, u, v)
+
+
+@jit.kernel
+def _equirect_uv_kernel(d, rot, uv):
+    """:func:`equirect_uv` per row."""
+    for k in range(d.shape[0]):
+        uv[k, 0], uv[k, 1] = equirect_uv(rot, np.float64(d[k, 0]), np.float64(d[k, 1]), np.float64(d[k, 2]))
+
+
 @jit.kernel
 def _sample_kernel(marginal, cond, pdf_table, z_edges, rot, u1, u2, wi, pdf):
-    """``Environment.sample``: u1 picks a row by the marginal CDF (its remainder z inside the
-    row), u2 a column by the row's conditional CDF (its remainder phi); the direction is uniform in
-    solid angle inside the cell, turned back by rot^T."""
-    rows, cols = pdf_table.shape
+    """``Environment.sample``: :func:`sample_direction` per pair of numbers."""
     for k in range(u1.shape[0]):
-        a = min(max(u1[k], 0.0), 1.0)
-        j = min(_upper_bound(marginal, 0, rows + 1, a), rows - 1)
-        span = marginal[j + 1] - marginal[j]
-        t = min(max((a - marginal[j]) / span, 0.0), 1.0) if span > 0 else 0.5
-        z = z_edges[j] + t * (z_edges[j + 1] - z_edges[j])
-        b = min(max(u2[k], 0.0), 1.0)
-        i = min(_upper_bound(cond[j], 0, cols + 1, b), cols - 1)
-        span = cond[j, i + 1] - cond[j, i]
-        s = min(max((b - cond[j, i]) / span, 0.0), 1.0) if span > 0 else 0.5
-        phi = np.pi - 2.0 * np.pi * (i + s) / cols
-        r = np.sqrt(min(max(1.0 - z * z, 0.0), 1.0))
-        bx, by, bz = r * np.cos(phi), r * np.sin(phi), z
-        # rot^T b
-        wi[k, 0] = rot[0, 0] * bx + rot[1, 0] * by + rot[2, 0] * bz
-        wi[k, 1] = rot[0, 1] * bx + rot[1, 1] * by + rot[2, 1] * bz
-        wi[k, 2] = rot[0, 2] * bx + rot[1, 2] * by + rot[2, 2] * bz
-        pdf[k] = pdf_table[j, i]
+        wx, wy, wz, p, _, _ = sample_direction(marginal, cond, pdf_table, z_edges, rot, u1[k], u2[k])
+        wi[k, 0], wi[k, 1], wi[k, 2] = wx, wy, wz
+        pdf[k] = p
 
 
 @jit.kernel
 def _pdf_kernel(pdf_table, rot, wi, out):
-    """``Environment.pdf``: the table's value in the cell of rot @ wi (0 for a zero direction)."""
-    rows, cols = pdf_table.shape
+    """``Environment.pdf``: :func:`direction_pdf` per row."""
     for k in range(wi.shape[0]):
-        x, y, z = np.float64(wi[k, 0]), np.float64(wi[k, 1]), np.float64(wi[k, 2])
-        if not (x * x + y * y + z * z > 0):
-            out[k] = 0.0
-            continue
-        bx, by, bz = _texture_direction(rot, x, y, z)
-        u = (np.arctan2(by, bx) - np.pi) / (-2.0 * np.pi)
-        v = 1.0 - np.arccos(min(max(bz, -1.0), 1.0)) / np.pi
-        i = min(max(np.int64(u * cols), 0), cols - 1)
-        j = min(max(np.int64(v * rows), 0), rows - 1)
-        out[k] = pdf_table[j, i]
+        out[k] = direction_pdf(pdf_table, rot, np.float64(wi[k, 0]), np.float64(wi[k, 1]), np.float64(wi[k, 2]))
 
 
 # -- small helpers -----------------------------------------------------------------------------------

@@ -49,7 +49,8 @@ class MaterialTable:
 
     def __post_init__(self):
         self.delta = self.glass | self.mirror
-        self.emissive = self.emission.max(axis=1) > 0
+        e = self.emission
+        self.emissive = (e[:, 0] > 0) | (e[:, 1] > 0) | (e[:, 2] > 0)  # (a max along rows is slower)
         if self.opacity is None:
             self.opacity = np.ones(len(self.kd), np.float32)
 
@@ -74,22 +75,16 @@ class MaterialTable:
         Roughness, Metallic, Specular IOR Level, Transmission Weight, IOR, Alpha. NaN inputs take
         Blender's defaults; every input is clamped to its socket's range.
         """
-        base = np.clip(np.nan_to_num(np.asarray(base_color).astype(np.float32), nan=0.8), 0, 1)
-        metallic = np.clip(np.nan_to_num(metallic, nan=0.0), 0, 1)[:, None]
-        transmission = np.clip(np.nan_to_num(transmission, nan=0.0), 0, 1)[:, None]
-        rough = np.clip(np.nan_to_num(roughness, nan=0.5), 0, 1)
-        ior = np.clip(np.nan_to_num(ior, nan=1.5), 1.0001, 10.0)
-        spec = np.clip(np.nan_to_num(specular, nan=0.5), 0, 1)
-        f0_d = np.clip(((ior - 1) / (ior + 1)) ** 2 * 2.0 * spec, 0.0, 1.0)[:, None]
-        glass = transmission[:, 0] > 0.5
-        mirror = ~glass & (metallic[:, 0] > 0.5) & (rough < MIRROR_ROUGHNESS)
-        kd = base * (1 - metallic) * (1 - transmission) * (1 - f0_d)
-        f0 = f0_d * (1 - metallic) + base * metallic
-        f0 = f0 * np.where(glass, 0.0, 1.0)[:, None]
-        tint = np.where(glass[:, None], np.sqrt(base), np.where(mirror[:, None], base, 0.0))
-        emission = np.clip(np.nan_to_num(np.asarray(emission).astype(np.float32), nan=0.0), 0, None)
-        opacity = np.clip(np.nan_to_num(np.asarray(alpha, np.float32), nan=1.0), 0, 1)
-        return MaterialTable.from_lobes(kd, f0, rough ** 2, glass, mirror, ior, tint, emission, opacity)
+        f32 = np.float32
+        n = len(roughness)
+        cols = [np.ascontiguousarray(np.broadcast_to(np.asarray(x, f32), shape))
+                for x, shape in ((base_color, (n, 3)), (roughness, (n,)), (metallic, (n,)), (specular, (n,)),
+                                 (transmission, (n,)), (ior, (n,)), (emission, (n, 3)), (alpha, (n,)))]
+        kd, f0, tint, le = (np.empty((n, 3), f32) for _ in range(4))
+        rough2, ior_out, opacity = (np.empty(n, f32) for _ in range(3))
+        glass, mirror = np.empty(n, np.bool_), np.empty(n, np.bool_)
+        _principled_kernel(*cols, kd, f0, rough2, glass, mirror, ior_out, tint, le, opacity)
+        return MaterialTable.from_lobes(kd, f0, rough2, glass, mirror, ior_out, tint, le, opacity)
 
     @staticmethod
     def from_lobes(kd, f0, alpha, glass, mirror, ior, tint, emission, opacity):
@@ -112,6 +107,40 @@ def concat_tables(tables):
     if len(tables) == 1:
         return tables[0]
     return MaterialTable(*(np.concatenate([getattr(t, f) for t in tables]) for f in MaterialTable.__dataclass_fields__))
+
+
+@jit.helper
+def _socket(x, default, lo, hi):
+    """A Principled input as Blender reads it: NaN -> the socket's ``default``, clamped to [lo, hi]."""
+    if x != x:
+        x = default
+    return min(max(np.float64(x), lo), hi)
+
+
+@jit.kernel
+def _principled_kernel(base, rough, metal, spec, trans, ior, emission, alpha, kd, f0, rough2, glass, mirror, ior_out,
+                       tint, le, opacity):
+    """``MaterialTable.from_principled``'s reduction, row by row (module docstring; in float64)."""
+    big = np.float64(np.finfo(np.float32).max)  # an infinite emission stays the largest float32
+    for i in range(rough.shape[0]):
+        m = _socket(metal[i], 0.0, 0.0, 1.0)
+        t = _socket(trans[i], 0.0, 0.0, 1.0)
+        r = _socket(rough[i], 0.5, 0.0, 1.0)
+        eta = _socket(ior[i], 1.5, 1.0001, 10.0)
+        s = _socket(spec[i], 0.5, 0.0, 1.0)
+        f0_d = min(max(((eta - 1.0) / (eta + 1.0)) ** 2 * 2.0 * s, 0.0), 1.0)
+        is_glass = t > 0.5
+        is_mirror = not is_glass and m > 0.5 and r < MIRROR_ROUGHNESS
+        for c in range(3):
+            b = _socket(base[i, c], 0.8, 0.0, 1.0)
+            kd[i, c] = b * (1.0 - m) * (1.0 - t) * (1.0 - f0_d)
+            f0[i, c] = 0.0 if is_glass else f0_d * (1.0 - m) + b * m
+            tint[i, c] = np.sqrt(b) if is_glass else (b if is_mirror else 0.0)
+            le[i, c] = _socket(emission[i, c], 0.0, 0.0, big)
+        rough2[i] = r * r
+        glass[i], mirror[i] = is_glass, is_mirror
+        ior_out[i] = eta
+        opacity[i] = _socket(alpha[i], 1.0, 0.0, 1.0)
 
 
 # -- GGX pieces ---------------------------------------------------------------------
@@ -339,6 +368,19 @@ def evaluate_kernel(kd, f0, spec_on, alpha, m, nx, ny, nz, ox, oy, oz, ix, iy, i
 def sample_kernel(kd, f0, spec_on, alpha, p_spec, m, nx, ny, nz, ox, oy, oz, u_lobe, u1, u2):
     """``sample`` for one point: (wi, weight = f cos / pdf, valid) as
     (ix, iy, iz, wr, wg, wb, valid); ``n`` the shading normal turned to ``wo``'s side."""
+    ix, iy, iz, fr, fg, fb, pdf = sample_value_kernel(kd, f0, spec_on, alpha, p_spec, m, nx, ny, nz, ox, oy, oz,
+                                                      u_lobe, u1, u2)
+    valid = pdf > 1e-8 and nx * ix + ny * iy + nz * iz > 0
+    if not valid:
+        return ix, iy, iz, np.float32(0.0), np.float32(0.0), np.float32(0.0), False
+    inv = 1.0 / max(pdf, 1e-8)
+    return ix, iy, iz, np.float32(fr * inv), np.float32(fg * inv), np.float32(fb * inv), True
+
+
+@jit.helper
+def sample_value_kernel(kd, f0, spec_on, alpha, p_spec, m, nx, ny, nz, ox, oy, oz, u_lobe, u1, u2):
+    """The direction :func:`sample_kernel` draws, with f cos there and its pdf (``pdf_kernel``):
+    (ix, iy, iz, fr, fg, fb, pdf), for callers that weigh the sample themselves (MIS)."""
     # the tangent frame of ``orthonormal_basis`` (Duff et al. 2017)
     sign = np.float32(1.0) if nz >= 0 else np.float32(-1.0)
     a = np.float32(-1.0) / (sign + nz)
@@ -361,19 +403,22 @@ def sample_kernel(kd, f0, spec_on, alpha, p_spec, m, nx, ny, nz, ox, oy, oz, u_l
         lx, ly, lz = np.float32(sin_t * np.cos(phi)), np.float32(sin_t * np.sin(phi)), np.float32(cos_t)
         ix, iy, iz = lx * tx + ly * bx + lz * nx, lx * ty + ly * by + lz * ny, lx * tz + ly * bz + lz * nz
     fr, fg, fb = evaluate_kernel(kd, f0, spec_on, alpha, m, nx, ny, nz, ox, oy, oz, ix, iy, iz)
-    # ``pdf``: the mixture of the two lobes
+    return ix, iy, iz, fr, fg, fb, pdf_kernel(spec_on, alpha, p_spec, m, nx, ny, nz, ox, oy, oz, ix, iy, iz)
+
+
+@jit.helper
+def pdf_kernel(spec_on, alpha, p_spec, m, nx, ny, nz, ox, oy, oz, ix, iy, iz):
+    """``pdf`` for one direction (float64): the solid-angle density of :func:`sample_kernel`'s
+    mixture of the cosine-weighted diffuse lobe and the GGX half-vector lobe at ``wi``."""
     cos_i = nx * ix + ny * iy + nz * iz
     ps = np.float64(p_spec[m])
     pdf = (1.0 - ps) * max(cos_i, 0.0) / np.pi
     if spec_on[m]:
+        a2 = np.float64(alpha[m]) ** 2
         hx, hy, hz = ox + ix, oy + iy, oz + iz
         hn = max(np.sqrt(hx * hx + hy * hy + hz * hz), np.float32(1e-30))
         hx, hy, hz = hx / hn, hy / hn, hz / hn
         cos_h = min(max(nx * hx + ny * hy + nz * hz, 0.0), 1.0)
         dd = cos_h * cos_h * (a2 - 1.0) + 1.0
         pdf += ps * (a2 / (np.pi * dd * dd)) * cos_h / (4.0 * max(abs(ox * hx + oy * hy + oz * hz), 1e-7))
-    valid = pdf > 1e-8 and cos_i > 0
-    if not valid:
-        return ix, iy, iz, np.float32(0.0), np.float32(0.0), np.float32(0.0), False
-    inv = 1.0 / max(pdf, 1e-8)
-    return ix, iy, iz, np.float32(fr * inv), np.float32(fg * inv), np.float32(fb * inv), True
+    return pdf

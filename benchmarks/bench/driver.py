@@ -122,7 +122,7 @@ def main(argv=None):
     """Command-line entry (``python -m benchmarks.bench``); also the ``--scaling-point`` child's."""
     p = argparse.ArgumentParser(prog="python -m benchmarks.bench", description=sys.modules[__package__].__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--scenes", nargs="+", metavar="SCENE", help=f"default: all of {', '.join(ALL_SCENES)}")
+    p.add_argument("--scenes", nargs="+", metavar="SCENE", help=f"any of {', '.join(ALL_SCENES)}; default: the paper's four")
     p.add_argument("--quick", action="store_true", help="small images, few points: a few minutes on 2 cores")
     p.add_argument("--tiny", action="store_true", help=argparse.SUPPRESS)  # the test suite's size
     p.add_argument("--out", default=os.path.join(ROOT, "out", "bench"), help="output folder (default out/bench)")

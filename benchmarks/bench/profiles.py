@@ -4,7 +4,9 @@
 (the hidden ``--tiny``, or ILV_BENCH_TINY=1) is the test suite's size. The JSON's ``settings``
 hold the profile that ran (after the command-line overrides).
 """
-ALL_SCENES = ("cornell_box_1", "cornell_box_2", "sphere_flake_1", "sphere_flake_3")
+from sample_scenes import PAPER_SCENES, USER_SCENES
+
+ALL_SCENES = PAPER_SCENES + USER_SCENES  # what --scenes accepts; the profiles run the paper's by default
 PARTS = ("f12", "orbit", "table1", "scaling")
 SCHEMA = 1
 
@@ -21,7 +23,7 @@ _ILV_LADDER = [
 
 PROFILES = {
     "full": {
-        "scenes": list(ALL_SCENES),
+        "scenes": list(PAPER_SCENES),
         "f12": {"resolution": 256, "reference_samples": 2048,
                 "rt": {"common": _RT_COMMON, "gathers": [[4, 8], [8, 16], [16, 32], [32, 32], [32, 64]]},
                 "ilv": _ILV_LADDER,
@@ -36,7 +38,7 @@ PROFILES = {
                     "textures": {"size": 2048, "lookups": 1000000}},
     },
     "quick": {
-        "scenes": list(ALL_SCENES),
+        "scenes": list(PAPER_SCENES),
         "f12": {"resolution": 48, "reference_samples": 1024,
                 "rt": {"common": _RT_COMMON, "gathers": [[4, 8], [8, 16], [16, 32]]},
                 "ilv": _ILV_LADDER[:2],

@@ -8,7 +8,8 @@ second (``_nee_accumulate_kernel``). Suns, area lights and emissive triangles go
 An image world (``ENV_LIGHT``) is estimated completely here: light samples from its importance map
 and as many BSDF samples, each weighted by the power heuristic (Veach 1997) of the two strategies'
 pdfs, both traced as shadow rays to infinity; so no path that leaves a non-delta vertex collects it
-when it escapes (``paths``), and no escape needs a pdf.
+when it escapes (``paths``), and no escape needs a pdf. Its samples go through one compiled pass
+as the point lights' (``_nee_environment_kernel``), the map's radiance through one lookup.
 """
 from __future__ import annotations
 
@@ -16,8 +17,9 @@ import numpy as np
 
 from .. import jit
 from .. import materials as bsdf
+from ..environment import cell_pdf, equirect_uv, sample_direction
 from ..lights import ENV_LIGHT, point_light_params, point_sample_kernel
-from ..materials import evaluate_kernel
+from ..materials import evaluate_kernel, pdf_kernel, sample_value_kernel
 from ..sampling import dot, grid_shape
 from ..scene import POINT, SPOT
 from ..surface import Surface
@@ -127,43 +129,95 @@ def _per_sample(n, k, arrays):
 
 def _environment_light(ctx, s, rng, gx, gy, out):
     """``direct_light`` for an image world: per point k = gx * gy stratified samples of its
-    importance map and k stratified BSDF samples (``materials.sample``), combined by the power
-    heuristic (equal counts: w = p_a^2 / (p_a^2 + p_b^2)); both kinds are shadow rays to infinity.
-    Adds the two strategies' means over each point's weighted, unblocked samples to ``out``."""
+    importance map and k stratified BSDF samples, combined by the power heuristic (equal counts:
+    w = p_a^2 / (p_a^2 + p_b^2)); both kinds are shadow rays to infinity. Adds the two
+    strategies' means over each point's weighted, unblocked samples to ``out``.
+
+    One compiled pass (``_nee_environment_kernel``) samples, weighs and writes the shadow rays of
+    the samples that can contribute, with their directions' texture coordinates; one lookup of
+    the map gives their radiance (``Environment.radiance_at``), one ``occluded`` call their
+    visibility, and ``_nee_accumulate_kernel`` the means."""
     n, k = len(s.p), gx * gy
     env = ctx.lights.environment
     mt, rows = s.lobes(ctx.materials)
-    rep, (p, ng, ns, wo, mat) = _per_sample(n, k, (s.p, s.ng, s.ns, s.wo, rows))
-    # the light strategy
-    u1, u2 = _strata(rng, n, gx, gy)
-    wi_l, _, le_l, pdf_l = ctx.lights.sample_environment(u1, u2)
-    il = np.flatnonzero((dot(ng, wi_l) > 0) & (pdf_l > 0))
-    wi_l = wi_l[il]
-    f = bsdf.evaluate(mt, mat[il], ns[il], wo[il], wi_l)
-    pb = bsdf.pdf(mt, mat[il], ns[il], wo[il], wi_l).astype(np.float64)
-    pl = pdf_l[il].astype(np.float64)
-    val_l = f * le_l[il] * (pl / (pl * pl + pb * pb)).astype(np.float32)[:, None]  # f Le w_l / p_l
-    # the BSDF strategy
-    v1, v2 = _strata(rng, n, gx, gy)
-    wi_b, weight, valid = bsdf.sample(mt, mat, ns, wo, rng.random(n * k), v1, v2)
-    ib = np.flatnonzero(valid & (dot(ng, wi_b) > 0))
-    wi_b = wi_b[ib]
-    pb = bsdf.pdf(mt, mat[ib], ns[ib], wo[ib], wi_b).astype(np.float64)
-    pl = env.pdf(wi_b).astype(np.float64)
-    val_b = weight[ib] * env.radiance(wi_b) * (pb * pb / (pb * pb + pl * pl)).astype(np.float32)[:, None]
-    # both through shadow rays to infinity
-    idx = np.concatenate([il, ib])
-    wi = np.concatenate([wi_l, wi_b])
-    val = np.concatenate([val_l, val_b]).astype(np.float32)
-    live = np.flatnonzero((val[:, 0] + val[:, 1] + val[:, 2]) > 0)
-    if len(live) == 0:
+    r = rng.random((5, n * k))  # the map's two numbers, then the BSDF's lobe choice and two numbers
+    cap = 2 * n * k
+    origin = np.empty((cap, 3), np.float32)
+    sdir = np.empty((cap, 3), np.float32)
+    val = np.empty((cap, 3), np.float32)
+    uv = np.empty((cap, 2), np.float32)
+    owner = np.empty(cap, np.int64)
+    m = _nee_environment_kernel(s.p, s.ng, s.ns, s.wo, rows, r, gx, gy, *env.sampling_arrays(), mt.kd, mt.f0,
+                                mt.spec_on, mt.alpha, mt.p_spec, origin, sdir, val, uv, owner)
+    if m == 0:
         return
-    idx, wi, val = idx[live], wi[live], val[live]
-    origin = offset_origin(p[idx], ng[idx], wi)
-    blocked = ctx.tracer.occluded(origin, wi, np.full(len(idx), np.inf, np.float32))
-    val[blocked] = 0.0
-    for c in range(3):
-        out[:, c] += np.bincount(rep[idx], weights=val[:, c], minlength=n)[:n] / k
+    val = val[:m] * env.radiance_at(uv[:m])
+    origin, sdir, owner = origin[:m], sdir[:m], owner[:m]
+    live = (val[:, 0] + val[:, 1] + val[:, 2]) > 0
+    if not live.all():  # black parts of the map: no shadow rays (the order of the owners stays)
+        origin, sdir, val, owner = origin[live], sdir[live], val[live], owner[live]
+        if len(owner) == 0:
+            return
+    blocked = ctx.tracer.occluded(origin, sdir, np.full(len(owner), np.inf, np.float32))
+    _nee_accumulate_kernel(out, owner, val, blocked, np.float32(1.0 / k))
+
+
+@jit.kernel
+def _nee_environment_kernel(p, ng, ns, wo, mat, r, gx, gy, marginal, cond, pdf_table, z_edges, rot, kd, f0, spec_on,
+                            alpha, p_spec, origin, sdir, val, uv, owner):
+    """Per point, its k light samples of the map (``sample_direction``) and its k BSDF samples
+    (``sample_value_kernel``), each with f cos / pdf times its power-heuristic weight (the other
+    strategy's pdf: ``pdf_kernel`` of the BSDF, ``cell_pdf`` of the map), without the
+    radiance; the shadow rays (to infinity) and texture coordinates of those that can contribute
+    are written compactly, a point's samples consecutive (``owner``: each one's point). Returns
+    their count."""
+    n = p.shape[0]
+    k = gx * gy
+    inv_gx, inv_gy = 1.0 / gx, 1.0 / gy
+    m = 0
+    for i in range(n):
+        px, py, pz = p[i, 0], p[i, 1], p[i, 2]
+        gnx, gny, gnz = ng[i, 0], ng[i, 1], ng[i, 2]
+        nx, ny, nz = ns[i, 0], ns[i, 1], ns[i, 2]
+        ox, oy, oz = wo[i, 0], wo[i, 1], wo[i, 2]
+        mi = mat[i]
+        big = max(max(abs(px), abs(py)), abs(pz))
+        eps = np.float32(1e-4) + np.float32(1e-5) * big  # tracer.offset_origin (wi on ng's side)
+        for strategy in range(2):
+            for j in range(k):  # sample j of the point lies in the stratum (j // gy, j % gy)
+                q = i * k + j
+                jx = j // gy
+                jy = j - jx * gy
+                if strategy == 0:  # the map
+                    dx, dy, dz, pl, tu, tv = sample_direction(marginal, cond, pdf_table, z_edges, rot,
+                                                              (jx + r[0, q]) * inv_gx, (jy + r[1, q]) * inv_gy)
+                    wx, wy, wz = np.float32(dx), np.float32(dy), np.float32(dz)
+                    if not (gnx * wx + gny * wy + gnz * wz > 0 and pl > 0):
+                        continue
+                    fr, fg, fb = evaluate_kernel(kd, f0, spec_on, alpha, mi, nx, ny, nz, ox, oy, oz, wx, wy, wz)
+                    if not (fr + fg + fb > 0):
+                        continue
+                    pb = pdf_kernel(spec_on, alpha, p_spec, mi, nx, ny, nz, ox, oy, oz, wx, wy, wz)
+                    w = pl / (pl * pl + pb * pb)  # f Le w_l / p_l
+                else:  # the BSDF
+                    u1 = np.float32((jx + r[3, q]) * inv_gx)
+                    u2 = np.float32((jy + r[4, q]) * inv_gy)
+                    wx, wy, wz, fr, fg, fb, pb = sample_value_kernel(kd, f0, spec_on, alpha, p_spec, mi, nx, ny,
+                                                                     nz, ox, oy, oz, r[2, q], u1, u2)
+                    # ``sample_kernel``'s validity, and the side of the geometric normal
+                    if not (pb > 1e-8 and nx * wx + ny * wy + nz * wz > 0 and gnx * wx + gny * wy + gnz * wz > 0
+                            and fr + fg + fb > 0):
+                        continue
+                    tu, tv = equirect_uv(rot, np.float64(wx), np.float64(wy), np.float64(wz))
+                    pl = cell_pdf(pdf_table, tu, tv)
+                    w = pb / (pb * pb + pl * pl)  # (f cos / p_b) Le w_b
+                origin[m, 0], origin[m, 1], origin[m, 2] = px + gnx * eps, py + gny * eps, pz + gnz * eps
+                sdir[m, 0], sdir[m, 1], sdir[m, 2] = wx, wy, wz
+                val[m, 0], val[m, 1], val[m, 2] = fr * w, fg * w, fb * w
+                uv[m, 0], uv[m, 1] = tu, tv
+                owner[m] = i
+                m += 1
+    return m
 
 
 def _point_light(ctx, s, rng, light_id, gx, gy, out):

@@ -8,6 +8,7 @@ Modules (import them by name; this package imports none of them):
 * ``graph``    -- ``ShaderGraph`` (the core description of a Blender shader node tree) and its batched
   evaluation at n shading points.
 * ``nodes``    -- the value nodes of that evaluation (Mix, Math, ColorRamp, Checker ...).
+* ``color``    -- the colour arithmetic they share: colour models, sRGB, the Mix blend modes.
 * ``closures`` -- the closure tree (Principled, Mix Shader ...) evaluated into per-point BSDF rows and a
   perturbed shading normal (Normal Map, Bump).
 * ``shading``  -- ``Shading``: per-point BSDF rows of a ``Surface`` and the alpha test's opacity.

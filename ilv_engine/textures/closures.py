@@ -78,7 +78,7 @@ _CLOSURES = {
 
 def _unit(v, fallback):
     """Rows of ``v`` normalized; ``fallback``'s rows where ``v`` is zero or not finite."""
-    length = np.linalg.norm(v, axis=1)
+    length = np.sqrt(np.einsum("ij,ij->i", v, v))
     ok = np.isfinite(length) & (length > 1e-12)
     return np.where(ok[:, None], v / np.where(ok, length, 1.0)[:, None], fallback).astype(np.float32)
 

@@ -21,6 +21,7 @@ from typing import Callable
 
 import numpy as np
 
+from .. import jit
 from ..materials import concat_tables
 from . import closures
 from .graph import Evaluation, GraphError, GraphInputs
@@ -41,9 +42,23 @@ def _unit(v):
     return v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-30)
 
 
-def _corners(w, data):
-    """(n, C) float32: per-corner ``data`` (n, 3, C) interpolated with the corner weights ``w`` (n, 3)."""
-    return (w[:, 0:1] * data[:, 0] + w[:, 1:2] * data[:, 1] + w[:, 2:3] * data[:, 2]).astype(np.float32)
+def _corners(w, data, prim):
+    """(n, C) float32: the per-corner ``data`` (T, 3, C) of triangles ``prim`` (n,) interpolated
+    with the corner weights ``w`` (n, 3) float32 (one compiled pass, no gathered copy)."""
+    out = np.empty((len(prim), data.shape[2]), np.float32)
+    if len(prim):
+        _corners_kernel(data, prim, w, out)
+    return out
+
+
+@jit.kernel
+def _corners_kernel(data, prim, w, out):
+    """out[i] = w[i, 0] data[prim[i], 0] + w[i, 1] data[prim[i], 1] + w[i, 2] data[prim[i], 2]."""
+    for i in range(prim.shape[0]):
+        t = prim[i]
+        w0, w1, w2 = w[i, 0], w[i, 1], w[i, 2]
+        for c in range(out.shape[1]):
+            out[i, c] = w0 * data[t, 0, c] + w1 * data[t, 1, c] + w2 * data[t, 2, c]
 
 
 class Shading:
@@ -119,7 +134,7 @@ class Shading:
         prim = np.asarray(prim, np.int64)
         bary = np.asarray(bary, np.float32)
         weights = np.column_stack([1.0 - bary[:, 0] - bary[:, 1], bary[:, 0], bary[:, 1]]).astype(np.float32)
-        normal_raw = _corners(weights, scene.normals[prim])
+        normal_raw = _corners(weights, scene.normals, prim)
         tri = None
         if ng_raw is None or p is None:
             tri = scene.triangles[prim]
@@ -133,12 +148,14 @@ class Shading:
             n = _unit(normal_raw) * np.where(backfacing, -1.0, 1.0)[:, None]
             ns = np.where((np.einsum("ij,ij->i", n, ng) > 0)[:, None], n, ng).astype(np.float32)
         if p is None:
-            p = _corners(weights, tri)
+            p = _corners(weights, scene.triangles, prim)
         attributes = scene.attributes
 
         def attribute(key, w=weights):
             data = attributes.get(key)
-            return None if data is None else _corners(w, data[prim])
+            if data is None or np.ndim(data) != 3 or len(data) != scene.triangle_count:  # absent, or misaligned
+                return None
+            return _corners(w, data, prim)
 
         def offsets(delta):
             """The inputs one step ``delta`` along two orthogonal directions of each triangle's plane."""
@@ -179,7 +196,7 @@ class Shading:
         for m in present:
             sel = idx if len(present) == 1 else idx[mats == m]
             whole = len(sel) == len(s.mat)  # every point: no copies
-            pick = (lambda a: a) if whole else (lambda a: a[sel])
+            pick = (lambda a: a) if whole else (lambda a: np.take(a, sel, axis=0))
             inputs = self._inputs(*(pick(a) for a in (s.prim, s.bary, s.wo, s.p, s.ns, s.ng, s.ng_raw)))
             result = self._evaluate(int(m), inputs, closures.evaluate)
             if result is None:
