@@ -41,7 +41,10 @@ def test_bench_exits_cleanly_and_fast(bench_run):
     rc, seconds, _, data = bench_run
     assert rc == 0
     assert data["mode"] == "tiny" and data["schema"] == 1 and data["partial"] is False
-    assert seconds < 120, f"the tiny bench took {seconds:.0f} s"
+    # a hang detector, not a speed gate: the tiny bench takes well under a minute on an idle
+    # 2-core machine once its kernels are compiled; a fresh clone compiles them first, and CI
+    # must pass with another process on a core (helpers saw 132 s at a load average of 7)
+    assert seconds < 300, f"the tiny bench took {seconds:.0f} s"
 
 
 def test_bench_json_records_its_settings(bench_run):

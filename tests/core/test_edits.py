@@ -166,3 +166,36 @@ def test_an_edit_far_from_most_of_the_view_keeps_most_of_its_cached_light(method
     assert img.mean() == pytest.approx(ref.mean(), rel=0.05)
     # measured 0.020 (rc) and 0.047 (ilv)
     assert np.abs(img - ref).mean() / ref.mean() < {"rc": 0.04, "ilv": 0.095}[method]
+
+
+def _textured_room(pixel=(0.9, 0.1, 0.1, 1.0), base_color_link=True):
+    """``room()`` whose block's material reads an image (a 1 x 1 texture of ``pixel``) through a graph."""
+    from ilv_engine.textures import closures  # noqa: F401  (registers the BSDF nodes)
+    from ilv_engine.textures.graph import Link, Node, ShaderGraph
+    from ilv_engine.textures.images import ImageTexture
+
+    sc = room()
+    red = sc.materials.names.index("red")
+    sc.images = [ImageTexture.from_pixels("paint", np.asarray(pixel, np.float32), 1, 1, is_float=True, srgb=False)]
+    color = Link(0, "Color") if base_color_link else (0.5, 0.5, 0.5, 1.0)
+    nodes = [Node("TEX_IMAGE", {}, {"image": 0, "uv": "uv:UVMap", "interpolation": "Linear", "extension": "REPEAT"}),
+             Node("BSDF_PRINCIPLED", {"Base Color": color, "Specular IOR Level": 0.0})]
+    sc.material_graphs = {red: ShaderGraph("red", nodes, Link(1, "BSDF"))}
+    return sc
+
+
+def test_an_image_or_node_edit_reaches_only_the_objects_using_that_material():
+    a = _textured_room()
+    assert diff_scenes(a, _textured_room()).empty
+    repainted = diff_scenes(a, _textured_room(pixel=(0.1, 0.9, 0.1, 1.0)))  # the image's pixels changed
+    assert not repainted.full and repainted.objects == ["Block"]
+    relinked = diff_scenes(a, _textured_room(base_color_link=False))  # a node input changed
+    assert not relinked.full and relinked.objects == ["Block"]
+    # a new environment map changes the light everywhere
+    from ilv_engine.environment import Environment
+    from ilv_engine.textures.images import ImageTexture
+
+    hdri = _textured_room()
+    sky = ImageTexture.from_pixels("sky", np.ones(8 * 4 * 4, np.float32), 8, 4, is_float=True, srgb=False)
+    hdri.environment = Environment.equirect(sky, 1.0)
+    assert diff_scenes(a, hdri).full
