@@ -26,6 +26,14 @@ def _plane(bpy, **kw):
     return bpy.context.object
 
 
+def _new_material(bpy, name):
+    """A material with its node tree on (4.2-4.5 need ``use_nodes``; 5.0 always has it)."""
+    mat = bpy.data.materials.new(name)
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    return mat
+
+
 def _image(bpy, name, width=4, height=2, seed=0, float_buffer=False):
     img = bpy.data.images.new(name, width, height, alpha=True, float_buffer=float_buffer)
     px = np.random.default_rng(seed).random(width * height * 4).astype(np.float32)
@@ -37,7 +45,7 @@ def _image(bpy, name, width=4, height=2, seed=0, float_buffer=False):
 
 def _textured(bpy, name, image, socket="Base Color"):
     """A Principled material with an Image Texture of ``image`` on ``socket``."""
-    mat = bpy.data.materials.new(name)
+    mat = _new_material(bpy, name)
     tree = mat.node_tree
     bsdf = next(n for n in tree.nodes if n.type == "BSDF_PRINCIPLED")
     tex = tree.nodes.new("ShaderNodeTexImage")
@@ -96,7 +104,7 @@ def test_materials_sharing_an_image_share_one_texture(factory):
 def test_constant_materials_have_no_graph(factory):
     bpy = factory
     obj = _plane(bpy)
-    obj.data.materials.append(bpy.data.materials.new("Plain"))
+    obj.data.materials.append(_new_material(bpy, "Plain"))
     model = _export(bpy)
     assert model.material_graphs == {} and model.attributes == {} and model.images == []
 
@@ -166,7 +174,7 @@ def test_missing_uv_map_reads_zeros_with_a_message(factory):
 
 def test_unsupported_node_falls_back_with_one_warning(factory):
     bpy = factory
-    mat = bpy.data.materials.new("Noisy")
+    mat = _new_material(bpy, "Noisy")
     mat.diffuse_color = (0.5, 0.25, 0.125, 1.0)
     bsdf = next(n for n in mat.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
     noise = mat.node_tree.nodes.new("ShaderNodeTexNoise")
@@ -182,7 +190,7 @@ def test_unsupported_node_falls_back_with_one_warning(factory):
 
 def test_node_loop_gives_a_message_not_a_traceback(factory):
     bpy = factory
-    mat = bpy.data.materials.new("Loop")
+    mat = _new_material(bpy, "Loop")
     tree = mat.node_tree
     bsdf = next(n for n in tree.nodes if n.type == "BSDF_PRINCIPLED")
     a, b = tree.nodes.new("ShaderNodeMath"), tree.nodes.new("ShaderNodeMath")
@@ -234,7 +242,7 @@ def test_a_valid_node_loop_raises_graph_error():
 
 def test_mix_shader_of_constant_shaders_is_a_graph(factory):
     bpy = factory
-    mat = bpy.data.materials.new("Half")
+    mat = _new_material(bpy, "Half")
     tree = mat.node_tree
     for n in [n for n in tree.nodes if n.type != "OUTPUT_MATERIAL"]:
         tree.nodes.remove(n)
@@ -382,6 +390,8 @@ def test_export_leaves_images_unchanged(factory, tmp_path):
 
 def _world(bpy):
     world = bpy.data.worlds.new("World")
+    if bpy.app.version < (5, 0, 0):
+        world.use_nodes = True
     bpy.context.scene.world = world
     bg = next(n for n in world.node_tree.nodes if n.type == "BACKGROUND")
     return world, bg
