@@ -60,26 +60,33 @@ TEXTURE_INTERPOLATIONS = ("Closest", "Linear", "Cubic")
 
 
 def texture_lookups(size, lookups, repeats=3, seed=0):
-    """Nanoseconds per ``lookup`` of ``lookups`` random texture coordinates on a ``size`` x ``size``
-    8-bit sRGB image and a float image (REPEAT), per interpolation: the median of ``repeats``
-    calls after one warm-up call (which compiles the kernel, or loads it from numba's cache)."""
+    """Nanoseconds per ``lookup`` of ``lookups`` texture coordinates on a ``size`` x ``size`` 8-bit
+    sRGB image and a float image (REPEAT), per interpolation and access pattern: ``random`` (uniform
+    coordinates: every lookup a cache miss, the bound of main memory's latency) and ``coherent`` (a
+    square grid of coordinates spanning the image in row order, as the pixels of a textured surface
+    seen by the camera are). The median of ``repeats`` calls after one warm-up call (which compiles
+    the kernel, or loads it from numba's cache)."""
     rng = np.random.default_rng(seed)
-    uv = rng.random((lookups, 2), dtype=np.float32)
+    side = max(1, int(round(lookups ** 0.5)))
+    line = (np.arange(side, dtype=np.float32) + 0.5) / side
+    patterns = {"random": rng.random((lookups, 2), dtype=np.float32),
+                "coherent": np.stack(np.meshgrid(line, line), axis=-1).reshape(-1, 2)}
     rows = []
     for kind, is_float in (("uint8 sRGB", False), ("float32", True)):
         pixels = rng.random(size * size * 4, dtype=np.float32)
         tex = ImageTexture.from_pixels(kind, pixels, size, size, is_float=is_float, srgb=True)
         del pixels
-        for interpolation in TEXTURE_INTERPOLATIONS:
-            lookup(tex, uv, interpolation)
-            times = []
-            for _ in range(repeats):
-                t0 = time.perf_counter()
+        for access, uv in patterns.items():
+            for interpolation in TEXTURE_INTERPOLATIONS:
                 lookup(tex, uv, interpolation)
-                times.append(time.perf_counter() - t0)
-            rows.append({"data": kind, "interpolation": interpolation, "extension": "REPEAT", "size": size,
-                         "lookups": lookups, "ns_per_lookup": 1e9 * median(times) / lookups,
-                         "best_ns_per_lookup": 1e9 * min(times) / lookups, "image_mb": tex.nbytes / 2 ** 20})
+                times = []
+                for _ in range(repeats):
+                    t0 = time.perf_counter()
+                    lookup(tex, uv, interpolation)
+                    times.append(time.perf_counter() - t0)
+                rows.append({"data": kind, "interpolation": interpolation, "extension": "REPEAT", "access": access,
+                             "size": size, "lookups": len(uv), "ns_per_lookup": 1e9 * median(times) / len(uv),
+                             "best_ns_per_lookup": 1e9 * min(times) / len(uv), "image_mb": tex.nbytes / 2 ** 20})
     return rows
 
 

@@ -110,11 +110,11 @@ def summary_markdown(data):
         if tx:
             by = {}
             for p in tx["points"]:
-                by.setdefault(p["data"], {})[p["interpolation"]] = p["ns_per_lookup"]
-            lines += ["", f"Texture lookups ({tx['lookups']} random uv on a {tx['size']} x {tx['size']} image, ns per "
+                by.setdefault((p["data"], p.get("access", "random")), {})[p["interpolation"]] = p["ns_per_lookup"]
+            lines += ["", f"Texture lookups ({tx['lookups']} uv on a {tx['size']} x {tx['size']} image, ns per "
                       f"lookup, one thread; target Linear <= {tx['target_ns_linear']} ns):", "",
-                      "| data | Closest | Linear | Cubic |", "|---|---|---|---|"]
-            for data_kind, m in by.items():
-                lines.append(f"| {data_kind} | " + " | ".join(_f(m.get(k), "{:.0f}") for k in ("Closest", "Linear", "Cubic"))
-                             + " |")
+                      "| data | access | Closest | Linear | Cubic |", "|---|---|---|---|---|"]
+            for (data_kind, access), m in by.items():
+                lines.append(f"| {data_kind} | {access} | "
+                             + " | ".join(_f(m.get(k), "{:.0f}") for k in ("Closest", "Linear", "Cubic")) + " |")
     return "\n".join(lines) + "\n"

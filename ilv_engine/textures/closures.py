@@ -183,7 +183,10 @@ def _leaves(ev: Evaluation, link, weight, out, depth=0):
                          "(the Surface needs a shader)")
 
 
-def _tree(ev):
+def closure_leaves(ev: Evaluation):
+    """The closures the Surface mixes: ``[(node index, node, weight (n,))]``, the weights the products
+    of Mix Shader factors along the way (Add Shader: 1 each); the one walk of the closure tree
+    (the exporter's constant rows go through it too)."""
     leaves = []
     _leaves(ev, ev.graph.surface, np.ones(ev.n, np.float32), leaves)
     return leaves
@@ -205,7 +208,7 @@ def _transparency(ev, i, node):
 def opacity(ev: Evaluation) -> np.ndarray:
     """(n,) float32 in [0, 1]: 1 - the transparent weight of the graph's closures (the mixing rule)."""
     t = np.zeros(ev.n, np.float32)
-    for i, node, w in _tree(ev):
+    for i, node, w in closure_leaves(ev):
         if node.type in ("BSDF_PRINCIPLED", "BSDF_TRANSPARENT"):
             t = t + w * _transparency(ev, i, node)
     return np.clip(1.0 - t, 0.0, 1.0).astype(np.float32)
@@ -283,7 +286,7 @@ def evaluate(ev: Evaluation):
     A graph whose Surface is unlinked is black and opaque (Cycles); a value node that fails raises
     :class:`GraphError` (the caller keeps the material's constant row)."""
     n, ns, ng = ev.n, np.asarray(ev.inputs.ns, np.float32), np.asarray(ev.inputs.ng, np.float32)
-    leaves = _tree(ev)
+    leaves = closure_leaves(ev)
     if len(leaves) == 1 and leaves[0][1].type != "BSDF_TRANSPARENT":  # one closure: its row as it is
         i, node, _ = leaves[0]
         row, normal = _leaf_row(ev, i, node)

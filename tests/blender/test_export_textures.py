@@ -261,6 +261,37 @@ def test_mix_shader_of_constant_shaders_is_a_graph(factory):
     np.testing.assert_allclose(model.materials.base_color[0], [0.75, 0, 0.25], atol=1e-6)
 
 
+def test_constant_row_of_a_half_transparent_mix_is_the_opaque_part_over_the_opacity(factory):
+    """Mix Shader (0.5) of a red Diffuse and a Transparent BSDF: the constant row is red at opacity 0.5,
+    as the per-point rows of ``closures.py`` give it (the alpha test keeps half the hits, shaded red)."""
+    from ilv_engine.materials import MaterialTable
+    from ilv_engine.textures import closures
+    from ilv_engine.textures.graph import Evaluation, GraphInputs
+
+    bpy = factory
+    mat = _new_material(bpy, "Veil")
+    tree = mat.node_tree
+    for n in [n for n in tree.nodes if n.type != "OUTPUT_MATERIAL"]:
+        tree.nodes.remove(n)
+    out = next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL")
+    mix = tree.nodes.new("ShaderNodeMixShader")
+    red, clear = tree.nodes.new("ShaderNodeBsdfDiffuse"), tree.nodes.new("ShaderNodeBsdfTransparent")
+    red.inputs["Color"].default_value = (1, 0, 0, 1)
+    mix.inputs["Fac"].default_value = 0.5
+    tree.links.new(red.outputs[0], mix.inputs[1])
+    tree.links.new(clear.outputs[0], mix.inputs[2])
+    tree.links.new(mix.outputs[0], out.inputs["Surface"])
+    _plane(bpy).data.materials.append(mat)
+    model = _export(bpy)
+    row = MaterialTable.build(model.materials)
+    np.testing.assert_allclose(model.materials.base_color[0], [1, 0, 0], atol=1e-6)
+    assert abs(float(model.materials.alpha[0]) - 0.5) < 1e-6
+    ev = Evaluation(model.material_graphs[0], GraphInputs.single(model.images, lambda key: None))
+    point, _ = closures.evaluate(ev)
+    np.testing.assert_allclose(row.kd[0], point.kd[0], atol=1e-6)
+    np.testing.assert_allclose(row.opacity[0], point.opacity[0], atol=1e-6)
+
+
 def test_group_and_muted_nodes_are_read_through(factory):
     bpy = factory
     group = bpy.data.node_groups.new("Half", "ShaderNodeTree")

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...textures import closures  # noqa: F401  (registers the closure rows of graph.SUPPORTED)
+from ...textures.closures import closure_leaves  # (importing closures registers its rows in graph.SUPPORTED)
 from ...textures.graph import SUPPORTED, Evaluation, GraphError, GraphInputs, Link, Node, ShaderGraph
 from .nodes import Unsupported, invalid_link, live_link, socket_value
 
@@ -246,50 +246,44 @@ def graph_constants(graph, images, reducers, defaults):
     point, each image replaced by its mean colour and each attribute by 0.5: the constant row of a
     textured material.
 
-    ``reducers`` maps a closure type to ``reduce(get) -> dict`` (``get(input name)`` -> constant);
-    ``defaults`` completes every dict so that Mix / Add Shader can blend them.
+    The closures come from the core's walk of the closure tree (``closures.closure_leaves``, with the
+    Mix / Add Shader weights); ``reducers`` maps a closure type to ``reduce(get) -> dict`` (``get(input
+    name)`` -> constant), ``defaults`` completes each dict. As for the per-point rows
+    (``closures.py``'s mixing rule), the row is the opaque part normalized by the opacity: colours
+    (base colour, emission) are sums weighted by each closure's opaque share over the opacity, the
+    other values means weighted by it, and Alpha is the opacity.
     """
     def attribute(key):
         return np.full((1, _ATTRIBUTE_WIDTH.get(key.split(":")[0], 3)), 0.5, np.float32)
 
     ev = Evaluation(graph, GraphInputs.single(images, attribute), image_means=True)
+    rows, weights = [], []
+    for index, node, weight in closure_leaves(ev):
+        reduce = reducers.get(node.type)
+        if reduce is None:
+            raise Unsupported(f"node '{node.name}' ({node.type}) has no constant reduction")
 
-    def closure(source):
-        if not isinstance(source, Link):  # an unconnected closure socket: nothing (black)
-            return dict(defaults, base_color=(0.0, 0.0, 0.0), specular=0.0)
-        node = graph.nodes[source.node]
-
-        def get(name):
-            src = node.inputs.get(name)
+        def get(name, index=index):
+            src = graph.nodes[index].inputs.get(name)
             if src is None:
                 return None
             v = np.asarray(ev.value(src, "color" if name in _COLOR_INPUTS else "float"), np.float64)
             return tuple(v[0]) if v.ndim == 2 else float(v[0])
 
-        if node.type == "MIX_SHADER":
-            fac = min(max(get("Fac") if get("Fac") is not None else 0.5, 0.0), 1.0)
-            a, b = closure(node.inputs.get("Shader")), closure(node.inputs.get("Shader_001"))
-            return _blend(a, b, 1.0 - fac, fac)
-        if node.type == "ADD_SHADER":
-            a, b = closure(node.inputs.get("Shader")), closure(node.inputs.get("Shader_001"))
-            mixed = _blend(a, b, 0.5, 0.5)
-            mixed["emission"] = tuple(x + y for x, y in zip(a["emission"], b["emission"]))
-            return mixed
-        reduce = reducers.get(node.type)
-        if reduce is None:
-            raise Unsupported(f"node '{node.name}' ({node.type}) has no constant reduction")
-        return dict(defaults, **reduce(get))
-
-    return closure(graph.surface), ev.messages
-
-
-def _blend(a, b, wa, wb):
-    """Weighted sum of two complete ``Materials.add`` dicts."""
+        rows.append(dict(defaults, **reduce(get)))
+        weights.append(float(weight[0]))
+    # the opaque share of each closure (Transparent: none; Principled: its Alpha) and the point's
+    # opacity, as closures.py's rule: the row is the opaque part normalized by the opacity
+    opaque = [w * min(max(r.get("alpha", 1.0), 0.0), 1.0) for w, r in zip(weights, rows)]
+    opacity = min(max(1.0 - sum(w - o for w, o in zip(weights, opaque)), 0.0), 1.0)
+    if not rows or sum(opaque) <= 0:  # no opaque closure reaches the output
+        return dict(defaults, base_color=(0.0, 0.0, 0.0), specular=0.0, alpha=opacity if rows else 1.0), ev.messages
+    total, norm = sum(opaque), max(opacity, 1e-6)
     out = {}
-    for key, va in a.items():
-        vb = b[key]
-        if isinstance(va, tuple):
-            out[key] = tuple(wa * x + wb * y for x, y in zip(va, vb))
+    for key, first in rows[0].items():
+        if isinstance(first, tuple):
+            out[key] = tuple(sum(o * r[key][c] for o, r in zip(opaque, rows)) / norm for c in range(len(first)))
         else:
-            out[key] = wa * va + wb * vb
-    return out
+            out[key] = sum(o * r[key] for o, r in zip(opaque, rows)) / total
+    out["alpha"] = opacity
+    return out, ev.messages

@@ -113,6 +113,6 @@ def input_value(node, name):
     if sock is None:
         raise Unsupported(f"{node.bl_label} has no input '{name}'")
     if is_linked(sock):
-        raise Unsupported(f"input '{name}' of {node.bl_label} is linked (textures and "
-                          "node inputs are not supported)")
+        raise Unsupported(f"input '{name}' of {node.bl_label} is linked to a node setup that is not "
+                          "supported there")
     return sock.default_value
