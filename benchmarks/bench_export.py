@@ -136,6 +136,15 @@ def main():
         t0 = time.perf_counter()
         model = export_scene(depsgraph)
         times.append(time.perf_counter() - t0)
+    if args.textured:  # the viewport's re-export after an object edit: converted images are kept
+        kept = {}
+        export_scene(depsgraph, kept_images=kept)
+        again = []
+        for _ in range(max(1, args.repeat)):
+            t0 = time.perf_counter()
+            export_scene(depsgraph, kept_images=kept)
+            again.append(time.perf_counter() - t0)
+        print(f"re-export with the images kept (the viewport's): median {statistics.median(again):.3f} s")
     tracemalloc.start()
     model = export_scene(depsgraph)
     peak = tracemalloc.get_traced_memory()[1]

@@ -34,6 +34,7 @@ class ViewportController:
         self.worker = None
         self.texture = None
         self.messages = []
+        self.kept_images = {}  # images converted by earlier exports (export.images.ImageCache)
         self.drawn_version = -1
         self._settings = None  # the (render settings, method, ILV settings) last handed to the worker
         _CONTROLLERS.add(self)
@@ -46,6 +47,7 @@ class ViewportController:
         if self.worker is not None:
             self.worker.stop()
         self.worker = None
+        self.kept_images.clear()
         if self.texture is not None:
             self.texture.free()
 
@@ -68,8 +70,13 @@ class ViewportController:
         self._post_settings(settings)
         self.worker.set_paused(props.viewport_pause)
         if changed:
+            import bpy  # noqa: PLC0415
+
+            for u in depsgraph.updates:  # an image reloaded or edited: read it again
+                if isinstance(u.id, bpy.types.Image):
+                    self.kept_images.pop(u.id.original.as_pointer(), None)
             try:
-                model = export_scene(depsgraph, camera=False)
+                model = export_scene(depsgraph, camera=False, kept_images=self.kept_images)
             except Exception as exc:  # noqa: BLE001
                 engine.report({"ERROR"}, f"ILV Preview: scene export failed: {exc}")
                 return

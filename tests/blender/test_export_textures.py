@@ -465,3 +465,30 @@ def test_sky_texture_gives_a_map_and_a_warning(factory):
     up, down = e.radiance(np.array([[0.0, 0.3, 0.95], [0.0, 0.3, -0.95]]))
     assert up[2] > up[0] and up.sum() > down.sum()  # a blue zenith over a darker ground
     assert len([m for m in model.messages if m.startswith("World") and "Sky Texture" in m]) == 1
+
+
+def test_kept_images_are_reused_until_an_image_changes(factory):
+    """The viewport keeps converted images between exports: an unchanged image is not read again (the
+    same ImageTexture comes back), a dirty one (edited, not saved) is read every time, and one whose
+    stamp changed (here its colour space) is converted again."""
+    from ilv_engine.blender.export import export_scene
+
+    bpy = factory
+    img = _image(bpy, "Kept")
+    _plane(bpy).data.materials.append(_textured(bpy, "K", img)[0])
+    kept = {}
+
+    def export():
+        return export_scene(bpy.context.evaluated_depsgraph_get(), camera=False, kept_images=kept)
+
+    first = export().images[0]
+    assert len(kept) == 1 and export().images[0] is first  # reused, not read again
+    assert export_scene(bpy.context.evaluated_depsgraph_get(), camera=False).images[0] is not first  # F12: fresh
+    img.colorspace_settings.name = "Non-Color"
+    second = export().images[0]
+    assert second is not first and second.digest != first.digest
+    px = np.zeros(len(img.pixels), np.float32)
+    img.pixels.foreach_set(px)  # an edit in memory: the image is dirty now
+    assert img.is_dirty
+    third = export().images[0]
+    assert third is not second and float(np.abs(third.mean).max()) == 0.0

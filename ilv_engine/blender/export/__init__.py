@@ -32,9 +32,12 @@ from .world import world_background
 __all__ = ["export_scene", "render_resolution", "camera_from_object", "camera_from_view"]
 
 
-def export_scene(depsgraph, camera=True) -> SceneModel:
-    """Read an (evaluated) depsgraph into a :class:`SceneModel`. Never raises for one bad object."""
-    ex = _Exporter(depsgraph)
+def export_scene(depsgraph, camera=True, kept_images=None) -> SceneModel:
+    """Read an (evaluated) depsgraph into a :class:`SceneModel`. Never raises for one bad object.
+
+    ``kept_images``: a dict kept by the caller between exports (the viewport) in which converted
+    images stay (see :class:`.images.ImageCache`); None: every image is read."""
+    ex = _Exporter(depsgraph, kept_images)
     for inst in depsgraph.object_instances:
         ex.visit(inst)
     ex.finish_geometry()
@@ -52,11 +55,11 @@ def export_scene(depsgraph, camera=True) -> SceneModel:
 class _Exporter:
     """Walks ``depsgraph.object_instances`` once, then builds the triangle arrays."""
 
-    def __init__(self, depsgraph):
+    def __init__(self, depsgraph, kept_images=None):
         self.depsgraph = depsgraph
         self.model = SceneModel()
         self.geometry = InstanceGroups()
-        self.materials = MaterialTable(self.model)
+        self.materials = MaterialTable(self.model, kept_images)
 
     def visit(self, inst):
         """Add one depsgraph instance (a light or a mesh-like object); report it if it fails."""

@@ -27,11 +27,17 @@ _LINEAR_SPACES = frozenset({"Non-Color", "Raw", "Linear", "Linear Rec.709", "sce
 
 
 class ImageCache:
-    """The images of one export: bpy Image (original pointer) -> index into ``model.images``."""
+    """The images of one export: bpy Image (original pointer) -> index into ``model.images``.
 
-    def __init__(self, model):
+    ``kept`` (optional) is a dict that outlives the export (the viewport's): an image converted
+    before is reused when its :func:`image_stamp` is the same and it is not dirty (unsaved edits,
+    texture painting) or a movie / sequence, so an object edit does not read every image again.
+    Its messages are reported again with it."""
+
+    def __init__(self, model, kept=None):
         self.model = model
         self.index = {}
+        self.kept = kept
 
     def index_of(self, image, user="Image Texture"):
         """Index of ``image`` (None: no image) in ``model.images``, converted on first use.
@@ -45,14 +51,32 @@ class ImageCache:
             messages.append(f"{user} has no image; rendering it pink, as Cycles does")
             texture = ImageTexture.constant("missing", MISSING_RGBA)
         else:
-            texture = image_texture(image, messages)
+            texture = self._convert(key, image, messages)
         self.model.images.append(texture)
         found = self.index[key] = len(self.model.images) - 1
         return found
 
+    def _convert(self, key, image, messages):
+        if self.kept is None or image.is_dirty or image.source in ("MOVIE", "SEQUENCE"):
+            return image_texture(image, messages)
+        stamp = image_stamp(image)
+        entry = self.kept.get(key)
+        if entry is None or entry[0] != stamp:
+            notes = []
+            entry = self.kept[key] = (stamp, image_texture(image, notes), notes)
+        messages.extend(entry[2])
+        return entry[1]
+
     def texture(self, image, user="Image Texture"):
         """The :class:`ImageTexture` of ``image`` (shared with every other reader)."""
         return self.model.images[self.index_of(image, user)]
+
+
+def image_stamp(image):
+    """What an image's conversion depends on besides pixels that only a reload or an edit changes
+    (a reload or an edit tags the Image in the depsgraph, and the viewport then drops it)."""
+    return (image.name, tuple(image.size), image.filepath, image.source, image.colorspace_settings.name,
+            image.alpha_mode, image.packed_file is not None, bool(image.is_float), len(image.tiles))
 
 
 def colour_space(image, messages):

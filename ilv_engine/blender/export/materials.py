@@ -168,9 +168,9 @@ class MaterialTable:
     """The material rows of one :class:`~ilv_engine.scene.SceneModel`: one row per material
     datablock (reduced once, its warning reported once) and each object's slot -> row map."""
 
-    def __init__(self, model):
+    def __init__(self, model, kept_images=None):
         self.model = model
-        self.images = ImageCache(model)
+        self.images = ImageCache(model, kept_images)
         self.rows = {}        # original material pointer (None: no material) -> row
         self.slot_maps = {}   # (original object pointer, data pointer) -> tuple of rows
         self.keys = {}        # row -> attribute keys its graph reads (rows with a graph only)
