@@ -240,22 +240,29 @@ def test_a_valid_node_loop_raises_graph_error():
         GraphBuilder("Fake", lambda image: 0).build(out)
 
 
-def test_mix_shader_of_constant_shaders_is_a_graph(factory):
-    bpy = factory
-    mat = _new_material(bpy, "Half")
+def _mix_of(bpy, name, first, second, fac):
+    """A material whose Surface is a Mix Shader (``fac``) of two new shader nodes of the given
+    types, on a new plane; returns the two shader nodes."""
+    mat = _new_material(bpy, name)
     tree = mat.node_tree
     for n in [n for n in tree.nodes if n.type != "OUTPUT_MATERIAL"]:
         tree.nodes.remove(n)
     out = next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL")
     mix = tree.nodes.new("ShaderNodeMixShader")
-    red, blue = tree.nodes.new("ShaderNodeBsdfDiffuse"), tree.nodes.new("ShaderNodeBsdfDiffuse")
-    red.inputs["Color"].default_value = (1, 0, 0, 1)
-    blue.inputs["Color"].default_value = (0, 0, 1, 1)
-    mix.inputs["Fac"].default_value = 0.25
-    tree.links.new(red.outputs[0], mix.inputs[1])
-    tree.links.new(blue.outputs[0], mix.inputs[2])
+    a, b = tree.nodes.new(first), tree.nodes.new(second)
+    mix.inputs["Fac"].default_value = fac
+    tree.links.new(a.outputs[0], mix.inputs[1])
+    tree.links.new(b.outputs[0], mix.inputs[2])
     tree.links.new(mix.outputs[0], out.inputs["Surface"])
     _plane(bpy).data.materials.append(mat)
+    return a, b
+
+
+def test_mix_shader_of_constant_shaders_is_a_graph(factory):
+    bpy = factory
+    red, blue = _mix_of(bpy, "Half", "ShaderNodeBsdfDiffuse", "ShaderNodeBsdfDiffuse", 0.25)
+    red.inputs["Color"].default_value = (1, 0, 0, 1)
+    blue.inputs["Color"].default_value = (0, 0, 1, 1)
     model = _export(bpy)
     assert 0 in model.material_graphs
     np.testing.assert_allclose(model.materials.base_color[0], [0.75, 0, 0.25], atol=1e-6)
@@ -269,19 +276,8 @@ def test_constant_row_of_a_half_transparent_mix_is_the_opaque_part_over_the_opac
     from ilv_engine.textures.graph import Evaluation, GraphInputs
 
     bpy = factory
-    mat = _new_material(bpy, "Veil")
-    tree = mat.node_tree
-    for n in [n for n in tree.nodes if n.type != "OUTPUT_MATERIAL"]:
-        tree.nodes.remove(n)
-    out = next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL")
-    mix = tree.nodes.new("ShaderNodeMixShader")
-    red, clear = tree.nodes.new("ShaderNodeBsdfDiffuse"), tree.nodes.new("ShaderNodeBsdfTransparent")
+    red, _ = _mix_of(bpy, "Veil", "ShaderNodeBsdfDiffuse", "ShaderNodeBsdfTransparent", 0.5)
     red.inputs["Color"].default_value = (1, 0, 0, 1)
-    mix.inputs["Fac"].default_value = 0.5
-    tree.links.new(red.outputs[0], mix.inputs[1])
-    tree.links.new(clear.outputs[0], mix.inputs[2])
-    tree.links.new(mix.outputs[0], out.inputs["Surface"])
-    _plane(bpy).data.materials.append(mat)
     model = _export(bpy)
     row = MaterialTable.build(model.materials)
     np.testing.assert_allclose(model.materials.base_color[0], [1, 0, 0], atol=1e-6)
