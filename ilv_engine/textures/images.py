@@ -173,7 +173,10 @@ def lookup(tex, uv, interpolation="Linear", extension="REPEAT"):
     """(n, 4) float32 linear RGBA of ``tex`` at texture coordinates ``uv`` ((n, 2), or (n, 3) whose
     first two columns are used; (0, 0) = the bottom-left corner), sampled as Cycles does
     (module docstring). ``interpolation``: "Closest" | "Linear" | "Cubic" | "Smart"; ``extension``:
-    "REPEAT" | "EXTEND" | "CLIP" | "MIRROR" (Blender's Image Texture node settings)."""
+    "REPEAT" | "EXTEND" | "CLIP" | "MIRROR" (Blender's Image Texture node settings).
+
+    Each interpolation has a kernel of its own (their block loops look alike): one kernel taking
+    the mode as an argument ran 2-4x slower, its tap loops no longer unrolled."""
     mode = INTERPOLATIONS.get(interpolation)
     wrap = EXTENSIONS.get(extension)
     if mode is None:
