@@ -8,32 +8,12 @@ import numpy as np
 import pytest
 
 from ilv_engine.blender import final_render
-from ilv_engine.blender.compat import set_multilayer_exr
 from ilv_engine.imageio import read_exr, read_rgb
 from ilv_engine.metrics import relmse
 from ilv_engine.blender.reference import render_cycles
 
 import sample_scenes
-
-
-def _fast(scene, m=4, n=8, samples=4):
-    p = scene.ilv_preview
-    p.gather_m, p.gather_n, p.pixel_samples, p.light_samples = m, n, samples, 2
-    return scene
-
-
-def _render_with_engine(bpy, scene, path, multilayer=False):
-    scene.render.engine = "ILV_PREVIEW"
-    scene.render.filepath = str(path)
-    scene.render.use_file_extension = False
-    if multilayer:
-        set_multilayer_exr(scene.render.image_settings)
-    else:
-        scene.render.image_settings.file_format = "OPEN_EXR"
-        scene.render.image_settings.color_depth = "32"
-        scene.render.image_settings.exr_codec = "ZIP"
-    bpy.ops.render.render(write_still=True)
-    return path
+from blender_util import StandInEngine, fast_settings as _fast, render_with_engine as _render_with_engine
 
 
 def test_engine_is_registered(addon, factory):
@@ -118,66 +98,6 @@ def test_background_render_of_bad_scenes_never_raises(addon, factory, tmp_path):
     after = [tuple(v.co) for v in mesh.vertices]
     assert len(after) == len(verts_before)
     assert all(a == b or (np.isnan(a).any() and np.isnan(b).any()) for a, b in zip(after, verts_before))
-
-
-class _Pass:
-    def __init__(self, name, channels, n):
-        self.name = name
-        self.rect = np.zeros((n, channels), np.float32)
-
-
-class _Layer:
-    def __init__(self, n, names):
-        self.passes = _Passes([_Pass("Combined", 4, n)] + [_Pass(p, 3, n) for p in names])
-
-
-class _Passes(list):
-    def __getitem__(self, key):
-        if isinstance(key, str):
-            return next(p for p in self if p.name == key)
-        return list.__getitem__(self, key)
-
-
-class _Result:
-    def __init__(self, w, h, names):
-        self.layers = [_Layer(w * h, names)]
-
-
-class StandInEngine:
-    """The RenderEngine methods render_final uses, recorded (RenderEngine cannot be instantiated)."""
-
-    def __init__(self, cancel_after=None):
-        self.cancel_after = cancel_after
-        self.t0 = time.perf_counter()
-        self.cancel_seen_at = None
-        self.progress, self.stats, self.reports, self.results = [], [], [], []
-        self.added = []
-
-    def test_break(self):
-        if self.cancel_after is not None and time.perf_counter() - self.t0 > self.cancel_after:
-            self.cancel_seen_at = self.cancel_seen_at or time.perf_counter()
-            return True
-        return False
-
-    def update_progress(self, value):
-        self.progress.append(value)
-
-    def update_stats(self, a, b):
-        self.stats.append(b)
-
-    def report(self, level, message):
-        self.reports.append((set(level), message))
-
-    def add_pass(self, name, channels, chan_id, layer=""):
-        self.added.append(name)
-
-    def begin_result(self, x, y, w, h):
-        r = _Result(w, h, self.added)
-        self.results.append(r)
-        return r
-
-    def end_result(self, result):
-        pass
 
 
 def test_final_render_reports_progress_and_answers_cancel(addon, factory):

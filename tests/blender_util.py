@@ -1,0 +1,87 @@
+"""What tests that drive the engine share: fast settings, F12 through Blender's operator, and a stand-in
+RenderEngine that records what ``final_render.render_final`` asks of Blender."""
+import time
+
+import numpy as np
+
+from ilv_engine.blender.compat import set_multilayer_exr
+
+
+def fast_settings(scene, m=4, n=8, samples=4):
+    p = scene.ilv_preview
+    p.gather_m, p.gather_n, p.pixel_samples, p.light_samples = m, n, samples, 2
+    return scene
+
+
+def render_with_engine(bpy, scene, path, multilayer=False):
+    scene.render.engine = "ILV_PREVIEW"
+    scene.render.filepath = str(path)
+    scene.render.use_file_extension = False
+    if multilayer:
+        set_multilayer_exr(scene.render.image_settings)
+    else:
+        scene.render.image_settings.file_format = "OPEN_EXR"
+        scene.render.image_settings.color_depth = "32"
+        scene.render.image_settings.exr_codec = "ZIP"
+    bpy.ops.render.render(write_still=True)
+    return path
+
+
+class _Pass:
+    def __init__(self, name, channels, n):
+        self.name = name
+        self.rect = np.zeros((n, channels), np.float32)
+
+
+class _Layer:
+    def __init__(self, n, names):
+        self.passes = _Passes([_Pass("Combined", 4, n)] + [_Pass(p, 3, n) for p in names])
+
+
+class _Passes(list):
+    def __getitem__(self, key):
+        if isinstance(key, str):
+            return next(p for p in self if p.name == key)
+        return list.__getitem__(self, key)
+
+
+class _Result:
+    def __init__(self, w, h, names):
+        self.layers = [_Layer(w * h, names)]
+
+
+class StandInEngine:
+    """The RenderEngine methods render_final uses, recorded (RenderEngine cannot be instantiated)."""
+
+    def __init__(self, cancel_after=None):
+        self.cancel_after = cancel_after
+        self.t0 = time.perf_counter()
+        self.cancel_seen_at = None
+        self.progress, self.stats, self.reports, self.results = [], [], [], []
+        self.added = []
+
+    def test_break(self):
+        if self.cancel_after is not None and time.perf_counter() - self.t0 > self.cancel_after:
+            self.cancel_seen_at = self.cancel_seen_at or time.perf_counter()
+            return True
+        return False
+
+    def update_progress(self, value):
+        self.progress.append(value)
+
+    def update_stats(self, a, b):
+        self.stats.append(b)
+
+    def report(self, level, message):
+        self.reports.append((set(level), message))
+
+    def add_pass(self, name, channels, chan_id, layer=""):
+        self.added.append(name)
+
+    def begin_result(self, x, y, w, h):
+        r = _Result(w, h, self.added)
+        self.results.append(r)
+        return r
+
+    def end_result(self, result):
+        pass
