@@ -59,6 +59,9 @@ class LightSet:
         self.radiance[is_pt] = (L.power[is_pt] * INV_4PI) / sphere_area[is_pt, None]
         is_area = L.kind == AREA
         self.radiance[is_area] = L.power[is_area] / (np.pi * self.area[is_area, None])
+        # a strong light of a tiny radius or area stays finite (the largest float32)
+        with np.errstate(over="ignore"):
+            np.minimum(self.radiance, np.finfo(np.float32).max, out=self.radiance)
         self.ids = [i for i in range(len(L)) if luminance(L.power[i:i + 1])[0] > 0]
         # Emissive triangles.
         emission = material_table.emission[scene.material_index] if scene.triangle_count else np.zeros((0, 3))

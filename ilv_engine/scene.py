@@ -27,6 +27,10 @@ POINT, SPOT, AREA, SUN = 0, 1, 2, 3
 LIGHT_KIND_NAMES = {"POINT": POINT, "SPOT": SPOT, "AREA": AREA, "SUN": SUN}
 # Area light shapes.
 RECTANGLE, ELLIPSE = 0, 1
+# The largest light power (W, or W/m^2 for a sun) a light keeps: float32 holds 3.4e38, and what
+# multiplies a light's power on its way to a pixel (1/r^2 of a small light, 1/d^2, the sums of a
+# gather) needs the rest of that range. ``Lights.add`` clamps to it; the export says so.
+LIGHT_POWER_MAX = 1e20
 
 
 @dataclass
@@ -63,8 +67,9 @@ class Lights:
     """Blender lights, one row each, in Blender's units.
 
     ``power`` is colour x Power (W) for point, spot and area lights and colour x
-    Strength (W/m^2) for sun lights. ``direction`` is the emitting axis (the
-    light object's -Z). ``axis_u``/``axis_v`` are the area light's unit local X/Y axes.
+    Strength (W/m^2) for sun lights, within +-``LIGHT_POWER_MAX``. ``direction`` is the
+    emitting axis (the light object's -Z). ``axis_u``/``axis_v`` are the area light's unit local
+    X/Y axes.
     """
 
     kind: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))
@@ -101,6 +106,8 @@ class Lights:
             v = np.asarray(value, np.float64)
             if attr in ("direction", "axis_u", "axis_v"):
                 v = v / max(np.linalg.norm(v), 1e-30)
+            elif attr == "power":  # finite in float32, whatever the caller gave
+                v = np.clip(np.nan_to_num(v, nan=0.0), -LIGHT_POWER_MAX, LIGHT_POWER_MAX)
             setattr(self, attr, np.vstack([getattr(self, attr), v.astype(np.float32)[None]]))
         for attr, value in (("radius", radius), ("size_u", size_u), ("size_v", size_v),
                             ("spot_size", spot_size), ("spot_blend", spot_blend), ("angle", angle)):
@@ -220,8 +227,34 @@ class SceneModel:
         return pts.min(axis=0), pts.max(axis=0)
 
 
+# A triangle is kept when its height over its longest edge is at least this share of that edge
+# and at least this share of its largest coordinate (half a float32 step there: a triangle thinner
+# than that is a rounding artefact of its corners, whatever its distance from the origin).
+MIN_HEIGHT_OF_EDGE = 1e-12
+MIN_HEIGHT_OF_COORDINATE = 2.0 ** -24
+
+
+def nondegenerate(tris, area2=None):
+    """(T,) bool: which triangles (T, 3, 3) of finite corners have an area float32 resolves
+    (``area2``: their |v1 - v0 x v2 - v0| if known).
+
+    The test is relative to each triangle's own size and to the float32 spacing of its
+    coordinates (|v1 - v0 x v2 - v0| = longest edge x height), never to the origin's distance
+    alone: a 1 m cube at x = 1e7 (where float32 resolves 1 m) keeps its 12 triangles."""
+    t = np.asarray(tris, np.float32)
+    if area2 is None:
+        area2 = np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+    longest2 = np.zeros(len(t), np.float32)
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        e = t[:, b] - t[:, a]
+        longest2 = np.maximum(longest2, np.einsum("ij,ij->i", e, e))
+    longest = np.sqrt(longest2)
+    scale = np.abs(t.reshape(len(t), 9)).max(axis=1) if len(t) else np.zeros(0, np.float32)
+    return area2 > longest * np.maximum(MIN_HEIGHT_OF_EDGE * longest, MIN_HEIGHT_OF_COORDINATE * scale)
+
+
 def clean_geometry(triangles, normals, *extra):
-    """Drop triangles with non-finite or zero-area geometry and repair bad normals.
+    """Drop triangles with non-finite or zero-area geometry (:func:`nondegenerate`) and repair bad normals.
 
     Returns ``(triangles, normals, extra..., dropped_nonfinite, dropped_degenerate)``.
     A non-finite or zero-length shading normal is replaced by the geometric normal.
@@ -230,16 +263,15 @@ def clean_geometry(triangles, normals, *extra):
     finite = np.isfinite(tris).all(axis=(1, 2))
     ng = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
     area2 = np.linalg.norm(np.where(finite[:, None], ng, 0.0), axis=1)
-    scale = np.abs(np.where(finite[:, None, None], tris, 0.0)).max(axis=(1, 2)) + 1e-30
-    nondegenerate = area2 > 1e-12 * scale * scale
-    keep = finite & nondegenerate
+    flat = nondegenerate(np.where(finite[:, None, None], tris, np.float32(0.0)), area2)
+    keep = finite & flat & (area2 > 0)
     tris, ng = tris[keep], ng[keep] / area2[keep, None]
     nrm = np.asarray(normals, np.float32)[keep]
     length = np.linalg.norm(nrm, axis=2)
     bad = ~np.isfinite(length) | (length < 1e-6)
     nrm = np.where(bad[..., None], ng[:, None, :], nrm / np.where(bad, 1.0, length)[..., None])
     out = [tris, nrm.astype(np.float32)] + [np.asarray(e)[keep] for e in extra]
-    return (*out, int((~finite).sum()), int((finite & ~nondegenerate).sum()))
+    return (*out, int((~finite).sum()), int((finite & ~keep).sum()))
 
 
 def fingerprint(scene: SceneModel, *extra) -> str:

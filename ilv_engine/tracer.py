@@ -7,10 +7,11 @@ calling thread. Callers that already trace from several threads (the F12 tiles, 
 viewport's shading threads) build theirs with ``threads=1``.
 
 Self-intersection: Embree 4 through embreex has no ``tnear``; callers offset
-ray origins with :func:`offset_origin`, which moves a point along the
-geometric normal by an amount scaled to the coordinates' magnitude (the
-floating-point spacing of the position, as in Wächter & Binder, Ray Tracing
-Gems ch. 6, in a simpler form).
+ray origins with :func:`offset_origin` (compiled kernels with :func:`offset_distance`), which
+moves a point along the geometric normal by an amount scaled to the floating-point spacing of the
+position (as in Wächter & Binder, Ray Tracing Gems ch. 6, in a simpler form): a few float32 steps
+of the coordinates *along the normal* (far from the origin a floor at z = 0 keeps a small offset
+while its x is 1e6) plus a little of the largest coordinate (the error of the hit distance).
 
 Surfaces are two-sided, as in Cycles: a hit reports the geometric normal
 ``Ng`` of the triangle as stored; shading code flips it to face the ray.
@@ -23,6 +24,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
+
+from . import jit
 
 _MIN_PART = 2048  # rays a thread traces at least (a batch below 4096 is faster on one thread than on two)
 _POOL_LOCK = threading.Lock()
@@ -61,16 +64,44 @@ class Hits:
         return self.prim >= 0
 
 
+# A ray leaving a surface starts this far off it, along the geometric normal (``offset_distance``):
+OFFSET_ABSOLUTE = np.float32(1e-4)         # metres (the hit distance's error on scenes of a few metres)
+OFFSET_ALONG_NORMAL = np.float32(2.0 ** -19)  # x sum |n_c p_c|: 16 float32 steps of the coordinates
+                                              # across the surface (a step is 2^-23 of the value)
+OFFSET_LARGEST = np.float32(2.0 ** -22)    # x max |p_c|: 2 steps of the largest coordinate (the hit
+                                           # distance's error in scenes as large as their coordinates)
+
+
+def offset_distances(points, normal):
+    """(n,) float32: how far rays leaving ``points`` start off their surfaces of unit ``normal``
+    (:func:`offset_distance` for arrays)."""
+    p = np.asarray(points, np.float32)
+    a = np.abs(p)
+    # the largest coordinate, by columns (a reduction along the short axis is several times slower)
+    big = np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2])
+    an = np.abs(np.asarray(normal, np.float32) * p)
+    along = an[:, 0] + an[:, 1] + an[:, 2]
+    return (OFFSET_ABSOLUTE + OFFSET_ALONG_NORMAL * along + OFFSET_LARGEST * big).astype(np.float32)
+
+
+@jit.helper
+def offset_distance(px, py, pz, nx, ny, nz):
+    """How far a ray leaving point p of a surface of unit normal n starts off it (float32), in
+    compiled kernels: ``OFFSET_ABSOLUTE`` + ``OFFSET_ALONG_NORMAL`` sum |n_c p_c| +
+    ``OFFSET_LARGEST`` max |p_c| (:func:`offset_distances` is its array form)."""
+    big = max(max(abs(px), abs(py)), abs(pz))
+    along = abs(nx * px) + abs(ny * py) + abs(nz * pz)
+    return OFFSET_ABSOLUTE + OFFSET_ALONG_NORMAL * along + OFFSET_LARGEST * big
+
+
 def offset_origin(points, normal, toward):
-    """Move ``points`` off their surface along ``normal`` to the side of ``toward``.
+    """Move ``points`` off their surface along ``normal`` to the side of ``toward``
+    (by :func:`offset_distances`).
 
     ``toward`` are directions (n, 3); the sign of dot(normal, toward) picks the side.
     """
     side = np.where(np.einsum("ij,ij->i", normal, toward) < 0, np.float32(-1.0), np.float32(1.0))
-    a = np.abs(points)
-    # the largest coordinate, by columns (a reduction along the short axis is several times slower)
-    big = np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2])
-    eps = (1e-4 + 1e-5 * big).astype(np.float32)
+    eps = offset_distances(points, normal)
     return (points + normal * (side * eps)[:, None]).astype(np.float32)
 
 
@@ -178,8 +209,10 @@ class Tracer:
         out = Hits(np.full(n, np.inf, np.float32), np.full(n, -1, np.int32),
                    np.zeros(n, np.float32), np.zeros(n, np.float32))
         a = np.abs(o)
-        # the step past a rejected hit, in units of |d| (offset_origin's scale along the ray)
-        step = ((1e-4 + 1e-5 * np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2]))
+        # the step past a rejected hit, in units of |d|: offset_distance's scale for any plane
+        # through the ray (sum |n_c p_c| <= max |p_c| sqrt(3))
+        step = ((OFFSET_ABSOLUTE + (np.float32(np.sqrt(3.0)) * OFFSET_ALONG_NORMAL + OFFSET_LARGEST)
+                 * np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2]))
                 / np.maximum(np.linalg.norm(d, axis=1), 1e-30)).astype(np.float32)
         wo = -d / np.maximum(np.linalg.norm(d, axis=1), 1e-30)[:, None]
         start = np.zeros(n, np.float32)          # how far along each ray the current segment begins

@@ -73,7 +73,7 @@ class ILVCache:
         self.camera = None
         self.frame = 0
         self.stats = {"records_created": 0, "records_reused": 0, "lookups": 0, "weight_sum": 0.0,
-                      "gather_rays": 0}
+                      "gather_rays": 0, "records_dropped": 0}
 
     # -- identity ------------------------------------------------------------------------
     @staticmethod
@@ -116,8 +116,16 @@ class ILVCache:
 
     def insert(self, fields):
         """Store records given as arrays of ``records.FIELDS`` (missing fields are zero; ``change_rate``
-        is derived). Returns their ids."""
+        is derived). Returns their ids. Records with a field that is not finite cover nothing: they
+        are left out and counted (``stats["records_dropped"]``)."""
         fields = record_fields.with_change_rate(fields)
+        ok = record_fields.finite_rows(fields)
+        if ok is not None and not ok.all():
+            with self.lock:
+                self.stats["records_dropped"] += int((~ok).sum())
+            if not ok.any():
+                return np.zeros(0, np.int64)
+            fields = {name: np.asarray(value)[ok] for name, value in fields.items()}
         return self.store.insert(fields, self.ctx.materials.spec_on[fields["material"]])
 
     # -- record creation (``records``) ---------------------------------------------------

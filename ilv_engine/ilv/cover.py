@@ -97,9 +97,15 @@ def indirect(cache, s, rng, cancel=None, policy=None):
 def cover(cache, s, look, todo, rng, cancel, take, camera=None):
     """Figure 2's rounds: records at the uncovered points ``todo`` of ``s`` until each has enough
     valid ones (``look`` is updated), as many as ``take(k)`` allows of the k each round wants.
-    Returns the points still uncovered."""
+    Returns the points still uncovered.
+
+    From round ``max_rounds`` on, every point left gets a record of its own each round, so after
+    ``min_records`` such rounds each one is covered by its own records; a point still uncovered
+    then has records that cover nothing (not finite: ``ILVCache.insert`` drops them), and the
+    rounds end there: those points are returned as uncovered (W = 0, like points over a budget)."""
     rounds = 0
-    while len(todo):
+    last = cache.settings.max_rounds + cache.settings.criteria.min_records
+    while len(todo) and rounds < last:
         if cancel is not None and cancel():
             raise Cancelled()
         rounds += 1

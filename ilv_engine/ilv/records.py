@@ -189,8 +189,34 @@ def with_change_rate(fields):
     criterion's rate, section 4.2.1), derived from ``gradient`` and ``irradiance`` when both are given."""
     if "gradient" not in fields or "irradiance" not in fields:
         return fields
-    grad = np.linalg.norm(luminance_gradient(np.asarray(fields["gradient"], np.float32)), axis=1)
+    grad = norm(luminance_gradient(np.asarray(fields["gradient"], np.float32)))
     return dict(fields, change_rate=grad / np.maximum(luminance(np.asarray(fields["irradiance"])), 1e-12))
+
+
+def finite_rows(fields):
+    """(k,) bool: the records of ``fields`` (arrays by ``FIELDS`` name) whose every field is finite.
+    A record with a NaN or an infinity covers nothing (its weights are NaN), so it is not stored."""
+    ok = None
+    for value in fields.values():
+        v = np.asarray(value)
+        if v.dtype.kind != "f":
+            continue
+        row = np.isfinite(v.reshape(len(v), -1)).all(axis=1)
+        ok = row if ok is None else ok & row
+    return ok
+
+
+def norm(v, axis=1, keepdims=False):
+    """|v| along ``axis`` in float32, computed again in float64 where the squares overflow float32
+    (a very bright light: |v| ~ 1e20 is finite, its square is not)."""
+    with np.errstate(over="ignore"):
+        n = np.linalg.norm(v, axis=axis, keepdims=keepdims)
+    bad = ~np.isfinite(n)
+    if bad.any():
+        n = n.astype(np.float64)
+        n[bad] = np.linalg.norm(np.asarray(v, np.float64), axis=axis, keepdims=keepdims)[bad]
+        n = n.astype(np.float32) if np.asarray(v).dtype == np.float32 else n
+    return n
 
 
 def luminance_gradient(grad):
@@ -278,7 +304,7 @@ def _gather_batch(ctx, rt, s, a, b, M, N, rng, cancel, out):
     cos = np.maximum(local[:, 2], 1e-3)
     dvec = (luminance(L) * np.pi / cos)[:, None] * wi
     D = dvec.reshape(k, C, 3).mean(axis=1)
-    Dn = np.linalg.norm(D, axis=1, keepdims=True)
+    Dn = norm(D, keepdims=True)
     D = np.where(Dn > 1e-12, D / np.maximum(Dn, 1e-30), ns)
     Rk = R.reshape(k, C)
     hit = np.isfinite(Rk)
@@ -329,7 +355,7 @@ def glossy_magnitude(ctx, rt, s, g, M, N, rng, cancel):
     val[vi] = w[vi] * (li + lc)
     Lg = val.reshape(len(g), C, 3).mean(axis=1)
     D = (luminance(val)[:, None] * wi).reshape(len(g), C, 3).sum(axis=1)
-    Dn = np.linalg.norm(D, axis=1, keepdims=True)
+    Dn = norm(D, keepdims=True)
     reflect = 2.0 * dot(s.wo[g], s.ns[g])[:, None] * s.ns[g] - s.wo[g]
     D = np.where(Dn > 1e-12, D / np.maximum(Dn, 1e-30), reflect).astype(np.float32)
     fD = bsdf.glossy_value(ctx.materials, s.mat[g], s.ns[g], s.wo[g], D)

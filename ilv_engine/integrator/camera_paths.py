@@ -21,7 +21,7 @@ from ..camera import generate_rays
 from ..sampling import filter_table, grid_shape, sample_filter
 from ..surface import Surface, concat_surfaces, empty_surface, subset_of, surface_at
 from ..tracer import offset_origin
-from .context import COMPONENTS, check_cancel
+from .context import COMPONENTS, check_cancel, finite_samples
 from .gather import gather_cells, indirect_gather
 from .nee import direct_light
 
@@ -173,4 +173,6 @@ def shade_pixels(ctx, st, camera, px, py, rng, cancel=None, indirect=None, weigh
         _to_passes(out, sp.pixel, sp.tag, w * ldir, "direct")
         _to_passes(out, sp.pixel, sp.tag, w * lind, "indirect")
         _to_passes(out, sp.pixel, sp.tag, w * lcaus, "caustics")
+    for c in COMPONENTS:  # the pixels' sums: what got past the guards upstream (light seen directly)
+        out[c] = finite_samples(ctx, out[c])
     return out

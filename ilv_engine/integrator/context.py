@@ -6,7 +6,8 @@ no import circle.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import threading
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -33,6 +34,44 @@ class Cancelled(Exception):
     """Raised inside the integrator when the caller asked to stop."""
 
 
+class SampleGuard:
+    """Where radiance is accumulated (pixels, paths, gathers), a sample that is not finite (NaN or
+    infinite: a light or an emission beyond what float32 holds, 0 x inf) is left out, counted in
+    ``dropped`` and said once in ``messages``; finite samples pass untouched. Shared by a render's
+    threads."""
+
+    MESSAGE = ("some samples of radiance were not finite (NaN or infinite: a light or an emission too "
+               "strong for float32?) and were left out")
+
+    def __init__(self):
+        self.dropped = 0
+        self.messages = []
+        self._lock = threading.Lock()
+
+    def clean(self, values):
+        """``values`` (n, 3), with the rows that are not finite set to 0 (``values`` itself when all are)."""
+        if len(values) == 0:
+            return values
+        with np.errstate(over="ignore", invalid="ignore"):
+            total = values[:, 0] + values[:, 1] + values[:, 2]  # NaN or inf where any channel is
+        ok = np.isfinite(total)
+        if ok.all():
+            return values
+        keep = ok | np.isfinite(values).all(axis=1)  # a finite row whose sum overflowed stays
+        values = np.where(keep[:, None], values, np.zeros((), values.dtype))
+        with self._lock:
+            self.dropped += int((~keep).sum())
+            if self.MESSAGE not in self.messages:
+                self.messages.append(self.MESSAGE)
+        return values
+
+
+def finite_samples(ctx, values):
+    """``values`` through ``ctx.guard`` (:class:`SampleGuard`), or a guard of its own for a context without one."""
+    guard = getattr(ctx, "guard", None)
+    return (guard if guard is not None else SampleGuard()).clean(values)
+
+
 @dataclass
 class RenderContext:
     """Everything built once per scene and shared by every render of it."""
@@ -45,6 +84,7 @@ class RenderContext:
     # per-point BSDF rows and the alpha test (``textures.shading.Shading``); None for a scene of
     # constant, opaque materials (the paper's scenes): then nothing of it runs
     shading: object = None
+    guard: SampleGuard = field(default_factory=SampleGuard)  # non-finite samples left out (counted)
 
     @staticmethod
     def build(scene, tracer_threads=1):

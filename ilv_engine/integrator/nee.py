@@ -23,7 +23,8 @@ from ..materials import evaluate_kernel, pdf_kernel, sample_value_kernel
 from ..sampling import dot, grid_shape
 from ..scene import POINT, SPOT
 from ..surface import Surface
-from ..tracer import offset_origin
+from ..tracer import offset_distance, offset_origin
+from .context import finite_samples
 
 
 def direct_light(ctx, s: Surface, rng, samples_per_light=1):
@@ -45,7 +46,7 @@ def direct_light(ctx, s: Surface, rng, samples_per_light=1):
             _point_light(ctx, s, rng, light_id, gx, gy, out)
         else:
             _sampled_light(ctx, s, rng, light_id, gx, gy, out)
-    return out
+    return finite_samples(ctx, out)
 
 
 def _sampled_light(ctx, s, rng, light_id, gx, gy, out, sample=None):
@@ -181,8 +182,7 @@ def _nee_environment_kernel(p, ng, ns, wo, mat, r, gx, gy, marginal, cond, pdf_t
         nx, ny, nz = ns[i, 0], ns[i, 1], ns[i, 2]
         ox, oy, oz = wo[i, 0], wo[i, 1], wo[i, 2]
         mi = mat[i]
-        big = max(max(abs(px), abs(py)), abs(pz))
-        eps = np.float32(1e-4) + np.float32(1e-5) * big  # tracer.offset_origin (wi on ng's side)
+        eps = offset_distance(px, py, pz, gnx, gny, gnz)  # tracer.offset_origin (wi on ng's side)
         for strategy in range(2):
             for j in range(k):  # sample j of the point lies in the stratum (j // gy, j % gy)
                 q = i * k + j
@@ -251,8 +251,7 @@ def _nee_point_kernel(p, ng, ns, wo, mat, r1, r2, gx, gy, c, r, soft, spot, dire
     for i in range(n):
         px, py, pz = p[i, 0], p[i, 1], p[i, 2]
         gnx, gny, gnz = ng[i, 0], ng[i, 1], ng[i, 2]
-        big = max(max(abs(px), abs(py)), abs(pz))
-        eps = np.float32(1e-4) + np.float32(1e-5) * big  # tracer.offset_origin
+        eps = offset_distance(px, py, pz, gnx, gny, gnz)  # tracer.offset_origin
         for j in range(k):  # sample j of the point lies in the stratum (j // gy, j % gy)
             q = i * k + j
             jx = j // gy

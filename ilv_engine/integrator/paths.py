@@ -22,7 +22,8 @@ from .. import jit
 from ..materials import delta_scatter_helper, sample_kernel
 from ..settings import RenderSettings
 from ..surface import subset_of, surface_at
-from .context import check_cancel
+from ..tracer import offset_distance
+from .context import check_cancel, finite_samples
 from .nee import direct_light
 
 
@@ -100,7 +101,7 @@ def continue_paths(ctx, st: RenderSettings, o, d, rng, cancel, diffuse_done=1, f
         idx, nd, ngl, ntr = idx[keep], nd[keep], ngl[keep], ntr[keep]
         prev_delta, chain, seen_delta = prev_delta[keep], chain[keep], seen_delta[keep]
         depth += 1
-    return ind, caus
+    return finite_samples(ctx, ind), finite_samples(ctx, caus)
 
 
 def _trace_bounce(ctx, o, d, depth, cancel, first_hit, first_prim):
@@ -131,8 +132,7 @@ def _bounce_kernel(p, ng, ns, ng_raw, ns_raw, wo, mat, d, go, gb, beta, nd, ngl,
         g = gb[j]
         m = mat[i]
         px, py, pz = p[i, 0], p[i, 1], p[i, 2]
-        big = max(max(abs(px), abs(py)), abs(pz))
-        eps = np.float32(1e-4) + np.float32(1e-5) * big
+        eps = offset_distance(px, py, pz, ng_raw[i, 0], ng_raw[i, 1], ng_raw[i, 2])
         if delta[m]:
             ix, iy, iz, tr, tg, tb, refr = delta_scatter_helper(glass, mirror, ior, tint, m, ng_raw[i, 0],
                                                                 ng_raw[i, 1], ng_raw[i, 2], ns_raw[i, 0],

@@ -1,7 +1,9 @@
 """Whole images: the RT of eq. (4) over tiles of the image, in worker threads (section 3).
 
 Each tile draws its random numbers from ``(seed, tile index)``, so an image does not depend on the
-number of workers or the order they finish in.
+number of workers or the order they finish in. Radiance that is not finite never reaches a pixel
+(``context.SampleGuard``; ``stats["nonfinite_samples"]`` counts what was left out), and a pass
+stays within float32's range.
 """
 from __future__ import annotations
 
@@ -26,7 +28,17 @@ class RenderResult:
 
     @property
     def combined(self):
-        return sum(self.passes[c] for c in COMPONENTS).astype(np.float32)
+        with np.errstate(over="ignore"):
+            total = sum(self.passes[c] for c in COMPONENTS).astype(np.float32)
+        if not np.isfinite(total).all():  # passes near the largest float32: their sum overflowed
+            total = _to_float32(sum(self.passes[c].astype(np.float64) for c in COMPONENTS))
+        return total
+
+
+def _to_float32(values):
+    """float64 radiance as float32, within the largest finite float32 (a sum that overflows stays finite)."""
+    big = np.finfo(np.float32).max
+    return np.clip(values, -big, big).astype(np.float32)
 
 
 def tiles(width, height, size):
@@ -46,6 +58,8 @@ def render_image(ctx: RenderContext, camera, st: RenderSettings, progress=None, 
     passes = {c: np.zeros((H, W, 3), np.float32) for c in COMPONENTS}
     tile_list = list(tiles(W, H, st.tile_size))
     rays_before = ctx.tracer.rays_traced
+    guard = getattr(ctx, "guard", None)
+    dropped_before = guard.dropped if guard is not None else 0
     t0 = time.perf_counter()
     done = [0]
     lock = threading.Lock()
@@ -56,7 +70,7 @@ def render_image(ctx: RenderContext, camera, st: RenderSettings, progress=None, 
         rng = np.random.default_rng([st.seed, i])
         res = shade_pixels(ctx, st, camera, xx.ravel(), yy.ravel(), rng, cancel, indirect)
         for c in COMPONENTS:
-            passes[c][y0:y1, x0:x1] = res[c].reshape(y1 - y0, x1 - x0, 3)
+            passes[c][y0:y1, x0:x1] = _to_float32(res[c]).reshape(y1 - y0, x1 - x0, 3)
         with lock:
             done[0] += 1
             if progress is not None:
@@ -78,5 +92,6 @@ def render_image(ctx: RenderContext, camera, st: RenderSettings, progress=None, 
                 raise
     seconds = time.perf_counter() - t0
     stats = {"seconds": seconds, "rays": int(ctx.tracer.rays_traced - rays_before), "width": W, "height": H,
-             "tiles": len(tile_list)}
+             "tiles": len(tile_list),
+             "nonfinite_samples": (guard.dropped if guard is not None else 0) - dropped_before}
     return RenderResult(passes, stats)

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from ilv_engine import tracer as tracer_mod
-from ilv_engine.tracer import Tracer, offset_origin
+from ilv_engine.tracer import Tracer, offset_distances, offset_origin
 
 
 def brute_force(tris, o, d):
@@ -146,10 +146,12 @@ def test_offset_origin_moves_to_requested_side():
     side[:10] = 1.0
     assert np.all(np.sign(dist) == side)
     moved = np.linalg.norm(new.astype(np.float64) - points, axis=1)
-    # the offset scales with the coordinates' magnitude: at least that of the point itself
-    # (its float spacing is ~6e-8 |p|), at most that of the largest coordinate in the batch
-    own = 1e-4 + 1e-5 * np.abs(points).max(axis=1)
-    batch = 1e-4 + 1e-5 * np.abs(points).max()
+    # the offset scales with the coordinates' magnitude along the normal (issue 19: not with the
+    # distance from the origin alone): at least that of the point itself (its float spacing is
+    # ~6e-8 |p|), at most that of the largest in the batch
+    own = offset_distances(points, normal).astype(np.float64)
+    assert np.all(own >= 1e-4 + 2.0 ** -19 * np.abs(normal * points).sum(axis=1))
+    batch = own.max()
     assert np.all(moved <= 1.01 * batch)
     assert np.all(np.abs(dist) >= 0.5 * own)  # well off the plane, not rounded back onto it
     # moved along the normal only
@@ -175,8 +177,8 @@ def test_offset_origin_prevents_self_hits_far_from_origin():
         back = (-side[:, None] * ng[None]).astype(np.float32)
         h = tr.intersect(o, back)
         assert h.hit.all()
-        own = 1e-4 + 1e-5 * np.abs(p).max(axis=1)
-        assert np.all(h.t <= 1.01 * (1e-4 + 1e-5 * np.abs(p).max())) and np.all(h.t >= 0.5 * own)
+        own = offset_distances(p, np.tile(ng.astype(np.float32), (n, 1))).astype(np.float64)
+        assert np.all(h.t <= 1.01 * own.max()) and np.all(h.t >= 0.5 * own)
 
 
 @pytest.mark.parametrize("threads", [2, 3, 7])

@@ -2,7 +2,8 @@
 
 Blender's own values are kept (power in watts, sizes in metres, angles in radians); the core's
 ``ilv_engine/lights.py`` turns them into radiance with Cycles' conventions. Colour x temperature
-(4.5+) x energy x 2^exposure gives the power; a light that emits nothing gives no row.
+(4.5+) x energy x 2^exposure gives the power; a light that emits nothing gives no row, and a
+power beyond ``scene.LIGHT_POWER_MAX`` (what float32 shading holds) is clamped to it, with a message.
 """
 from __future__ import annotations
 
@@ -10,15 +11,25 @@ import math
 
 import numpy as np
 
-from ...scene import AREA, ELLIPSE, LIGHT_KIND_NAMES, POINT, RECTANGLE, SPOT, SUN
+from ...scene import AREA, ELLIPSE, LIGHT_KIND_NAMES, LIGHT_POWER_MAX, POINT, RECTANGLE, SPOT, SUN
 from .values import EMISSION_MAX, clamped, finite, rgb, unit
 
 
-def object_light_row(obj, matrix):
-    """``Lights.add`` keyword arguments (name included) for a light object shown at ``matrix``, or None."""
+def object_light_row(obj, matrix, messages=None):
+    """``Lights.add`` keyword arguments (name included) for a light object shown at ``matrix``, or None.
+
+    A power beyond ``LIGHT_POWER_MAX`` is clamped to it and said once per light in ``messages``."""
     row = light_row(obj.data, matrix)
     if row is None:
         return None
+    peak = float(np.max(row["power"]))
+    if peak > LIGHT_POWER_MAX:
+        row["power"] = np.minimum(row["power"], LIGHT_POWER_MAX)
+        unit = "W/m^2" if row["kind"] == SUN else "W"
+        line = (f"Light '{obj.name}': {peak:.3g} {unit} is beyond what float32 shading holds; "
+                f"clamped to {LIGHT_POWER_MAX:.0e} {unit}")
+        if messages is not None and line not in messages:
+            messages.append(line)
     # Cycles: "Soft Falloff" (4.0+, default on) makes point/spot lights disks facing the
     # shaded point; lights are hidden from camera rays unless Visibility > Camera is on.
     row["soft_falloff"] = bool(getattr(obj.data, "use_soft_falloff", True))
