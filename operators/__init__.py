@@ -31,7 +31,10 @@ class ILVPREVIEW_OT_clear_caches(bpy.types.Operator):
 
 
 def _to_image(name, rgb):
-    """A float image datablock named ``name`` holding ``rgb`` (top-down rows), replaced if it exists."""
+    """A float image datablock named ``name`` holding ``rgb`` (top-down rows), replaced if it exists.
+
+    It is runtime data (``ID.is_runtime_data``): shown in the Image Editor during this session and
+    never written to the .blend, even when an editor shows it."""
     h, w = rgb.shape[:2]
     img = bpy.data.images.get(name)
     if img is not None and (img.size[0] != w or img.size[1] != h or not img.is_float):
@@ -39,6 +42,7 @@ def _to_image(name, rgb):
         img = None
     if img is None:
         img = bpy.data.images.new(name, w, h, alpha=True, float_buffer=True)
+    img.is_runtime_data = True
     rgba = np.ones((h, w, 4), np.float32)
     rgba[..., :3] = rgb
     img.pixels.foreach_set(np.ascontiguousarray(rgba[::-1]).ravel())
@@ -49,8 +53,10 @@ def _to_image(name, rgb):
 def compare_with_cycles(context, samples=64, percentage=25, use_denoising=False):
     """Render the scene camera with ILV Preview and with Cycles at a reduced size; figures and images.
 
-    The user's scene is left as it was: Cycles renders a temporary copy of the scene
-    (sharing its objects), removed afterwards. Returns a dict of figures.
+    The user's data is left as it was: Cycles renders a temporary copy of the scene (sharing its
+    objects), removed afterwards with the images that render made (Render Result, Viewer Node); the
+    three "ILV Compare: ..." images are runtime data, never saved with the file (:func:`_to_image`).
+    Returns a dict of figures.
     """
     from ..ilv_engine.blender.export import camera_from_object, export_scene, render_resolution
     from ..ilv_engine.imageio import read_rgb
@@ -77,6 +83,7 @@ def compare_with_cycles(context, samples=64, percentage=25, use_denoising=False)
     ours_s = time.perf_counter() - t0
     ours = result.combined
 
+    images_before = {img.as_pointer() for img in bpy.data.images}
     copy = scene.copy()  # shares the objects; render settings are its own
     try:
         copy.render.resolution_x, copy.render.resolution_y = w, h
@@ -87,6 +94,8 @@ def compare_with_cycles(context, samples=64, percentage=25, use_denoising=False)
             ref = read_rgb(path)
     finally:
         bpy.data.scenes.remove(copy)
+        for img in [img for img in bpy.data.images if img.as_pointer() not in images_before]:
+            bpy.data.images.remove(img)
     figures = {"width": w, "height": h, "method": method, "ilv_seconds": ours_s,
                "cycles_samples": samples, "cycles_denoise": use_denoising, "cycles_seconds": stats["seconds"],
                "relmse": relmse(ours, ref), "relmse_eps": RELMSE_EPS,
@@ -107,7 +116,8 @@ def compare_with_cycles(context, samples=64, percentage=25, use_denoising=False)
 class ILVPREVIEW_OT_compare_cycles(bpy.types.Operator):
     """Render the scene camera with ILV Preview and with Cycles (CPU) at a reduced size and compare:
     relMSE, mean ratio and times in the report; the two images and a relMSE image (log scale,
-    1e-6 dark to 1 bright) as "ILV Compare: ..." images. Blocks until both renders are done"""
+    1e-6 dark to 1 bright) as "ILV Compare: ..." images, shown for this session and not saved with
+    the file. Blocks until both renders are done"""
 
     bl_idname = "ilv_preview.compare_cycles"
     bl_label = "Compare with Cycles"

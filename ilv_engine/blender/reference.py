@@ -12,8 +12,16 @@ CACHE = os.path.abspath(os.environ.get("ILV_REFERENCE_CACHE", os.path.join(".cac
 
 
 def render_cycles(scene, out_path, samples=1024, denoise=False, seed=0, threads=0):
-    """Render ``scene`` with Cycles on the CPU into a linear 32-bit EXR. Returns stats (seconds = whole call)."""
+    """Render ``scene`` with Cycles on the CPU into a linear 32-bit EXR. Returns stats (seconds = whole call).
+
+    The render engine's own image, as ILV Preview's is compared: no compositing (whose File Output
+    nodes would also write the user's files), no sequencer, no stamp burnt into the pixels. The
+    settings of ``scene`` are changed: pass a copy of a user's scene."""
     import bpy  # noqa: PLC0415
+
+    scene.render.use_compositing = False
+    scene.render.use_sequencer = False
+    scene.render.use_stamp = False
 
     scene.render.engine = "CYCLES"
     cy = scene.cycles

@@ -16,7 +16,10 @@ imported (and its pure helpers tested) without Blender. One job per module:
 
 :func:`export_scene` walks ``depsgraph.object_instances`` once: every visible mesh-like object and
 every instance. One bad object, world or camera never stops the export; it is skipped with a
-message in ``SceneModel.messages``. Supported Blender versions: 4.2 .. 5.0.
+message in ``SceneModel.messages``. What Cycles renders and this exporter cannot (hair Curves
+objects and particle hair, point clouds, volume objects, lights of negative power, a material's
+Volume shader or Displacement) is left out with one message per kind that names them
+(:class:`LeftOut`), never silently. Supported Blender versions: 4.2 .. 5.0.
 """
 from __future__ import annotations
 
@@ -24,9 +27,10 @@ import numpy as np
 
 from ...scene import SceneModel
 from .camera import camera_from_object, camera_from_view, render_resolution, scene_camera
-from .geometry import GEOMETRY_TYPES, InstanceGroups
+from .geometry import GEOMETRY_TYPES, InstanceGroups, particle_hair
 from .lights import object_light_row
 from .materials import MaterialTable
+from .values import finite
 from .world import world_background
 
 __all__ = ["export_scene", "render_resolution", "camera_from_object", "camera_from_view"]
@@ -42,6 +46,7 @@ def export_scene(depsgraph, camera=True, kept_images=None) -> SceneModel:
         ex.visit(inst)
     ex.finish_geometry()
     model = ex.model
+    model.messages.extend(ex.left_out.messages())
     world = depsgraph.scene_eval.world
     try:
         model.world, model.environment = world_background(world, ex.materials.images, model.messages)
@@ -52,6 +57,47 @@ def export_scene(depsgraph, camera=True, kept_images=None) -> SceneModel:
     return model
 
 
+class LeftOut:
+    """What an export leaves out, by kind: one message per kind naming each datablock once, e.g.
+    "2 hair objects ('A', 'B') are not rendered: hair curves are not supported"."""
+
+    # kind -> (noun for one, noun for several, why)
+    KINDS = {
+        "CURVES": ("hair object", "hair objects", "hair curves are not supported"),
+        "particle hair": ("particle hair system", "particle hair systems",
+                          "hair is not supported"),
+        "POINTCLOUD": ("point cloud object", "point cloud objects", "point clouds are not supported"),
+        "VOLUME": ("volume object", "volume objects", "volumes are not supported"),
+        "negative light": ("light with negative power", "lights with negative power",
+                           "negative lights (which take light away in Cycles) are not supported"),
+        "Volume": ("material Volume shader", "material Volume shaders",
+                   "volumes are not supported (a material with only a Volume shader is left transparent)"),
+        "Displacement": ("material Displacement", "material Displacements",
+                         "displacement and bump through the Material Output are not supported"),
+    }
+    SHOWN = 5  # names listed per message; the rest are counted
+
+    def __init__(self):
+        self.names = {}   # kind -> {name: None} (insertion-ordered, each name once)
+
+    def add(self, kind, name):
+        """Note that ``name`` (an object, material, light...) of ``kind`` (a key of KINDS) is left out."""
+        self.names.setdefault(kind, {})[name] = None
+
+    def messages(self):
+        """One message per kind, in the order the kinds were met."""
+        out = []
+        for kind, names in self.names.items():
+            one, several, why = self.KINDS[kind]
+            names = list(names)
+            listed = ", ".join(f"'{n}'" for n in names[:self.SHOWN])
+            if len(names) > self.SHOWN:
+                listed += f" and {len(names) - self.SHOWN} more"
+            noun, verb = (one, "is") if len(names) == 1 else (several, "are")
+            out.append(f"{len(names)} {noun} ({listed}) {verb} not rendered: {why}")
+        return out
+
+
 class _Exporter:
     """Walks ``depsgraph.object_instances`` once, then builds the triangle arrays."""
 
@@ -59,22 +105,31 @@ class _Exporter:
         self.depsgraph = depsgraph
         self.model = SceneModel()
         self.geometry = InstanceGroups()
-        self.materials = MaterialTable(self.model, kept_images)
+        self.left_out = LeftOut()
+        self.materials = MaterialTable(self.model, self.left_out, kept_images)
+        self.emitters = set()   # original objects whose particle systems were looked at
+        self.for_render = getattr(depsgraph, "mode", "VIEWPORT") == "RENDER"
 
     def visit(self, inst):
         """Add one depsgraph instance (a light or a mesh-like object); report it if it fails."""
         name = "?"
         try:
-            if not inst.show_self:
-                return
             obj = inst.object
             name = obj.name
+            if not inst.show_self:   # a hidden emitter's hair still renders in Cycles
+                if inst.show_particles and obj.type == "MESH":
+                    self.look_for_hair(obj)
+                return
             if obj.type == "LIGHT":
-                row = object_light_row(obj, inst.matrix_world)
+                row = object_light_row(obj, inst.matrix_world, self.model.messages)
                 if row is not None:
                     self.model.lights.add(**row)
+                elif finite(obj.data.energy, 0.0) < 0.0:
+                    self.left_out.add("negative light", name)
             elif obj.type in GEOMETRY_TYPES:
                 self.add_geometry(obj, inst)
+            elif obj.type in LeftOut.KINDS:
+                self.left_out.add(obj.type, name)
         except Exception as exc:  # one bad object never stops the export
             self.model.messages.append(f"Object '{name}' skipped: {type(exc).__name__}: {exc}")
 
@@ -88,6 +143,15 @@ class _Exporter:
         names = self.model.object_names
         names.append(f"{inst.parent.name}/{obj.name}" if inst.is_instance and inst.parent else obj.name)
         self.geometry.add(key, slots, matrix, len(names) - 1, keys)
+        self.look_for_hair(obj)
+
+    def look_for_hair(self, obj):
+        """Note the particle hair systems of an object (once per original object)."""
+        key = obj.original.as_pointer()
+        if key not in self.emitters:
+            self.emitters.add(key)
+            for system in particle_hair(obj, self.for_render):
+                self.left_out.add("particle hair", f"{obj.name} > {system}")
 
     def finish_geometry(self):
         self.geometry.fill(self.model)

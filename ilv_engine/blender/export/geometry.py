@@ -201,6 +201,19 @@ def geometry_key(obj):
     return (obj.type, obj.original.as_pointer(), data)
 
 
+def particle_hair(obj, for_render):
+    """Names of an object's particle systems that Cycles renders as hair strands (Hair systems
+    shown as Path, their modifier enabled for the render or the viewport): none is exported."""
+    names = []
+    for mod in obj.modifiers:
+        if mod.type != "PARTICLE_SYSTEM" or not (mod.show_render if for_render else mod.show_viewport):
+            continue
+        settings = mod.particle_system.settings
+        if settings is not None and settings.type == "HAIR" and settings.render_type == "PATH":
+            names.append(mod.particle_system.name)
+    return names
+
+
 # --------------------------------------------------------------------------- instances
 
 def normal_matrices(r):

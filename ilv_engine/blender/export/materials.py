@@ -8,7 +8,10 @@ the method's BSDF uses (``ilv_engine/materials.py``): Principled, Diffuse, Gloss
 Anisotropic), Glass / Refraction and Emission / Background. Principled socket names are the 4.0+
 ones. Anything else (an unsupported or muted node, no node tree, no output) falls back to the
 material's viewport colour with one message that names the node; an unconnected Surface renders
-black, as in Cycles.
+black, as in Cycles. A linked Volume or Displacement on the Material Output is not rendered
+(:func:`unrendered_outputs`; :class:`MaterialTable` names it in the export's left-out messages); a
+material with a Volume shader and no Surface is left transparent, the surface Cycles renders around
+a volume.
 """
 from __future__ import annotations
 
@@ -20,6 +23,7 @@ from .values import EMISSION_MAX, clamped, finite, rgb
 
 DEFAULT_MATERIAL = "Default"
 DEFAULT_COLOR = (0.8, 0.8, 0.8)
+TRANSPARENT = dict(base_color=(0.0, 0.0, 0.0), specular=0.0, alpha=0.0)  # a Transparent BSDF of white
 
 
 # --------------------------------------------------------------------------- shader reductions
@@ -67,7 +71,7 @@ def _glass(get):
 
 
 def _transparent(get):
-    return dict(base_color=(0.0, 0.0, 0.0), specular=0.0, alpha=0.0)
+    return dict(TRANSPARENT)
 
 
 _SHADERS = {
@@ -96,6 +100,17 @@ def viewport_material(material):
     return dict(base_color=rgb(material.diffuse_color, DEFAULT_COLOR), specular=0.0, roughness=1.0)
 
 
+def unrendered_outputs(material):
+    """The inputs of a material's Material Output besides Surface that are linked and that the
+    engine does not render: a tuple of "Volume" and / or "Displacement"."""
+    tree = node_tree_in_use(material)
+    out = output_node(tree, "OUTPUT_MATERIAL") if tree is not None else None
+    if out is None:
+        return ()
+    return tuple(name for name in ("Volume", "Displacement")
+                 if out.inputs.get(name) is not None and linked_node(out.inputs[name]) is not None)
+
+
 def reduce_material(material, images=None):
     """``(Materials.add keyword arguments, ShaderGraph or None, messages)`` for one material datablock.
 
@@ -113,7 +128,10 @@ def reduce_material(material, images=None):
         return fallback, None, [f"Material '{name}' has no Material Output; using its viewport colour"]
     surface = out.inputs.get("Surface")
     node = linked_node(surface) if surface is not None else None
-    if node is None:  # Cycles renders an unconnected Surface black
+    if node is None:
+        if "Volume" in unrendered_outputs(material):  # a volume's boundary: Cycles lets light through
+            return dict(TRANSPARENT), None, []
+        # Cycles renders an unconnected Surface black
         return (dict(base_color=(0.0, 0.0, 0.0), specular=0.0), None,
                 [f"Material '{name}' has no Surface shader connected; rendering it black"])
     notes = []
@@ -166,10 +184,13 @@ def _graph_material(material, surface, images):
 
 class MaterialTable:
     """The material rows of one :class:`~ilv_engine.scene.SceneModel`: one row per material
-    datablock (reduced once, its warning reported once) and each object's slot -> row map."""
+    datablock (reduced once, its warning reported once) and each object's slot -> row map.
+    ``left_out``: the export's :class:`~ilv_engine.blender.export.LeftOut` (``add(kind, name)``),
+    told of each material's :func:`unrendered_outputs`."""
 
-    def __init__(self, model, kept_images=None):
+    def __init__(self, model, left_out, kept_images=None):
         self.model = model
+        self.left_out = left_out
         self.images = ImageCache(model, kept_images)
         self.rows = {}        # original material pointer (None: no material) -> row
         self.slot_maps = {}   # (original object pointer, data pointer) -> tuple of rows
@@ -196,6 +217,8 @@ class MaterialTable:
         else:
             values, graph, messages = reduce_material(material, self.images)
             self.model.messages.extend(messages)
+            for socket in unrendered_outputs(material):
+                self.left_out.add(socket, material.name)
             row = self.model.materials.add(material.name, **values)
             if graph is not None:
                 self.model.material_graphs[row] = graph

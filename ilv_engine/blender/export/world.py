@@ -9,7 +9,8 @@ a Mapping node on Texture Coordinate > Generated (the view direction in a world)
 Mapping's Euler XYZ rotation as Cycles applies it to the direction (Point / Vector / Normal: R,
 Texture: its inverse); ``model.world`` is then the map's mean radiance. A Sky Texture becomes an
 analytic sky map (a horizon-to-zenith gradient with a glow around the sun) with a warning. Any
-other shader or linked input, or a muted node, falls back to the world colour with a message.
+other shader or linked input, or a muted node, falls back to the world colour with a message. A
+Volume shader on the World Output (fog) is not rendered, with a message.
 """
 from __future__ import annotations
 
@@ -20,7 +21,8 @@ import numpy as np
 from ...environment import Environment
 from ...textures.images import ImageTexture
 from .materials import emitter, node_getter
-from .nodes import Unsupported, input_value, is_linked, linked_output, node_tree_in_use, surface_node
+from .nodes import (Unsupported, input_value, is_linked, linked_node, linked_output, node_tree_in_use, output_node,
+                    surface_node)
 from .values import EMISSION_MAX, clamped, finite, rgb
 
 SKY_SIZE = (256, 128)  # width x height of the analytic sky map
@@ -35,6 +37,10 @@ def world_background(world, images, messages):
     tree = node_tree_in_use(world)
     if tree is None:
         return fallback, None
+    out = output_node(tree, "OUTPUT_WORLD")
+    volume = out.inputs.get("Volume") if out is not None else None
+    if volume is not None and linked_node(volume) is not None:
+        messages.append(f"World '{world.name}': its Volume shader is not rendered: volumes are not supported")
     found, node = surface_node(tree, "OUTPUT_WORLD")
     if not found:
         return fallback, None
