@@ -40,6 +40,44 @@ def inverse4(matrix):
     return (inv / det).reshape(4, 4)
 
 
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+def view_problem(camera, subject="view"):
+    """Why ``camera`` cannot be rendered, in one line for the user, or None where it can.
+
+    A picture without pixels, a transform or projection with NaN or inf entries, a zero scale (the
+    transform is singular) or a singular projection: the rays and projections below would raise
+    ``LinAlgError`` or give NaN. The viewport shows a black frame with this line instead
+    (``session.ViewportSession.step``); ``subject`` names the thing in the line ("view", "camera").
+    """
+    if int(camera.width) < 1 or int(camera.height) < 1:
+        return f"the {subject} has no pixels ({camera.width} x {camera.height})"
+    view = np.asarray(camera.view_matrix, np.float64)
+    projection = np.asarray(camera.projection_matrix, np.float64)
+    if view.shape != (4, 4) or projection.shape != (4, 4):
+        return f"the {subject}'s matrices are not 4 x 4 ({view.shape}, {projection.shape})"
+    # (the rays and projections are float32: a matrix beyond its range is as unusable as inf)
+    with np.errstate(all="ignore"):
+        combined = projection @ view
+        for matrix, what in ((view, "transform"), (projection, "projection"), (combined, "projection")):
+            if not (np.abs(matrix) < _FLOAT32_MAX).all():  # (False for NaN too)
+                return f"the {subject}'s {what} is not finite"
+        if _invertible(combined):
+            return None
+        if not _invertible(view):
+            return f"the {subject}'s transform is singular (a zero scale?)"
+        return f"the {subject}'s projection is singular"
+
+
+def _invertible(matrix):
+    """Whether the 4 x 4 ``matrix`` has an inverse within float32's range."""
+    try:
+        return bool((np.abs(inverse4(matrix)) < _FLOAT32_MAX).all())
+    except np.linalg.LinAlgError:
+        return False
+
+
 def generate_rays(camera, px, py):
     """World-space rays through continuous pixel coordinates (px right, py down).
 

@@ -17,8 +17,9 @@ a light's sampling in ``lights``, a BSDF in ``materials``; helpers are inlined i
 callers); import them by name, not through their module.
 
 ``kernel`` compiles lazily, on first call (``cache=True``: later processes load the machine code
-from the cache directory, see ``set_cache_dir``), with ``nogil=True`` so that threads really run
-side by side, and with numpy's error model (x / 0 is inf, not an exception).
+from the cache directory, see ``set_cache_dir``; an entry that fails to load is compiled again,
+never an error), with ``nogil=True`` so that threads really run side by side, and with numpy's
+error model (x / 0 is inf, not an exception).
 
 numba is a requirement: the extension bundles its wheels for every platform the manifest claims.
 Where it is missing anyway (a zip for another platform, a numba that refuses Blender's numpy),
@@ -32,10 +33,12 @@ machine's cores); ``in_parallel`` runs callables side by side.
 """
 from __future__ import annotations
 
+import logging
 import os
 import threading
 import types
 
+log = logging.getLogger("ilv_preview")
 _state = {"numba": None, "why": None}
 _lock = threading.Lock()
 
@@ -127,6 +130,42 @@ def _install_locator():
     caching.CacheImpl._locator_classes.insert(0, PackageLocator)
 
 
+class _GuardedCache:
+    """numba's on-disk cache of one kernel, whose failures cost a compilation, never the call.
+
+    numba raises out of the kernel's first call when an entry cannot be loaded: a truncated or
+    garbled file (a full disk, a killed process, a copied cache) gives ``UnpicklingError`` /
+    ``EOFError``, an entry written under another import name "No module named ...", and every
+    later process fails the same way until the files are deleted. Here a failed load is logged
+    once and the kernel compiles; the save that follows writes a fresh index where the old one
+    cannot be read, so the next process loads the good entry."""
+
+    def __init__(self, inner, name):
+        self._inner = inner
+        self._name = name
+
+    def load_overload(self, sig, target_context):
+        try:
+            return self._inner.load_overload(sig, target_context)
+        except Exception as exc:  # noqa: BLE001  (whatever the file holds: compile instead)
+            log.warning("ILV Preview: the cached machine code of %s could not be loaded (%s: %s); compiling "
+                        "it again (%s)", self._name, type(exc).__name__, exc, self._inner.cache_path)
+            return None
+
+    def save_overload(self, sig, data):
+        try:
+            self._inner.save_overload(sig, data)
+        except Exception:  # noqa: BLE001  (an unreadable index: start it again)
+            try:
+                self._inner.flush()
+                self._inner.save_overload(sig, data)
+            except Exception as exc:  # noqa: BLE001  (a read-only or full disk: the next process compiles too)
+                log.warning("ILV Preview: %s could not be cached (%s: %s)", self._name, type(exc).__name__, exc)
+
+    def __getattr__(self, name):  # cache_path, flush ... (the dispatcher's other uses)
+        return getattr(self._inner, name)
+
+
 def set_cache_dir(path):
     """Where numba keeps compiled kernels between processes (the extension's user directory, not
     the installed extension, which may be read-only). Takes effect for kernels not built yet."""
@@ -191,9 +230,11 @@ class kernel:  # noqa: N801  (used as a decorator)
                 fn = types.FunctionType(fn.__code__, g, fn.__name__, fn.__defaults__, fn.__closure__)
             opts = {"inline": "always"} if self.inline else {}
             try:
-                self._compiled = numba.njit(cache=True, nogil=True, error_model="numpy", **opts)(fn)
+                compiled = numba.njit(cache=True, nogil=True, error_model="numpy", **opts)(fn)
+                compiled._cache = _GuardedCache(compiled._cache, fn.__name__)
             except RuntimeError:  # no writable cache directory: compile in every process instead
-                self._compiled = numba.njit(nogil=True, error_model="numpy", **opts)(fn)
+                compiled = numba.njit(nogil=True, error_model="numpy", **opts)(fn)
+            self._compiled = compiled
         return self._compiled
 
     def __call__(self, *args):

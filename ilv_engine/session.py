@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .camera import generate_rays, inverse4, project
+from .camera import generate_rays, inverse4, project, view_problem
 from .edits import edit_region
 from .ilv import ILVCache, ILVSettings, RecordPolicy
 from .integrator import COMPONENTS, RenderContext, render_image, shade_pixels
@@ -259,7 +259,13 @@ class ViewportSession:
 
     # -- one frame ------------------------------------------------------------------------
     def step(self, camera, fraction=None, budget_ms=None):
+        """The next image of ``camera``. A view that cannot be rendered (``camera.view_problem``: NaN,
+        a zero scale, a singular projection, no pixels) gives a black frame whose stats' "message"
+        says why; it changes no cache, and the next good view goes on from the last good one."""
         t0 = time.perf_counter()
+        problem = None if camera is self._camera else view_problem(camera)  # (a still view: checked once)
+        if problem is not None:
+            return self._black_frame(camera, problem, t0)
         fraction = self.fraction if fraction is None else fraction
         budget_ms = self.budget_ms if budget_ms is None else budget_ms
         # the counters from where the last frame ended: the records the records thread makes
@@ -283,6 +289,14 @@ class ViewportSession:
             stats["records_reused"] = after["records_reused"] - before["records_reused"]
             stats["records"] = len(self.cache)
         return FrameResult(image, stats)
+
+    def _black_frame(self, camera, problem, t0):
+        shape = (max(int(camera.height), 1), max(int(camera.width), 1), 3)
+        stats = {"ms": 1000 * (time.perf_counter() - t0), "pixels": 0, "frame": self.frame_index,
+                 "pixel_share": 0.0, "message": problem}
+        if self.cache is not None:
+            stats.update(records_created=0, records_reused=0, records=len(self.cache))
+        return FrameResult(np.zeros(shape, np.float32), stats)
 
     def _render_cache_step(self, camera, fraction, budget_ms):
         H, W = camera.height, camera.width

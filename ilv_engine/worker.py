@@ -33,6 +33,9 @@ def stop_all(timeout=2.0):
 
 
 class ViewportWorker:
+    """Runs a session's frames on its own thread. ``error``: what the last frame could not do in one
+    line (an exception, or why the view cannot be rendered), None once a frame succeeds."""
+
     def __init__(self, make_session):
         self._make_session = make_session
         self._lock = threading.Lock()
@@ -146,13 +149,17 @@ class ViewportWorker:
                     self._still_frames = 0
                     self._last_camera = None  # refine the fresh picture again
                 res = self.session.step(camera, **options)
-                image = res.image if overlay == "NONE" else self.session.overlay(overlay, res.image)
+                problem = res.stats.get("message")  # a view that cannot be rendered: a black frame
+                image = res.image if overlay == "NONE" or problem else self.session.overlay(overlay, res.image)
             except Exception as exc:  # never let the worker die silently
                 plain = isinstance(exc, jit.Unavailable)  # numba missing: the message says what to do
                 self.error = str(exc) if plain else f"{type(exc).__name__}: {exc}"
                 log.error("ILV Preview viewport: %s%s", self.error, "" if plain else "\n" + traceback.format_exc())
                 time.sleep(0.2)
                 continue
+            if problem != self.error and problem is not None:
+                log.warning("ILV Preview viewport: %s: showing a black frame", problem)
+            self.error = problem  # a good frame ends the last one's error in the status line
             same = camera is self._last_camera
             self._still_frames = self._still_frames + 1 if same else 0
             self._last_camera = camera
@@ -166,7 +173,7 @@ class ViewportWorker:
                 self.version += 1
                 self.stats = dict(res.stats, fps=self._fps)
                 # keep refining a still view until every pixel got several samples
-                converged = same and self._still_frames >= self._refine_frames(options)
+                converged = problem is not None or (same and self._still_frames >= self._refine_frames(options))
                 self.idle = converged and self._camera is camera
             if not self.idle:
                 self._wake.set()
