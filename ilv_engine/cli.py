@@ -12,27 +12,113 @@ Commands
 
 SCENE is a ``.blend`` file, a sample-scene builder ``.py`` or a sample-scene name
 (``cornell_box_1``, ``cornell_box_2``, ``sphere_flake_1``, ``sphere_flake_3``).
+A .blend renders with the ILV Preview settings saved in it (as ``blender -b SCENE.blend -E
+ILV_PREVIEW`` does: samples, gathers, criteria, bounces, seed, method, viewport budget); flags
+override them. Without saved settings the method is rt (render, accuracy) or ilv (orbit).
 Images are linear OpenEXR; the render's passes are stored as layers. Default output paths
 (``out/``, the Cycles references' ``.cache/``) are relative to the working directory.
 The benchmarks are development scripts in the repository's ``benchmarks/`` (not in the extension).
+
+Errors
+  A user error (a flag out of range, a scene that cannot be opened, an output that cannot be
+  written, a camera whose transform is not finite, images of different sizes) prints one line,
+  ``python -m ilv_engine CMD: error: ...``, and exits with 2; the values and the outputs are
+  checked before anything renders. Anything else is a bug: one line ``... internal error: ...``,
+  exit code 1, and the traceback with ``--debug`` (or ILV_PREVIEW_DEBUG=1). Ctrl+C exits with 130.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import math
 import os
 import sys
 import time
+import traceback
 
 import numpy as np
 
-from .blender.scenes import load_scene, scene_name
+from .blender.scenes import SceneError, load_scene, scene_name, scene_path
+
+# Blender's range of Output > Resolution X / Y (RenderSettings.resolution_x hard_min / hard_max): a value
+# outside it is clamped by Blender without a word, so the command line refuses it instead.
+RESOLUTION_RANGE = (4, 65536)
+USER_ERROR = 2
+
+
+class CLIError(Exception):
+    """A user error: printed as one line and exit code 2 (see the module docstring)."""
+
+
+def _number(kind, ok, rule):
+    """An argparse ``type``: a finite ``kind`` (int or float) for which ``ok(value)`` holds."""
+    def parse(text):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {'an integer' if kind is int else 'a number'}") \
+                from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{text} is not a finite number")
+        if not ok(value):
+            raise argparse.ArgumentTypeError(f"{text} is out of range: must be {rule}")
+        return value
+
+    parse.__name__ = kind.__name__
+    return parse
+
+
+COUNT = _number(int, lambda v: v >= 1, ">= 1")
+SEED = _number(int, lambda v: v >= 0, ">= 0")
+PIXELS = _number(int, lambda v: RESOLUTION_RANGE[0] <= v <= RESOLUTION_RANGE[1],
+                 "between {} and {} (Blender's resolution range)".format(*RESOLUTION_RANGE))
+FINITE = _number(float, lambda v: True, "finite")
+POSITIVE = _number(float, lambda v: v > 0, "> 0")
+FRACTION = _number(float, lambda v: 0 < v <= 1, "in (0, 1]")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        """One line (argparse prints the whole usage first), exit code 2."""
+        self.exit(USER_ERROR, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _import_bpy():
     import bpy  # noqa: PLC0415
 
     return bpy
+
+
+@contextlib.contextmanager
+def scene_settings_registered():
+    """``Scene.ilv_preview`` and the render engine registered while a command runs, so that a .blend's
+    saved ILV Preview settings are read (Blender exposes a .blend's add-on settings only where their
+    properties are registered) and its render engine is known. Nothing is done where they already
+    are (the add-on registered in this process); what this registered is unregistered after."""
+    bpy = _import_bpy()
+    if hasattr(bpy.types.Scene, "ilv_preview"):
+        yield
+        return
+    from .blender import engine, properties  # noqa: PLC0415
+
+    properties.register()
+    engine.register()
+    try:
+        yield
+    finally:
+        engine.unregister()
+        properties.unregister()
+
+
+def saved_settings(scene):
+    """The scene's ILV Preview properties if the scene holds them (saved in its .blend, or set by a
+    builder), else None. Ask before anything reads ``scene.ilv_preview``: reading creates them."""
+    if not hasattr(type(scene), "ilv_preview"):
+        return None
+    getter = getattr(scene, "bl_system_properties_get", None)  # Blender 5.0 keeps them apart from custom ones
+    stored = getter() if getter is not None else scene
+    return scene.ilv_preview if stored is not None and "ilv_preview" in stored.keys() else None
 
 
 def settings_for(scene, args):
@@ -44,19 +130,91 @@ def settings_for(scene, args):
     if props is not None:
         from .blender.properties import settings_from_properties  # noqa: PLC0415
 
-        st = settings_from_properties(props)
+        st = settings_from_properties(props, scene.render)
     changes = {}
-    if getattr(args, "samples", None):
-        changes["pixel_samples"] = args.samples
-    if getattr(args, "gather", None):
-        changes["gather_m"], changes["gather_n"] = args.gather
-    if getattr(args, "light_samples", None):
-        changes["light_samples"] = args.light_samples
-    if getattr(args, "seed", None) is not None:
-        changes["seed"] = args.seed
-    if getattr(args, "threads", None):
-        changes["threads"] = args.threads
+    for flag, names in (("samples", ["pixel_samples"]), ("gather", ["gather_m", "gather_n"]),
+                        ("light_samples", ["light_samples"]), ("seed", ["seed"]), ("threads", ["threads"])):
+        value = getattr(args, flag, None)
+        if value is not None:
+            changes.update(zip(names, value if len(names) == 2 else [value]))
     return st.with_(**changes)
+
+
+def ilv_settings_for(scene, args):
+    """ILV cache settings from the scene's properties (if present) and command-line overrides."""
+    from .ilv import ILVSettings  # noqa: PLC0415
+
+    props = getattr(scene, "ilv_preview", None)
+    if props is not None:
+        from .blender.properties import ilv_settings_from_properties  # noqa: PLC0415
+
+        ilv = ilv_settings_from_properties(props)
+    else:
+        ilv = ILVSettings()
+    if getattr(args, "record_gather", None) is not None:
+        ilv.gather_m, ilv.gather_n = args.record_gather
+    return ilv
+
+
+def method_for(scene, args, default, viewport=False):
+    """``--method``, else the method saved in the scene (the viewport's Ray Tracing is rc), else ``default``."""
+    props = saved_settings(scene)
+    if args.method is None:
+        args.method = default if props is None else props.method.lower()
+        if viewport and args.method == "rt":
+            args.method = "rc"
+    if props is not None:
+        args.diagnostics = getattr(args, "diagnostics", False) or bool(props.diagnostics)
+    return props
+
+
+def check_output(path, flag, folder=False):
+    """Refuse now, before anything renders, an output ``path`` that cannot be written (``folder``: a
+    folder of frames); makes its parent folders as writing it would."""
+    if not path:
+        return
+    full = os.path.abspath(path)
+    if os.path.exists(full) and os.path.isdir(full) != folder:
+        raise CLIError(f"{flag} {path}: is a {'file, not a folder' if folder else 'folder, not a file'}")
+    parent = full if folder else os.path.dirname(full)
+    existing = parent
+    while not os.path.exists(existing):
+        existing = os.path.dirname(existing)
+    if not os.path.isdir(existing):
+        raise CLIError(f"{flag} {path}: {existing} is a file, not a folder")
+    try:
+        os.makedirs(parent, exist_ok=True)
+    except OSError as exc:
+        raise CLIError(f"{flag} {path}: cannot make its folder: {exc.strerror or exc}") from None
+    target = full if os.path.exists(full) else parent
+    if not os.access(target, os.W_OK):
+        raise CLIError(f"{flag} {path}: {target} is not writable")
+
+
+def export_model(bpy):
+    """The scene model of the open scene, its messages printed; a user error if it cannot be viewed."""
+    from .blender.export import export_scene  # noqa: PLC0415
+    from .camera import view_problem  # noqa: PLC0415
+
+    model = export_scene(bpy.context.evaluated_depsgraph_get())
+    for m in model.messages:
+        print("ILV Preview:", m, file=sys.stderr)
+    if model.camera is None:
+        raise CLIError("the scene has no camera")
+    problem = view_problem(model.camera, "camera")  # NaN, a zero scale, a singular projection
+    if problem:
+        raise CLIError(problem)
+    return model
+
+
+def check_arguments(args):
+    """What can be checked before ``bpy`` is imported and anything renders: the scene spec names a
+    file or a sample scene, and the outputs (``--out``, ``--json``) can be written."""
+    if getattr(args, "scene", None):
+        scene_path(args.scene)
+    out = args.out if args.command != "accuracy" else args.out or os.path.join("out", "accuracy.exr")
+    check_output(out, "--out", folder=args.command == "orbit")
+    check_output(args.json, "--json")
 
 
 def cmd_render(args):
@@ -65,7 +223,6 @@ def cmd_render(args):
 
 def run_render(args):
     """Render ``args.scene`` to ``args.out``; returns the stats."""
-    from .blender.export import export_scene  # noqa: PLC0415
     from .imageio import write_exr  # noqa: PLC0415
     from .integrator import PASSES, RenderContext  # noqa: PLC0415
     from .methods import render  # noqa: PLC0415
@@ -73,19 +230,19 @@ def run_render(args):
     bpy = _import_bpy()
     t_start = time.perf_counter()
     scene = load_scene(args.scene, args.resolution)
+    method_for(scene, args, "rt")
+    if args.out is None:  # accuracy's default
+        args.out = os.path.join("out", f"{scene_name(args.scene)}_{args.method}_{args.resolution[0]}x"
+                                       f"{args.resolution[1]}.exr")
     st = settings_for(scene, args)
     t_export = time.perf_counter()
-    model = export_scene(bpy.context.evaluated_depsgraph_get())
+    model = export_model(bpy)
     t_export = time.perf_counter() - t_export
-    for m in model.messages:
-        print("ILV Preview:", m, file=sys.stderr)
-    if model.camera is None:
-        raise SystemExit("the scene has no camera")
     t_build = time.perf_counter()
     ctx = RenderContext.build(model)
     t_build = time.perf_counter() - t_build
     result, _ = render(ctx, model.camera, st, args.method, ilv_settings=ilv_settings_for(scene, args),
-                       diagnostics=getattr(args, "diagnostics", False))
+                       diagnostics=args.diagnostics)
     for m in ctx.shading.messages if ctx.shading is not None else ():
         print("ILV Preview:", m, file=sys.stderr)
     layers = {"": result.combined}
@@ -100,22 +257,6 @@ def run_render(args):
              "mean_radiance": float(result.combined.mean())}
     stats.update({key: result.stats[key] for key in ILV_STAT_KEYS if key in result.stats})
     return stats
-
-
-def ilv_settings_for(scene, args):
-    """ILV cache settings from the scene's properties (if present) and command-line overrides."""
-    from .ilv import ILVSettings  # noqa: PLC0415
-
-    props = getattr(scene, "ilv_preview", None)
-    if props is not None:
-        from .blender.properties import ilv_settings_from_properties  # noqa: PLC0415
-
-        ilv = ilv_settings_from_properties(props)
-    else:
-        ilv = ILVSettings()
-    if getattr(args, "record_gather", None):
-        ilv.gather_m, ilv.gather_n = args.record_gather
-    return ilv
 
 
 def cmd_cycles(args):
@@ -144,59 +285,76 @@ def errors(img, ref):
     return out
 
 
-def cmd_compare(args):
+def read_image(path):
+    """The RGB of an OpenEXR image; a user error if it is missing or unreadable."""
     from .imageio import read_rgb  # noqa: PLC0415
 
-    _emit(errors(read_rgb(args.image), read_rgb(args.reference)), args.json)
+    if not os.path.isfile(path):
+        raise CLIError(f"{path}: no such file" if not os.path.exists(path) else f"{path}: is not a file")
+    try:
+        return read_rgb(path)
+    except Exception as exc:  # a truncated or foreign file fails anywhere in the decoder
+        raise CLIError(f"{path}: cannot read it as an OpenEXR image ({type(exc).__name__}: {exc})") from exc
+
+
+def cmd_compare(args):
+    img, ref = read_image(args.image), read_image(args.reference)
+    if img.shape != ref.shape:
+        raise CLIError(f"the images differ in size: {args.image} is {img.shape[1]} x {img.shape[0]}, "
+                       f"{args.reference} is {ref.shape[1]} x {ref.shape[0]}")
+    _emit(errors(img, ref), args.json)
 
 
 def cmd_accuracy(args):
-    from .imageio import read_rgb  # noqa: PLC0415
     from .blender.reference import cached_reference  # noqa: PLC0415
 
     res = tuple(args.resolution or (512, 512))
+    args.resolution = res  # the render must match the reference's size
     ref, ref_stats = cached_reference(args.scene, res, args.reference_samples, load_scene)
-    out = args.out or os.path.join("out", f"{scene_name(args.scene)}_{args.method}_{res[0]}x{res[1]}.exr")
-    args.out = out
     stats = run_render(args)
     report = {"scene": args.scene, "method": args.method, "width": res[0], "height": res[1],
               "seconds": stats["seconds"], "render_seconds": stats["render_seconds"], "rays": stats["rays"],
               "settings": stats["settings"],
               "reference": {"renderer": "cycles", "samples": args.reference_samples,
-                            "seconds": ref_stats.get("seconds")}, "image": out}
-    report.update(errors(read_rgb(out), ref))
+                            "seconds": ref_stats.get("seconds")}, "image": args.out}
+    report.update(errors(read_image(args.out), ref))
     report.update({key: stats[key] for key in ILV_STAT_KEYS if key in stats})
     _emit(report, args.json)
 
 
 def cmd_orbit(args):
     """Frames of an orbit through the viewport session (the same code the viewport uses)."""
-    from .blender.export import export_scene  # noqa: PLC0415
     from .imageio import write_exr  # noqa: PLC0415
     from .camera import orbit_cameras  # noqa: PLC0415
     from .session import ViewportSession  # noqa: PLC0415
 
     bpy = _import_bpy()
     scene = load_scene(args.scene, args.resolution)
+    props = method_for(scene, args, "ilv", viewport=True)
+    if props is not None and args.fraction is None and args.budget_ms is None:  # the saved viewport budget
+        from .blender.properties import typed  # noqa: PLC0415
+
+        if props.viewport_budget == "TIME":
+            args.budget_ms = typed(props.viewport_budget_ms)
+        else:
+            args.fraction = typed(props.viewport_fraction)
     st = settings_for(scene, args)
-    model = export_scene(bpy.context.evaluated_depsgraph_get())
-    for m in model.messages:
-        print("ILV Preview:", m, file=sys.stderr)
-    if model.camera is None:
-        raise SystemExit("the scene has no camera")
+    model = export_model(bpy)
     session = ViewportSession(model, st, args.method, ilv_settings_for(scene, args),
                               fraction=args.fraction if args.fraction is not None else 0.08,
                               budget_ms=args.budget_ms, seed=args.seed or 0)
     os.makedirs(args.out, exist_ok=True)
     frames = []
     t0 = time.perf_counter()
-    for k, cam in enumerate(orbit_cameras(model.camera, model, args.frames, args.degrees)):
-        res = session.step(cam)
-        write_exr(os.path.join(args.out, f"frame_{k:04d}.exr"), res.image)
-        frames.append(res.stats)
-        print(f"frame {k}: {res.stats['ms']:.0f} ms, {res.stats['pixels']} pixels", file=sys.stderr)
+    try:
+        for k, cam in enumerate(orbit_cameras(model.camera, model, args.frames, args.degrees)):
+            res = session.step(cam)
+            write_exr(os.path.join(args.out, f"frame_{k:04d}.exr"), res.image)
+            frames.append(res.stats)
+            print(f"frame {k}: {res.stats['ms']:.0f} ms, {res.stats['pixels']} pixels", file=sys.stderr)
+    finally:
+        session.close()
     ms = [f["ms"] for f in frames]
-    session.close()
     _emit({"method": args.method, "scene": args.scene, "width": model.camera.width, "height": model.camera.height,
            "degrees": args.degrees, "fraction": args.fraction, "budget_ms": args.budget_ms,
            "seconds": time.perf_counter() - t0, "median_ms_after_first": float(np.median(ms[1:])) if len(ms) > 1
@@ -212,66 +370,57 @@ def _emit(stats, path):
             f.write(text + "\n")
 
 
-def main(argv=None):
-    p = argparse.ArgumentParser(prog="python -m ilv_engine", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+def build_parser():
+    p = _Parser(prog="python -m ilv_engine", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--debug", action="store_true", help="print the traceback of an error (or ILV_PREVIEW_DEBUG=1)")
     sub = p.add_subparsers(dest="command", required=True)
 
-    def common(sp):
+    def scene_flags(sp, out_help=None, out_required=True):
         sp.add_argument("scene")
-        sp.add_argument("--out", required=True)
-        sp.add_argument("--resolution", type=int, nargs=2, metavar=("W", "H"))
+        sp.add_argument("--out", required=out_required, help=out_help)
+        sp.add_argument("--resolution", type=PIXELS, nargs=2, metavar=("W", "H"))
         sp.add_argument("--json")
-        sp.add_argument("--seed", type=int)
+        sp.add_argument("--seed", type=SEED)
+
+    def sampling_flags(sp, samples_help="pixel samples"):
+        sp.add_argument("--record-gather", type=COUNT, nargs=2, metavar=("M", "N"),
+                        help="hemisphere cells of an ILV record's gather")
+        sp.add_argument("--samples", type=COUNT, help=samples_help)
+        sp.add_argument("--gather", type=COUNT, nargs=2, metavar=("M", "N"), help="hemisphere cells (eq. 5)")
+        sp.add_argument("--light-samples", type=COUNT)
+        sp.add_argument("--threads", type=COUNT)
 
     def render_flags(sp):
-        sp.add_argument("--method", choices=["rt", "ilv"], default="rt")
-        sp.add_argument("--record-gather", type=int, nargs=2, metavar=("M", "N"),
-                        help="hemisphere cells of an ILV record's gather")
-        sp.add_argument("--samples", type=int, help="pixel samples")
-        sp.add_argument("--gather", type=int, nargs=2, metavar=("M", "N"), help="hemisphere cells (eq. 5)")
-        sp.add_argument("--light-samples", type=int)
-        sp.add_argument("--threads", type=int)
+        sp.add_argument("--method", choices=["rt", "ilv"], help="default: the scene's saved method, else rt")
+        sampling_flags(sp)
         sp.add_argument("--diagnostics", action="store_true",
                         help="ilv: add the layers 'ILV Weight' (W, section 4.4) and 'ILV Records' (record positions)")
 
     r = sub.add_parser("render", help="render a scene with ILV Preview")
-    common(r)
+    scene_flags(r)
     render_flags(r)
     r.set_defaults(func=cmd_render)
 
     o = sub.add_parser("orbit", help="frames of a camera orbit through the viewport session")
-    o.add_argument("scene")
-    o.add_argument("--out", required=True, help="folder for frame_0000.exr ...")
-    o.add_argument("--resolution", type=int, nargs=2, metavar=("W", "H"))
-    o.add_argument("--json")
-    o.add_argument("--seed", type=int)
-    o.add_argument("--method", choices=["rt", "rc", "ilv"], default="ilv")
-    o.add_argument("--frames", type=int, default=40)
-    o.add_argument("--degrees", type=float, default=20.0)
-    o.add_argument("--record-gather", type=int, nargs=2, metavar=("M", "N"))
-    o.add_argument("--samples", type=int, help="pixel samples of the rt method")
-    o.add_argument("--gather", type=int, nargs=2, metavar=("M", "N"))
-    o.add_argument("--light-samples", type=int)
-    o.add_argument("--threads", type=int)
+    scene_flags(o, out_help="folder for frame_0000.exr ...")
+    o.add_argument("--method", choices=["rt", "rc", "ilv"], help="default: the scene's saved method, else ilv")
+    o.add_argument("--frames", type=COUNT, default=40)
+    o.add_argument("--degrees", type=FINITE, default=20.0)
+    sampling_flags(o, samples_help="pixel samples of the rt method")
     budget = o.add_mutually_exclusive_group()
-    budget.add_argument("--fraction", type=float, help="share of pixels recomputed per frame (default 0.08)")
-    budget.add_argument("--budget-ms", type=float, help="frame-time target in milliseconds")
+    budget.add_argument("--fraction", type=FRACTION, help="share of pixels recomputed per frame (default 0.08)")
+    budget.add_argument("--budget-ms", type=POSITIVE, help="frame-time target in milliseconds")
     o.set_defaults(func=cmd_orbit)
 
     a = sub.add_parser("accuracy", help="render with ILV Preview and compare with a cached Cycles reference")
-    a.add_argument("scene")
-    a.add_argument("--out")
-    a.add_argument("--resolution", type=int, nargs=2, metavar=("W", "H"))
-    a.add_argument("--json")
-    a.add_argument("--seed", type=int)
-    a.add_argument("--reference-samples", type=int, default=2048)
+    scene_flags(a, out_required=False)
+    a.add_argument("--reference-samples", type=COUNT, default=2048)
     render_flags(a)
     a.set_defaults(func=cmd_accuracy)
 
     c = sub.add_parser("cycles", help="render a scene with Cycles (the reference)")
-    common(c)
-    c.add_argument("--samples", type=int, default=1024)
+    scene_flags(c)
+    c.add_argument("--samples", type=COUNT, default=1024)
     c.add_argument("--denoise", action="store_true")
     c.set_defaults(func=cmd_cycles)
 
@@ -279,8 +428,32 @@ def main(argv=None):
     m.add_argument("image")
     m.add_argument("reference")
     m.add_argument("--json")
-    m.set_defaults(func=cmd_compare)
+    m.set_defaults(func=cmd_compare, out=None, opens_scene=False)
+    return p
 
+
+def main(argv=None):
+    """Run one command; errors end in ``SystemExit`` after one line on stderr (see the module docstring)."""
+    p = build_parser()
     args = p.parse_args(argv)
-    args.func(args)
+    prog = f"{p.prog} {args.command}"
+    debug = args.debug or os.environ.get("ILV_PREVIEW_DEBUG", "") not in ("", "0")
+    try:
+        check_arguments(args)
+        with scene_settings_registered() if getattr(args, "opens_scene", True) else contextlib.nullcontext():
+            args.func(args)
+    except (CLIError, SceneError, OSError) as exc:
+        if debug:
+            traceback.print_exc()
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        raise SystemExit(USER_ERROR) from None
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        raise SystemExit(130) from None
+    except Exception as exc:
+        if debug:
+            traceback.print_exc()
+        print(f"{prog}: internal error: {type(exc).__name__}: {exc}"
+              + ("" if debug else " (run with --debug or ILV_PREVIEW_DEBUG=1 for the traceback)"), file=sys.stderr)
+        raise SystemExit(1) from None
     return 0
