@@ -1,11 +1,11 @@
 """The benchmark suite: every figure of the project in one JSON, with charts and a summary table.
 
     .venv/bin/python -m benchmarks.bench [--scenes cornell_box_1 ...] [--quick] [--out out/bench]
-                                         [--parts f12 orbit table1 scaling] [--f12-resolution N]
+                                         [--parts f12 orbit table1 scaling faults] [--f12-resolution N]
                                          [--orbit-resolution N] [--reference-samples N]
 
-(run from the repository root). Parts (all run by default; everything in this one process, one
-measurement after the other), one module each:
+(run from the repository root). Parts (all but ``faults`` run by default; one measurement after the
+other), one module each:
 
 * ``f12``:    per scene, error against wall time of a whole image: the RT at a ladder of
   hemisphere resolutions (gather M x N), the ILV at a ladder of accuracy settings, Cycles (CPU)
@@ -23,6 +23,10 @@ measurement after the other), one module each:
   lookup (Closest / Linear / Cubic on a 2K 8-bit and a 2K float image), each with the peak
   resident memory of the measurement (VmHWM after resetting it through /proc/self/clear_refs; else
   the process-wide ru_maxrss, which never falls: the JSON says which).
+* ``faults``: only with ``--parts faults``: issue 19's long runs, a fresh process each: F12 of a
+  5M-triangle sphereflake (time, peak memory, memory held after it and after a file load), 1,000
+  random viewport views and a resize storm through the viewport session (frame times, frames not
+  finite, exceptions, peak memory, growth).
 
 The other modules: ``common`` (scene loading, Cycles renders and references, errors, memory),
 ``profiles`` (what each mode runs), ``charts``, ``summary`` (the markdown table), ``driver``

@@ -14,8 +14,9 @@ import time
 from .charts import chart_f12, chart_orbit, chart_scaling
 from .common import ROOT, Log, Memory, bpy_module, check_oidn, reference_frames
 from .f12 import bench_f12
+from .faults import bench_faults, fault_run, faults_markdown
 from .orbit import bench_orbit
-from .profiles import ALL_SCENES, PARTS, PROFILES, SCHEMA
+from .profiles import ALL_SCENES, DEFAULT_PARTS, PARTS, PROFILES, SCHEMA
 from .scaling import bench_scaling, scaling_point
 from .summary import summary_markdown
 from .table1 import table1_row
@@ -35,7 +36,7 @@ def _profile(args):
         prof["orbit"]["resolution"] = args.orbit_resolution
     if args.reference_samples:
         prof["f12"]["reference_samples"] = args.reference_samples
-    prof["parts"] = [p for p in PARTS if p in (args.parts or PARTS)]
+    prof["parts"] = [p for p in PARTS if p in (args.parts or DEFAULT_PARTS)]
     if "table1" in prof["parts"] and "orbit" not in prof["parts"]:
         prof["parts"].insert(prof["parts"].index("table1"), "orbit")
     # JSON-friendly ILV ladder
@@ -75,7 +76,7 @@ def _write_outputs(data, prof, mode, out, t_start, partial):
     except ImportError as e:
         data["charts_error"] = f"matplotlib is needed for the charts: {e}"
     data["charts"] = [os.path.relpath(p, out) for p in data["charts"]]
-    data["summary_markdown"] = summary_markdown(data)
+    data["summary_markdown"] = summary_markdown(data) + faults_markdown(data)
     with open(os.path.join(out, "bench.json"), "w") as f:
         json.dump(data, f, indent=1, default=float)
         f.write("\n")
@@ -99,7 +100,7 @@ def run(args):
     try:
         oidn = data["oidn"] = check_oidn(tmp)
         log(f"OpenImageDenoise available: {oidn['available']}")
-        for name in prof["scenes"]:
+        for name in prof["scenes"] if {"f12", "orbit", "table1"} & set(prof["parts"]) else ():
             entry = data["scenes"].setdefault(name, {})
             if "f12" in prof["parts"]:
                 entry["f12"] = bench_f12(name, prof, log, tmp, oidn)
@@ -111,6 +112,8 @@ def run(args):
             _write_outputs(data, prof, mode, out, t_start, partial=True)
         if "scaling" in prof["parts"]:
             data["scaling"] = bench_scaling(prof, log, tmp)
+        if "faults" in prof["parts"]:
+            data["faults"] = bench_faults(prof, log, tmp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     _write_outputs(data, prof, mode, out, t_start, partial=False)
@@ -126,15 +129,18 @@ def main(argv=None):
     p.add_argument("--quick", action="store_true", help="small images, few points: a few minutes on 2 cores")
     p.add_argument("--tiny", action="store_true", help=argparse.SUPPRESS)  # the test suite's size
     p.add_argument("--out", default=os.path.join(ROOT, "out", "bench"), help="output folder (default out/bench)")
-    p.add_argument("--parts", nargs="+", choices=PARTS, help="only these parts (table1 needs orbit)")
+    p.add_argument("--parts", nargs="+", choices=PARTS,
+                   help=f"only these parts (table1 needs orbit); default: {' '.join(DEFAULT_PARTS)}")
     p.add_argument("--f12-resolution", type=int, metavar="N", help="square size of the F12 part")
     p.add_argument("--orbit-resolution", type=int, metavar="N", help="square size of the orbit / Table 1 part")
     p.add_argument("--reference-samples", type=int, metavar="N", help="samples of the F12 Cycles reference")
     p.add_argument("--scaling-point", help=argparse.SUPPRESS)  # a child process: one scaling measurement
+    p.add_argument("--fault-run", help=argparse.SUPPRESS)  # a child process: one long run of the faults part
     p.add_argument("--result", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    if args.scaling_point:
-        result = scaling_point(json.loads(args.scaling_point))
+    if args.scaling_point or args.fault_run:
+        result = (scaling_point(json.loads(args.scaling_point)) if args.scaling_point
+                  else fault_run(json.loads(args.fault_run)))
         with open(args.result, "w") as f:
             json.dump(result, f, default=float)
         return 0

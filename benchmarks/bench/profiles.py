@@ -7,7 +7,8 @@ hold the profile that ran (after the command-line overrides).
 from sample_scenes import PAPER_SCENES, USER_SCENES
 
 ALL_SCENES = PAPER_SCENES + USER_SCENES  # what --scenes accepts; the profiles run the paper's by default
-PARTS = ("f12", "orbit", "table1", "scaling")
+PARTS = ("f12", "orbit", "table1", "scaling", "faults")
+DEFAULT_PARTS = ("f12", "orbit", "table1", "scaling")  # ``faults`` (long runs, GBs of memory) only when asked
 SCHEMA = 1
 
 # RT ladder: 16 pixel samples, 4 light samples, hemisphere cells M x N (shared by a pixel's samples).
@@ -36,6 +37,12 @@ PROFILES = {
                     "records": {"diffuse": [1000, 10000, 100000, 1000000], "glossy": [1000, 10000, 100000],
                                 "directions": 100, "queries": 100000},
                     "textures": {"size": 2048, "lookups": 1000000}},
+        # issue 19's long runs: a sphereflake of 4,989,568 triangles (7381 spheres of 676) with its own settings
+        "faults": {"big_f12": {"level": 4, "segments": 26, "rings": 14, "resolution": 64},
+                   "random_views": {"scene": "cornell_box_1", "count": 1000, "max_size": 128, "fraction": 0.08,
+                                    "methods": ["ilv", "rc"]},
+                   "resize_storm": {"scene": "cornell_box_1", "count": 60, "max_size": 1920, "uhd_every": 20,
+                                    "passes": 2, "fraction": 0.08, "methods": ["ilv"]}},
     },
     "quick": {
         "scenes": list(PAPER_SCENES),
@@ -51,6 +58,11 @@ PROFILES = {
                     "records": {"diffuse": [1000, 10000, 100000], "glossy": [1000, 10000],
                                 "directions": 10, "queries": 20000},
                     "textures": {"size": 2048, "lookups": 1000000}},
+        "faults": {"big_f12": {"level": 3, "resolution": 48},
+                   "random_views": {"scene": "cornell_box_1", "count": 300, "max_size": 64, "fraction": 0.08,
+                                    "methods": ["ilv"]},
+                   "resize_storm": {"scene": "cornell_box_1", "count": 30, "max_size": 960, "uhd_every": 30,
+                                    "passes": 2, "fraction": 0.08, "methods": ["ilv"]}},
     },
     "tiny": {
         "scenes": ["cornell_box_1"],
@@ -65,6 +77,12 @@ PROFILES = {
                     "levels": [1, 2], "level_resolution": 16,
                     "records": {"diffuse": [500, 2000], "glossy": [500], "directions": 4, "queries": 1000},
                     "textures": {"size": 256, "lookups": 20000}},
+        "faults": {"big_f12": {"level": 1, "resolution": 16,
+                               "settings": {"pixel_samples": 2, "light_samples": 1, "gather_m": 4, "gather_n": 8}},
+                   "random_views": {"scene": "cornell_box_1", "count": 20, "max_size": 16, "fraction": 0.2,
+                                    "methods": ["ilv"]},
+                   "resize_storm": {"scene": "cornell_box_1", "count": 6, "max_size": 64, "uhd_every": 0,
+                                    "passes": 2, "fraction": 0.2, "methods": ["ilv"]}},
         "rt_settings": {"pixel_samples": 1, "gather_m": 4, "gather_n": 8, "light_samples": 1},
         "ilv_settings": {"gather_m": 8, "gather_n": 16},
     },

@@ -136,11 +136,12 @@ def scaling_point(spec):
     return {"rows": rows, "baseline_rss_mb": baseline, "process_peak_rss_mb": Memory.process_peak()}
 
 
-def _run_point(spec, tmp):
-    """``scaling_point(spec)`` in a child ``python -m benchmarks.bench --scaling-point``; its result or an error."""
+def _run_point(spec, tmp, flag="--scaling-point"):
+    """``scaling_point(spec)`` in a child ``python -m benchmarks.bench --scaling-point`` (or the child that
+    ``flag`` names: ``--fault-run``); its result or an error."""
     fd, path = tempfile.mkstemp(suffix=".json", dir=tmp)
     os.close(fd)
-    cmd = [sys.executable, "-m", "benchmarks.bench", "--scaling-point", json.dumps(spec), "--result", path]
+    cmd = [sys.executable, "-m", "benchmarks.bench", flag, json.dumps(spec), "--result", path]
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     seconds = time.perf_counter() - t0

@@ -144,3 +144,29 @@ def test_charts_and_summary_are_written(bench_run):
     for heading in ("| scene | method | settings |", "| scene | RT | RT + RC | RC + 5D ILV |", "| axis | value |",
                     "| material | records |"):
         assert heading in md
+
+
+def test_faults_part_runs_on_request(tmp_path):
+    """``--parts faults`` (not a default part) at the tiny size: every long run has its row, with
+    finite frames, no exception and its peak memory; the summary has the part's lines."""
+    import bpy
+
+    try:
+        rc = main(["--tiny", "--parts", "faults", "--out", str(tmp_path)])
+    finally:
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+    data = json.loads((tmp_path / "bench.json").read_text())
+    assert rc == 0 and data["settings"]["parts"] == ["faults"] and data["scenes"] == {}
+    fa, cfg = data["faults"], data["settings"]["faults"]
+    assert fa["errors"] == []
+    (f12,) = fa["big_f12"]
+    assert f12["triangles"] > 1000 and f12["finite_share"] == 1.0 and f12["mean"] > 0
+    for key in ("build_seconds", "f12_seconds", "f12_peak_rss_mb", "rss_after_f12_mb", "rss_after_file_load_mb"):
+        assert _number(f12[key]) and f12[key] > 0, key
+    for kind, frames in (("random_views", cfg["random_views"]["count"]),
+                         ("resize_storm", cfg["resize_storm"]["count"] * cfg["resize_storm"]["passes"])):
+        assert [r["method"] for r in fa[kind]] == cfg[kind]["methods"]
+        for r in fa[kind]:
+            assert r["frames"] == frames and r["nonfinite_frames"] == 0 and r["exceptions"] == 0, r
+            assert _number(r["ms_median"]) and _number(r["peak_rss_mb"]) and r["peak_rss_mb"] > 0
+    assert "Fault runs" in data["summary_markdown"]

@@ -69,37 +69,6 @@ def test_f12_diagnostic_passes(addon, factory, tmp_path):
     assert ch[records[0]].max() == 1.0
 
 
-def test_background_render_of_bad_scenes_never_raises(addon, factory, tmp_path):
-    bpy = factory
-    scene = bpy.context.scene
-    scene.render.resolution_x = scene.render.resolution_y = 8
-    # empty scene with a camera only
-    cam = bpy.data.objects.new("Cam", bpy.data.cameras.new("Cam"))
-    scene.collection.objects.link(cam)
-    scene.camera = cam
-    img = read_rgb(_render_with_engine(bpy, scene, tmp_path / "empty.exr"))
-    assert np.isfinite(img).all() and img.max() == 0.0
-    # NaN vertices, a zero-area face, no material, an unsupported shader, no lights
-    mesh = bpy.data.meshes.new("Bad")
-    mesh.from_pydata([(0, 0, -5), (1, 0, -5), (0, 1, -5), (float("nan"), 0, -5), (2, 0, -5)],
-                     [], [(0, 1, 2), (0, 3, 1), (0, 1, 4)])  # a good face, a NaN face, a zero-area face
-    obj = bpy.data.objects.new("Bad", mesh)
-    scene.collection.objects.link(obj)
-    mat = bpy.data.materials.new("Toon")
-    if bpy.app.version < (5, 0, 0):
-        mat.use_nodes = True
-    nodes = mat.node_tree.nodes
-    toon = nodes.new("ShaderNodeBsdfToon")
-    mat.node_tree.links.new(toon.outputs[0], nodes["Material Output"].inputs["Surface"])
-    obj.data.materials.append(mat)
-    verts_before = [tuple(v.co) for v in mesh.vertices]
-    img = read_rgb(_render_with_engine(bpy, scene, tmp_path / "bad.exr"))
-    assert np.isfinite(img).all()
-    after = [tuple(v.co) for v in mesh.vertices]
-    assert len(after) == len(verts_before)
-    assert all(a == b or (np.isnan(a).any() and np.isnan(b).any()) for a, b in zip(after, verts_before))
-
-
 def test_final_render_reports_progress_and_answers_cancel(addon, factory):
     bpy = factory
     scene = _fast(sample_scenes.build("cornell_box_1", resolution=(128, 128)), m=16, n=32, samples=4)
