@@ -22,7 +22,10 @@ class ILVPreviewRenderEngine(bpy.types.RenderEngine):
         self.viewport = None
 
     def __del__(self):
-        viewport = getattr(self, "viewport", None)
+        try:
+            viewport = getattr(self, "viewport", None)
+        except ReferenceError:  # Blender freed the struct first (a traceback kept this object): nothing to read
+            return
         if viewport is not None:
             viewport.free()
 

@@ -3,11 +3,27 @@
 :func:`render_final` takes the RenderEngine instance only to talk to Blender
 (``test_break``, ``update_progress``, ``update_stats``, ``report``, results); the
 work itself is the core's ``integrator.render_image``.
+
+Lifecycle: ``render_final`` never raises into Blender. Whatever ends it early (Blender's cancel,
+an exception, Ctrl+C in a headless ``bpy`` process, which raises KeyboardInterrupt in the main
+thread) the worker thread is told to stop and joined before it returns, and the image is written
+once (black when there is no image). KeyboardInterrupt is not re-raised: Blender would only print
+it as a script error in ``ILV_PREVIEW.render`` and go on, so it ends the render with a "render
+interrupted" error report instead (in the ``bpy`` module an error report makes
+``bpy.ops.render.render`` raise RuntimeError, which stops the script that rendered).
+
+Memory: the last F12's ILV cache is kept for the next F12 (a camera move reuses its records), but
+without its render context: the BVH, the scene model and the material tables are rebuilt by
+every F12 anyway, so keeping them would only hold the memory (``_keep_records_only``). Once they
+are freed, glibc's heap is trimmed (``return_freed_memory``): it keeps freed blocks as the process's
+own otherwise, and the RSS stays where the render's peak left it.
 """
 from __future__ import annotations
 
+import ctypes
 import logging
 import queue
+import sys
 import threading
 import time
 import traceback
@@ -24,14 +40,31 @@ log = logging.getLogger("ilv_preview")
 # so a render after only the camera moved reuses its records.
 _LAST_CACHE = {"cache": None}
 POLL_SECONDS = 0.05
+# How long an ended render waits for its worker to answer the stop: within a batch of rays, or once
+# numba has compiled a kernel (the first render after an update); a bound for a worker that hangs.
+STOP_SECONDS = 120.0
 
 
 def free_last_cache():
-    """Forget the last F12 render's ILV cache (and the ray tracer it holds); whether there was one.
+    """Forget the last F12 render's ILV cache (its records); whether there was one.
     Called on file load and on unregister, and by the Clear Caches operator."""
     had = _LAST_CACHE["cache"] is not None
     _LAST_CACHE["cache"] = None
+    if had:
+        return_freed_memory()
     return had
+
+
+def return_freed_memory():
+    """Give the memory the process freed back to the system (glibc's ``malloc_trim``): freed blocks
+    below the top of the heap stay in the process otherwise (after F12 on a 1.3M-triangle scene,
+    0.6 GB of RSS that nothing used). Linux with glibc only; elsewhere nothing happens."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        ctypes.CDLL(None).malloc_trim(0)  # the process's own symbols: glibc's, where it is the C library
+    except (OSError, AttributeError):  # another C library (musl) has no malloc_trim
+        pass
 
 
 def pass_names():
@@ -49,6 +82,17 @@ def add_passes(engine, view_layer_name):
     """Create the component passes in the render result (before ``begin_result``)."""
     for name in pass_names():
         engine.add_pass(name, 3, "RGB", layer=view_layer_name)
+
+
+def _keep_records_only():
+    """Let the kept cache hold what reuses and validates its records only: the records and their 5D
+    structure, its key (a digest of the scene and the settings), bounds and settings. Its render
+    context (BVH, scene model, materials) is let go, after any F12 (a cancelled or failed one had
+    rebound it too): the next F12 builds its own, and ``ILVCache.reuse_or_new`` binds the records
+    to it (``rebind``) when the key matches."""
+    cache = _LAST_CACHE["cache"]
+    if cache is not None:
+        cache.ctx = None
 
 
 def _report(engine, level, message):
@@ -95,25 +139,60 @@ def _find_pass(layer, name):
     return None
 
 
+class _Output:
+    """The render result of one F12: written once, black if nothing else was (``finish``)."""
+
+    def __init__(self, engine):
+        self.engine, self.size, self.written = engine, None, False
+
+    def write(self, **images):
+        self.written = True  # once, even if writing fails: Blender keeps what it got
+        _write_image(self.engine, *self.size, **images)
+
+    def finish(self):
+        if not self.written and self.size is not None:
+            self.write()
+
+    def leave_to_blender(self):
+        """A cancelled render: Blender keeps what it has, nothing is written."""
+        self.written = True
+
+
 def render_final(engine, depsgraph):
-    """Body of ``RenderEngine.render``: never raises into Blender."""
+    """Body of ``RenderEngine.render``: never raises into Blender (KeyboardInterrupt included), never
+    leaves its worker running, writes the image once (see the module docstring)."""
+    out = _Output(engine)
+    try:
+        _render(engine, depsgraph, out)
+    except KeyboardInterrupt:  # Ctrl+C in a headless bpy process: the worker is stopped by now
+        _report(engine, "ERROR", "render interrupted (Ctrl+C)" + ("" if out.written else "; the image is black"))
+    except Exception as exc:  # noqa: BLE001 - a bug must not leave a traceback in the user's session
+        _report(engine, "ERROR", f"render failed ({exc})" + ("" if out.written else "; the image is black"))
+        log.debug(traceback.format_exc())
+    try:
+        out.finish()
+    except Exception as exc:  # noqa: BLE001 - Blender keeps its own (empty) result
+        log.warning("ILV Preview: could not write the black image (%s)", exc)
+    _keep_records_only()
+    return_freed_memory()  # the render context (BVH, scene model) went with _render's frame
+
+
+def _render(engine, depsgraph, out):
     from .export import export_scene, render_resolution  # noqa: PLC0415
     from .properties import render_threads, session_settings  # noqa: PLC0415
 
     scene = depsgraph.scene
-    width, height = render_resolution(scene)
+    out.size = width, height = render_resolution(scene)
     try:
         model = export_scene(depsgraph)
     except Exception as exc:  # an exporter bug must not leave a traceback in the user's session
         _report(engine, "ERROR", f"scene export failed ({exc}); the image is black")
         log.debug(traceback.format_exc())
-        _write_black(engine, width, height)
         return
     for message in model.messages:
         _report(engine, "WARNING", message)
     if model.camera is None:
         _report(engine, "ERROR", "the scene has no camera; the image is black")
-        _write_black(engine, width, height)
         return
     if model.triangle_count == 0 and len(model.lights) == 0:
         _report(engine, "WARNING", "nothing to render: the image shows the world only")
@@ -138,57 +217,30 @@ def render_final(engine, depsgraph):
     from .. import jit  # noqa: PLC0415
     if not jit.available():  # numba missing: say what to do, no traceback
         _report(engine, "ERROR", jit.status() + "; the image is black")
-        _write_black(engine, width, height)
         return
     log.info("ILV Preview render: %s", jit.status())
     ctx = RenderContext.build(model)
-    done_tiles = queue.Queue()
-    cancel_flag = threading.Event()
-    outcome = {}
 
-    def progress(done, total):
-        done_tiles.put((done, total))
+    def work(progress, cancel):
+        result, cache = render(ctx, model.camera, st, method, cache=_LAST_CACHE["cache"], ilv_settings=ilv,
+                               progress=progress, cancel=cancel, diagnostics=diagnostics)
+        if cache is not None:
+            _LAST_CACHE["cache"] = cache
+        return result
 
-    def worker():
-        try:
-            outcome["result"], cache = render(ctx, model.camera, st, method, cache=_LAST_CACHE["cache"],
-                                              ilv_settings=ilv, progress=progress, cancel=cancel_flag.is_set,
-                                              diagnostics=diagnostics)
-            if cache is not None:
-                _LAST_CACHE["cache"] = cache
-        except Cancelled:
-            outcome["cancelled"] = True
-        except Exception as exc:  # noqa: BLE001
-            outcome["error"] = exc
-            outcome["trace"] = traceback.format_exc()
-
-    t0 = time.perf_counter()
-    thread = threading.Thread(target=worker, name="ilv-final-render", daemon=True)
-    thread.start()
-    while thread.is_alive():
-        thread.join(POLL_SECONDS)
-        if engine.test_break():
-            cancel_flag.set()
-        last = None
-        while not done_tiles.empty():
-            last = done_tiles.get_nowait()
-        if last:
-            done, total = last
-            engine.update_progress(done / total)
-            engine.update_stats("", f"ILV Preview | {method.upper()} | tile {done}/{total} | "
-                                    f"{time.perf_counter() - t0:.1f} s")
+    outcome = _run_in_worker(engine, work, method)
     if "error" in outcome:
         _report(engine, "ERROR", f"render failed: {outcome['error']}")
         print(outcome["trace"])
-        _write_black(engine, width, height)
         return
     if outcome.get("cancelled"):
         _report(engine, "INFO", "render cancelled")
+        out.leave_to_blender()
         return
     result = outcome["result"]
     for message in ctx.shading.messages if ctx.shading is not None else ():  # met while shading (once each)
         _report(engine, "WARNING", message)
-    _write_image(engine, width, height, result.passes, result.combined, result.diagnostics)
+    out.write(passes=result.passes, combined=result.combined, diagnostics=result.diagnostics)
     stats = result.stats
     line = f"ILV Preview | {method.upper()} | {stats['seconds']:.2f} s | {stats['rays'] / 1e6:.1f} M rays"
     if "records" in stats:
@@ -198,5 +250,66 @@ def render_final(engine, depsgraph):
     _report(engine, "INFO", line.replace("ILV Preview | ", "rendered " + f"{width}x{height} "))
 
 
-def _write_black(engine, width, height):
-    _write_image(engine, width, height)
+def _run_in_worker(engine, work, method):
+    """``work(progress, cancel)`` in a worker thread while this (Blender's) thread reports progress and
+    answers Blender's cancel. Returns {"result": ...}, {"cancelled": True} or {"error", "trace"}.
+
+    Whatever ends the wait (an exception, KeyboardInterrupt) first tells the worker to stop and
+    waits for it (``_stop``), then goes on up: nothing of the render runs once ``render()`` returned.
+    The wait is on an Event the worker sets, not on ``Thread.join``: a join that KeyboardInterrupt
+    cuts short marks the thread stopped while it still runs (CPython 3.11's ``_wait_for_tstate_lock``)."""
+    done_tiles = queue.Queue()
+    cancel_flag, finished = threading.Event(), threading.Event()
+    outcome = {}
+
+    def worker():
+        try:
+            outcome["result"] = work(lambda done, total: done_tiles.put((done, total)), cancel_flag.is_set)
+        except Cancelled:
+            outcome["cancelled"] = True
+        except BaseException as exc:  # noqa: BLE001 - reported by the main thread
+            outcome["error"] = exc
+            outcome["trace"] = traceback.format_exc()
+        finally:
+            finished.set()
+
+    t0 = time.perf_counter()
+    thread = threading.Thread(target=worker, name="ilv-final-render", daemon=True)
+    thread.start()
+    try:
+        ended = False
+        while not ended:
+            ended = finished.wait(POLL_SECONDS)
+            if not ended and engine.test_break():
+                cancel_flag.set()
+            last = None  # the latest progress (the last of it once the worker ended)
+            while not done_tiles.empty():
+                last = done_tiles.get_nowait()
+            if last:
+                done, total = last
+                engine.update_progress(done / total)
+                engine.update_stats("", f"ILV Preview | {method.upper()} | tile {done}/{total} | "
+                                        f"{time.perf_counter() - t0:.1f} s")
+    finally:
+        cancel_flag.set()
+        _stop(thread, finished)
+    return outcome
+
+
+def _stop(thread, finished, seconds=STOP_SECONDS):
+    """Wait up to ``seconds`` for the worker (already told to stop) to finish, then for its thread to
+    end. A second Ctrl+C does not cut the wait short: the worker answers its cancel within a batch
+    of rays, well under a second."""
+    deadline = time.monotonic() + seconds
+    while not finished.is_set() and time.monotonic() < deadline:
+        try:
+            finished.wait(POLL_SECONDS)
+        except KeyboardInterrupt:
+            log.warning("ILV Preview: still stopping the render thread")
+    if not finished.is_set():
+        log.error("ILV Preview: the render thread did not stop within %.0f s", seconds)
+        return
+    try:
+        thread.join(seconds)  # it only returns now
+    except KeyboardInterrupt:
+        log.warning("ILV Preview: interrupted while the render thread ended")

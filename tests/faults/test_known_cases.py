@@ -274,7 +274,8 @@ def test_f12_cancel_returns_promptly(addon, factory, method, cancel_after):
     take several times longer), writes its result at most once (finite if it does), and reports
     the cancel."""
     bpy = factory
-    scene = fast_settings(sample_scenes.build("cornell_box_1", resolution=(128, 128)), m=16, n=32, samples=16)
+    # per-tile work as small as the engine test that bounds the cancel at 1.5 s (4 samples), many tiles
+    scene = fast_settings(sample_scenes.build("cornell_box_1", resolution=(192, 192)), m=16, n=32, samples=4)
     scene.ilv_preview.method = method
     engine, image, seconds = _f12(bpy, cancel_after=cancel_after)
     returned = engine.t0 + seconds
