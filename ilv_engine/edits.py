@@ -122,6 +122,8 @@ def diff_scenes(old, new) -> SceneEdit:
     """What changed from scene model ``old`` to ``new`` (the camera is not compared)."""
     if old is None:
         return SceneEdit(True, "no scene before")
+    if not np.array_equal(old.origin, new.origin):
+        return SceneEdit(True, "the scene's coordinates are measured from another point")
     if not np.array_equal(old.world, new.world) or _digest(old.environment) != _digest(new.environment):
         return SceneEdit(True, "the world changed")
     if not _lights_equal(old.lights, new.lights):

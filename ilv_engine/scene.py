@@ -134,6 +134,17 @@ class Camera:
     height: int
     is_ortho: bool = False
 
+    def relative_to(self, origin):
+        """This camera (given in world space) in a scene model's coordinates, which are measured
+        from the world point ``origin`` (``SceneModel.origin``); itself when ``origin`` is zero."""
+        origin = np.asarray(origin, np.float64)
+        if not origin.any():
+            return self
+        shift = np.eye(4)
+        shift[:3, 3] = origin
+        return Camera(np.asarray(self.view_matrix, np.float64) @ shift, self.projection_matrix, self.width,
+                      self.height, self.is_ortho)
+
     @property
     def position(self):
         """World-space eye position (perspective) or a point on the view axis (orthographic)."""
@@ -192,6 +203,9 @@ class SceneModel:
     environment: object = None                            # environment.Environment (an image world) or None
     camera: Camera | None = None
     messages: list = field(default_factory=list)  # warnings for the user (one per problem)
+    # the world point (float64) the model's coordinates are measured from: zero near the origin,
+    # the scene's rounded centre far from it (see ``recentred_origin``), so float32 keeps its precision
+    origin: np.ndarray = field(default_factory=lambda: np.zeros(3, np.float64))
 
     @property
     def triangle_count(self):
@@ -274,6 +288,27 @@ def clean_geometry(triangles, normals, *extra):
     return (*out, int((~finite).sum()), int((finite & ~keep).sum()))
 
 
+# Scenes whose coordinates all stay within this many metres of the world origin are modelled as
+# they are (float32 resolves 0.5 mm there); farther ones are measured from a point near their centre.
+NEAR_ORIGIN = 4096.0
+
+
+def recentred_origin(lo, hi):
+    """The point (float64) a scene model with world bounds ``lo`` .. ``hi`` is measured from: zero
+    for a scene near the world origin (every scene model then is exactly as before), else the
+    bounds' centre rounded to a grid as coarse as the scene's extent (a power of two), so that an
+    edit that moves an object a little keeps the same origin and the caches built in it.
+
+    float32 has 24 bits: at x = 1e6 it resolves 6 cm, at 1e7 1 m, so a 1 m cube of a
+    geo-referenced scene would be a few float32 steps wide; measured from its centre, it keeps
+    float32's full precision (Cycles renders such scenes well; its BVH is relative in effect)."""
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all()) or max(np.abs(lo).max(), np.abs(hi).max()) <= NEAR_ORIGIN:
+        return np.zeros(3, np.float64)
+    grid = 2.0 ** np.ceil(np.log2(max(float((hi - lo).max()), 1.0)))
+    return np.round((lo + hi) / 2.0 / grid) * grid
+
+
 def fingerprint(scene: SceneModel, *extra) -> str:
     """A digest of everything that light transport depends on except the camera.
 
@@ -285,7 +320,7 @@ def fingerprint(scene: SceneModel, *extra) -> str:
 
     h = hashlib.blake2b(digest_size=16)
     m, lt = scene.materials, scene.lights
-    arrays = [scene.triangles, scene.normals, scene.material_index, scene.world,
+    arrays = [scene.origin, scene.triangles, scene.normals, scene.material_index, scene.world,
               m.base_color, m.emission, m.roughness, m.metallic, m.specular, m.transmission, m.ior, m.alpha,
               lt.kind, lt.position, lt.direction, lt.axis_u, lt.axis_v, lt.power, lt.radius, lt.size_u,
               lt.size_v, lt.shape, lt.spot_size, lt.spot_blend, lt.angle, lt.soft_falloff]

@@ -74,7 +74,7 @@ def compare_with_cycles(context, samples=64, percentage=25, use_denoising=False)
     model = export_scene(depsgraph, camera=False)
     w, h = render_resolution(scene)
     w, h = max(1, w * percentage // 100), max(1, h * percentage // 100)
-    model.camera = camera_from_object(scene.camera.evaluated_get(depsgraph), depsgraph, w, h)
+    model.camera = camera_from_object(scene.camera.evaluated_get(depsgraph), depsgraph, w, h).relative_to(model.origin)
     props = scene.ilv_preview
     st, ilv = settings_from_properties(props), ilv_settings_from_properties(props)
     method = props.method.lower()

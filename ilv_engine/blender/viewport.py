@@ -13,6 +13,8 @@ import logging
 import traceback
 import weakref
 
+import numpy as np
+
 log = logging.getLogger("ilv_preview")
 
 # The viewport shows a first picture at once and stays responsive while records are still being
@@ -36,6 +38,7 @@ class ViewportController:
         self.messages = []
         self.kept_images = {}  # images converted by earlier exports (export.images.ImageCache)
         self.drawn_version = -1
+        self.origin = np.zeros(3)  # the posted scene model's origin (SceneModel.origin): views are measured from it
         self._settings = None  # the (render settings, method, ILV settings) last handed to the worker
         _CONTROLLERS.add(self)
 
@@ -84,6 +87,8 @@ class ViewportController:
                 if m not in self.messages:
                     self.messages.append(m)
                     engine.report({"WARNING"}, "ILV Preview: " + m)
+            if not np.array_equal(model.origin, self.origin):  # the view is measured from it too
+                self.origin, self._posted = model.origin, None
             self.worker.post(scene=model)
 
     def _post_settings(self, settings):
@@ -107,7 +112,8 @@ class ViewportController:
         props = depsgraph.scene.ilv_preview
         ps = max(1, int(props.viewport_pixel_size))
         w, h = max(1, region.width // ps), max(1, region.height // ps)
-        camera = camera_from_view(rv3d.view_matrix, rv3d.window_matrix, w, h, rv3d.is_perspective)
+        camera = camera_from_view(rv3d.view_matrix, rv3d.window_matrix, w, h,
+                                  rv3d.is_perspective).relative_to(self.origin)
         options = {"fraction": props.viewport_fraction if props.viewport_budget == "FRACTION" else None,
                    "budget_ms": props.viewport_budget_ms if props.viewport_budget == "TIME" else None,
                    "overlay": props.viewport_overlay}

@@ -15,7 +15,9 @@ imported (and its pure helpers tested) without Blender. One job per module:
 * :mod:`.values`    the finite / clamped / colour / vector / matrix readers they share
 
 :func:`export_scene` walks ``depsgraph.object_instances`` once: every visible mesh-like object and
-every instance. One bad object, world or camera never stops the export; it is skipped with a
+every instance. Coordinates are measured from ``SceneModel.origin`` (zero unless the scene lies
+far from the world origin: see ``scene.recentred_origin``); cameras made for the model (the
+viewport's, the operators') take ``Camera.relative_to(model.origin)``. One bad object, world or camera never stops the export; it is skipped with a
 message in ``SceneModel.messages``. What Cycles renders and this exporter cannot (hair Curves
 objects and particle hair, point clouds, volume objects, lights of negative power, a material's
 Volume shader or Displacement) is left out with one message per kind that names them
@@ -54,6 +56,8 @@ def export_scene(depsgraph, camera=True, kept_images=None) -> SceneModel:
         model.messages.append(f"World '{world.name}' skipped: {type(exc).__name__}: {exc}")
     if camera:
         model.camera = scene_camera(depsgraph, model.messages)
+        if model.camera is not None:
+            model.camera = model.camera.relative_to(model.origin)
     return model
 
 
@@ -109,6 +113,7 @@ class _Exporter:
         self.materials = MaterialTable(self.model, self.left_out, kept_images)
         self.emitters = set()   # original objects whose particle systems were looked at
         self.for_render = getattr(depsgraph, "mode", "VIEWPORT") == "RENDER"
+        self.light_rows = []
 
     def visit(self, inst):
         """Add one depsgraph instance (a light or a mesh-like object); report it if it fails."""
@@ -123,7 +128,7 @@ class _Exporter:
             if obj.type == "LIGHT":
                 row = object_light_row(obj, inst.matrix_world, self.model.messages)
                 if row is not None:
-                    self.model.lights.add(**row)
+                    self.light_rows.append(row)   # added once the model's origin is known
                 elif finite(obj.data.energy, 0.0) < 0.0:
                     self.left_out.add("negative light", name)
             elif obj.type in GEOMETRY_TYPES:
@@ -154,4 +159,8 @@ class _Exporter:
                 self.left_out.add("particle hair", f"{obj.name} > {system}")
 
     def finish_geometry(self):
+        """The triangles (which set the model's origin), then the lights measured from it."""
         self.geometry.fill(self.model)
+        for row in self.light_rows:
+            row["position"] = np.asarray(row["position"], np.float64) - self.model.origin
+            self.model.lights.add(**row)

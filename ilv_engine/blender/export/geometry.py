@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ...scene import clean_geometry
+from ...scene import clean_geometry, recentred_origin
 
 GEOMETRY_TYPES = frozenset({"MESH", "CURVE", "SURFACE", "META", "FONT"})
 
@@ -225,20 +225,30 @@ def normal_matrices(r):
     return cof * np.where(det < 0, -1.0, 1.0)[:, None, None], det
 
 
-def transform_instances(local, matrices):
+def transform_instances(local, matrices, origin=None):
     """World-space triangles and corner normals, each (k*T, 3, 3) float32, of ``local`` under
-    k 4x4 matrices (instance-major order), all instances in one batch.
+    k 4x4 matrices (instance-major order), all instances in one batch; positions are measured
+    from ``origin`` (``SceneModel.origin``; None or zero: from the world origin, in float32 as
+    before; else the transform runs in float64, so that the offset from a far origin keeps
+    float32's precision).
 
     Mirroring matrices (negative determinant) reverse the winding so that the geometric
     normal stays on the side of the shading normals.
     """
     m = np.asarray(matrices, np.float64).reshape(-1, 4, 4)
     n_mat, det = normal_matrices(m[:, :3, :3])
-    if len(m) == 1 and np.array_equal(m[0], np.eye(4)):
-        co, cn = local.co[None], local.corner_normals[None]
+    shifted = origin is not None and np.asarray(origin).any()
+    if shifted:
+        co = (local.co.astype(np.float64) @ m[:, :3, :3].transpose(0, 2, 1)
+              + (m[:, None, :3, 3] - np.asarray(origin, np.float64))).astype(np.float32)
+    elif len(m) == 1 and np.array_equal(m[0], np.eye(4)):
+        co = local.co[None]
     else:
         rot_t = m[:, :3, :3].transpose(0, 2, 1).astype(np.float32)
         co = local.co @ rot_t + m[:, None, :3, 3].astype(np.float32)          # (k, V, 3)
+    if len(m) == 1 and np.array_equal(m[0], np.eye(4)):
+        cn = local.corner_normals[None]
+    else:
         cn = local.corner_normals @ n_mat.transpose(0, 2, 1).astype(np.float32)  # (k, L, 3)
         cn /= np.maximum(np.sqrt(np.einsum("kij,kij->ki", cn, cn)), 1e-30)[..., None]
     tris = co[:, local.tri_verts]    # (k, T, 3, 3)
@@ -312,15 +322,36 @@ class InstanceGroups:
         group[1].append(object_index)
         self.keys[(key, slots)] = tuple(keys)
 
+    def bounds(self):
+        """World bounds (lo, hi) float64 of every instance (its local box's corners under its
+        matrix); None without geometry."""
+        lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+        for (key, _slots), (matrices, _objs) in self.groups.items():
+            co = self.meshes[key].co
+            co = co[np.isfinite(co).all(axis=1)]  # a NaN vertex is dropped later, with its triangles
+            if not len(co):
+                continue
+            a, b = co.min(axis=0).astype(np.float64), co.max(axis=0).astype(np.float64)
+            corners = np.array([[(a, b)[i >> k & 1][k] for k in range(3)] for i in range(8)])  # (8, 3)
+            m = np.asarray(matrices, np.float64).reshape(-1, 4, 4)
+            world = corners @ m[:, :3, :3].transpose(0, 2, 1) + m[:, None, :3, 3]               # (k, 8, 3)
+            world = world.reshape(-1, 3)
+            world = world[np.isfinite(world).all(axis=1)]
+            if len(world):
+                lo, hi = np.minimum(lo, world.min(axis=0)), np.maximum(hi, world.max(axis=0))
+        return (lo, hi) if np.isfinite(lo).all() else None
+
     def fill(self, model):
-        """Set the model's triangles, normals, material and object indices and attributes from
-        every group."""
+        """Set the model's origin (``scene.recentred_origin`` of the instances' bounds), triangles,
+        normals, material and object indices and attributes from every group."""
+        box = self.bounds()
+        model.origin = recentred_origin(*box) if box is not None else np.zeros(3, np.float64)
         names = sorted(set().union(*self.keys.values())) if self.keys else []
         tris, nrms, mats, objs = [], [], [], []
         attrs = {name: [] for name in names}
         for (key, slots), (matrices, obj_indices) in self.groups.items():
             local = self.meshes[key]
-            t, n = transform_instances(local, matrices)
+            t, n = transform_instances(local, matrices, model.origin)
             lut = np.asarray(slots, np.int32)
             mat = lut[np.clip(local.slot, 0, len(lut) - 1)]
             tris.append(t)
