@@ -6,6 +6,8 @@ Panoramic cameras render as perspective ones, with a message.
 """
 from __future__ import annotations
 
+import numpy as np
+
 from ...scene import Camera
 from .values import mat4
 
@@ -26,12 +28,14 @@ def camera_from_object(cam_obj, depsgraph, width, height, messages=None) -> Came
     render = depsgraph.scene_eval.render
     proj = cam_obj.calc_matrix_camera(depsgraph, x=int(width), y=int(height),
                                       scale_x=render.pixel_aspect_x, scale_y=render.pixel_aspect_y)
-    view = cam_obj.matrix_world.normalized().inverted()
+    # inverted in float64: mathutils inverts in float32, which far from the origin (1e6 m) puts the
+    # view's translation a float32 step (6 cm) off before SceneModel.origin is taken out of it
+    view = np.linalg.inv(mat4(cam_obj.matrix_world.normalized()))
     cam_type = cam_obj.data.type
     if cam_type == "PANO" and messages is not None:
         messages.append(f"Camera '{cam_obj.name}': panoramic cameras are not supported; "
                         "rendering it as a perspective camera")
-    return Camera(mat4(view), mat4(proj), int(width), int(height), cam_type == "ORTHO")
+    return Camera(view, mat4(proj), int(width), int(height), cam_type == "ORTHO")
 
 
 def camera_from_view(view_matrix, window_matrix, width, height, is_perspective) -> Camera:
