@@ -243,7 +243,7 @@ def run_render(args):
     t_build = time.perf_counter() - t_build
     result, _ = render(ctx, model.camera, st, args.method, ilv_settings=ilv_settings_for(scene, args),
                        diagnostics=args.diagnostics)
-    for m in ctx.shading.messages if ctx.shading is not None else ():
+    for m in ctx.render_messages():
         print("ILV Preview:", m, file=sys.stderr)
     layers = {"": result.combined}
     layers.update({PASSES[c]: img for c, img in result.passes.items()})

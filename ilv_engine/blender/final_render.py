@@ -238,7 +238,7 @@ def _render(engine, depsgraph, out):
         out.leave_to_blender()
         return
     result = outcome["result"]
-    for message in ctx.shading.messages if ctx.shading is not None else ():  # met while shading (once each)
+    for message in ctx.render_messages():  # met while shading (once each)
         _report(engine, "WARNING", message)
     out.write(passes=result.passes, combined=result.combined, diagnostics=result.diagnostics)
     stats = result.stats

@@ -106,6 +106,15 @@ class RenderContext:
                         cutout=shading.cutout if alpha else None)
         return RenderContext(scene, tracer, mt, LightSet(scene, mt), ng, shading)
 
+    def render_messages(self):
+        """What renders of this context met that the user should hear of, once each: the
+        materials' (unsupported nodes, missing images: ``Shading.messages``) and the sample guard's,
+        with its count. F12 and the command line report them after the render."""
+        out = list(self.shading.messages) if self.shading is not None else []
+        if self.guard.dropped:
+            out.append(f"{self.guard.MESSAGE} ({self.guard.dropped} samples)")
+        return out
+
 
 def check_cancel(cancel):
     """Raise :class:`Cancelled` when ``cancel()`` says so."""

@@ -146,8 +146,10 @@ def test_radiance_that_is_not_finite_is_left_out_and_counted():
     assert np.isfinite(result.combined).all()
     for img in result.passes.values():
         assert np.isfinite(img).all()
-    if result.stats["nonfinite_samples"]:
-        assert ctx.guard.messages and "not finite" in ctx.guard.messages[0]
+    dropped = result.stats["nonfinite_samples"]
+    assert dropped > 0 and ctx.guard.dropped == dropped
+    said = [m for m in ctx.render_messages() if "not finite" in m]
+    assert len(said) == 1 and f"({dropped} samples)" in said[0]  # what F12 and the CLI report
 
 
 def test_the_export_clamps_a_huge_light_and_says_so(addon, factory):
