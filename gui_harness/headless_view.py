@@ -47,7 +47,7 @@ def main():
     ilv = ilv_settings_for(scene, ns)
     model = export_scene(bpy.context.evaluated_depsgraph_get(), camera=False)
     camera = camera_from_view(cam["view_matrix"], cam["projection_matrix"], cam["width"], cam["height"],
-                              not cam["is_ortho"]).relative_to(model.origin)
+                              not cam["is_ortho"])  # the worker's camera: in the model's coordinates already
     fraction = 0.08
     steps = args.steps if args.steps is not None else int(16 / fraction)
     session = ViewportSession(model, st, args.method, ilv, fraction=fraction, seed=args.seed)

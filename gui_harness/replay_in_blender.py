@@ -26,7 +26,7 @@ props = bpy.context.scene.ilv_preview
 st, ilv = props_mod.settings_from_properties(props), props_mod.ilv_settings_from_properties(props)
 model = export_mod.export_scene(bpy.context.evaluated_depsgraph_get(), camera=False)
 camera = export_mod.camera_from_view(cam["view_matrix"], cam["projection_matrix"], cam["width"], cam["height"],
-                                     not cam["is_ortho"]).relative_to(model.origin)
+                                     not cam["is_ortho"])  # the worker's camera: in the model's coordinates
 t0 = time.perf_counter()
 session = session_mod.ViewportSession(model, st, "ilv", ilv)
 res = session.step(camera)

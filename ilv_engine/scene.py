@@ -106,8 +106,11 @@ class Lights:
             v = np.asarray(value, np.float64)
             if attr in ("direction", "axis_u", "axis_v"):
                 v = v / max(np.linalg.norm(v), 1e-30)
-            elif attr == "power":  # finite in float32, whatever the caller gave
-                v = np.clip(np.nan_to_num(v, nan=0.0), -LIGHT_POWER_MAX, LIGHT_POWER_MAX)
+            elif attr == "power":  # finite in float32, whatever the caller gave, its colour kept
+                v = np.nan_to_num(v, nan=0.0)  # inf: the largest float64, scaled down below
+                peak = np.abs(v).max()
+                if peak > LIGHT_POWER_MAX:
+                    v = v * (LIGHT_POWER_MAX / peak)
             setattr(self, attr, np.vstack([getattr(self, attr), v.astype(np.float32)[None]]))
         for attr, value in (("radius", radius), ("size_u", size_u), ("size_v", size_v),
                             ("spot_size", spot_size), ("spot_blend", spot_blend), ("angle", angle)):
@@ -241,30 +244,35 @@ class SceneModel:
         return pts.min(axis=0), pts.max(axis=0)
 
 
-# A triangle is kept when its height over its longest edge is at least this share of that edge
-# and at least this share of its largest coordinate (half a float32 step there: a triangle thinner
-# than that is a rounding artefact of its corners, whatever its distance from the origin).
-MIN_HEIGHT_OF_EDGE = 1e-12
-MIN_HEIGHT_OF_COORDINATE = 2.0 ** -24
+# float32's relative precision: a step of a value v is at most v x 2^-23, its rounding half that.
+FLOAT32_ROUNDING = 2.0 ** -24
 
 
 def nondegenerate(tris, area2=None):
-    """(T,) bool: which triangles (T, 3, 3) of finite corners have an area float32 resolves
+    """(T,) bool: which triangles (T, 3, 3) of finite corners have a shape float32 resolves
     (``area2``: their |v1 - v0 x v2 - v0| if known).
 
-    The test is relative to each triangle's own size and to the float32 spacing of its
-    coordinates (|v1 - v0 x v2 - v0| = longest edge x height), never to the origin's distance
-    alone: a 1 m cube at x = 1e7 (where float32 resolves 1 m) keeps its 12 triangles."""
+    A triangle is kept when its height (over its longest edge) is above both roundings that could
+    have made it: that of the cross product of its float32 edges (``FLOAT32_ROUNDING`` x the longest
+    edge: thinner, its normal is noise) and that of its corners' coordinates across the edge
+    (``FLOAT32_ROUNDING`` x sum_c |h_c| max |p_c|, h the unit direction of the height). Both are
+    relative to the triangle, never to its distance from the origin alone: a 1 m cube at x = 1e7
+    keeps its 12 triangles, a 1 mm strip along x at x = 1e6 too (its y coordinates are exact)."""
     t = np.asarray(tris, np.float32)
+    if not len(t):
+        return np.zeros(0, bool)
+    edges = np.stack([t[:, 1] - t[:, 0], t[:, 2] - t[:, 1], t[:, 0] - t[:, 2]], axis=1)  # (T, 3, 3)
+    length2 = np.einsum("tij,tij->ti", edges, edges)
+    longest_edge = edges[np.arange(len(t)), length2.argmax(axis=1)]
+    longest = np.sqrt(length2.max(axis=1))
+    normal = np.cross(edges[:, 0], -edges[:, 2])
     if area2 is None:
-        area2 = np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
-    longest2 = np.zeros(len(t), np.float32)
-    for a, b in ((0, 1), (1, 2), (2, 0)):
-        e = t[:, b] - t[:, a]
-        longest2 = np.maximum(longest2, np.einsum("ij,ij->i", e, e))
-    longest = np.sqrt(longest2)
-    scale = np.abs(t.reshape(len(t), 9)).max(axis=1) if len(t) else np.zeros(0, np.float32)
-    return area2 > longest * np.maximum(MIN_HEIGHT_OF_EDGE * longest, MIN_HEIGHT_OF_COORDINATE * scale)
+        area2 = np.linalg.norm(normal, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        across = np.cross(normal / area2[:, None], longest_edge / longest[:, None])   # (T, 3) unit height direction
+        rounding = np.einsum("tc,tc->t", np.abs(np.nan_to_num(across)), np.abs(t).max(axis=1))
+    height = area2 / np.maximum(longest, np.float32(1e-30))
+    return (area2 > 0) & (height > FLOAT32_ROUNDING * np.maximum(longest, rounding))
 
 
 def clean_geometry(triangles, normals, *extra):

@@ -9,7 +9,7 @@ viewport's shading threads) build theirs with ``threads=1``.
 Self-intersection: Embree 4 through embreex has no ``tnear``; callers offset
 ray origins with :func:`offset_origin` (compiled kernels with :func:`offset_distance`), which
 moves a point along the geometric normal by an amount scaled to the floating-point spacing of the
-position (as in Wächter & Binder, Ray Tracing Gems ch. 6, in a simpler form): a few float32 steps
+position (as in Wächter & Binder, Ray Tracing Gems ch. 6, in a simpler form): 16-32 float32 steps
 of the coordinates *along the normal* (far from the origin a floor at z = 0 keeps a small offset
 while its x is 1e6) plus a little of the largest coordinate (the error of the hit distance).
 
@@ -66,8 +66,9 @@ class Hits:
 
 # A ray leaving a surface starts this far off it, along the geometric normal (``offset_distance``):
 OFFSET_ABSOLUTE = np.float32(1e-4)         # metres (the hit distance's error on scenes of a few metres)
-OFFSET_ALONG_NORMAL = np.float32(2.0 ** -19)  # x sum |n_c p_c|: 16 float32 steps of the coordinates
-                                              # across the surface (a step is 2^-23 of the value)
+OFFSET_ALONG_NORMAL = np.float32(2.0 ** -19)  # x sum |n_c p_c|: 16-32 float32 steps of the coordinates
+                                              # across the surface (a step is 2^-24-2^-23 of the value);
+                                              # 2^-21 let rays of a room at x = 1e6 hit their own walls
 OFFSET_LARGEST = np.float32(2.0 ** -22)    # x max |p_c|: 2 steps of the largest coordinate (the hit
                                            # distance's error in scenes as large as their coordinates)
 

@@ -85,3 +85,35 @@ class StandInEngine:
 
     def end_result(self, result):
         pass
+
+
+class StandInViewportEngine:
+    """What ViewportController.view_draw / view_update ask of the RenderEngine, recorded."""
+
+    def __init__(self):
+        self.status, self.reports = [], []
+
+    def update_stats(self, _a, text):
+        self.status.append(text)
+
+    def report(self, level, message):
+        self.reports.append((set(level), message))
+
+    def bind_display_space_shader(self, _scene):
+        pass
+
+    def unbind_display_space_shader(self):
+        pass
+
+
+class StandInTexture:
+    """The viewport's GPU texture, stood in for (headless: no window to draw in)."""
+
+    def update(self, image, version):
+        self.image = image
+
+    def draw(self, *_args):
+        pass
+
+    def free(self):
+        pass

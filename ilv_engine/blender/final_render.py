@@ -194,6 +194,11 @@ def _render(engine, depsgraph, out):
     if model.camera is None:
         _report(engine, "ERROR", "the scene has no camera; the image is black")
         return
+    from ..camera import view_problem  # noqa: PLC0415
+    problem = view_problem(model.camera, "camera")
+    if problem is not None:  # a NaN or zero-scale camera: no ray can be made
+        _report(engine, "ERROR", problem + "; the image is black")
+        return
     if model.triangle_count == 0 and len(model.lights) == 0:
         _report(engine, "WARNING", "nothing to render: the image shows the world only")
     elif (len(model.lights) == 0 and not (model.materials.emission.max(initial=0) > 0)
@@ -224,14 +229,14 @@ def _render(engine, depsgraph, out):
     def work(progress, cancel):
         result, cache = render(ctx, model.camera, st, method, cache=_LAST_CACHE["cache"], ilv_settings=ilv,
                                progress=progress, cancel=cancel, diagnostics=diagnostics)
-        if cache is not None:
+        if cache is not None and not cancel():  # a worker the stop gave up on keeps nothing
             _LAST_CACHE["cache"] = cache
         return result
 
     outcome = _run_in_worker(engine, work, method)
     if "error" in outcome:
         _report(engine, "ERROR", f"render failed: {outcome['error']}")
-        print(outcome["trace"])
+        log.debug(outcome["trace"])
         return
     if outcome.get("cancelled"):
         _report(engine, "INFO", "render cancelled")

@@ -87,9 +87,16 @@ class ViewportController:
                 if m not in self.messages:
                     self.messages.append(m)
                     engine.report({"WARNING"}, "ILV Preview: " + m)
-            if not np.array_equal(model.origin, self.origin):  # the view is measured from it too
-                self.origin, self._posted = model.origin, None
-            self.worker.post(scene=model)
+            posted = {"scene": model}
+            if not np.array_equal(model.origin, self.origin):
+                # the view is measured from the origin too: the new model comes with the last view
+                # measured from its origin, so that no frame pairs it with a view from the old one
+                last = getattr(self, "_posted", None)
+                if last is not None:
+                    posted["camera"] = last[0].relative_to(model.origin - self.origin)
+                    self._posted = (posted["camera"], last[1])
+                self.origin = model.origin
+            self.worker.post(**posted)
 
     def _post_settings(self, settings):
         """Hand the worker the render settings when they differ from the last ones handed over."""

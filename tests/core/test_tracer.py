@@ -150,7 +150,7 @@ def test_offset_origin_moves_to_requested_side():
     # distance from the origin alone): at least that of the point itself (its float spacing is
     # ~6e-8 |p|), at most that of the largest in the batch
     own = offset_distances(points, normal).astype(np.float64)
-    assert np.all(own >= 1e-4 + 2.0 ** -19 * np.abs(normal * points).sum(axis=1))
+    assert np.all(own >= 1e-4 + tracer_mod.OFFSET_ALONG_NORMAL * np.abs(normal * points).sum(axis=1))
     batch = own.max()
     assert np.all(moved <= 1.01 * batch)
     assert np.all(np.abs(dist) >= 0.5 * own)  # well off the plane, not rounded back onto it
@@ -179,6 +179,10 @@ def test_offset_origin_prevents_self_hits_far_from_origin():
         assert h.hit.all()
         own = offset_distances(p, np.tile(ng.astype(np.float32), (n, 1))).astype(np.float64)
         assert np.all(h.t <= 1.01 * own.max()) and np.all(h.t >= 0.5 * own)
+        # and, independently of the formula: at least 1e-4, at most 1e-4 + 48 float32 steps of the
+        # largest coordinate (16-32 steps across the surface times up to sqrt(3), 2 of the hit distance)
+        steps = np.spacing(np.abs(p).max(axis=1).astype(np.float32)).astype(np.float64)
+        assert np.all(h.t >= 0.5e-4) and np.all(h.t <= 1.01 * (1e-4 + 48 * steps.max()))
 
 
 @pytest.mark.parametrize("threads", [2, 3, 7])

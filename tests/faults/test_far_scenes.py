@@ -7,10 +7,12 @@ float32 steps wide. The export measures such a scene from a point near its centr
 lights follow, so the model is the origin's scene moved by a whole number of metres: its image is
 the origin's image up to rounding. Scenes near the origin are modelled exactly as before (origin 0).
 """
+import time
+
 import numpy as np
 import pytest
 
-from ilv_engine.blender.export import camera_from_view, export_scene
+from ilv_engine.blender.export import export_scene
 from ilv_engine.integrator import RenderContext
 from ilv_engine.methods import render
 from ilv_engine.metrics import relmse
@@ -79,7 +81,7 @@ def test_a_scene_near_the_origin_is_modelled_as_before(addon, factory):
 def test_a_scene_far_from_the_origin_renders_as_at_the_origin(addon, factory, dx, method):
     """Expected: the room moved by 1e6 or 1e7 m gives the origin's image with the same seed
     (relMSE < 1e-3; modelled in world coordinates its walls sat a float32 step of 0.06-1 m off and
-    rays left the room), and a viewport view of the far scene is measured from the same origin."""
+    rays left the room)."""
     bpy = factory
     _room(bpy)
     near_model, near = _render(bpy, method)
@@ -92,8 +94,45 @@ def test_a_scene_far_from_the_origin_renders_as_at_the_origin(addon, factory, dx
     assert np.abs(far_model.triangles - (near_model.triangles - [moved, 0, 0])).max() < 1e-5
     assert np.isfinite(far).all() and near.mean() > 0.01
     assert relmse(far, near) < 1e-3, relmse(far, near)
-    # a viewport view given in world space lands on the same model-space camera
-    cam = far_model.camera.relative_to(-far_model.origin)   # back in world space
-    view = camera_from_view(cam.view_matrix, cam.projection_matrix, cam.width, cam.height, True)
-    assert np.allclose(view.relative_to(far_model.origin).position, far_model.camera.position, atol=1e-6)
     assert np.allclose(far_model.camera.position, near_model.camera.position - [moved, 0, 0], atol=1e-4)
+
+
+def test_the_viewport_of_a_far_scene_measures_its_view_from_the_models_origin(addon, factory):
+    """Expected: the viewport (its controller, given Blender's float32 view matrix in world space,
+    1e6 m out) hands the worker the view measured from the exported model's origin, so the frame
+    shows the lit room (a view 1e6 m off the model would see nothing: a black frame)."""
+    import types
+
+    from blender_util import StandInTexture, StandInViewportEngine
+    from ilv_engine.blender import viewport
+
+    bpy = factory
+    _room(bpy, 1e6)
+    p = bpy.context.scene.ilv_preview
+    p.gather_m, p.gather_n, p.record_gather_m, p.record_gather_n = 4, 8, 4, 8
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    cam = bpy.context.scene.camera
+    rv3d = types.SimpleNamespace(view_matrix=np.array(cam.matrix_world.inverted(), np.float32),
+                                 window_matrix=np.array(cam.calc_matrix_camera(depsgraph, x=24, y=24)),
+                                 is_perspective=True)
+    context = types.SimpleNamespace(region=types.SimpleNamespace(width=24, height=24), region_data=rv3d)
+    controller = viewport.ViewportController()
+    controller.texture = StandInTexture()
+    engine = StandInViewportEngine()
+    try:
+        controller.view_update(engine, bpy.context, depsgraph)
+        assert controller.origin[0] == 1e6
+        controller.view_draw(engine, context, depsgraph)
+        posted = controller._posted[0]
+        assert np.allclose(posted.position, np.array(cam.location) - controller.origin, atol=0.2)  # float32 view
+        worker = controller.worker
+        t0 = time.perf_counter()
+        while worker.latest()[1] < 3 and time.perf_counter() - t0 < 60:
+            controller.view_draw(engine, context, depsgraph)
+            time.sleep(0.05)
+        image = worker.latest()[0]
+        assert worker.error is None, worker.error
+        assert image is not None and np.isfinite(image).all() and image.mean() > 0.02, None if image is None else image.mean()
+    finally:
+        controller.free()
+        viewport.stop_redraw_timer()

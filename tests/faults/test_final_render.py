@@ -172,3 +172,20 @@ def test_the_kept_f12_cache_holds_the_records_not_the_bvh_or_scene(addon, factor
     del cache
     bpy.ops.wm.read_factory_settings(use_empty=True)  # load_pre frees it
     assert final_render._LAST_CACHE["cache"] is None
+
+
+def test_f12_with_a_camera_that_is_not_finite_says_so_and_writes_black(addon, factory, capsys):
+    """A camera at a NaN location (a driver or a script gone wrong): F12 reports "the camera's
+    transform is not finite" as an error and writes a black image once, with no traceback printed
+    (before, the worker failed with "Singular matrix" and printed its traceback)."""
+    bpy = factory
+    scene = fast_settings(sample_scenes.build("cornell_box_1", resolution=(8, 8)))
+    scene.camera.location.x = float("nan")
+    engine = StandInEngine()
+    final_render.render_final(engine, bpy.context.evaluated_depsgraph_get())
+    errors = [m for level, m in engine.reports if "ERROR" in level]
+    assert len(errors) == 1 and "camera's transform is not finite" in errors[0], engine.reports
+    assert len(engine.results) == 1
+    assert engine.results[0].layers[0].passes["Combined"].rect[:, :3].max() == 0
+    assert "Traceback" not in capsys.readouterr().out
+    assert not [t for t in threading.enumerate() if t.name == "ilv-final-render"]

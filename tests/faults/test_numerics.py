@@ -180,26 +180,40 @@ def test_a_far_cube_keeps_its_triangles(x):
     cube = box((x, 0, 0), (x + 1, 1, 1)).astype(np.float32)
     tri, nrm, nonfinite, degenerate = clean_geometry(cube, np.zeros_like(cube))
     assert len(tri) == 12 and nonfinite == 0 and degenerate == 0
-    # a true sliver is still dropped there: its height is below float32's spacing of its coordinates
-    sliver = np.array([[[x, 0, 0], [x + 1, 0, 0], [x + 0.5, 1e-9 * max(x, 1.0), 0]]], np.float32)
-    assert clean_geometry(sliver, np.zeros_like(sliver))[3] == 1
+    # a 1 mm strip along x is kept there (its y coordinates are exact); a sliver thinner than the
+    # rounding of its own coordinates across it, or of its edges' cross product, is dropped
+    strip = np.array([[[x, 0, 0], [x + 1, 0, 0], [x + 0.5, 1e-3, 0]]], np.float32)
+    assert clean_geometry(strip, np.zeros_like(strip))[3] == 0
+    for y in (1e-9, 0.0):   # 1e-9 of a 1 m edge: the cross product's rounding
+        sliver = np.array([[[x, 0, 0], [x + 1, 0, 0], [x + 0.5, y, 0]]], np.float32)
+        assert clean_geometry(sliver, np.zeros_like(sliver))[3] == 1
 
 
 @pytest.mark.parametrize("x", [1e6, 1e7])
-def test_ray_offsets_scale_with_the_coordinates_along_the_normal(x):
-    """Finding 2: off a floor at z = 0 far out in x, rays start a few float32 steps above it (not
-    1e-5 x 1e6 = 10 m, which lifted them out of the room) and never hit their own triangle."""
+@pytest.mark.parametrize("facing", ["floor", "wall"])
+def test_ray_offsets_scale_with_the_coordinates_along_the_normal(x, facing):
+    """Finding 2: off a floor at z = 0 far out in x, rays start a few float32 steps of the largest
+    coordinate above it, and off a wall facing x at x 16-32 float32 steps of x away from it (not
+    1e-5 x 1e6 = 10 m, which lifted them out of the room), and never hit their own triangle."""
     tri = np.array([[[x - 50, -50, 0], [x + 50, -50, 0], [x, 50, 0]]], np.float32)
+    normal = np.float32([0, 0, 1])
+    if facing == "wall":  # the same triangle in the plane x = const, facing +x
+        tri = np.array([[[x, -50, -50], [x, 50, -50], [x, 0, 50]]], np.float32)
+        normal = np.float32([1, 0, 0])
+    axis = int(np.argmax(normal))
     rng = np.random.default_rng(5)
     n = 4000
     p = (rng.dirichlet([1, 1, 1], n) @ tri[0].astype(np.float64)).astype(np.float32)
-    p[:, 2] = 0
+    p[:, axis] = tri[0, 0, axis]
     d = rng.normal(size=(n, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    o = offset_origin(p, np.tile(np.float32([0, 0, 1]), (n, 1)), d.astype(np.float32))
-    moved = np.abs(o[:, 2].astype(np.float64))
-    assert np.all(moved > 0) and np.all(moved <= 1e-4 + 4 * float(np.spacing(np.float32(x))))
-    assert np.all(o[:, :2] == p[:, :2])  # along the normal only
+    o = offset_origin(p, np.tile(normal, (n, 1)), d.astype(np.float32))
+    moved = np.abs(o[:, axis].astype(np.float64) - p[:, axis])
+    step = float(np.spacing(np.float32(x)))   # float32's step at x: 0.0625 at 1e6, 1 at 1e7
+    # the floor: 2 steps of x (the hit distance's error); the wall: 16-32 steps of x across it, 2 of x
+    assert np.all(moved > 0) and np.all(moved <= 1e-4 + (4 if facing == "floor" else 40) * step), moved.max()
+    others = [k for k in range(3) if k != axis]
+    assert np.all(o[:, others] == p[:, others])  # along the normal only
     assert not Tracer(tri, threads=1).intersect(o, d.astype(np.float32)).hit.any()
 
 

@@ -16,6 +16,7 @@ from ilv_engine.scene import POINT, Camera, SceneModel  # noqa: E402
 from ilv_engine.session import ViewportSession  # noqa: E402
 from ilv_engine.settings import RenderSettings  # noqa: E402
 from ilv_engine.worker import ViewportWorker  # noqa: E402
+from blender_util import StandInTexture, StandInViewportEngine  # noqa: E402
 
 SETTINGS = RenderSettings(light_samples=1, gather_m=4, gather_n=8, threads=1)
 ILV = ILVSettings(gather_m=4, gather_n=8)
@@ -160,36 +161,6 @@ def test_the_workers_error_is_cleared_by_the_next_good_frame():
         worker.stop()
 
 
-class _Engine:
-    """What ViewportController.view_draw / view_update ask of the RenderEngine, recorded."""
-
-    def __init__(self):
-        self.status, self.reports = [], []
-
-    def update_stats(self, _a, text):
-        self.status.append(text)
-
-    def report(self, level, message):
-        self.reports.append((set(level), message))
-
-    def bind_display_space_shader(self, _scene):
-        pass
-
-    def unbind_display_space_shader(self):
-        pass
-
-
-class _Texture:  # the GPU texture's stand-in (headless: no window to draw in)
-    def update(self, image, version):
-        self.image = image
-
-    def draw(self, *_args):
-        pass
-
-    def free(self):
-        pass
-
-
 def test_the_status_line_shows_a_degenerate_views_message_and_then_the_frame_stats_again(addon, factory):
     """Finding 6 through Blender's glue: view_draw with a NaN view matrix raises nothing, the status
     line says "the view's transform is not finite", and after a good view it shows the frame's
@@ -203,8 +174,8 @@ def test_the_status_line_shows_a_degenerate_views_message_and_then_the_frame_sta
     scene.ilv_preview.record_gather_m, scene.ilv_preview.record_gather_n = 4, 8
     depsgraph = bpy.context.evaluated_depsgraph_get()
     controller = viewport.ViewportController()
-    controller.texture = _Texture()
-    engine = _Engine()
+    controller.texture = StandInTexture()
+    engine = StandInViewportEngine()
     cam = scene.camera
     view = np.array(cam.matrix_world.inverted())
     window = np.array(cam.calc_matrix_camera(depsgraph, x=32, y=24))

@@ -162,5 +162,8 @@ class _Exporter:
         """The triangles (which set the model's origin), then the lights measured from it."""
         self.geometry.fill(self.model)
         for row in self.light_rows:
-            row["position"] = np.asarray(row["position"], np.float64) - self.model.origin
-            self.model.lights.add(**row)
+            try:
+                row["position"] = np.asarray(row["position"], np.float64) - self.model.origin
+                self.model.lights.add(**row)
+            except Exception as exc:  # one bad light never stops the export
+                self.model.messages.append(f"Object '{row.get('name', '?')}' skipped: {type(exc).__name__}: {exc}")

@@ -24,7 +24,7 @@ def object_light_row(obj, matrix, messages=None):
         return None
     peak = float(np.max(row["power"]))
     if peak > LIGHT_POWER_MAX:
-        row["power"] = np.minimum(row["power"], LIGHT_POWER_MAX)
+        row["power"] = np.asarray(row["power"], np.float64) * (LIGHT_POWER_MAX / peak)  # the colour kept
         unit = "W/m^2" if row["kind"] == SUN else "W"
         line = (f"Light '{obj.name}': {peak:.3g} {unit} is beyond what float32 shading holds; "
                 f"clamped to {LIGHT_POWER_MAX:.0e} {unit}")
