@@ -370,6 +370,60 @@ def start_xvfb(root, logdir):
     return p
 
 
+# Compare with Cycles in the window on a copy of a scene's .blend: the file must stay unmodified
+# (bpy.data.is_dirty is only meaningful with a window: a background Blender calls every file dirty).
+COMPARE_CLEAN = r"""
+import bpy, json, shutil, sys
+src, dst = sys.argv[sys.argv.index("--") + 1:][:2]
+state = {"step": 0, "out": {}}
+def tick():
+    win = bpy.context.window_manager.windows[0]
+    step = state["step"]
+    state["step"] += 1
+    out = state["out"]
+    try:
+        if step == 0:
+            shutil.copyfile(src, dst)
+            with bpy.context.temp_override(window=win):
+                bpy.ops.wm.open_mainfile(filepath=dst)
+            return 1.0
+        if step == 1:
+            out["dirty_before"] = bpy.data.is_dirty
+            out["images_before"] = sorted(i.name for i in bpy.data.images)
+            out["scenes_before"] = sorted(s.name for s in bpy.data.scenes)
+            with bpy.context.temp_override(window=win):
+                out["result"] = sorted(bpy.ops.ilv_preview.compare_cycles("EXEC_DEFAULT", percentage=25))
+            return 1.0
+        out["dirty_after"] = bpy.data.is_dirty
+        out["images_after"] = sorted(i.name for i in bpy.data.images)
+        out["scenes_after"] = sorted(s.name for s in bpy.data.scenes)
+        out["runtime_images"] = sorted(i.name for i in bpy.data.images if getattr(i, "is_runtime_data", False))
+    except Exception as exc:
+        out["error"] = f"{type(exc).__name__}: {exc}"
+    print("ILV-HARNESS-COMPARE " + json.dumps(out), flush=True)
+    bpy.ops.wm.quit_blender()
+    return None
+bpy.app.timers.register(tick, first_interval=3.0, persistent=True)
+"""
+
+
+def compare_clean(run, st, scene, report):
+    """The Compare with Cycles operator in the window leaves the user's file unmodified (issue 19)."""
+    with open(os.path.join(st, "compare_clean.py"), "w") as f:
+        f.write(COMPARE_CLEAN)
+    rc, text, _ = run.blender("compare_clean", ["-p", "0", "0", str(SCREEN[0]), str(SCREEN[1]), "--python",
+                                                f"{STAGE}/compare_clean.py", "--", f"{STAGE}/blend/{scene}.blend",
+                                                f"{STAGE}/out/compare_clean.blend"], 240, env={"DISPLAY": XDISPLAY})
+    m = re.search(r"ILV-HARNESS-COMPARE (\{.*\})", text)
+    info = json.loads(m.group(1)) if m else {"error": text[-1500:]}
+    report["compare_clean"] = info
+    made = sorted(set(info.get("images_after", [])) - set(info.get("images_before", [])))
+    ok = (info.get("dirty_before") is False and info.get("result") == ["FINISHED"] and info.get("dirty_after") is False
+          and made == ["ILV Compare: Cycles", "ILV Compare: ILV Preview", "ILV Compare: relMSE"]
+          and info.get("runtime_images") == made and info.get("scenes_after") == info.get("scenes_before"))
+    check(report, "compare_with_cycles_leaves_the_file_unmodified", ok, info)
+
+
 def gui_runs(run, args, scenes, report):
     for name in scenes:
         out = f"{STAGE}/out/{name}"
@@ -718,6 +772,8 @@ def main():
             xvfb = start_xvfb(root, logdir)
             try:
                 gui_runs(run, args, scenes, report)
+                if scenes:
+                    compare_clean(run, st, scenes[0], report)
             finally:
                 rootmod.kill_group(xvfb)
             report["gui_seconds"] = time.time() - t
