@@ -160,9 +160,12 @@ def method_for(scene, args, default, viewport=False):
     """``--method``, else the method saved in the scene (the viewport's Ray Tracing is rc), else ``default``."""
     props = saved_settings(scene)
     if args.method is None:
-        args.method = default if props is None else props.method.lower()
-        if viewport and args.method == "rt":
-            args.method = "rc"
+        if props is None:
+            args.method = default
+        else:
+            from .blender.properties import method_of  # noqa: PLC0415
+
+            args.method = method_of(props, viewport)
     if props is not None:
         args.diagnostics = getattr(args, "diagnostics", False) or bool(props.diagnostics)
     return props

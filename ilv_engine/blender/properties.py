@@ -103,16 +103,21 @@ def settings_from_properties(props, render=None) -> RenderSettings:
     )
 
 
+def method_of(props, viewport=False):
+    """The method of a scene's settings: F12 ``ilv`` or ``rt``; the viewport ``ilv`` or ``rc`` (its
+    Ray Tracing is the render cache alone)."""
+    method = props.method.lower()
+    return "rc" if viewport and method == "rt" else method
+
+
 def session_settings(scene, viewport=False):
     """(render settings, method, ILV settings) of ``scene``, read anew on every render and viewport
     update so that a change takes effect on the next F12 and the next viewport frame.
 
     Methods: F12 ``ilv`` or ``rt``; the viewport ``ilv`` or ``rc`` (the render cache alone)."""
     props = scene.ilv_preview
-    method = props.method.lower()
-    if viewport and method == "rt":
-        method = "rc"
-    return settings_from_properties(props, scene.render), method, ilv_settings_from_properties(props)
+    return (settings_from_properties(props, scene.render), method_of(props, viewport),
+            ilv_settings_from_properties(props))
 
 
 def typed(value) -> float:
