@@ -25,6 +25,8 @@ addon = importlib.util.module_from_spec(_spec)
 sys.modules["ilv_preview_under_test"] = addon
 _spec.loader.exec_module(addon)
 addon.register()
+import atexit
+atexit.register(addon.unregister)  # bpy 4.2 crashes at exit (SIGSEGV) with the engine's classes still registered
 """
 
 

@@ -90,7 +90,7 @@ def _assert_seen_as_cycles_sees_it(bpy, image, tmp_path, min_pixels):
     """The emissive objects are where Cycles' render of the same scene shows them: no pixel is
     clearly covered (> 0.75) in one image and clearly empty (< 0.25) in the other, the half-covered
     masks overlap (IoU; thin strokes make their edge pixels flip), and the means agree."""
-    render_cycles(bpy.context.scene, tmp_path / "cycles.exr", samples=8)
+    render_cycles(bpy.context.scene, tmp_path / "cycles.exr", samples=32)  # edges of thin strokes: 8 samples left them noisy
     ref = read_rgb(tmp_path / "cycles.exr")
     ours, theirs = image.mean(axis=-1), ref.mean(axis=-1)
     covered = int((theirs > 0.5).sum())
