@@ -117,3 +117,17 @@ class StandInTexture:
 
     def free(self):
         pass
+
+
+class StandInOperator:
+    """``self`` for ``ILVPREVIEW_OT_compare_cycles.execute`` called directly (as another add-on's
+    script may): its properties, and the reports it makes, recorded."""
+
+    use_denoising = False
+
+    def __init__(self, samples=4, percentage=25):
+        self.samples, self.percentage = samples, percentage
+        self.reports = []
+
+    def report(self, level, message):
+        self.reports.append((set(level), message))

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import sample_scenes
+from blender_util import StandInOperator
 
 
 def test_clear_caches_forgets_the_last_render(addon, factory):
@@ -59,16 +60,7 @@ def test_compare_with_cycles_in_a_scene_without_a_camera_reports_instead_of_rais
         operators.compare_with_cycles(bpy.context, samples=4, percentage=25)
 
     # ... and run anyway (another add-on's script calling execute): a report, never a traceback
-    class Operator:
-        samples, percentage, use_denoising = 4, 25, False
-
-        def __init__(self):
-            self.reports = []
-
-        def report(self, level, message):
-            self.reports.append((set(level), message))
-
-    op = Operator()
+    op = StandInOperator(samples=4)
     assert operators.ILVPREVIEW_OT_compare_cycles.execute(op, bpy.context) == {"CANCELLED"}
     assert len(op.reports) == 1 and op.reports[0][0] == {"ERROR"} and "no camera" in op.reports[0][1]
     assert not any(name.startswith("ILV Compare:") for name in bpy.data.images.keys())

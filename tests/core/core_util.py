@@ -1,6 +1,8 @@
 """Small scene-building helpers shared by the core tests (plain numpy, no bpy)."""
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from ilv_engine.integrator import RenderContext, surface_at
@@ -47,3 +49,33 @@ def mc_close(values, expected, nsig=5.0, floor=1e-6):
     tol = nsig * se + floor * abs(expected)
     assert abs(mean - expected) <= tol, f"mean {mean:.6g} vs expected {expected:.6g} (tol {tol:.3g}, se {se:.3g})"
     return mean, se
+
+
+def wait(cond, timeout=60.0):
+    """Poll ``cond()`` until it holds (True) or ``timeout`` seconds pass (False): a worker thread's state."""
+    t0 = time.perf_counter()
+    while not cond():
+        if time.perf_counter() - t0 > timeout:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+# A child process that runs the cheapest kernel to compile (the render cache's error diffusion) from
+# the source tree argv[1] imported under the package name argv[2], and prints its result and how many
+# of its machine-code entries came from numba's cache (tests of the kernel cache, core and faults).
+KERNEL_RUN = r"""
+import importlib, importlib.util, os, sys
+import numpy as np
+root, name = sys.argv[1], sys.argv[2]
+if name == "ilv_engine":
+    sys.path.insert(0, root)
+else:  # the same files under another package name, as Blender (bl_ext.<repo>.ilv_preview) or a test loads them
+    spec = importlib.util.spec_from_file_location(name, os.path.join(root, "__init__.py"),
+                                                  submodule_search_locations=[root])
+    sys.modules[name] = importlib.util.module_from_spec(spec)
+dither = importlib.import_module(("" if name == "ilv_engine" else name + ".") + "ilv_engine.render_cache.dither")
+out = dither.error_diffusion(np.random.default_rng(0).random((16, 20)))
+hits = sum(dither._diffuse_kernel.dispatcher().stats.cache_hits.values())
+print("RESULT", int(out.sum()), hits)
+"""

@@ -11,6 +11,7 @@ import threading
 import pytest
 
 from ilv_engine import jit
+from core_util import KERNEL_RUN
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -105,26 +106,11 @@ def test_the_viewport_reports_a_missing_numba_in_one_line(monkeypatch, caplog):
     assert "Traceback" not in caplog.text and "zip built for this platform" in caplog.text
 
 
-_KERNEL_RUN = r"""
-import importlib, importlib.util, os, sys
-import numpy as np
-root, name = sys.argv[1], sys.argv[2]
-if name == "ilv_engine":
-    sys.path.insert(0, root)
-else:  # the same files under another package name, as Blender (bl_ext.<repo>.ilv_preview) or a test loads them
-    spec = importlib.util.spec_from_file_location(name, os.path.join(root, "__init__.py"),
-                                                  submodule_search_locations=[root])
-    sys.modules[name] = importlib.util.module_from_spec(spec)
-dither = importlib.import_module(("" if name == "ilv_engine" else name + ".") + "ilv_engine.render_cache.dither")
-out = dither.error_diffusion(np.random.default_rng(0).random((16, 20)))
-hits = sum(dither._diffuse_kernel.dispatcher().stats.cache_hits.values())
-print("RESULT", int(out.sum()), hits)
-"""
 
 
 def _run_kernel(root, name, cache_dir):
     env = dict(os.environ, NUMBA_CACHE_DIR=str(cache_dir))
-    res = subprocess.run([sys.executable, "-c", _KERNEL_RUN, root, name], env=env, capture_output=True, text=True,
+    res = subprocess.run([sys.executable, "-c", KERNEL_RUN, root, name], env=env, capture_output=True, text=True,
                          timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
     line = next(l for l in res.stdout.splitlines() if l.startswith("RESULT"))

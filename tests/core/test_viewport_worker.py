@@ -3,19 +3,11 @@ import time
 
 import numpy as np
 
+from core_util import wait
 from test_session import ILV, SETTINGS, cam, room
 from ilv_engine.camera import orbit_cameras
 from ilv_engine.session import ViewportSession
 from ilv_engine.worker import ViewportWorker
-
-
-def wait(cond, timeout=30.0):
-    t0 = time.perf_counter()
-    while not cond():
-        if time.perf_counter() - t0 > timeout:
-            return False
-        time.sleep(0.01)
-    return True
 
 
 def test_worker_renders_the_latest_camera_and_goes_idle():

@@ -12,6 +12,7 @@ import sys
 import numpy as np
 
 import sample_scenes
+from blender_util import StandInOperator
 
 COLLECTIONS = ("images", "scenes", "objects", "meshes", "materials", "lights", "cameras", "worlds",
                "collections", "node_groups", "textures")
@@ -116,16 +117,7 @@ def test_compare_with_cycles_that_fails_still_leaves_no_scene_or_image_behind(ad
 
     reference.render_cycles = render_then_fail
     try:
-        class Operator:
-            samples, percentage, use_denoising = 2, 25, False
-
-            def __init__(self):
-                self.reports = []
-
-            def report(self, level, message):
-                self.reports.append((set(level), message))
-
-        op = Operator()
+        op = StandInOperator(samples=2)
         assert operators.ILVPREVIEW_OT_compare_cycles.execute(op, bpy.context) == {"CANCELLED"}
     finally:
         reference.render_cycles = real

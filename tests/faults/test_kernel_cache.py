@@ -5,27 +5,14 @@ Each test works on its own copy of the source tree (and so its own ``__pycache__
 """
 import os
 import shutil
+import sys
 
 import pytest
 
 import faultlib
 
-# the cheapest kernel to compile (about a second): the render cache's error diffusion
-_DITHER_RUN = r"""
-import importlib, importlib.util, os, sys
-import numpy as np
-root, name = sys.argv[1], sys.argv[2]
-if name == "ilv_engine":
-    sys.path.insert(0, root)
-else:  # the same files under another package name, as the add-on (bl_ext.<repo>.ilv_preview) is loaded
-    spec = importlib.util.spec_from_file_location(name, os.path.join(root, "__init__.py"),
-                                                  submodule_search_locations=[root])
-    sys.modules[name] = importlib.util.module_from_spec(spec)
-dither = importlib.import_module(("" if name == "ilv_engine" else name + ".") + "ilv_engine.render_cache.dither")
-out = dither.error_diffusion(np.random.default_rng(0).random((16, 20)))
-hits = sum(dither._diffuse_kernel.dispatcher().stats.cache_hits.values())
-print("RESULT", int(out.sum()), hits)
-"""
+sys.path.insert(0, os.path.join(faultlib.ROOT, "tests", "core"))
+from core_util import KERNEL_RUN  # noqa: E402
 
 _F12 = """
 import sys
@@ -108,7 +95,7 @@ def compiled_cache(tmp_path_factory):
 
 def _dither(root, name, cache):
     """(ones in the dithered image, cache hits, the fallback warning if any) of one run."""
-    run = faultlib.run_python(["-c", _DITHER_RUN, root, name], timeout=300, env={"NUMBA_CACHE_DIR": str(cache)})
+    run = faultlib.run_python(["-c", KERNEL_RUN, root, name], timeout=300, env={"NUMBA_CACHE_DIR": str(cache)})
     run.assert_clean()
     _, ones, hits = next(line for line in run.stdout.splitlines() if line.startswith("RESULT")).split()
     warning = next((line for line in run.stderr.splitlines() if _FALLBACK in line), "")

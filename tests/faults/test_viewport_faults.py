@@ -1,7 +1,6 @@
 """Finding 6: the viewport's degenerate views and the error that stuck in its status line."""
 import os
 import sys
-import time
 import types
 
 import numpy as np
@@ -10,7 +9,7 @@ import pytest
 import faultlib
 
 sys.path.insert(0, os.path.join(faultlib.ROOT, "tests", "core"))
-from core_util import box  # noqa: E402
+from core_util import box, wait  # noqa: E402
 from ilv_engine.ilv import ILVSettings  # noqa: E402
 from ilv_engine.scene import POINT, Camera, SceneModel  # noqa: E402
 from ilv_engine.session import ViewportSession  # noqa: E402
@@ -112,15 +111,6 @@ def test_a_degenerate_view_gives_a_black_frame_and_a_message_and_the_next_good_v
     finally:
         s.close()
         twin.close()
-
-
-def wait(cond, timeout=60.0):
-    t0 = time.perf_counter()
-    while not cond():
-        if time.perf_counter() - t0 > timeout:
-            return False
-        time.sleep(0.01)
-    return True
 
 
 def test_the_workers_error_is_cleared_by_the_next_good_frame():
