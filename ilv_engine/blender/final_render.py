@@ -169,12 +169,18 @@ def render_final(engine, depsgraph):
     except Exception as exc:  # noqa: BLE001 - a bug must not leave a traceback in the user's session
         _report(engine, "ERROR", f"render failed ({exc})" + ("" if out.written else "; the image is black"))
         log.debug(traceback.format_exc())
-    try:
-        out.finish()
-    except Exception as exc:  # noqa: BLE001 - Blender keeps its own (empty) result
-        log.warning("ILV Preview: could not write the black image (%s)", exc)
-    _keep_records_only()
-    return_freed_memory()  # the render context (BVH, scene model) went with _render's frame
+    # what ends every render, each step once, whatever the one before did: Ctrl+C can also land
+    # here, once the work is done (the render was short), and must not leave as a traceback either
+    interrupted = False
+    for step in (out.finish, _keep_records_only, return_freed_memory):  # (memory: the BVH went with _render)
+        try:
+            step()
+        except KeyboardInterrupt:
+            interrupted = True
+        except Exception as exc:  # noqa: BLE001 - Blender keeps its own (empty) result
+            log.warning("ILV Preview: %s failed at the end of the render (%s)", step.__name__, exc)
+    if interrupted:
+        _report(engine, "ERROR", "render interrupted (Ctrl+C) as it ended")
 
 
 def _render(engine, depsgraph, out):

@@ -22,22 +22,23 @@ from ilv_engine.blender import final_render
 HANG_S = 240  # a hang detector: the interrupted render below ends within seconds of the signal
 RENDER_THREADS = ("ilv-final-render", "ilv-tile")
 
-# A 64 px Cornell box whose F12 takes several seconds, far longer than the signal's delay, so the
-# signal lands while the worker renders (after an 8 px F12 that compiled the kernels, which no
+# A 128 px Cornell box whose F12 takes several seconds (its records made anew), far longer than the signal's delay, so the
+# signal lands while the worker renders (after a 7 px F12 that compiled the kernels, which no
 # cancel interrupts). SIGINT is sent to this process by a watcher thread 0.3 s
 # after the worker thread starts: what Ctrl+C in the terminal does to a headless render.
 _CTRL_C = """
 import json, os, signal, threading, time
 import sample_scenes
 bpy.ops.wm.read_factory_settings(use_empty=True)
-scene = sample_scenes.build("cornell_box_1", resolution=(64, 64))
+scene = sample_scenes.build("cornell_box_1", resolution=(128, 128))
 p = scene.ilv_preview
 p.gather_m, p.gather_n, p.pixel_samples, p.light_samples = 16, 32, 32, 2
 p.method = "ILV"
 scene.render.engine = "ILV_PREVIEW"
-scene.render.resolution_percentage = 12  # a first, 8 px F12 compiles the kernels (a cold numba cache)
+scene.render.resolution_percentage = 6  # a first, 7 px F12 compiles the kernels (a cold numba cache)
 bpy.ops.render.render()
 scene.render.resolution_percentage = 100
+addon.ilv_engine.blender.final_render.free_last_cache()  # no records to reuse: the 128 px F12 takes seconds (4.4 here)
 sent = {}
 
 def ctrl_c():
@@ -79,7 +80,7 @@ def test_ctrl_c_during_a_headless_f12_stops_the_worker_and_ends_cleanly():
     assert not run.timed_out, f"no end within {HANG_S} s:\n{run.text[-3000:]}"
     assert run.rc >= 0 and run.rc != 139, f"killed by a signal (exit code {run.rc}):\n{run.text[-3000:]}"
     res = _result(run)
-    assert res["signalled"]
+    assert res["signalled"], f"the render ended before the signal: {res}\n{run.text[-3000:]}"
     assert res["left"] == [], f"render threads still running after render() returned: {res['left']}"
     assert "Python script error" not in run.text and "KeyboardInterrupt" not in run.text, run.text[-3000:]
     assert "ReferenceError" not in run.text, run.text[-3000:]
