@@ -137,3 +137,31 @@ def orbit_cameras(camera, scene, frames, degrees):
         out.append(Camera(np.linalg.inv(m), camera.projection_matrix.copy(), camera.width, camera.height,
                           camera.is_ortho))
     return out
+
+
+def zoom_cameras(camera, frames, magnification):
+    """Frame k: ``camera`` with its image magnified by magnification ** (k / (frames - 1)) about the
+    image centre (the focal length scaled, as a zoom lens does; the eye stays)."""
+    from .scene import Camera  # noqa: PLC0415  (scene imports this module)
+
+    out = []
+    for k in range(frames):
+        m = float(magnification) ** (k / max(frames - 1, 1))
+        proj = np.asarray(camera.projection_matrix, np.float64).copy()
+        # x and y of clip space scale by m: perspective (focal length) and orthographic (scale) alike
+        proj[0, :] *= m
+        proj[1, :] *= m
+        out.append(Camera(camera.view_matrix.copy(), proj, camera.width, camera.height, camera.is_ortho))
+    return out
+
+
+def camera_path(camera, scene, motion):
+    """The cameras of a motion: ``{"kind": "orbit", "degrees": D, "frames": F}`` (``orbit_cameras``) or
+    ``{"kind": "zoom", "magnification": M, "frames": F}`` (``zoom_cameras``); the stress scenes name
+    theirs (``sample_scenes.stress.CASES``)."""
+    kind, frames = motion.get("kind", "orbit"), int(motion["frames"])
+    if kind == "orbit":
+        return orbit_cameras(camera, scene, frames, float(motion["degrees"]))
+    if kind == "zoom":
+        return zoom_cameras(camera, frames, float(motion["magnification"]))
+    raise ValueError(f"unknown camera motion {kind!r} (orbit or zoom)")

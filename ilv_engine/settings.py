@@ -27,6 +27,11 @@ class RenderSettings:
     glossy_bounces: int = 4
     transmission_bounces: int = 12
     seed: int = 0
+    # The render cache's priority (viewport; issue 16): a pixel on a depth / normal / object edge of
+    # the frame gets at least priority_edges (0: off); a point's priority rises by priority_change
+    # times the relative change of its last new sample (its temporal variance; 0: off).
+    priority_edges: float = 0.0
+    priority_change: float = 0.0
     tile_size: int = 32
     # worker threads (Blender's render threads setting inside Blender; the machine's cores here)
     threads: int = field(default_factory=lambda: max(1, os.cpu_count() or 1))

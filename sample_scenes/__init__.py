@@ -11,6 +11,8 @@ module) or ``blender -b --python sample_scenes/cornell_box_1.py -- OUT.blend``.
 import importlib
 import os
 
+from . import stress as _stress
+
 # scene name -> builder module, relative to this package (a file of the same
 # name with .py in this folder; see module_file()).
 SCENES = {
@@ -22,9 +24,12 @@ SCENES = {
     "product_shot": ".product_shot",  # metal, glass and rubber on a gradient backdrop, studio HDRI
     "foliage": ".foliage",  # alpha cut-out leaves on branches over textured ground, sun and sky
 }
+# the stress scenes (issue 16: one failure mode each, see stress/__init__.py): stress_<case> -> .stress.<case>
+SCENES.update({_stress.PREFIX + case: ".stress." + case for case in _stress.CASES})
 # the paper's scenes (its figures and tables, the benchmark) and the user scenes (textured, not in the paper)
 PAPER_SCENES = ("cornell_box_1", "cornell_box_2", "sphere_flake_1", "sphere_flake_3")
 USER_SCENES = ("textured_interior", "product_shot", "foliage")
+STRESS_SCENES = _stress.NAMES
 
 
 def load(name):
@@ -38,7 +43,7 @@ def module_file(name):
     """Path of a scene's builder script (to run it with ``blender --python``)."""
     if name not in SCENES:
         raise KeyError(f"unknown sample scene {name!r}; known: {', '.join(SCENES)}")
-    return os.path.join(os.path.dirname(os.path.abspath(__file__)), SCENES[name].lstrip(".") + ".py")
+    return os.path.join(os.path.dirname(os.path.abspath(__file__)), *SCENES[name].lstrip(".").split(".")) + ".py"
 
 
 def build(name, resolution=(512, 512), **kwargs):

@@ -47,13 +47,20 @@ class ILVSettings:
     stratify_start: float = 0.5
     use_gradient: bool = True      # extrapolate each record's irradiance with its gradient
     criteria: Criteria = field(default_factory=Criteria)
+    # Mitigations of the irradiance cache's failures (issue 16; each measured on and off by
+    # ``bench --parts stability``, the README's "Where it fails" says what each fixes and costs):
+    neighbour_clamping: bool = False   # Krivanek et al. 2006: r_i <= r_j + |x_i - x_j| between neighbours
+    clamp_extrapolation: bool = False  # gradient-extrapolated E kept within the valid records' own E
+    leak_guard: bool = False           # an occlusion ray between query point and record: hidden records count 0
+    refresh_age: int = 0               # viewport, still view: records this many frames old are gathered again (0: off)
+    refresh_per_frame: int = 32        # ... at most this many a frame
 
 
-# Render settings a cache's records do not depend on: the work's split, and the seed (it picks the
-# noise; records made under another seed are as good an estimate). Every other render setting and
+# Render settings a cache's records do not depend on: the work's split, the seed (it picks the
+# noise; records made under another seed are as good an estimate) and the render cache's priority. Every other render setting and
 # every ILV setting can change a record, where the records go, or which records a lookup accepts,
 # so a change of any of them starts a new cache: the next F12 gives what a fresh process gives.
-_NOT_IN_RECORDS = ("threads", "max_rays_per_batch", "seed")
+_NOT_IN_RECORDS = ("threads", "max_rays_per_batch", "seed", "priority_edges", "priority_change")
 
 
 class ILVCache:

@@ -353,7 +353,7 @@ def test_flake_custom_tessellation(factory):
 def test_registry():
     # the paper's four, then the user scenes (tests/blender/test_user_scenes.py)
     assert tuple(SCENE_NAMES) == sample_scenes.PAPER_SCENES
-    assert set(sample_scenes.SCENES) == set(SCENE_NAMES) | set(sample_scenes.USER_SCENES)
+    assert set(sample_scenes.SCENES) == set(SCENE_NAMES) | set(sample_scenes.USER_SCENES) | set(sample_scenes.STRESS_SCENES)
     for name in SCENE_NAMES:
         assert os.path.isfile(sample_scenes.module_file(name))
         assert callable(sample_scenes.load(name).build)
