@@ -99,6 +99,8 @@ def settings_from_properties(props, render=None) -> RenderSettings:
         glossy_bounces=int(props.glossy_bounces),
         transmission_bounces=int(props.transmission_bounces),
         seed=int(props.seed),
+        priority_edges=typed(props.priority_edges),
+        priority_change=typed(props.priority_change),
         threads=render_threads(render),
     )
 
@@ -135,6 +137,9 @@ def ilv_settings_from_properties(props) -> ILVSettings:
                           s_dir=typed(props.s_dir), min_records=int(props.min_records)),
         min_radius_pixels=typed(props.min_radius_pixels), max_radius_pixels=typed(props.max_radius_pixels),
         seed_fraction=typed(props.seed_fraction),
+        neighbour_clamping=bool(props.neighbour_clamping), clamp_extrapolation=bool(props.clamp_extrapolation),
+        leak_guard=bool(props.leak_guard), refresh_age=int(props.refresh_age),
+        refresh_per_frame=int(props.refresh_per_frame),
     )
 
 
@@ -181,6 +186,14 @@ def _make_classes():
         viewport_pixel_size: IntProperty(
             name="Pixel Size", default=1, min=1, max=16,
             description="Render the viewport at 1/N of its resolution (faster for large regions, blockier)")
+        priority_edges: FloatProperty(
+            name="Edge Priority", default=_DEFAULTS.priority_edges, min=0.0, max=1.0, subtype="FACTOR",
+            description="Pixels on a depth, normal or object edge are recomputed at least at this priority "
+                        "(render cache, section 4.1): sharper silhouettes while orbiting; 0 is off")
+        priority_change: FloatProperty(
+            name="Noise Priority", default=_DEFAULTS.priority_change, min=0.0, max=10.0,
+            description="Pixels whose last sample changed much (temporal variance) are recomputed sooner: "
+                        "less flicker where light changes; 0 is off")
         viewport_pause: BoolProperty(
             name="Pause", default=False, description="Stop refining the viewport image (keeps what is shown)")
         viewport_overlay: EnumProperty(
@@ -218,13 +231,34 @@ def _make_classes():
             description="A point with fewer valid records than this gets a record of its own (figure 2): "
                         "more smooths the interpolation at the cost of more records")
         min_radius_pixels: FloatProperty(
-            name="Min Radius", default=_ILV.min_radius_pixels, min=0.25, max=64.0, subtype="PIXEL",
+            name="Min Radius", default=_ILV.min_radius_pixels, min=0.0, max=64.0, subtype="PIXEL",
             description="Records cover at least this many pixels (bounds r_B, section 4.2): larger is faster "
                         "in corners, blurrier")
         max_radius_pixels: FloatProperty(
             name="Max Radius", default=_ILV.max_radius_pixels, min=1.0, max=4096.0, subtype="PIXEL",
             description="Records cover at most this many pixels (bounds r_B): smaller limits blotches, "
                         "more records")
+        # -- Stability (issue 16: the README's "Where it fails" measures each on and off) -----------
+        neighbour_clamping: BoolProperty(
+            name="Clamp Radii", default=_ILV.neighbour_clamping,
+            description="A record's radius is at most a neighbour's radius plus their distance (Krivanek et "
+                        "al. 2006): a small feature one record found shrinks its neighbours too, fewer "
+                        "blotches in corners and crevices")
+        clamp_extrapolation: BoolProperty(
+            name="Clamp Range", default=_ILV.clamp_extrapolation,
+            description="Irradiance extrapolated by a record's gradient stays within what the records at that "
+                        "point measured: no bright or dark overshoot along corners")
+        leak_guard: BoolProperty(
+            name="Leak Guard", default=_ILV.leak_guard,
+            description="A shadow ray between each point and every record it would use: records behind a "
+                        "wall count nothing, so light does not leak through thin walls (costs rays)")
+        refresh_age: IntProperty(
+            name="Refresh Age", default=_ILV.refresh_age, min=0, max=10000,
+            description="Viewport, while the view stays: records this many frames old are gathered again and "
+                        "averaged in (less noisy records, fading blotches); 0 is off")
+        refresh_per_frame: IntProperty(
+            name="Refresh Max", default=_ILV.refresh_per_frame, min=1, max=100000,
+            description="At most this many records gathered again per viewport frame")
         seed_fraction: FloatProperty(
             name="Seed Pixels", default=_ILV.seed_fraction, min=0.0, max=0.2, subtype="FACTOR", precision=3,
             description="Share of pixels, chosen at random, that get records before the image is computed "

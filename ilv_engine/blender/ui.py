@@ -1,8 +1,10 @@
 """Render properties panels (shown when ILV Preview is the render engine), laid out as Cycles' are.
 
 * Sampling: Method, Quality (Draft / Preview / Final, Custom once edited), Samples, Light Samples;
-  * Viewport: the render cache's budget, pixel size, overlay, pause, and the operators;
+  * Viewport: the render cache's budget, pixel size, overlay, pause, edge and change priority, and the operators;
   * Light Vectors (closed): the record gather and the criteria of section 4.2;
+    * Stability (closed): the irradiance cache's mitigations (neighbour clamping, extrapolation clamp,
+      leak guard, record refresh);
   * Advanced (closed): the pixel gather, the seed, the diagnostic passes;
 * Light Paths (closed): bounce limits, with Cycles' names;
 * Performance (closed) > Threads: Blender's own ``scene.render`` threads, which the core uses
@@ -60,6 +62,9 @@ class ILVPREVIEW_PT_viewport(ILVPreviewPanel, bpy.types.Panel):
         col.prop(props, "viewport_pixel_size")
         col.prop(props, "viewport_overlay")
         col.prop(props, "viewport_pause")
+        col = layout.column(align=True)
+        col.prop(props, "priority_edges")
+        col.prop(props, "priority_change")
         row = layout.row(align=True)
         row.operator("ilv_preview.clear_caches", icon="TRASH")
         row.operator("ilv_preview.compare_cycles", icon="IMAGE_DATA")
@@ -85,6 +90,25 @@ class ILVPREVIEW_PT_light_vectors(ILVPreviewPanel, bpy.types.Panel):
         col.prop(props, "min_radius_pixels")
         col.prop(props, "max_radius_pixels")
         col.prop(props, "seed_fraction")
+
+
+class ILVPREVIEW_PT_stability(ILVPreviewPanel, bpy.types.Panel):
+    bl_label = "Stability"
+    bl_parent_id = "ILVPREVIEW_PT_light_vectors"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout, props = self.begin(context)
+        layout.active = props.method == "ILV"
+        col = layout.column(align=True)
+        col.prop(props, "neighbour_clamping")
+        col.prop(props, "clamp_extrapolation")
+        col.prop(props, "leak_guard")
+        col = layout.column(align=True)
+        col.prop(props, "refresh_age")
+        sub = col.column(align=True)
+        sub.active = props.refresh_age > 0
+        sub.prop(props, "refresh_per_frame")
 
 
 class ILVPREVIEW_PT_advanced(ILVPreviewPanel, bpy.types.Panel):
@@ -137,7 +161,7 @@ class ILVPREVIEW_PT_performance_threads(ILVPreviewPanel, bpy.types.Panel):
 
 
 # parents before their sub-panels (Blender registers a sub-panel only after its parent)
-classes = (ILVPREVIEW_PT_sampling, ILVPREVIEW_PT_viewport, ILVPREVIEW_PT_light_vectors, ILVPREVIEW_PT_advanced,
-           ILVPREVIEW_PT_light_paths, ILVPREVIEW_PT_performance, ILVPREVIEW_PT_performance_threads)
+classes = (ILVPREVIEW_PT_sampling, ILVPREVIEW_PT_viewport, ILVPREVIEW_PT_light_vectors, ILVPREVIEW_PT_stability,
+           ILVPREVIEW_PT_advanced, ILVPREVIEW_PT_light_paths, ILVPREVIEW_PT_performance, ILVPREVIEW_PT_performance_threads)
 
 register, unregister = bpy.utils.register_classes_factory(classes)
