@@ -129,6 +129,7 @@ class Tracer:
         ``cutout`` (T,) bool: the triangles it is asked about (all of them when None)."""
         tris = np.ascontiguousarray(triangles, dtype=np.float32).reshape(-1, 3, 3)
         self.triangle_count = len(tris)
+        self.triangles = tris  # (T, 3, 3) float32 as traced (``flicker.first_hits`` reads the normals)
         self.threads = max(1, int(threads or os.cpu_count() or 1))
         self.rays_traced = 0
         self._count_lock = threading.Lock()
