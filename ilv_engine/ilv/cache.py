@@ -133,7 +133,8 @@ class ILVCache:
             if not ok.any():
                 return np.zeros(0, np.int64)
             fields = {name: np.asarray(value)[ok] for name, value in fields.items()}
-        return self.store.insert(fields, self.ctx.materials.spec_on[fields["material"]])
+        floor = self.settings.min_radius * self.diagonal if self.settings.neighbour_clamping else None
+        return self.store.insert(fields, self.ctx.materials.spec_on[fields["material"]], floor)
 
     # -- record creation (``records``) ---------------------------------------------------
     def set_camera(self, camera):
@@ -157,7 +158,7 @@ class ILVCache:
 
     # -- lookups (``lookup``, section 4.2) -----------------------------------------------
     def lookup(self, s) -> Lookup:
-        return interpolation.lookup(self.store, self.ctx.materials, self.settings, s)
+        return interpolation.lookup(self.store, self.ctx.materials, self.settings, s, self.ctx.tracer)
 
     def covered(self, s, look: Lookup):
         return interpolation.covered(self.ctx.materials, self.settings.criteria, s, look)

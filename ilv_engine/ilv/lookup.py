@@ -13,6 +13,13 @@ includes the directional weight w_sigma, so sigma_i is within S_dir of omega). L
 interpolated the same way as E (blurred caustics: the paper's caustic light vectors are future
 work). W, the mean weight of the valid records (section 4.4), tells the render cache how well a
 point is covered.
+
+Two mitigations of the irradiance cache's failures (``ILVSettings``, issue 16) act here: with
+``clamp_extrapolation`` each record's extrapolated E is kept within [min, max] of the valid
+records' own E per channel (no overshoot seams where gradients are steep); with ``leak_guard``
+the kernel returns its valid pairs instead of sums, every pair of the lookup (diffuse and glossy)
+gets one occlusion ray in one batch (``_leak_guard``), hidden pairs get w = 0, and the sums follow
+(``_reduce_kernel``; both kernels sum through ``_accumulate``).
 """
 from __future__ import annotations
 
@@ -24,6 +31,7 @@ from .. import jit
 from .. import materials as bsdf
 from ..sampling import luminance
 from .criteria import directional_weight, spatial_weight_kernel, spatial_weight_rate
+from ..tracer import offset_distances
 from .spatial import cell_key
 
 LOOKUP_FIELDS = ("count", "weight", "irradiance", "caustic", "glossy_count", "glossy")
@@ -62,25 +70,34 @@ def _diffuse_at(materials, s):
     return needs_irradiance(tab, rows)
 
 
-def lookup(store, materials, settings, s) -> Lookup:
+def lookup(store, materials, settings, s, tracer=None) -> Lookup:
     """Interpolate the records of ``store`` at shading points ``s`` (seen from s.wo); counts each
-    record's uses. ``settings``: the cache's ``ILVSettings`` (criteria, use_gradient)."""
+    record's uses. ``settings``: the cache's ``ILVSettings`` (criteria, use_gradient and the
+    mitigations ``clamp_extrapolation`` and ``leak_guard``; the guard traces with ``tracer``)."""
     n = len(s.p)
     rec = store.records
     result = Lookup.empty(n)
     di = np.nonzero(_diffuse_at(materials, s))[0]
+    guard = settings.leak_guard and tracer is not None
     # the irradiance lookup runs outside the lock, on a snapshot of the index (the shading
     # threads would otherwise take turns here); records are only appended, so the ones the
     # snapshot names stay as they are while another thread inserts
     with store.lock:
         spatial = store.spatial.snapshot()
-    used = _lookup_irradiance(spatial, rec, settings, s, di, result) if len(di) else None
+    diffuse = _lookup_irradiance(spatial, rec, settings, s, di, result, emit=guard) if len(di) else None
     with store.lock:
-        if used is not None:
-            rec.uses[:len(used)] += used
-        glossy = materials.spec_on[s.mat]
-        if glossy.any() and len(store.glossy):
-            _lookup_glossy(store, materials, settings.criteria, s, np.nonzero(glossy)[0], result)
+        gi = np.nonzero(materials.spec_on[s.mat])[0]
+        glossy = _glossy_pairs(store, materials, settings.criteria, s, gi) if len(gi) and len(store.glossy) else None
+    if guard:  # one occlusion test for every pair of the lookup, diffuse and glossy (outside the lock)
+        sets = [] if diffuse is None else [(di[diffuse[0]], diffuse[1], diffuse[2])]
+        _leak_guard(tracer, rec, s, sets + ([] if glossy is None else [glossy]))
+        if diffuse is not None:
+            diffuse = _reduce_irradiance(rec, settings, s, di, diffuse, result)
+    with store.lock:
+        if diffuse is not None:
+            rec.uses[:len(diffuse)] += diffuse
+        if glossy is not None:
+            _reduce_glossy(materials, rec, s, gi, glossy, result)
     return result
 
 
@@ -102,9 +119,10 @@ def radiance(materials, s, look):
     return lind.astype(np.float32), lcaus.astype(np.float32)
 
 
-def _lookup_irradiance(spatial, rec, settings, s, di, result):
+def _lookup_irradiance(spatial, rec, settings, s, di, result, emit=False):
     """The diffuse part of ``lookup`` at the points ``di``, in one compiled pass: E and Ec
-    interpolated from the valid records, their count and W. Returns each record's uses."""
+    interpolated from the valid records, their count and W. Returns each record's uses; with
+    ``emit``, the valid pairs (point of ``di``, record, w) instead, for ``_reduce_irradiance``."""
     crit = settings.criteria
     m = len(di)
     p = np.asarray(s.p[di], np.float64) - spatial.origin
@@ -114,32 +132,101 @@ def _lookup_irradiance(spatial, rec, settings, s, di, result):
     count = np.zeros(m, np.int64)
     used = np.zeros(len(rec), np.int32)
     (k0, i0, s0), (k1, i1, s1) = spatial.tables
-    _irradiance_kernel(p, np.ascontiguousarray(s.p[di], np.float32), np.ascontiguousarray(s.ns[di], np.float32),
-                       float(spatial.h0), np.asarray(spatial.levels, np.int64), k0, i0, s0, k1, i1, s1,
-                       rec.position, rec.normal, rec.radius, rec.change_rate, rec.wall, rec.irradiance,
-                       rec.gradient, rec.caustic, bool(settings.use_gradient), np.float32(crit.s_curv),
-                       np.float32(crit.irradiance_change), np.float32(crit.front_tolerance),
-                       e_sum, c_sum, w_sum, count, used)
+    a_pos = np.ascontiguousarray(s.p[di], np.float32)
+    pq, pr, pw = _irradiance_kernel(
+        p, a_pos, np.ascontiguousarray(s.ns[di], np.float32), float(spatial.h0),
+        np.asarray(spatial.levels, np.int64), k0, i0, s0, k1, i1, s1, rec.position, rec.normal, rec.radius,
+        rec.change_rate, rec.wall, rec.irradiance, rec.gradient, rec.caustic, bool(settings.use_gradient),
+        bool(settings.clamp_extrapolation), np.float32(crit.s_curv), np.float32(crit.irradiance_change),
+        np.float32(crit.front_tolerance), bool(emit), e_sum, c_sum, w_sum, count, used)
+    if emit:
+        return pq, pr, pw
+    _store_irradiance(result, di, e_sum, c_sum, w_sum, count)
+    return used
+
+
+def _store_irradiance(result, di, e_sum, c_sum, w_sum, count):
     safe = np.maximum(w_sum, 1e-30)[:, None]
     result.irradiance[di] = e_sum / safe
     result.caustic[di] = c_sum / safe
     result.count[di] = count
     result.weight[di] = np.where(count > 0, w_sum / np.maximum(count, 1), 0.0)
+
+
+def _reduce_irradiance(rec, settings, s, di, pairs, result):
+    """``_lookup_irradiance``'s sums from its emitted pairs (after the leak guard zeroed some).
+    Returns each record's uses."""
+    pq, pr, pw = pairs
+    m = len(di)
+    e_sum, c_sum, w_sum = np.zeros((m, 3)), np.zeros((m, 3)), np.zeros(m)
+    count = np.zeros(m, np.int64)
+    used = np.zeros(len(rec), np.int32)
+    _reduce_kernel(pq, pr, pw, np.ascontiguousarray(s.p[di], np.float32), rec.position, rec.irradiance,
+                   rec.gradient, rec.caustic, bool(settings.use_gradient), bool(settings.clamp_extrapolation),
+                   e_sum, c_sum, w_sum, count, used)
+    _store_irradiance(result, di, e_sum, c_sum, w_sum, count)
     return used
 
 
-def _lookup_glossy(store, materials, crit, s, gi, result):
-    """The glossy part of ``lookup`` at the points ``gi`` (section 4.2.2: the leaf of omega only)."""
+# Pairs of a query point and a record nearer than this many ray offsets need no leak-guard ray.
+LEAK_GUARD_NEAR = 4.0
+
+
+def _leak_guard(tracer, rec, s, pair_sets):
+    """The leak guard (``ILVSettings.leak_guard``): one occlusion ray per valid (point, record)
+    pair, from the point A offset along its normal to the record's position B offset along the
+    record's normal (pairs nearer than ``LEAK_GUARD_NEAR`` offsets need none); occluded pairs get w = 0 in place (they stop counting: ``covered`` may then
+    ask for records on A's side). ``pair_sets``: (rows of ``s``, records, w) arrays; every pair of
+    them is traced in one batch."""
+    q = np.concatenate([rows for rows, _, _ in pair_sets])
+    r = np.concatenate([recs for _, recs, _ in pair_sets])
+    if len(q) == 0:
+        return
+    a_p, a_n = np.asarray(s.p, np.float32)[q], np.asarray(s.ns, np.float32)[q]
+    b_p, b_n = rec.position[r], rec.normal[r]
+    eps = np.maximum(offset_distances(a_p, a_n), offset_distances(b_p, b_n))
+    # on a convex surface the chord from A to B dips below it: by |AB| angle(n_A, n_B) / 8 on a
+    # sphere, by up to |AB| |n_A - n_B| / 4 over a crease (all the bend at one edge); both ends are
+    # lifted by twice that along their normals, so a record is not hidden by its own surface
+    # (the curvature criterion keeps the angle under 26 degrees; on a plane the lift is the offset)
+    dist = np.linalg.norm(b_p - a_p, axis=1)
+    lift = (eps + 0.5 * dist * np.linalg.norm(a_n - b_n, axis=1))[:, None]
+    a_o = a_p + a_n * lift
+    d = (b_p + b_n * lift) - a_o
+    far = dist > LEAK_GUARD_NEAR * eps
+    fi = np.nonzero(far)[0]
+    hidden = np.zeros(len(q), bool)
+    if len(fi):
+        hidden[fi] = tracer.occluded(a_o[fi], d[fi], np.full(len(fi), 1.0, np.float32))
+    at = 0
+    for _, _, w in pair_sets:
+        w[hidden[at:at + len(w)]] = 0.0
+        at += len(w)
+
+
+def _glossy_pairs(store, materials, crit, s, gi):
+    """The valid (point, record, w) pairs of the glossy part of ``lookup`` at the points ``gi``
+    (section 4.2.2: the leaf of omega only); points as rows of ``s``."""
     rec = store.records
     q, r = store.glossy.contains(s.p[gi], s.wo[gi])
     sel = gi[q]
     same = rec.material[r] == s.mat[sel]
-    q, r, sel = q[same], r[same], sel[same]
+    sel, r = sel[same], r[same]
     w = spatial_weight_rate(crit, s.p[sel], s.ns[sel], rec.position[r], rec.normal[r], rec.radius[r],
                             rec.change_rate[r], rec.wall[r])
     w = w * directional_weight(crit, s.wo[sel], rec.sigma[r])
     keep = w > 0
-    q, r, w = q[keep], r[keep], w[keep]
+    return sel[keep], r[keep], w[keep]
+
+
+def _reduce_glossy(materials, rec, s, gi, pairs, result):
+    """The glossy part of ``lookup`` from its pairs (w = 0 pairs do not count)."""
+    sel, r, w = pairs
+    keep = w > 0
+    sel, r, w = sel[keep], r[keep], w[keep]
+    at = np.full(len(s.p), -1, np.int64)
+    at[gi] = np.arange(len(gi))
+    q = at[sel]
     m = len(gi)
     # each record's light vector (D_i, M_i) evaluated at its own normal and direction sigma_i
     # gives the glossy radiance it measured; the directional weight keeps sigma_i within S_dir
@@ -159,15 +246,70 @@ def _lookup_glossy(store, materials, crit, s, gi, result):
         result.weight[g_only] = np.where(count[only] > 0, wsum[only, 0] / np.maximum(count[only], 1), 0.0)
 
 
+@jit.helper
+def _accumulate(i, pr, pw, a, b, ax, ay, az, b_pos, b_e, b_grad, b_caus, use_gradient, clamp,
+                e_sum, c_sum, w_sum, count, used):
+    """Point i's sums over its valid pairs a..b (records ``pr``, weights ``pw``; w <= 0 skipped):
+    w, w E (extrapolated by the gradient, never below 0; with ``clamp`` within [min, max] of the
+    pairs' own E per channel) and w Ec."""
+    lo0, lo1, lo2 = np.float32(np.inf), np.float32(np.inf), np.float32(np.inf)
+    hi0, hi1, hi2 = np.float32(-np.inf), np.float32(-np.inf), np.float32(-np.inf)
+    if clamp:
+        for e in range(a, b):
+            if pw[e] > 0:
+                r = pr[e]
+                lo0, hi0 = min(lo0, b_e[r, 0]), max(hi0, b_e[r, 0])
+                lo1, hi1 = min(lo1, b_e[r, 1]), max(hi1, b_e[r, 1])
+                lo2, hi2 = min(lo2, b_e[r, 2]), max(hi2, b_e[r, 2])
+    for e in range(a, b):
+        w = pw[e]
+        if not w > 0:
+            continue
+        r = pr[e]
+        ddx, ddy, ddz = ax - b_pos[r, 0], ay - b_pos[r, 1], az - b_pos[r, 2]
+        for c in range(3):
+            ec = b_e[r, c]
+            if use_gradient:
+                ec = max(ec + (b_grad[r, c, 0] * ddx + b_grad[r, c, 1] * ddy + b_grad[r, c, 2] * ddz),
+                         np.float32(0.0))
+                if clamp:
+                    lo = lo0 if c == 0 else (lo1 if c == 1 else lo2)
+                    hi = hi0 if c == 0 else (hi1 if c == 1 else hi2)
+                    ec = min(max(ec, lo), hi)
+            e_sum[i, c] += w * ec
+            c_sum[i, c] += w * b_caus[r, c]
+        w_sum[i] += w
+        count[i] += 1
+        used[r] += 1
+
+
+@jit.kernel
+def _reduce_kernel(pq, pr, pw, a_pos, b_pos, b_e, b_grad, b_caus, use_gradient, clamp, e_sum, c_sum, w_sum,
+                   count, used):
+    """``_accumulate`` over pairs sorted by point (``pq``), one run of pairs per point."""
+    a = 0
+    n = pq.shape[0]
+    while a < n:
+        i = pq[a]
+        b = a
+        while b < n and pq[b] == i:
+            b += 1
+        _accumulate(i, pr, pw, a, b, a_pos[i, 0], a_pos[i, 1], a_pos[i, 2], b_pos, b_e, b_grad, b_caus,
+                    use_gradient, clamp, e_sum, c_sum, w_sum, count, used)
+        a = b
+
+
 @jit.kernel
 def _irradiance_kernel(p, a_pos, a_nrm, h0, levels, keys0, ids0, sph0, keys1, ids1, sph1, b_pos, b_nrm, b_radius,
-                       b_rate, b_wall, b_e, b_grad, b_caus, use_gradient, s_curv, irradiance_change, front_tolerance,
-                       e_sum, c_sum, w_sum, count, used):
+                       b_rate, b_wall, b_e, b_grad, b_caus, use_gradient, clamp, s_curv, irradiance_change,
+                       front_tolerance, emit, e_sum, c_sum, w_sum, count, used):
     """For each point (``p`` relative to the index's origin; ``a_pos``, ``a_nrm`` in world space):
-    the records whose spheres contain it (each level's cell, in both tables), their weights w_B,
-    and the sums of w, w E (extrapolated by the gradient) and w Ec over the valid ones. The
-    records are met level by level, table by table, entry by entry.
-    Neighbouring points mostly share cells: a table's range for a key is searched once per run."""
+    the records whose spheres contain it (each level's cell, in both tables) and their weights w_B;
+    then either the sums of w, w E and w Ec over the valid ones (``_accumulate``), or, with
+    ``emit``, the valid pairs (point, record, w) returned for a later pass (the leak guard).
+    Returns the pairs (empty without ``emit``). The records are met level by level, table by
+    table, entry by entry. Neighbouring points mostly share cells: a table's range for a key is
+    searched once per run."""
     keys_t = (keys0, keys1)
     ids_t = (ids0, ids1)
     sph_t = (sph0, sph1)
@@ -176,10 +318,17 @@ def _irradiance_kernel(p, a_pos, a_nrm, h0, levels, keys0, ids0, sph0, keys1, id
     have = np.zeros(slots, np.bool_)
     lo = np.zeros(slots, np.int64)
     hi = np.zeros(slots, np.int64)
+    cap = 64 if not emit else max(64, 16 * p.shape[0])
+    pq = np.empty(cap if emit else 0, np.int64)
+    pr = np.empty(cap, np.int64)
+    pw = np.empty(cap, np.float32)
+    m = 0  # pairs kept (emit) / of the current point
     for i in range(p.shape[0]):
         x, y, z = np.float32(p[i, 0]), np.float32(p[i, 1]), np.float32(p[i, 2])
         ax, ay, az = a_pos[i, 0], a_pos[i, 1], a_pos[i, 2]
         anx, any_, anz = a_nrm[i, 0], a_nrm[i, 1], a_nrm[i, 2]
+        start = m if emit else 0
+        m = start
         for li in range(levels.shape[0]):
             key = cell_key(p[i, 0], p[i, 1], p[i, 2], 0, h0 * 2.0 ** levels[li], levels[li])
             for t in range(2):
@@ -203,14 +352,23 @@ def _irradiance_kernel(p, a_pos, a_nrm, h0, levels, keys0, ids0, sph0, keys1, id
                                               s_curv, irradiance_change, front_tolerance)
                     if not w > 0:
                         continue
-                    ddx, ddy, ddz = ax - b_pos[r, 0], ay - b_pos[r, 1], az - b_pos[r, 2]
-                    for c in range(3):
-                        ec = b_e[r, c]
-                        if use_gradient:
-                            ec = max(ec + (b_grad[r, c, 0] * ddx + b_grad[r, c, 1] * ddy + b_grad[r, c, 2] * ddz),
-                                     np.float32(0.0))
-                        e_sum[i, c] += w * ec
-                        c_sum[i, c] += w * b_caus[r, c]
-                    w_sum[i] += w
-                    count[i] += 1
-                    used[r] += 1
+                    if m == pr.shape[0]:
+                        cap = 2 * pr.shape[0]
+                        r2, w2 = np.empty(cap, np.int64), np.empty(cap, np.float32)
+                        r2[:m], w2[:m] = pr[:m], pw[:m]
+                        pr, pw = r2, w2
+                        if emit:
+                            q2 = np.empty(cap, np.int64)
+                            q2[:m] = pq[:m]
+                            pq = q2
+                    if emit:
+                        pq[m] = i
+                    pr[m] = r
+                    pw[m] = w
+                    m += 1
+        if not emit:
+            _accumulate(i, pr, pw, 0, m, ax, ay, az, b_pos, b_e, b_grad, b_caus, use_gradient, clamp,
+                        e_sum, c_sum, w_sum, count, used)
+    if emit:
+        return pq[:m].copy(), pr[:m].copy(), pw[:m].copy()
+    return pq[:0].copy(), pr[:0].copy(), pw[:0].copy()

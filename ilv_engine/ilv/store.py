@@ -18,6 +18,7 @@ import threading
 
 import numpy as np
 
+from .clamping import neighbour_clamp
 from .icosahedron import GlossyIndex
 from .records import Records
 from .spatial import SpatialIndex
@@ -44,10 +45,18 @@ class RecordStore:
     def __len__(self):
         return len(self.records)
 
-    def insert(self, fields, glossy):
+    def insert(self, fields, glossy, clamp_floor=None):
         """Append records (``fields``: arrays by ``records.FIELDS`` name, ``change_rate`` included)
-        and enter them in the indexes, the ones where ``glossy`` also by direction. Returns their ids."""
+        and enter them in the indexes, the ones where ``glossy`` also by direction. Returns their ids.
+
+        ``clamp_floor`` (a world radius; None: off): neighbour clamping (``clamping``) of the new
+        records' radii and their neighbours', never below that radius."""
         with self.lock:
+            if clamp_floor is not None:
+                radius, shrink, shrunk = neighbour_clamp(self.spatial, self.records, fields["position"],
+                                                         fields["radius"], clamp_floor)
+                fields = dict(fields, radius=radius)
+                self.records.radius[shrink] = shrunk
             ids = self.records.append(**fields)
             self.spatial.insert(ids, fields["position"], fields["radius"])
             if glossy.any():
