@@ -10,7 +10,8 @@ window). Each ``step`` takes a camera and a budget and returns the next image:
 
 While the camera stays still the render cache keeps refining: the chosen pixels
 (oldest first) get new samples that are averaged into their points, so the image
-converges to the F12 image of that view.
+converges to the F12 image of that view, and (``ILVSettings.refresh_age``) gathers old ILV
+records of that view again (``ilv/refresh.py``).
 The image shown is filtered with the scene's pixel filter (``render_cache/reconstruction``).
 """
 from __future__ import annotations
@@ -27,8 +28,9 @@ import numpy as np
 from .camera import generate_rays, inverse4, project, view_problem
 from .edits import edit_region
 from .ilv import ILVCache, ILVSettings, RecordPolicy
+from .ilv.refresh import ViewRefresh
 from .integrator import COMPONENTS, RenderContext, render_image, shade_pixels
-from .render_cache.points import PointCache
+from .render_cache.points import PointCache, relative_change
 from .render_cache.priority import choose_samples, priority_image
 from .render_cache.reconstruction import pixel_filter
 from .render_cache.holes import fill_holes
@@ -155,6 +157,7 @@ class ViewportSession:
         """Drop every cached point and ILV record (the scene and its ray tracer stay)."""
         self._stats_mark = None  # the ILV cache's counters when the last frame ended (see step)
         self.cache = None
+        self._refresh = ViewRefresh()
         self.last_frame = self.last_priority = None
         self._edits = []
         if self.method == "ilv":
@@ -313,6 +316,7 @@ class ViewportSession:
             self.view_id += 1
         if self.cache is not None:
             self.cache.set_camera(camera)
+            self.cache.frame += 1  # the records' ``created`` counts viewport frames
         frame = reproject(self.points, camera, view=self.view_id, occluded=self._occluded,
                           suspect=self._suspect(camera), threads=self._threads)
         # few points (a wide disocclusion, a scene edit, the first picture): the holes are filled
@@ -324,9 +328,10 @@ class ViewportSession:
             # hole filling writes its colours: side by side
             count = self._sample_count(npx, fraction, budget_ms)
             use_weight = self.cache is not None
+            st = self.settings
 
             def prioritize():
-                p = priority_image(frame, use_weight=use_weight, still=still)
+                p = priority_image(frame, use_weight, still, st.priority_edges, st.priority_change, self.points)
                 return p, choose_samples(p, count, self.rng)
 
             prio = self._pool.submit(prioritize)
@@ -354,13 +359,16 @@ class ViewportSession:
         # in order.
         defer = DEFER_RECORDS and self.cache is not None and not still and not first and self.settings.threads >= 2
         policy = RecordPolicy(budget, defer)
-        radiance, position, weight, normal = self._shade(camera, idx, still, policy)
+        radiance, position, weight, normal, obj = self._shade(camera, idx, still, policy)
         if policy.deferred:
             self._defer_records(policy.deferred, camera, budget)
+        if self.cache is not None:  # records this still view used gathered again (``ilv/refresh``)
+            self._refresh.after_frame(self.cache, self.view_id, still, self.rng)
         self._last_shade_s = time.perf_counter() - t_shade
         if len(idx):
             self._sec_per_pixel = self._last_shade_s / len(idx)
         image = frame.color
+        change = relative_change(radiance, image.reshape(-1, 3)[idx], frame.point.ravel()[idx] >= 0)
         self.points.grow_older()  # every point ages a frame; the ones computed now start at 0
         # progressive refinement while the camera stays: average into the pixel's own point
         if still:
@@ -370,7 +378,7 @@ class ViewportSession:
         else:
             refine = np.zeros(len(idx), bool)
         new = ~refine
-        self.points.add(position[new], radiance[new], weight[new], view=self.view_id, normal=normal[new])
+        self.points.add(position[new], radiance[new], weight[new], obj[new], self.view_id, normal[new], change[new])
         flat = image.reshape(-1, 3)
         flat[idx] = radiance
         if sparse and len(idx) < npx:  # fill the holes from the points and this frame's samples
@@ -413,8 +421,8 @@ class ViewportSession:
         return int(np.clip(round(fraction * npx), 1, npx))
 
     def _shade(self, camera, idx, still=False, policy=None):
-        """Radiance, reprojection position, ILV weight W and the seen side's geometric normal of the
-        pixels ``idx`` (one sample each, with ``sample_settings``' light samples when the camera is
+        """Radiance, reprojection position, ILV weight W, the seen side's geometric normal and object id of
+        the pixels ``idx`` (one sample each, with ``sample_settings``' light samples when the camera is
         ``still``, else ``motion_settings``'; background pixels get a zero normal).
 
         The pixels are shaded in chunks of at most SHADE_CHUNK (a whole first picture would
@@ -465,5 +473,8 @@ class ViewportSession:
         if hit.any():
             ng = self.ctx.tri_ng[prim[hit]]
             normal[hit] = np.where((np.einsum("ij,ij->i", ng, d[hit]) > 0)[:, None], -ng, ng)
-        return radiance, position, weights.astype(np.float32), normal
+        obj = np.full(len(idx), -1, np.int32)  # the object each point lies on (priority_edges)
+        if len(self.scene.object_index) == len(self.ctx.tri_ng):
+            obj[hit] = self.scene.object_index[prim[hit]]
+        return radiance, position, weights.astype(np.float32), normal, obj
 

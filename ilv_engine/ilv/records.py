@@ -27,13 +27,14 @@ d_avg                 f32        harmonic mean distance to the surfaces the gath
 radius                f32        validity radius: min(d_avg, nearest gather hit, curvature limit)
 curvature             f32        |dn/dx| of the surface at B (from the triangle's corner normals)
 material              i32        material index (glossy records serve only their material)
-created               i32        frame (or render) number of creation
+created               i32        frame (or render) number of creation (or of the last refresh, ``refresh``)
 uses                  i32        how many lookups used the record
+gathers               i32        hemisphere gathers averaged into the record (1; more after ``refresh``)
 change_rate           f32        |grad E| / E in luminance (the irradiance-change criterion's rate,
                                  derived once at insertion: lookups then need neither field)
 ====================  =========  ====================================================
 
-That is 164 bytes a record (``BYTES_PER_RECORD``).
+That is 168 bytes a record (``BYTES_PER_RECORD``).
 """
 from __future__ import annotations
 
@@ -62,6 +63,7 @@ FIELDS = {
     "material": ((), np.int32),
     "created": ((), np.int32),
     "uses": ((), np.int32),
+    "gathers": ((), np.int32),
     "change_rate": ((), np.float32),
 }
 BYTES_PER_RECORD = sum(int(np.prod(shape, dtype=np.int64)) * np.dtype(dt).itemsize for shape, dt in FIELDS.values())
@@ -147,6 +149,7 @@ def compute(ctx, rt, settings, s, rng, cancel=None, footprint=None, diagonal=1.0
         "wall": np.concatenate(out["wall"]),
         "d_avg": d_avg, "radius": radius, "curvature": kappa, "material": s.mat,
         "created": np.full(n, frame, np.int32), "uses": np.zeros(n, np.int32),
+        "gathers": np.ones(n, np.int32),
     }
     return fields
 
@@ -161,7 +164,8 @@ def validity_radius(settings, d_avg, d_min, kappa, footprint, diagonal):
         curv_limit = np.where(kappa > 0, np.arccos(st.criteria.s_curv) / kappa, np.inf)
     radius = np.minimum(st.radius_scale * d_avg, curv_limit)
     px = footprint
-    lo = st.min_radius * diagonal + np.where(np.isfinite(px), st.min_radius_pixels * px, 0.0)
+    # no pixel bound without a camera (inf): 0 there, so min_radius_pixels = 0 (the spacing off) needs no 0 * inf
+    lo = st.min_radius * diagonal + st.min_radius_pixels * np.where(np.isfinite(px), px, 0.0)
     hi = np.minimum(st.max_radius * diagonal, np.where(np.isfinite(px), st.max_radius_pixels * px, np.inf))
     radius = np.clip(radius, lo, hi)
     # Never reach across the nearest surface the gather saw (thin walls): the radius stays

@@ -8,7 +8,14 @@ Priority of a pixel, in [0, 1]:
   its neighbours' mean priority, whichever is higher (1 while the camera stays still),
 * divided by the ILV weight W its point was shaded with (section 4.4: a low W means
   the indirect light was interpolated from few or distant records); W = 0 gives the
-  maximum priority.
+  maximum priority,
+* plus ``priority_change`` times the point's last relative change (``points.relative_change``,
+  clipped to [0, 1]: where shading moves from frame to frame, a point is likely wrong again;
+  ``RenderSettings.priority_change``, 0: off),
+* at least ``priority_edges`` on an edge (``RenderSettings.priority_edges``, 0: off): a pixel whose
+  3x3 holds a point more than EDGE_DEPTH farther or nearer (relative), of a normal at a cosine
+  below EDGE_COS or on another object (the silhouettes, creases and contacts where reprojected
+  points go wrong first and the ILV interpolation leaks).
 
 The requested number of samples is then chosen by Floyd-Steinberg error diffusion
 of the priority image scaled to that total (``dither.error_diffusion``), so samples
@@ -24,8 +31,11 @@ import numpy as np
 from .. import jit
 from .points import MAX_AGE
 
+EDGE_DEPTH = 0.05  # |d_q - d_p| > EDGE_DEPTH * min(d_p, d_q): a depth edge
+EDGE_COS = 0.9     # n_p . n_q < EDGE_COS (both points with a normal): a crease
 
-def priority_image(frame, use_weight=True, still=False):
+
+def priority_image(frame, use_weight=True, still=False, edges=0.0, change=0.0, points=None):
     """The priority (H, W) float32 in [0, 1] of every pixel of ``frame`` (the rules above).
 
     A pixel without a point gets its 3x3's emptiness, or the mean priority of the points around it
@@ -36,10 +46,24 @@ def priority_image(frame, use_weight=True, still=False):
     regions, which then stayed empty for many frames. ``still`` (the camera has not moved since
     the last frame): a hole is a pixel this view has not sampled yet, and gets 1 too, so that
     refinement reaches every pixel. ``use_weight``: divide by W (the ILV method).
+
+    ``change`` (> 0, with ``frame.change``) adds that times each point's change; ``edges`` (> 0)
+    raises edge pixels to it, from the frame's depth and, given the frame's ``points`` (the
+    PointCache its slots index), their normals and object ids too (without: depth edges only).
     """
     out = np.empty(frame.point.shape, np.float32)
+    change = float(change) if frame.change is not None else 0.0
+    edges = float(edges)
+    with_points = edges > 0 and points is not None
+    none = np.zeros((1, 1), np.float32)  # an image the kernel does not read
+    change_img = np.ascontiguousarray(frame.change, np.float32) if change > 0 else none
+    depth_img = np.ascontiguousarray(frame.depth, np.float32) if edges > 0 else none
+    normal = points.normal if with_points else np.zeros((1, 3), np.float32)
+    obj = points.object if with_points else np.zeros(1, np.int32)
     _priority_kernel(np.ascontiguousarray(frame.point), np.ascontiguousarray(frame.age),
-                     np.ascontiguousarray(frame.weight), bool(use_weight), bool(still), np.float32(MAX_AGE), out)
+                     np.ascontiguousarray(frame.weight), bool(use_weight), bool(still), np.float32(MAX_AGE),
+                     np.float32(max(change, 0.0)), change_img, np.float32(max(edges, 0.0)), depth_img, with_points,
+                     normal, obj, out)
     return out
 
 
@@ -54,8 +78,34 @@ def _column_sum(p, point, y, x, H):
     return t
 
 
+@jit.helper
+def _on_edge(point, depth, with_points, normal, obj, y, x, H, W):
+    """Whether the point at (y, x) has a point in its 3x3 across a depth, normal or object edge."""
+    s = point[y, x]
+    d = depth[y, x]
+    tol = np.float32(EDGE_DEPTH)
+    for yy in range(max(y - 1, 0), min(y + 2, H)):
+        for xx in range(max(x - 1, 0), min(x + 2, W)):
+            t = point[yy, xx]
+            if t < 0 or (yy == y and xx == x):
+                continue
+            e = depth[yy, xx]
+            if abs(e - d) > tol * min(d, e):
+                return True
+            if with_points:
+                if obj[s] >= 0 and obj[t] >= 0 and obj[s] != obj[t]:
+                    return True
+                a0, a1, a2 = normal[s, 0], normal[s, 1], normal[s, 2]
+                b0, b1, b2 = normal[t, 0], normal[t, 1], normal[t, 2]
+                if ((a0 != 0 or a1 != 0 or a2 != 0) and (b0 != 0 or b1 != 0 or b2 != 0)
+                        and a0 * b0 + a1 * b1 + a2 * b2 < np.float32(EDGE_COS)):
+                    return True
+    return False
+
+
 @jit.kernel
-def _priority_kernel(point, age, weight, use_weight, still, max_age, out):
+def _priority_kernel(point, age, weight, use_weight, still, max_age, change_w, change, edges, depth, with_points,
+                     normal, obj, out):
     """``priority_image`` as three passes over the pixels (3x3 sums: the column's three, then the row's)."""
     H, W = point.shape
     one = np.float32(1.0)
@@ -87,6 +137,18 @@ def _priority_kernel(point, age, weight, use_weight, still, max_age, out):
                 w = weight[y, x]
                 v = v / max(w, np.float32(1e-6)) if w > 0 else one
             p[y, x] = v
+    # the mitigations (issue 16), a pass of their own: the loop above stays as fast without them
+    if change_w > 0 or edges > 0:
+        for y in range(H):
+            for x in range(W):
+                if point[y, x] < 0:
+                    continue
+                v = p[y, x]
+                if change_w > 0:
+                    v = v + change_w * min(max(change[y, x], np.float32(0.0)), one)
+                if edges > 0 and _on_edge(point, depth, with_points, normal, obj, y, x, H, W):
+                    v = max(v, edges)
+                p[y, x] = v
     # the holes: their 3x3's emptiness, or the mean priority of their neighbours' points
     for y in range(H):
         for x in range(W):

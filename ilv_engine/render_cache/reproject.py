@@ -44,6 +44,7 @@ class Frame:
     age: np.ndarray      # (H, W) uint8, MAX_AGE where empty
     weight: np.ndarray   # (H, W) float32 ILV weight W of the point (0 where empty)
     count: np.ndarray    # (H, W) int32 points that projected into the pixel (before z-test)
+    change: np.ndarray = None  # (H, W) float32 the point's last relative change (0 where empty; points.py)
 
     @property
     def empty(self):
@@ -130,9 +131,11 @@ def reproject(points, camera, depth_tolerance=0.1, view=None, occluded=None, sus
     color = np.zeros((H, W, 3), np.float32)
     age = np.empty((H, W), np.uint8)
     weight = np.zeros((H, W), np.float32)
-    fargs = (point2, depth2, culled, points.radiance, points.age, points.weight, color, age, weight, np.uint8(MAX_AGE))
+    change = np.zeros((H, W), np.float32)
+    fargs = (point2, depth2, culled, points.radiance, points.age, points.weight, points.change, color, age, weight,
+             change, np.uint8(MAX_AGE))
     jit.in_turns(lambda k, t: _frame_kernel(*fargs, k * H // bands, (k + 1) * H // bands), bands, threads)
-    return Frame(color, depth2, point2, age, weight, count.reshape(H, W))
+    return Frame(color, depth2, point2, age, weight, count.reshape(H, W), change)
 
 
 @jit.kernel
@@ -311,8 +314,9 @@ def _cull_kernel(point2, depth2, age, pview, normal, view, factor, test_edges, r
 
 
 @jit.kernel
-def _frame_kernel(point2, depth2, culled, radiance, age, weight, color, age_img, weight_img, max_age, y0, y1):
-    """The frame's rows ``y0`` to ``y1``: culled pixels emptied, the winners' colour, age and W."""
+def _frame_kernel(point2, depth2, culled, radiance, age, weight, change, color, age_img, weight_img, change_img,
+                  max_age, y0, y1):
+    """The frame's rows ``y0`` to ``y1``: culled pixels emptied, the winners' colour, age, W and change."""
     W = point2.shape[1]
     for y in range(y0, y1):
         for x in range(W):
@@ -325,6 +329,7 @@ def _frame_kernel(point2, depth2, culled, radiance, age, weight, color, age_img,
                 color[y, x, 0], color[y, x, 1], color[y, x, 2] = radiance[s, 0], radiance[s, 1], radiance[s, 2]
                 age_img[y, x] = age[s]
                 weight_img[y, x] = weight[s]
+                change_img[y, x] = change[s]
             else:
                 age_img[y, x] = max_age
 

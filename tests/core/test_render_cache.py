@@ -22,7 +22,7 @@ from ilv_engine.session import ViewportSession
 from oracles import render_cache as oracle
 from test_session import ILV, SETTINGS, room
 
-FIELDS = ("color", "depth", "point", "age", "weight", "count")
+FIELDS = ("color", "depth", "point", "age", "weight", "count", "change")
 
 
 @pytest.mark.parametrize("shape", [(1, 1), (5, 9), (13, 17), (32, 8)])

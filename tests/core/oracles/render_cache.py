@@ -5,7 +5,7 @@ Each function computes, array at a time, what the product's kernel computes (Wal
 
 * :func:`reproject`        ``reproject.reproject`` (z-buffer, back faces, depth culling, the edge ray test)
 * :func:`fill_holes`       ``holes.fill_holes`` (3x3 tent, 7x7 box prefilter, growth passes)
-* :func:`priority_image`   ``priority.priority_image``
+* :func:`priority_image`   ``priority.priority_image`` (age, density, W, change, edges)
 * :func:`error_diffusion`  ``dither.error_diffusion`` (the classical Floyd-Steinberg loop, in Python)
 * :func:`pixel_filter`     ``reconstruction.pixel_filter``
 * :func:`add`, :func:`grow_older`  ``points.PointCache.add`` and ``grow_older``
@@ -19,6 +19,7 @@ import numpy as np
 
 from ilv_engine.camera import inverse4, project
 from ilv_engine.render_cache.points import MAX_AGE
+from ilv_engine.render_cache.priority import EDGE_COS, EDGE_DEPTH
 from ilv_engine.render_cache.reproject import ISOLATED, Frame
 from ilv_engine.sampling import pixel_taps
 
@@ -214,7 +215,8 @@ def reproject(points, camera, depth_tolerance=0.1, view=None, occluded=None, sus
     color = np.where(has[..., None], np.take(points.radiance, slot, axis=0), np.float32(0.0))
     age = np.where(has, points.age[slot], np.uint8(MAX_AGE))
     weight = np.where(has, points.weight[slot], np.float32(0.0))
-    return Frame(color, depth2, point2, age, weight, count.reshape(H, W))
+    change = np.where(has, points.change[slot], np.float32(0.0))
+    return Frame(color, depth2, point2, age, weight, count.reshape(H, W), change)
 
 
 
@@ -318,8 +320,39 @@ def fill_holes(frame):
     return frame
 
 
-def priority_image(frame, use_weight=True, still=False):
-    """``priority.priority_image``: age, density, 1 / W; holes from their 3x3's emptiness or neighbours."""
+def _edges(frame, points=None):
+    """(H, W) bool: points with a point in their 3x3 more than EDGE_DEPTH nearer or farther (relative),
+    of another object or (both with a normal) a normal at a cosine below EDGE_COS."""
+    has = ~frame.empty
+    H, W = has.shape
+    slot = np.where(has, frame.point, 0)
+    pad = lambda a, v: np.pad(a, ((1, 1), (1, 1)) + ((0, 0),) * (a.ndim - 2), constant_values=v)  # noqa: E731
+    d, hp = pad(frame.depth.astype(np.float32), np.inf), pad(has, False)
+    if points is not None:
+        n = pad(np.where(has[..., None], points.normal[slot], np.float32(0.0)).astype(np.float32), 0.0)
+        o = pad(np.where(has, points.object[slot], -1), -1)
+    edge = np.zeros((H, W), bool)
+    centre = (slice(1, H + 1), slice(1, W + 1))
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            if dy == dx == 0:
+                continue
+            nb = (slice(1 + dy, H + 1 + dy), slice(1 + dx, W + 1 + dx))
+            both = has & hp[nb]
+            with np.errstate(invalid="ignore"):  # inf - inf between holes (not points: masked below)
+                e = np.abs(d[nb] - d[centre]) > np.float32(EDGE_DEPTH) * np.minimum(d[centre], d[nb])
+            if points is not None:
+                e |= (o[centre] >= 0) & (o[nb] >= 0) & (o[centre] != o[nb])
+                a, b = n[centre], n[nb]
+                cos = a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+                e |= (a != 0).any(-1) & (b != 0).any(-1) & (cos < np.float32(EDGE_COS))
+            edge |= both & e
+    return edge
+
+
+def priority_image(frame, use_weight=True, still=False, edges=0.0, change=0.0, points=None):
+    """``priority.priority_image``: age, density, 1 / W, + change, edges raised; holes from their 3x3's
+    emptiness or neighbours."""
     has = ~frame.empty
     p = frame.age.astype(np.float32) / MAX_AGE
     inside = _neighbour_sum(np.ones(has.shape, np.float32), BOX_3X3)  # fewer neighbours at the border
@@ -329,6 +362,11 @@ def priority_image(frame, use_weight=True, still=False):
     if use_weight:
         w = frame.weight
         p = np.where(w > 0, p / np.maximum(w, 1e-6), 1.0)
+    p = p.astype(np.float32)
+    if change > 0 and frame.change is not None:
+        p = np.where(has, p + np.float32(change) * np.clip(frame.change, 0, 1).astype(np.float32), p)
+    if edges > 0:
+        p = np.where(_edges(frame, points), np.maximum(p, np.float32(edges)), p)
     if still:
         p = np.where(has, p, 1.0)
     else:
@@ -371,7 +409,7 @@ def pixel_filter(image, filter_width=1.5, filter_type="BLACKMAN_HARRIS"):
     return out / norm[..., None]
 
 
-def add(points, position, radiance, weight=None, obj=None, view=-1, normal=None):
+def add(points, position, radiance, weight=None, obj=None, view=-1, normal=None, change=None):
     """``PointCache.add`` on ``points``: dead slots first (in slot order), then the oldest live ones."""
     n = len(position)
     if n == 0:
@@ -382,6 +420,7 @@ def add(points, position, radiance, weight=None, obj=None, view=-1, normal=None)
         weight = None if weight is None else weight[-cap:]
         obj = None if obj is None else obj[-cap:]
         normal = None if normal is None else normal[-cap:]
+        change = None if change is None else change[-cap:]
         n = cap
     free = np.nonzero(~points.alive)[0]
     if len(free) >= n:
@@ -400,6 +439,7 @@ def add(points, position, radiance, weight=None, obj=None, view=-1, normal=None)
     points.view[slots] = view
     points.mixed[slots] = False
     points.alive[slots] = True
+    points.change[slots] = 0.0 if change is None else change
     return slots
 
 
