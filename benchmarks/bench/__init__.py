@@ -1,10 +1,10 @@
 """The benchmark suite: every figure of the project in one JSON, with charts and a summary table.
 
     .venv/bin/python -m benchmarks.bench [--scenes cornell_box_1 ...] [--quick] [--out out/bench]
-                                         [--parts f12 orbit table1 scaling faults] [--f12-resolution N]
+                                         [--parts f12 orbit table1 scaling faults stability] [--f12-resolution N]
                                          [--orbit-resolution N] [--reference-samples N]
 
-(run from the repository root). Parts (all but ``faults`` run by default; one measurement after the
+(run from the repository root). Parts (all but ``faults`` and ``stability`` run by default; one measurement after the
 other), one module each:
 
 * ``f12``:    per scene, error against wall time of a whole image: the RT at a ladder of
@@ -27,6 +27,11 @@ other), one module each:
   5M-triangle sphereflake (time, peak memory, memory held after it and after a file load), 1,000
   random viewport views and a resize storm through the viewport session (frame times, frames not
   finite, exceptions, peak memory, growth).
+* ``stability``: only with ``--parts stability``: issue 16's stress cases (``sample_scenes/stress``;
+  ``--scenes`` also takes a .blend or a builder .py there): per case the F12 of rt, ilv, rt and Cycles
+  (+ OIDN) at the ilv's time (relMSE, HDR-FLIP, worst 1 %, blotch share), the case's orbit for rt, rc,
+  ilv and Cycles 1 spp with a reference of every view (error, temporal flicker against the reference
+  orbit's), and each mitigation toggled against the defaults (``stability.MITIGATIONS``).
 
 The other modules: ``common`` (scene loading, Cycles renders and references, errors, memory),
 ``profiles`` (what each mode runs), ``charts``, ``summary`` (the markdown table), ``driver``

@@ -8,7 +8,9 @@ import numpy as np
 STYLE = {"rt": ("tab:blue", "o"), "rc": ("tab:orange", "s"), "ilv": ("tab:green", "^"),
          "cycles": ("tab:gray", "x"), "cycles_oidn": ("tab:purple", "D"),
          "cycles_1spp": ("tab:gray", "x"), "cycles_1spp_oidn": ("tab:purple", "D"),
-         "diffuse": ("tab:brown", "o"), "glossy": ("tab:pink", "s")}
+         "diffuse": ("tab:brown", "o"), "glossy": ("tab:pink", "s"),
+         "rt_equal_time": ("tab:cyan", "o"), "cycles_equal_time": ("tab:gray", "x"),
+         "cycles_equal_time_oidn": ("tab:purple", "D")}
 
 
 def _plt():
@@ -130,5 +132,75 @@ def chart_scaling(sc, out):
         ax.legend(fontsize=7)
     fig.suptitle(f"scaling (memory: {sc['memory_method'].split(' (')[0]})")
     paths = _save(fig, out, "scaling")
+    plt.close(fig)
+    return paths
+
+
+# the stability part's methods, in the order of its charts and table
+STABILITY_F12 = ("rt", "ilv", "rt_equal_time", "cycles_equal_time", "cycles_equal_time_oidn")
+STABILITY_ORBIT = ("rt", "rc", "ilv", "cycles_1spp", "cycles_1spp_oidn")
+
+
+def _bars(ax, labels, series, title, log=False, target=None):
+    """Grouped bars, one group per label: ``series`` = [(name, value per label)] (None: left out)."""
+    width = 0.8 / max(len(series), 1)
+    for i, (name, values) in enumerate(series):
+        xy = [(j + (i - (len(series) - 1) / 2) * width, v) for j, v in enumerate(values) if _pos(v)]
+        if xy:
+            ax.bar([x for x, _ in xy], [v for _, v in xy], width, color=STYLE.get(name, (None,))[0], label=name)
+    if target is not None:
+        ax.axhline(target, color="red", ls="--", lw=1, label=f"target {target}")
+    ax.set_xticks(range(len(labels)))
+    ax.set_xticklabels(labels, rotation=35, ha="right", fontsize=7)
+    ax.set_title(title, fontsize=9)
+    if log:
+        ax.set_yscale("log")
+    ax.grid(True, axis="y", which="both", alpha=0.3)
+    ax.legend(fontsize=6)
+
+
+def _ratio(a, b):
+    return a / b if _pos(a) and _pos(b) else None
+
+
+def chart_stability(stab, out):
+    """The stability part: per stress case the F12 HDR-FLIP, blotch share and worst 1 % per method, the
+    orbit's flicker ratio and mean relMSE per method, and per mitigation (toggled against the defaults)
+    the change of the ILV's F12 FLIP, orbit flicker ratio and orbit relMSE: stability.png / .svg."""
+    plt = _plt()
+    cases = stab["cases"]
+    names = list(cases)
+    labels = [n.removeprefix("stress_") for n in names]
+    fig, axes = plt.subplots(2, 4, figsize=(22, 9), layout="constrained")
+
+    def per_method(part, methods, key):
+        present = [m for m in methods if any(m in cases[n][part]["methods"] for n in names)]
+        return [(m, [cases[n][part]["methods"].get(m, {}).get(key) for n in names]) for m in present]
+
+    _bars(axes[0, 0], labels, per_method("f12", STABILITY_F12, "flip"), "F12 HDR-FLIP")
+    _bars(axes[0, 1], labels, per_method("f12", STABILITY_F12, "blotch"), "F12 blotch share (3 px blur)", target=0.5)
+    _bars(axes[0, 2], labels, per_method("f12", STABILITY_F12, "worst_1pct"), "F12 relMSE of the worst 1 %", log=True)
+    _bars(axes[1, 0], labels, per_method("orbit", STABILITY_ORBIT, "flicker_ratio"),
+          "orbit flicker / the reference orbit's", log=True, target=1.5)
+    _bars(axes[1, 1], labels, per_method("orbit", STABILITY_ORBIT, "relmse_mean"), "orbit mean relMSE", log=True)
+    mits = list(stab["settings"]["mitigations"])
+    first = cases[names[0]]["mitigations"]
+    mit_labels = [f"{m} {first[m]['state']}" for m in mits]
+
+    def deltas(part, key):  # per case: the toggled run's figure over the default ilv's
+        return [(lab, [_ratio((cases[n]["mitigations"][m][part] or {}).get(key),
+                              cases[n][part]["methods"]["ilv"].get(key)) for m in mits])
+                for n, lab in zip(names, labels)]
+
+    _bars(axes[0, 3], mit_labels, deltas("f12", "flip"), "mitigation: ilv F12 FLIP toggled / default", log=True,
+          target=1.0)
+    _bars(axes[1, 2], mit_labels, deltas("orbit", "flicker_ratio"), "mitigation: ilv orbit flicker toggled / default",
+          log=True, target=1.0)
+    _bars(axes[1, 3], mit_labels, deltas("orbit", "relmse_mean"), "mitigation: ilv orbit relMSE toggled / default",
+          log=True, target=1.0)
+    s = stab["settings"]
+    fig.suptitle(f"stability: F12 {s['f12_resolution']} px (Cycles {s['f12_reference_samples']} spp reference), "
+                 f"orbit {s['orbit_resolution']} px (Cycles {s['orbit_reference_samples']} spp a view)")
+    paths = _save(fig, out, "stability")
     plt.close(fig)
     return paths

@@ -118,14 +118,27 @@ def mean(xs):
 
 
 def set_camera(scene, camera):
-    """Point the bpy scene's camera at ``camera`` (a scene.Camera with the scene camera's projection)."""
+    """Point the bpy scene's camera at ``camera`` (a scene.Camera): its view, and its magnification
+    (a zoom, ``camera.zoom_cameras``: the lens, or the orthographic scale, scaled to the projection's
+    x scale; the scene camera's shift and sensor stay)."""
     from mathutils import Matrix  # noqa: PLC0415
 
+    bpy = bpy_module()
     cam = scene.camera
     m = np.linalg.inv(camera.view_matrix)
     scale = cam.matrix_world.to_scale()
     cam.matrix_world = Matrix(m.tolist()) @ Matrix.Diagonal((scale[0], scale[1], scale[2], 1.0))
-    bpy_module().context.view_layer.update()
+    render = scene.render
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    now = np.array(cam.calc_matrix_camera(depsgraph, x=int(camera.width), y=int(camera.height),
+                                          scale_x=render.pixel_aspect_x, scale_y=render.pixel_aspect_y))
+    zoom = float(camera.projection_matrix[0, 0]) / float(now[0, 0])
+    if abs(zoom - 1.0) > 1e-6:
+        if cam.data.type == "ORTHO":
+            cam.data.ortho_scale /= zoom
+        else:
+            cam.data.lens *= zoom
+    bpy.context.view_layer.update()
 
 
 def cycles(scene, tmp, samples, denoise=False, seed=0):

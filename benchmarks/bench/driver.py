@@ -11,32 +11,39 @@ import sys
 import tempfile
 import time
 
-from .charts import chart_f12, chart_orbit, chart_scaling
+from .charts import chart_f12, chart_orbit, chart_scaling, chart_stability
 from .common import ROOT, Log, Memory, bpy_module, check_oidn, reference_frames
 from .f12 import bench_f12
 from .faults import bench_faults, fault_run, faults_markdown
 from .orbit import bench_orbit
 from .profiles import ALL_SCENES, DEFAULT_PARTS, PARTS, PROFILES, SCHEMA
 from .scaling import bench_scaling, scaling_point
-from .summary import summary_markdown
+from .stability import bench_stability
+from .summary import stability_markdown, summary_markdown
 from .table1 import table1_row
 
 
 def _profile(args):
     mode = "tiny" if (args.tiny or os.environ.get("ILV_BENCH_TINY") == "1") else ("quick" if args.quick else "full")
     prof = copy.deepcopy(PROFILES[mode])
+    prof["parts"] = [p for p in PARTS if p in (args.parts or DEFAULT_PARTS)]
     if args.scenes:
-        unknown = [s for s in args.scenes if s not in ALL_SCENES]
+        # the stability part alone also takes a .blend or a builder .py (its outputs are named by the file's stem)
+        files = prof["parts"] == ["stability"]
+        unknown = [s for s in args.scenes if s not in ALL_SCENES
+                   and not (files and s.endswith((".blend", ".py")) and os.path.isfile(s))]
         if unknown:
-            raise SystemExit(f"unknown scene(s) {', '.join(unknown)}: choose from {', '.join(ALL_SCENES)}")
+            raise SystemExit(f"unknown scene(s) {', '.join(unknown)}: choose from {', '.join(ALL_SCENES)}"
+                             + (" or a .blend / builder .py file" if files else
+                                " (files: with --parts stability alone)"))
         prof["scenes"] = list(args.scenes)
+        prof["stability"]["scenes"] = list(args.scenes)
     if args.f12_resolution:
         prof["f12"]["resolution"] = args.f12_resolution
     if args.orbit_resolution:
         prof["orbit"]["resolution"] = args.orbit_resolution
     if args.reference_samples:
         prof["f12"]["reference_samples"] = args.reference_samples
-    prof["parts"] = [p for p in PARTS if p in (args.parts or DEFAULT_PARTS)]
     if "table1" in prof["parts"] and "orbit" not in prof["parts"]:
         prof["parts"].insert(prof["parts"].index("table1"), "orbit")
     # JSON-friendly ILV ladder
@@ -50,14 +57,15 @@ def _write_outputs(data, prof, mode, out, t_start, partial):
     data["partial"] = partial
     data["charts"] = []
     notes = data["notes"] = []
-    if prof["f12"]["reference_samples"] < 2048:
+    if "f12" in prof["parts"] and prof["f12"]["reference_samples"] < 2048:
         notes.append(f"{mode} mode: the F12 reference has {prof['f12']['reference_samples']} spp (< 2048), so its "
                      "own noise floors the errors of the best images")
     o = prof["orbit"]
-    notes.append(f"orbit errors only at frames {reference_frames(o['frames'], o['reference_every'])} (every "
+    if "orbit" in prof["parts"]:
+        notes.append(f"orbit errors only at frames {reference_frames(o['frames'], o['reference_every'])} (every "
                  f"{o['reference_every']} frames and the last), each against a Cycles {o['reference_samples']} spp "
-                 "render of that frame's view")
-    if not o.get("rt_all_frames"):
+                     "render of that frame's view")
+    if "orbit" in prof["parts"] and not o.get("rt_all_frames"):
         notes.append("the orbit's RT (whose frames do not depend on each other) runs frames 0, 1 and the "
                      "reference frames only")
     notes.append("Cycles times are whole bpy.ops.render.render calls (scene sync included), CPU, threads AUTO; "
@@ -73,10 +81,12 @@ def _write_outputs(data, prof, mode, out, t_start, partial):
                 data["charts"] += chart_orbit(name, v["orbit"], out)
         if "scaling" in data:
             data["charts"] += chart_scaling(data["scaling"], out)
+        if data.get("stability", {}).get("cases"):
+            data["charts"] += chart_stability(data["stability"], out)
     except ImportError as e:
         data["charts_error"] = f"matplotlib is needed for the charts: {e}"
     data["charts"] = [os.path.relpath(p, out) for p in data["charts"]]
-    data["summary_markdown"] = summary_markdown(data) + faults_markdown(data)
+    data["summary_markdown"] = summary_markdown(data) + faults_markdown(data) + stability_markdown(data)
     with open(os.path.join(out, "bench.json"), "w") as f:
         json.dump(data, f, indent=1, default=float)
         f.write("\n")
@@ -114,6 +124,10 @@ def run(args):
             data["scaling"] = bench_scaling(prof, log, tmp)
         if "faults" in prof["parts"]:
             data["faults"] = bench_faults(prof, log, tmp)
+        if "stability" in prof["parts"]:
+            data["stability"] = {"settings": prof["stability"], "cases": {}}
+            bench_stability(prof, log, tmp, oidn, data["stability"]["cases"],
+                            save=lambda: _write_outputs(data, prof, mode, out, t_start, partial=True))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     _write_outputs(data, prof, mode, out, t_start, partial=False)
@@ -125,7 +139,9 @@ def main(argv=None):
     """Command-line entry (``python -m benchmarks.bench``); also the ``--scaling-point`` child's."""
     p = argparse.ArgumentParser(prog="python -m benchmarks.bench", description=sys.modules[__package__].__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--scenes", nargs="+", metavar="SCENE", help=f"any of {', '.join(ALL_SCENES)}; default: the paper's four")
+    p.add_argument("--scenes", nargs="+", metavar="SCENE",
+                   help=f"any of {', '.join(ALL_SCENES)} (with --parts stability alone also a .blend or a builder "
+                   ".py); default: the paper's four (stability: the stress scenes)")
     p.add_argument("--quick", action="store_true", help="small images, few points: a few minutes on 2 cores")
     p.add_argument("--tiny", action="store_true", help=argparse.SUPPRESS)  # the test suite's size
     p.add_argument("--out", default=os.path.join(ROOT, "out", "bench"), help="output folder (default out/bench)")

@@ -4,11 +4,17 @@
 (the hidden ``--tiny``, or ILV_BENCH_TINY=1) is the test suite's size. The JSON's ``settings``
 hold the profile that ran (after the command-line overrides).
 """
-from sample_scenes import PAPER_SCENES, USER_SCENES
+from sample_scenes import PAPER_SCENES, STRESS_SCENES, USER_SCENES
 
-ALL_SCENES = PAPER_SCENES + USER_SCENES  # what --scenes accepts; the profiles run the paper's by default
-PARTS = ("f12", "orbit", "table1", "scaling", "faults")
-DEFAULT_PARTS = ("f12", "orbit", "table1", "scaling")  # ``faults`` (long runs, GBs of memory) only when asked
+# what --scenes accepts (the stability part also takes a .blend or a builder .py); the profiles run the
+# paper's by default, the stability part the stress scenes
+ALL_SCENES = PAPER_SCENES + USER_SCENES + STRESS_SCENES
+PARTS = ("f12", "orbit", "table1", "scaling", "faults", "stability")
+# ``faults`` (long runs, GBs of memory) and ``stability`` (the stress cases, an hour) only when asked
+DEFAULT_PARTS = ("f12", "orbit", "table1", "scaling")
+# the stability part's mitigations (stability.MITIGATIONS), each toggled against the defaults
+_MITIGATIONS = ["neighbour_clamping", "clamp_extrapolation", "leak_guard", "screen_spacing", "refresh",
+                "priority_edges", "priority_change"]
 SCHEMA = 1
 
 # RT ladder: 16 pixel samples, 4 light samples, hemisphere cells M x N (shared by a pixel's samples).
@@ -43,6 +49,11 @@ PROFILES = {
                                     "methods": ["ilv", "rc"]},
                    "resize_storm": {"scene": "cornell_box_1", "count": 60, "max_size": 1920, "uhd_every": 20,
                                     "passes": 2, "fraction": 0.08, "methods": ["ilv"]}},
+        # issue 16's stress cases; frames None: the case's own motion (sample_scenes.stress.CASES), then
+        # hold_frames still frames of its last view
+        "stability": {"scenes": list(STRESS_SCENES), "f12_resolution": 128, "f12_reference_samples": 1024,
+                      "orbit_resolution": 96, "orbit_reference_samples": 256, "fraction": 0.08, "frames": None,
+                      "hold_frames": 6, "mitigations": list(_MITIGATIONS), "cycles_seed": 1},
     },
     "quick": {
         "scenes": list(PAPER_SCENES),
@@ -63,6 +74,9 @@ PROFILES = {
                                     "methods": ["ilv"]},
                    "resize_storm": {"scene": "cornell_box_1", "count": 30, "max_size": 960, "uhd_every": 30,
                                     "passes": 2, "fraction": 0.08, "methods": ["ilv"]}},
+        "stability": {"scenes": list(STRESS_SCENES), "f12_resolution": 64, "f12_reference_samples": 256,
+                      "orbit_resolution": 48, "orbit_reference_samples": 64, "fraction": 0.08, "frames": None,
+                      "hold_frames": 4, "mitigations": list(_MITIGATIONS), "cycles_seed": 1},
     },
     "tiny": {
         "scenes": ["cornell_box_1"],
@@ -83,6 +97,11 @@ PROFILES = {
                                     "methods": ["ilv"]},
                    "resize_storm": {"scene": "cornell_box_1", "count": 6, "max_size": 64, "uhd_every": 0,
                                     "passes": 2, "fraction": 0.2, "methods": ["ilv"]}},
+        # two cases, one of each motion kind (orbit, zoom), the motion cut to its first 4 frames
+        "stability": {"scenes": ["stress_thin_wall", "stress_zoom"], "f12_resolution": 24,
+                      "f12_reference_samples": 32, "orbit_resolution": 16, "orbit_reference_samples": 16,
+                      "fraction": 0.2, "frames": 4, "hold_frames": 2, "mitigations": list(_MITIGATIONS),
+                      "cycles_seed": 1},
         "rt_settings": {"pixel_samples": 1, "gather_m": 4, "gather_n": 8, "light_samples": 1},
         "ilv_settings": {"gather_m": 8, "gather_n": 16},
     },

@@ -118,3 +118,61 @@ def summary_markdown(data):
                 lines.append(f"| {data_kind} | {access} | "
                              + " | ".join(_f(m.get(k), "{:.0f}") for k in ("Closest", "Linear", "Cubic")) + " |")
     return "\n".join(lines) + "\n"
+
+
+def stability_markdown(data):
+    """The stability part's tables ("" when it did not run): one row per case, then the mitigations."""
+    st = data.get("stability")
+    if not st or not st.get("cases"):
+        return ""
+    s, cases = st["settings"], st["cases"]
+    f3 = "{:.3f}"
+
+    def f12(c, m, key, fmt=f3):
+        return _f(c["f12"]["methods"].get(m, {}).get(key), fmt)
+
+    def orb(c, m, key, fmt=f3):
+        return _f(c["orbit"]["methods"].get(m, {}).get(key), fmt)
+
+    cyc = "cycles_1spp_oidn" if data["oidn"].get("available") else "cycles_1spp"
+    lines = ["", f"Stability (`--parts stability`): F12 {s['f12_resolution']} px against Cycles "
+             f"{s['f12_reference_samples']} spp; rt and ilv at the defaults, rt and Cycles at the ilv's time "
+             "(Cycles + OIDN where available in parentheses). Blotch = share of the ILV's luminance error energy "
+             "that a 3 px blur keeps (noise ~0.01, a blotch ~1; target <= 0.5); worst 1 % = mean relMSE of the worst "
+             f"1 % of pixels. Orbit {s['orbit_resolution']} px (the case's motion, Cycles "
+             f"{s['orbit_reference_samples']} spp a view): mean relMSE and flicker ratio (temporal flicker over the "
+             f"reference orbit's own, target <= 1.5) of rc / ilv / {cyc.replace('_', ' ')}.", "",
+             "| case | failure | F12 FLIP rt / ilv / rt eq. time / Cycles eq. time | ILV blotch | ILV worst 1 % | "
+             "orbit relMSE rc / ilv / Cycles | flicker ratio rc / ilv / Cycles | records F12 / orbit |",
+             "|---|---|---|---|---|---|---|---|"]
+    for name, c in cases.items():
+        cyc_f12 = f12(c, "cycles_equal_time", "flip")
+        if "cycles_equal_time_oidn" in c["f12"]["methods"]:
+            cyc_f12 += f" ({f12(c, 'cycles_equal_time_oidn', 'flip')})"
+        lines.append(
+            f"| {name.removeprefix('stress_')} | {c['failure'] or '-'} | {f12(c, 'rt', 'flip')} / "
+            f"{f12(c, 'ilv', 'flip')} / {f12(c, 'rt_equal_time', 'flip')} / {cyc_f12} | "
+            f"{f12(c, 'ilv', 'blotch', '{:.2f}')} | {f12(c, 'ilv', 'worst_1pct')} | "
+            + " / ".join(orb(c, m, "relmse_mean", "{:.4f}") for m in ("rc", "ilv", cyc))
+            + " | " + " / ".join(orb(c, m, "flicker_ratio", "{:.2f}") for m in ("rc", "ilv", cyc))
+            + f" | {f12(c, 'ilv', 'records', '{}')} / {orb(c, 'ilv', 'records', '{}')} |")
+    lines += ["", "Mitigations, each toggled against the defaults (on where the default is off): the ilv's figures "
+              "default -> toggled (F12 only for the ILV records' own; the held view's relMSE = the last of "
+              f"{s.get('hold_frames', 0)} still frames after the motion):", "",
+              "| case | mitigation | F12 FLIP | F12 blotch | F12 seconds | orbit relMSE | flicker ratio | "
+              "held view relMSE | orbit ms (median) | records |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, c in cases.items():
+        base_f, base_o = c["f12"]["methods"]["ilv"], c["orbit"]["methods"]["ilv"]
+        for m, v in c["mitigations"].items():
+            f, o = v["f12"] or {}, v["orbit"]
+
+            def pair(a, b, key, fmt=f3):
+                return f"{_f(a.get(key), fmt)} -> {_f(b.get(key), fmt)}" if b else "-"
+
+            lines.append(
+                f"| {name.removeprefix('stress_')} | {m} {v['state']} | {pair(base_f, f, 'flip')} | "
+                f"{pair(base_f, f, 'blotch', '{:.2f}')} | {pair(base_f, f, 'seconds', '{:.2f}')} | "
+                f"{pair(base_o, o, 'relmse_mean', '{:.4f}')} | {pair(base_o, o, 'flicker_ratio', '{:.2f}')} | "
+                f"{pair(base_o.get('hold', {}), o.get('hold'), 'relmse_last', '{:.4f}')} | "
+                f"{pair(base_o, o, 'ms_median_next', '{:.0f}')} | {pair(base_o, o, 'records', '{}')} |")
+    return "\n".join(lines) + "\n"
