@@ -221,6 +221,9 @@ def temporal_flicker(images, cameras, tracer, references=None, static_tolerance=
     reference = None if refs is None else mean(ref_pair)
     ratio = None
     if reference is not None:
-        ratio = flicker / reference if reference > 0 else (1.0 if flicker == 0 else float("inf"))
+        if not (np.isfinite(reference) and np.isfinite(flicker)):
+            ratio = float("nan")  # no pair had a mask (nothing static in view), or a NaN image
+        else:
+            ratio = flicker / reference if reference > 0 else (1.0 if flicker == 0 else float("inf"))
     return {"flicker": flicker, "per_pair": per_pair, "reference_flicker": reference, "ratio": ratio,
             "mask_share": float(np.mean(shares))}

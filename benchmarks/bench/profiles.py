@@ -74,8 +74,8 @@ PROFILES = {
                                     "methods": ["ilv"]},
                    "resize_storm": {"scene": "cornell_box_1", "count": 30, "max_size": 960, "uhd_every": 30,
                                     "passes": 2, "fraction": 0.08, "methods": ["ilv"]}},
-        "stability": {"scenes": list(STRESS_SCENES), "f12_resolution": 64, "f12_reference_samples": 256,
-                      "orbit_resolution": 48, "orbit_reference_samples": 64, "fraction": 0.08, "frames": None,
+        "stability": {"scenes": list(STRESS_SCENES), "f12_resolution": 64, "f12_reference_samples": 1024,
+                      "orbit_resolution": 48, "orbit_reference_samples": 256, "fraction": 0.08, "frames": None,
                       "hold_frames": 4, "mitigations": list(_MITIGATIONS), "cycles_seed": 1},
     },
     "tiny": {

@@ -233,3 +233,16 @@ def test_bad_input_is_named():
         flicker.temporal_flicker([img, np.zeros((10, 10, 3))], cams, tr)
     with pytest.raises(ValueError, match="references"):
         flicker.temporal_flicker([img, img], cams, tr, references=[img])
+
+
+def test_a_view_of_nothing_has_no_flicker_figures():
+    # cameras far outside the room looking away from it see no surface: no pair has a mask, so
+    # every figure is NaN (was: a ratio of inf)
+    sc = scene()
+    cam = Camera.look_at((0.0, -30.0, 1.0), (0.0, -60.0, 1.0), fov_deg=40, width=16, height=12)
+    tracer = Tracer(sc.triangles, threads=1)
+    cams = orbit_cameras(cam, sc, 3, 2.0)
+    frames = [np.zeros((12, 16, 3)) for _ in cams]
+    out = flicker.temporal_flicker(frames, cams, tracer, references=frames)
+    assert out["mask_share"] == 0.0
+    assert np.isnan(out["flicker"]) and np.isnan(out["reference_flicker"]) and np.isnan(out["ratio"])
