@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import resource
 import sys
@@ -169,25 +168,21 @@ def check_oidn(tmp):
     return out
 
 
-def view_reference(name, scene, camera, samples, tmp):
-    """Cycles reference of one orbit view, cached beside the F12 references (reference.CACHE)."""
+def view_reference(spec, scene, camera, samples, tmp):
+    """Cycles reference of one orbit view of scene ``spec`` (a sample name, .blend or builder), cached
+    beside the F12 references (``reference.cached_render``: re-rendered when the scene's file changed)."""
     from ilv_engine.blender import reference  # noqa: PLC0415
-    from ilv_engine.imageio import read_rgb  # noqa: PLC0415
 
-    digest = hashlib.sha1(np.round(np.asarray(camera.view_matrix, np.float64), 6).tobytes()
-                          + np.round(np.asarray(camera.projection_matrix, np.float64), 6).tobytes()).hexdigest()[:12]
-    key = f"{name}_{camera.width}x{camera.height}_{samples}spp_seed0_view{digest}"
-    exr, meta = os.path.join(reference.CACHE, key + ".exr"), os.path.join(reference.CACHE, key + ".json")
-    cached = os.path.exists(exr) and os.path.exists(meta)
-    if not cached:
+    view = hashlib.sha1(np.round(np.asarray(camera.view_matrix, np.float64), 6).tobytes()
+                        + np.round(np.asarray(camera.projection_matrix, np.float64), 6).tobytes()).hexdigest()[:12]
+    key = reference.reference_key(spec, camera.width, camera.height, samples, 0, view=view)
+
+    def render(path):
         set_camera(scene, camera)
-        stats = reference.render_cycles(scene, exr + ".tmp.exr", samples=samples, seed=0)
-        os.replace(exr + ".tmp.exr", exr)
-        with open(meta, "w") as f:
-            json.dump(stats, f)
-    with open(meta) as f:
-        stats = json.load(f)
-    return read_rgb(exr), {"samples": samples, "seconds": stats.get("seconds"), "cached": cached, "key": key}
+        return reference.render_cycles(scene, path, samples=samples, seed=0)
+
+    img, stats = reference.cached_render(key, reference.scene_digest(spec), render)
+    return img, {"samples": samples, "seconds": stats.get("seconds"), "cached": stats["cached"], "key": key}
 
 
 def reference_frames(frames, every):

@@ -1,7 +1,6 @@
 """The F12 part: error of a whole image against its wall time, per scene (relMSE eps 0.01, HDR-FLIP)."""
 from __future__ import annotations
 
-import os
 import time
 
 from ilv_engine.blender import reference
@@ -18,9 +17,9 @@ def bench_f12(name, prof, log, tmp, oidn):
     """Error against time of whole images (RT ladder, ILV ladder, Cycles +- OIDN) against one Cycles reference."""
     cfg = prof["f12"]
     res, spp = cfg["resolution"], cfg["reference_samples"]
-    key = f"{name}_{res}x{res}_{spp}spp_seed0"
-    cached = os.path.exists(os.path.join(reference.CACHE, key + ".exr"))
+    key = reference.reference_key(name, res, res, spp)
     ref, ref_stats = reference.cached_reference(name, (res, res), spp, load_scene)
+    cached = ref_stats["cached"]
     log(f"{name} f12 reference {spp} spp ({'cached' if cached else 'rendered'}, {ref_stats.get('seconds', 0):.1f} s)")
     scene = load(name, res)
     model = export()

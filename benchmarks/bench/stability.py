@@ -21,7 +21,6 @@ and each mitigation toggled against the defaults.
 """
 from __future__ import annotations
 
-import os
 import time
 
 import numpy as np
@@ -120,9 +119,9 @@ def bench_f12(spec, cfg, prof, log, tmp, oidn):
     """The F12 figures of one case (methods at defaults and at equal time) and of its F12 mitigations."""
     name = scene_name(spec)
     res, spp = cfg["f12_resolution"], cfg["f12_reference_samples"]
-    key = f"{name}_{res}x{res}_{spp}spp_seed0"
-    cached = os.path.exists(os.path.join(reference.CACHE, key + ".exr"))
+    key = reference.reference_key(spec, res, res, spp)
     ref, ref_stats = reference.cached_reference(spec, (res, res), spp, load_scene)
+    cached = ref_stats["cached"]
     scene = load(spec, res)
     model = export()
     st, ilv = _settings(prof)
@@ -218,7 +217,7 @@ def bench_orbit(spec, cfg, prof, log, tmp, oidn):
     cams = path + [path[-1]] * hold  # the same Camera object: the session sees a still view
     refs, metas = [], []
     for cam in path:
-        img, meta = view_reference(name, scene, cam, cfg["orbit_reference_samples"], tmp)
+        img, meta = view_reference(spec, scene, cam, cfg["orbit_reference_samples"], tmp)
         refs.append(img)
         metas.append(meta)
     refs += [refs[-1]] * hold
