@@ -16,6 +16,7 @@ The image shown is filtered with the scene's pixel filter (``render_cache/recons
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import threading
@@ -25,23 +26,27 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .camera import generate_rays, inverse4, project, view_problem
+from .camera import inverse4, view_problem
 from .edits import edit_region
 from .ilv import ILVCache, ILVSettings, RecordPolicy
 from .ilv.refresh import ViewRefresh
-from .integrator import COMPONENTS, RenderContext, render_image, shade_pixels
+from .integrator import RenderContext, render_image, shade_pixels
 from .render_cache.points import PointCache, relative_change
 from .render_cache.priority import choose_samples, priority_image
 from .render_cache.reconstruction import pixel_filter
 from .render_cache.holes import fill_holes
 from .render_cache.reproject import Frame, reproject
+from .render_cache.samples import SHADE_CHUNK, occluded, sample_count, shade_samples
 from .settings import RenderSettings
 
 log = logging.getLogger("ilv_preview")
 
 METHODS = ("rt", "rc", "ilv")
-SHADE_CHUNK = 16384  # pixels shaded in one batch
 SPARSE_FRAME = 0.3   # share of pixels without a point above which holes are filled after shading
+# settings a change of which takes effect on the next frame, every point and record kept: the render
+# cache's priority (RenderSettings) and the record refresh (ILVSettings); neither changes a sample
+NEXT_FRAME = ("priority_edges", "priority_change")
+NEXT_FRAME_ILV = ("refresh_age", "refresh_per_frame")
 
 
 @dataclass
@@ -82,6 +87,8 @@ class ViewportSession:
         self._sec_per_pixel = None
         self._last_shade_s = 0.0
         self._overhead_s = 0.0  # the last frame's time outside shading (reprojection, priority ...)
+        self._refresh_s = 0.0   # ... and outside the record refresh (``_refresh_records``)
+        self._t_frame = 0.0     # when the frame being made began
         self.points = None
         self._edits = []  # (new boxes, first view after the edit) of recent object edits (update_scene)
         self.display_filter = True  # filter the shown image with the pixel filter (reconstruction.py)
@@ -91,6 +98,7 @@ class ViewportSession:
         self._records_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ilv-records")
         self._records_jobs = []  # its work not yet joined, oldest first
         self._records_stop = threading.Event()  # ends the newest job (the older ones have theirs set)
+        self._refresh = ViewRefresh()  # a still view's old records gathered again (``ilv/refresh``)
         self.set_scene(scene)
 
     def _apply_settings(self, settings, method, ilv_settings):
@@ -119,12 +127,20 @@ class ViewportSession:
         """New render settings (the viewport re-reads them on every update, as Cycles does).
 
         If anything differs, the next frame uses them: every cached point and ILV record is
-        dropped (they were computed with the old settings), the ray tracer is kept. Returns
-        whether anything changed."""
+        dropped (they were computed with the old settings), the ray tracer is kept; a change of
+        only ``NEXT_FRAME`` / ``NEXT_FRAME_ILV`` settings keeps them (dragging Edge Priority does
+        not restart the image). Returns whether anything changed."""
         method = method or self.method
         ilv_settings = ilv_settings or self.ilv_settings
         if (settings, method, ilv_settings) == (self.settings, self.method, self.ilv_settings):
             return False
+        if method == self.method and _differ_only(settings, self.settings, NEXT_FRAME) \
+                and _differ_only(ilv_settings, self.ilv_settings, NEXT_FRAME_ILV):
+            self._apply_settings(settings, method, ilv_settings)
+            if self.cache is not None:  # (its key leaves the refresh out: ``ILVCache.key_for``)
+                self.cache.settings = self.ilv_settings
+                self.cache.rebind(self.ctx, self.sample_settings)
+            return True
         self._join_records()
         threads = self._threads
         self._apply_settings(settings, method, ilv_settings)
@@ -157,7 +173,7 @@ class ViewportSession:
         """Drop every cached point and ILV record (the scene and its ray tracer stay)."""
         self._stats_mark = None  # the ILV cache's counters when the last frame ended (see step)
         self.cache = None
-        self._refresh = ViewRefresh()
+        self._refresh = ViewRefresh()  # (the old one joined: ``_join_records``)
         self.last_frame = self.last_priority = None
         self._edits = []
         if self.method == "ilv":
@@ -229,11 +245,15 @@ class ViewportSession:
     def _join_records(self):
         """End the records thread's work on what moving frames left to later
         (``_render_cache_step``): it finishes the call it is in; the points it had no time for are
-        sampled again (their W is 0). Re-raises what that work raised."""
+        sampled again (their W is 0); a record refresh ends after its batch. Re-raises what that
+        work raised."""
         self._records_stop.set()
         jobs, self._records_jobs = self._records_jobs, []
-        for job in jobs:
-            job.result()
+        try:
+            self._refresh.join()
+        finally:
+            for job in jobs:
+                job.result()
 
     def _defer_records(self, pending, camera, budget):
         """Hand the points a moving frame filed to the records thread; the work the frame before
@@ -265,7 +285,7 @@ class ViewportSession:
         """The next image of ``camera``. A view that cannot be rendered (``camera.view_problem``: NaN,
         a zero scale, a singular projection, no pixels) gives a black frame whose stats' "message"
         says why; it changes no cache, and the next good view goes on from the last good one."""
-        t0 = time.perf_counter()
+        t0 = self._t_frame = time.perf_counter()
         problem = None if camera is self._camera else view_problem(camera)  # (a still view: checked once)
         if problem is not None:
             return self._black_frame(camera, problem, t0)
@@ -280,7 +300,7 @@ class ViewportSession:
         else:
             image, pixels = self._render_cache_step(camera, fraction, budget_ms)
         if self.method != "rt":
-            self._overhead_s = max(time.perf_counter() - t0 - self._last_shade_s, 0.0)
+            self._overhead_s = max(time.perf_counter() - t0 - self._last_shade_s - self._refresh_s, 0.0)
         self._camera = camera
         self.frame_index += 1
         stats = {"ms": 1000 * (time.perf_counter() - t0), "pixels": int(pixels), "frame": self.frame_index - 1,
@@ -362,11 +382,10 @@ class ViewportSession:
         radiance, position, weight, normal, obj = self._shade(camera, idx, still, policy)
         if policy.deferred:
             self._defer_records(policy.deferred, camera, budget)
-        if self.cache is not None:  # records this still view used gathered again (``ilv/refresh``)
-            self._refresh.after_frame(self.cache, self.view_id, still, self.rng)
         self._last_shade_s = time.perf_counter() - t_shade
         if len(idx):
             self._sec_per_pixel = self._last_shade_s / len(idx)
+        self._refresh_records(still, budget_ms)
         image = frame.color
         change = relative_change(radiance, image.reshape(-1, 3)[idx], frame.point.ravel()[idx] >= 0)
         self.points.grow_older()  # every point ages a frame; the ones computed now start at 0
@@ -389,6 +408,18 @@ class ViewportSession:
             return self._display(fill_holes(both).color), len(idx)
         return self._display(flat.reshape(H, W, 3)), len(idx)
 
+    def _refresh_records(self, still, budget_ms):
+        """The records this still view used gathered again (``ilv/refresh``): on the records thread
+        where moving frames defer records (it never lengthens a frame; a moving frame, new
+        settings or a new scene stop it), else now, within what is left of ``budget_ms``. Its time
+        counts neither as shading (``_sec_per_pixel``) nor as the frame's fixed work."""
+        t = time.perf_counter()
+        if self.cache is not None:
+            pool = self._records_pool if DEFER_RECORDS and self.settings.threads >= 2 else None
+            left = None if budget_ms is None or pool is not None else budget_ms / 1000.0 - (t - self._t_frame)
+            self._refresh.after_frame(self.cache, self.view_id, still, self.rng, pool, left)
+        self._refresh_s = time.perf_counter() - t
+
     def _display(self, image):
         """The image shown: the pixels filtered with the scene's pixel filter (``reconstruction``)."""
         if not self.display_filter:
@@ -396,85 +427,22 @@ class ViewportSession:
         return pixel_filter(image, self.settings.filter_width, self.settings.filter_type)
 
     def _occluded(self, camera, position, normal):
-        """Whether other scene geometry hides each position from ``camera`` (one ray per point).
-
-        Hidden: the ray through the point meets a surface clearly before it, or, within a
-        thousandth of its distance, a surface of another orientation (a point at the very
-        corner of a wall seen from outside, where no offset can tell before from behind).
-        """
-        px, py, _ = project(camera, position)
-        o, d = generate_rays(camera, px, py)
-        t = np.einsum("ij,ij->i", position - o, d)
-        hits = self.ctx.tracer.intersect(o, d, t * (1.0 + 1e-3))
-        hidden = hits.hit & (hits.t < t * (1.0 - 1e-3))
-        near = hits.hit & ~hidden
-        if near.any():
-            ng = self.ctx.tri_ng[hits.prim[near]]
-            hidden[near] = np.abs(np.einsum("ij,ij->i", ng, normal[near])) < 0.9
-        return hidden
+        """See ``render_cache.samples.occluded`` (reproject's ray test of points an edit may hide)."""
+        return occluded(self.ctx, camera, position, normal)
 
     def _sample_count(self, npx, fraction, budget_ms):
-        if budget_ms is not None and self._sec_per_pixel:
-            # the budget covers the whole frame: what is left after the fixed work of the last one
-            left = budget_ms / 1000.0 - self._overhead_s
-            return int(np.clip(left / self._sec_per_pixel, 16, npx))
-        return int(np.clip(round(fraction * npx), 1, npx))
+        # the budget covers the whole frame: what is left after the fixed work of the last one
+        return sample_count(npx, fraction, budget_ms, self._sec_per_pixel, self._overhead_s)
 
     def _shade(self, camera, idx, still=False, policy=None):
-        """Radiance, reprojection position, ILV weight W, the seen side's geometric normal and object id of
-        the pixels ``idx`` (one sample each, with ``sample_settings``' light samples when the camera is
-        ``still``, else ``motion_settings``'; background pixels get a zero normal).
-
-        The pixels are shaded in chunks of at most SHADE_CHUNK (a whole first picture would
-        otherwise hold every pixel's gather rays at once: +1.2 GB at 256 x 256) on settings.threads
-        threads (embree and numpy's large array operations release the GIL), each with its own random stream.
-        """
-        W = camera.width
-        px, py = idx % W, idx // W
-        settings = self.sample_settings if still else self.motion_settings
-        weights = np.ones(len(idx))
-        radiance = np.zeros((len(idx), 3), np.float32)
+        """``render_cache.samples.shade_samples`` of the pixels ``idx``, with ``sample_settings``' light
+        samples when the camera is ``still``, else ``motion_settings``'."""
         indirect = None if self.cache is None else functools.partial(self.cache.indirect, policy=policy)
-        # settings.threads threads (one: the ILV cache is filled in a fixed order and a fixed seed
-        # gives the same frames)
-        threads = self._threads if len(idx) >= 512 else 1
-        chunks = max(threads, -(-len(idx) // SHADE_CHUNK))
-        chunks = -(-chunks // threads) * threads  # a multiple of the threads keeps them busy to the end
-        parts = np.array_split(np.arange(len(idx)), chunks)
-        seeds = self.rng.integers(0, 2 ** 63, len(parts))
+        return shade_samples(self.ctx, self.sample_settings if still else self.motion_settings, camera, idx,
+                             self.rng, indirect, self._pool, self._threads, self._background_distance,
+                             self.scene.object_index, SHADE_CHUNK, shade_pixels)
 
-        o = np.zeros((len(idx), 3), np.float32)
-        d = np.zeros((len(idx), 3), np.float32)
-        t = np.zeros(len(idx), np.float32)
-        prim = np.zeros(len(idx), np.int32)
 
-        def work(k):
-            part = parts[k]
-            if len(part) == 0:
-                return
-            w = np.ones(len(part))
-            first = {}
-            res = shade_pixels(self.ctx, settings, camera, px[part], py[part],
-                               np.random.default_rng(seeds[k]), indirect=indirect, weights=w, sample_xy=first)
-            radiance[part] = sum(res[c] for c in COMPONENTS)
-            weights[part] = w
-            # each sample's own ray and its first hit (see sample_settings): the point's position
-            o[part], d[part], t[part], prim[part] = first["o"], first["d"], first["t"], first["prim"]
-
-        if threads == 1:
-            for k in range(len(parts)):
-                work(k)
-        else:
-            list(self._pool.map(work, range(len(parts))))
-        hit = prim >= 0
-        t = np.where(hit, t, self._background_distance)
-        position = (o + d * t[:, None]).astype(np.float32)
-        normal = np.zeros((len(idx), 3), np.float32)
-        if hit.any():
-            ng = self.ctx.tri_ng[prim[hit]]
-            normal[hit] = np.where((np.einsum("ij,ij->i", ng, d[hit]) > 0)[:, None], -ng, ng)
-        obj = np.full(len(idx), -1, np.int32)  # the object each point lies on (priority_edges)
-        if len(self.scene.object_index) == len(self.ctx.tri_ng):
-            obj[hit] = self.scene.object_index[prim[hit]]
-        return radiance, position, weights.astype(np.float32), normal, obj
-
+def _differ_only(a, b, names):
+    """Whether settings dataclasses ``a`` and ``b`` differ at most in the fields ``names``."""
+    return dataclasses.replace(a, **{k: getattr(b, k) for k in names}) == b

@@ -257,7 +257,7 @@ def _make_classes():
             description="Viewport, while the view stays: records this many frames old are gathered again and "
                         "averaged in (less noisy records, fading blotches); 0 is off")
         refresh_per_frame: IntProperty(
-            name="Refresh Max", default=_ILV.refresh_per_frame, min=1, max=100000,
+            name="Refresh Max", default=_ILV.refresh_per_frame, min=1, max=1024,
             description="At most this many records gathered again per viewport frame")
         seed_fraction: FloatProperty(
             name="Seed Pixels", default=_ILV.seed_fraction, min=0.0, max=0.2, subtype="FACTOR", precision=3,

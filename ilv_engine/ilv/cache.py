@@ -16,7 +16,7 @@ every setting its records depend on, so a render with other settings makes a new
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
@@ -61,6 +61,9 @@ class ILVSettings:
 # every ILV setting can change a record, where the records go, or which records a lookup accepts,
 # so a change of any of them starts a new cache: the next F12 gives what a fresh process gives.
 _NOT_IN_RECORDS = ("threads", "max_rays_per_batch", "seed", "priority_edges", "priority_change")
+# ... and its ILV-settings counterpart: the viewport's record refresh changes records made already,
+# not what a new record is or which records a lookup accepts (an F12's records stay for a toggle)
+_ILV_NOT_IN_RECORDS = ("refresh_age", "refresh_per_frame")
 
 
 class ILVCache:
@@ -87,7 +90,8 @@ class ILVCache:
     def key_for(scene, rt_settings, ilv_settings):
         """What a cache's records depend on: the scene without its camera, and the settings."""
         rt = tuple((k, v) for k, v in sorted(rt_settings.as_dict().items()) if k not in _NOT_IN_RECORDS)
-        return fingerprint(scene, rt, repr(ilv_settings))
+        ilv = replace(ilv_settings, **{f.name: f.default for f in fields(ILVSettings) if f.name in _ILV_NOT_IN_RECORDS})
+        return fingerprint(scene, rt, repr(ilv))
 
     @classmethod
     def reuse_or_new(cls, cache, ctx, rt_settings, settings: ILVSettings):
@@ -95,6 +99,7 @@ class ILVCache:
         key = cls.key_for(ctx.scene, rt_settings, settings)
         if cache is None or cache.key != key:
             return cls(ctx, rt_settings, settings, key=key)
+        cache.settings = settings  # (equal but for ``_ILV_NOT_IN_RECORDS``)
         cache.rebind(ctx, rt_settings, key)
         return cache
 

@@ -168,3 +168,105 @@ def test_a_still_view_refreshes_its_records_only_with_the_setting(refresh_age):
         assert refreshed > 0 and refreshed <= 6 * 8
         assert (g[:n0] > 1).sum() > 0  # records of the first frame, used by the still ones
     s.close()
+
+
+def test_refresh_keeps_the_radius_unless_the_new_gather_sees_a_nearer_wall():
+    """Keeping the smaller radius on every refresh made it the minimum over k noisy gathers (the
+    mean fell 15 % in 8 refreshes of 4 x 8 gathers): the radius stays unless clearly smaller."""
+    cache, ids = records_at_one_point(48)
+    cache.set_camera(cam())
+    rec = cache.records
+    radius = rec.radius[ids].copy()
+    rng = np.random.default_rng(5)
+    for _ in range(6):
+        assert refresh_records(cache, ids, rng) == len(ids)
+    np.testing.assert_array_equal(rec.radius[ids], radius)
+    rec.radius[ids] = 4 * radius  # more than this point's gathers allow: as if a wall had come near
+    refresh_records(cache, ids, rng)
+    assert (rec.radius[ids] < 2 * radius).all()
+
+
+def test_refresh_weights_the_light_vectors_by_what_each_gather_saw():
+    cache, ids = records_at_one_point(8)
+    rec = cache.records
+    assert not cache.ctx.materials.spec_on[rec.material[ids]].any()  # diffuse: D is E's direction
+    u = np.float32([0.6, 0.0, 0.8])
+    rec.light_vector[ids] = u
+    rec.irradiance[ids] *= 1000.0  # the old gather saw (much) more light: its direction wins
+    refresh_records(cache, ids, np.random.default_rng(6))
+    assert (rec.light_vector[ids] @ u > 0.999).all()
+    np.testing.assert_allclose(np.linalg.norm(rec.light_vector[ids], axis=1), 1.0, rtol=1e-5)
+
+
+def test_a_stopped_refresh_ends_before_its_next_batch():
+    import threading
+
+    cache, ids = records_at_one_point(6, (2, 4))
+    stop = threading.Event()
+    stop.set()
+    assert refresh_records(cache, ids, np.random.default_rng(1), stop=stop, batch=2) == 0
+    assert (cache.records.gathers[ids] == 1).all()
+    assert refresh_records(cache, ids, np.random.default_rng(1), stop=threading.Event(), batch=2) == 6
+
+
+def test_the_refresh_settings_are_not_in_the_ilv_cache_key():
+    sc = room()
+    ctx = RenderContext.build(sc)
+    st = ILVSettings(gather_m=4, gather_n=8)
+    cache = ILVCache(ctx, SETTINGS, st)
+    toggled = ILVSettings(gather_m=4, gather_n=8, refresh_age=3, refresh_per_frame=7)
+    assert ILVCache.key_for(sc, SETTINGS, toggled) == cache.key
+    again = ILVCache.reuse_or_new(cache, ctx, SETTINGS, toggled)
+    assert again is cache and cache.settings == toggled
+    assert ILVCache.key_for(sc, SETTINGS, ILVSettings(gather_m=4, gather_n=16)) != cache.key
+
+
+def slow_refresh(monkeypatch, seconds):
+    """refresh_records replaced by one that takes ``seconds`` and counts the records it was given."""
+    import time
+
+    import ilv_engine.ilv.refresh as refresh_module
+
+    given = []
+
+    def slow(cache, ids, rng, cancel=None, stop=None, batch=None):
+        time.sleep(seconds)
+        given.append(len(ids))
+        return len(ids)
+
+    monkeypatch.setattr(refresh_module, "refresh_records", slow)
+    return given
+
+
+def test_refresh_time_is_neither_shading_time_nor_over_the_frame_budget(monkeypatch):
+    given = slow_refresh(monkeypatch, 0.25)
+    st = ILVSettings(gather_m=4, gather_n=8, refresh_age=1, refresh_per_frame=1000)
+    s = ViewportSession(room(), SETTINGS, "ilv", st, fraction=0.2, seed=4)
+    c = cam()
+    for _ in range(4):
+        res = s.step(c)
+    assert given and res.stats["pixels"] > 0
+    assert s._sec_per_pixel * res.stats["pixels"] < 0.25  # the refresh's sleep is not in a pixel's cost
+    assert s._overhead_s < 0.25
+    given.clear()
+    for _ in range(3):  # with a frame budget the frame's shading has used: no time left to refresh
+        s.step(c, budget_ms=1.0)
+    assert not given
+    s.close()
+
+
+def test_with_a_records_thread_the_refresh_runs_there_and_a_move_stops_it():
+    st = ILVSettings(gather_m=8, gather_n=16, refresh_age=1, refresh_per_frame=4)
+    s = ViewportSession(room(), SETTINGS.with_(threads=2), "ilv", st, fraction=0.2, seed=4)
+    c = cam()
+    for _ in range(5):
+        s.step(c)
+    job = s._refresh._job
+    s._join_records()
+    assert job is not None and job.done() and int((s.cache.records.gathers - 1).sum()) > 0
+    s.step(c)
+    stop = s._refresh._stop
+    moved = orbit_cameras(c, room(), 2, 10.0)[1]
+    s.step(moved)
+    assert stop.is_set()  # the camera moved: the running refresh ends after its batch
+    s.close()

@@ -486,3 +486,24 @@ def test_configure_keeps_the_caches_for_equal_settings_and_starts_them_again_for
     assert s._pool is not pool and pool._shutdown and s._pool._max_workers == 2
     assert np.isfinite(s.step(c).image).all()
     s.close()
+
+
+def test_configure_applies_priority_and_refresh_settings_on_the_next_frame():
+    """Dragging Edge / Noise Priority or the refresh settings keeps every point and record (they take
+    effect on the next frame); any other change still starts the image again."""
+    c = cam(16, 12)
+    s = ViewportSession(room(), SETTINGS.with_(seed=5), "ilv", ILV, fraction=0.25)
+    for _ in range(3):
+        s.step(c)
+    points, cache, alive, records = s.points, s.cache, int(s.points.alive.sum()), len(s.cache)
+    key = cache.key
+    new = SETTINGS.with_(seed=5, priority_edges=0.7, priority_change=0.4)
+    ilv = ILVSettings(gather_m=8, gather_n=16, refresh_age=2, refresh_per_frame=5)
+    assert s.configure(new, "ilv", ilv) is True
+    assert s.settings == new and s.ilv_settings == ilv and s.cache.settings == ilv
+    assert s.points is points and int(points.alive.sum()) == alive and s.last_frame is not None
+    assert s.cache is cache and len(cache) == records and cache.key == key
+    assert s.step(c).stats["pixels"] == round(0.25 * 16 * 12)  # refinement goes on, no first picture
+    assert s.configure(new.with_(light_samples=3), "ilv", ilv) is True
+    assert len(s.points) == 0 and s.last_frame is None and s.cache is not cache and len(s.cache) == 0
+    s.close()
