@@ -19,7 +19,8 @@ Two mitigations of the irradiance cache's failures (``ILVSettings``, issue 16) a
 records' own E per channel (no overshoot seams where gradients are steep); with ``leak_guard``
 the kernel returns its valid pairs instead of sums, every pair of the lookup (diffuse and glossy)
 gets one occlusion ray in one batch (``_leak_guard``), hidden pairs get w = 0, and the sums follow
-(``_reduce_kernel``; both kernels sum through ``_accumulate``).
+(``_reduce_kernel``; both kernels sum through ``_add_pair``: with every flag off the irradiance
+kernel adds each valid pair as it meets it, with the clamp it buffers a point's pairs first).
 """
 from __future__ import annotations
 
@@ -80,8 +81,11 @@ def lookup(store, materials, settings, s, tracer=None) -> Lookup:
     di = np.nonzero(_diffuse_at(materials, s))[0]
     guard = settings.leak_guard and tracer is not None
     # the irradiance lookup runs outside the lock, on a snapshot of the index (the shading
-    # threads would otherwise take turns here); records are only appended, so the ones the
-    # snapshot names stay as they are while another thread inserts
+    # threads would otherwise take turns here). Records are appended, never moved: the ones the
+    # snapshot names stay where they are while another thread inserts. Their radii may shrink
+    # meanwhile (neighbour clamping; the snapshot's spheres stay supersets, the weight reads the
+    # current radius) and a refresh may rewrite E, its gradient, Ec, M and D in place (each value
+    # read is one of the record's estimates: the old or the refreshed one), see ``store``
     with store.lock:
         spatial = store.spatial.snapshot()
     diffuse = _lookup_irradiance(spatial, rec, settings, s, di, result, emit=guard) if len(di) else None
@@ -188,9 +192,14 @@ def _leak_guard(tracer, rec, s, pair_sets):
     # on a convex surface the chord from A to B dips below it: by |AB| angle(n_A, n_B) / 8 on a
     # sphere, by up to |AB| |n_A - n_B| / 4 over a crease (all the bend at one edge); both ends are
     # lifted by twice that along their normals, so a record is not hidden by its own surface
-    # (the curvature criterion keeps the angle under 26 degrees; on a plane the lift is the offset)
-    dist = np.linalg.norm(b_p - a_p, axis=1)
-    lift = (eps + 0.5 * dist * np.linalg.norm(a_n - b_n, axis=1))[:, None]
+    # (the curvature criterion keeps the angle under 26 degrees). Convex: B below A's tangent plane
+    # or A below B's. Elsewhere (a plane, a concave corner or crevice, where the chord runs above
+    # the surface) the lift is the offset: a longer lift, not traced, could cross a surface near
+    # the ends (the other side of a narrow crevice) and let the ray pass over what hides B.
+    ab = b_p - a_p
+    dist = np.linalg.norm(ab, axis=1)
+    convex = (np.einsum("ij,ij->i", ab, a_n) < 0) | (np.einsum("ij,ij->i", ab, b_n) > 0)
+    lift = (eps + np.where(convex, 0.5 * dist * np.linalg.norm(a_n - b_n, axis=1), 0.0))[:, None]
     a_o = a_p + a_n * lift
     d = (b_p + b_n * lift) - a_o
     far = dist > LEAK_GUARD_NEAR * eps
@@ -247,11 +256,33 @@ def _reduce_glossy(materials, rec, s, gi, pairs, result):
 
 
 @jit.helper
+def _add_pair(i, r, w, ax, ay, az, b_pos, b_e, b_grad, b_caus, use_gradient, clamp, lo0, lo1, lo2, hi0, hi1,
+              hi2, e_sum, c_sum, w_sum, count, used):
+    """Point i's sums with one valid pair (record ``r``, weight w > 0): w, w E (extrapolated by the
+    gradient, never below 0; with ``clamp`` within [lo, hi] per channel) and w Ec."""
+    ddx, ddy, ddz = ax - b_pos[r, 0], ay - b_pos[r, 1], az - b_pos[r, 2]
+    for c in range(3):
+        ec = b_e[r, c]
+        if use_gradient:
+            ec = max(ec + (b_grad[r, c, 0] * ddx + b_grad[r, c, 1] * ddy + b_grad[r, c, 2] * ddz),
+                     np.float32(0.0))
+            if clamp:
+                lo = lo0 if c == 0 else (lo1 if c == 1 else lo2)
+                hi = hi0 if c == 0 else (hi1 if c == 1 else hi2)
+                ec = min(max(ec, lo), hi)
+        e_sum[i, c] += w * ec
+        c_sum[i, c] += w * b_caus[r, c]
+    w_sum[i] += w
+    count[i] += 1
+    used[r] += 1
+
+
+@jit.helper
 def _accumulate(i, pr, pw, a, b, ax, ay, az, b_pos, b_e, b_grad, b_caus, use_gradient, clamp,
                 e_sum, c_sum, w_sum, count, used):
-    """Point i's sums over its valid pairs a..b (records ``pr``, weights ``pw``; w <= 0 skipped):
-    w, w E (extrapolated by the gradient, never below 0; with ``clamp`` within [min, max] of the
-    pairs' own E per channel) and w Ec."""
+    """Point i's sums over its valid pairs a..b (records ``pr``, weights ``pw``; w <= 0 skipped),
+    ``_add_pair`` by pair; with ``clamp`` each extrapolated E within [min, max] of the pairs' own E
+    per channel."""
     lo0, lo1, lo2 = np.float32(np.inf), np.float32(np.inf), np.float32(np.inf)
     hi0, hi1, hi2 = np.float32(-np.inf), np.float32(-np.inf), np.float32(-np.inf)
     if clamp:
@@ -262,25 +293,9 @@ def _accumulate(i, pr, pw, a, b, ax, ay, az, b_pos, b_e, b_grad, b_caus, use_gra
                 lo1, hi1 = min(lo1, b_e[r, 1]), max(hi1, b_e[r, 1])
                 lo2, hi2 = min(lo2, b_e[r, 2]), max(hi2, b_e[r, 2])
     for e in range(a, b):
-        w = pw[e]
-        if not w > 0:
-            continue
-        r = pr[e]
-        ddx, ddy, ddz = ax - b_pos[r, 0], ay - b_pos[r, 1], az - b_pos[r, 2]
-        for c in range(3):
-            ec = b_e[r, c]
-            if use_gradient:
-                ec = max(ec + (b_grad[r, c, 0] * ddx + b_grad[r, c, 1] * ddy + b_grad[r, c, 2] * ddz),
-                         np.float32(0.0))
-                if clamp:
-                    lo = lo0 if c == 0 else (lo1 if c == 1 else lo2)
-                    hi = hi0 if c == 0 else (hi1 if c == 1 else hi2)
-                    ec = min(max(ec, lo), hi)
-            e_sum[i, c] += w * ec
-            c_sum[i, c] += w * b_caus[r, c]
-        w_sum[i] += w
-        count[i] += 1
-        used[r] += 1
+        if pw[e] > 0:
+            _add_pair(i, pr[e], pw[e], ax, ay, az, b_pos, b_e, b_grad, b_caus, use_gradient, clamp, lo0, lo1, lo2,
+                      hi0, hi1, hi2, e_sum, c_sum, w_sum, count, used)
 
 
 @jit.kernel
@@ -305,8 +320,10 @@ def _irradiance_kernel(p, a_pos, a_nrm, h0, levels, keys0, ids0, sph0, keys1, id
                        front_tolerance, emit, e_sum, c_sum, w_sum, count, used):
     """For each point (``p`` relative to the index's origin; ``a_pos``, ``a_nrm`` in world space):
     the records whose spheres contain it (each level's cell, in both tables) and their weights w_B;
-    then either the sums of w, w E and w Ec over the valid ones (``_accumulate``), or, with
-    ``emit``, the valid pairs (point, record, w) returned for a later pass (the leak guard).
+    then the sums of w, w E and w Ec over the valid ones (``_add_pair``): each pair straight into
+    them, or, with ``clamp``, the point's pairs buffered first (the range needs all of them,
+    ``_accumulate``); or, with ``emit``, the valid pairs (point, record, w) returned for a later
+    pass (the leak guard).
     Returns the pairs (empty without ``emit``). The records are met level by level, table by
     table, entry by entry. Neighbouring points mostly share cells: a table's range for a key is
     searched once per run."""
@@ -322,7 +339,9 @@ def _irradiance_kernel(p, a_pos, a_nrm, h0, levels, keys0, ids0, sph0, keys1, id
     pq = np.empty(cap if emit else 0, np.int64)
     pr = np.empty(cap, np.int64)
     pw = np.empty(cap, np.float32)
-    m = 0  # pairs kept (emit) / of the current point
+    m = 0  # pairs kept (emit) / of the current point (clamp)
+    direct = not emit and not clamp  # each valid pair goes straight into the sums, unbuffered
+    inf = np.float32(np.inf)
     for i in range(p.shape[0]):
         x, y, z = np.float32(p[i, 0]), np.float32(p[i, 1]), np.float32(p[i, 2])
         ax, ay, az = a_pos[i, 0], a_pos[i, 1], a_pos[i, 2]
@@ -352,6 +371,10 @@ def _irradiance_kernel(p, a_pos, a_nrm, h0, levels, keys0, ids0, sph0, keys1, id
                                               s_curv, irradiance_change, front_tolerance)
                     if not w > 0:
                         continue
+                    if direct:
+                        _add_pair(i, r, w, ax, ay, az, b_pos, b_e, b_grad, b_caus, use_gradient, False, inf,
+                                  inf, inf, inf, inf, inf, e_sum, c_sum, w_sum, count, used)
+                        continue
                     if m == pr.shape[0]:
                         cap = 2 * pr.shape[0]
                         r2, w2 = np.empty(cap, np.int64), np.empty(cap, np.float32)
@@ -366,7 +389,7 @@ def _irradiance_kernel(p, a_pos, a_nrm, h0, levels, keys0, ids0, sph0, keys1, id
                     pr[m] = r
                     pw[m] = w
                     m += 1
-        if not emit:
+        if clamp and not emit:
             _accumulate(i, pr, pw, 0, m, ax, ay, az, b_pos, b_e, b_grad, b_caus, use_gradient, clamp,
                         e_sum, c_sum, w_sum, count, used)
     if emit:

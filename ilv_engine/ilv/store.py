@@ -7,10 +7,19 @@ sections 3 and 3.2).
 * ``glossy``: the records on view-dependent (glossy) surfaces filed again by direction, under
   the icosahedron's leaf faces (``icosahedron.GlossyIndex``).
 
-Records are only appended; ``forget`` drops records from both indexes (a scene edit reached
-them) and leaves their rows with radius 0. ``lock`` guards every change: the viewport's shading
-threads and its records thread insert side by side, and a lookup takes a snapshot of the
-spatial index under it and then searches without it.
+Records are appended, never moved or removed; ``forget`` drops records from both indexes (a
+scene edit reached them) and leaves their rows with radius 0. Two changes write fields of stored
+records in place: neighbour clamping (``insert``) shrinks radii, and a refresh (``refresh``)
+rewrites E, its gradient, Ec, M and D as running means (and may shrink the radius). Both are safe
+for a lookup that runs on an older snapshot of the index: a radius only shrinks (the index's
+spheres stay supersets and every weight reads the current radius), and a refreshed record's
+fields are one estimate of the same quantity or another, each a valid record (a lookup running
+beside it may mix a record's old and new channels, for one frame).
+
+``lock`` guards every change: the viewport's shading threads and its records thread insert side
+by side, and a lookup takes a snapshot of the spatial index under it and then searches without
+it. Neighbour clamping runs outside the lock too, on a snapshot of the index and of the records'
+count, and is done again under the lock only when the store changed in between.
 """
 from __future__ import annotations
 
@@ -41,6 +50,7 @@ class RecordStore:
             self.spatial = SpatialIndex(self.diagonal / 4096, self.origin)
             self.glossy = GlossyIndex(self.s_dir, self.split_threshold, self.diagonal / 4096, self.origin)
             self.forgotten = 0  # records dropped by scene edits (``forget``)
+            self.version = getattr(self, "version", 0) + 1  # counts inserts, forgets and clears
 
     def __len__(self):
         return len(self.records)
@@ -51,12 +61,24 @@ class RecordStore:
 
         ``clamp_floor`` (a world radius; None: off): neighbour clamping (``clamping``) of the new
         records' radii and their neighbours', never below that radius."""
+        clamp = None
+        if clamp_floor is not None:  # outside the lock, on a snapshot (see the module docstring)
+            with self.lock:
+                seen = self.version
+                spatial, n = self.spatial.snapshot(), len(self.records)
+                rec = self.records
+                position, radius = rec.position[:n], rec.radius[:n]
+            clamp = neighbour_clamp(spatial, position, radius, fields["position"], fields["radius"], clamp_floor)
         with self.lock:
-            if clamp_floor is not None:
-                radius, shrink, shrunk = neighbour_clamp(self.spatial, self.records, fields["position"],
-                                                         fields["radius"], clamp_floor)
+            if clamp is not None:
+                if self.version != seen:  # records came or went meanwhile: clamp again, here
+                    rec = self.records
+                    clamp = neighbour_clamp(self.spatial.snapshot(), rec.position, rec.radius, fields["position"],
+                                            fields["radius"], clamp_floor)
+                radius, shrink, shrunk = clamp
                 fields = dict(fields, radius=radius)
-                self.records.radius[shrink] = shrunk
+                self.records.radius[shrink] = np.minimum(self.records.radius[shrink], shrunk)
+            self.version += 1
             ids = self.records.append(**fields)
             self.spatial.insert(ids, fields["position"], fields["radius"])
             if glossy.any():
@@ -75,6 +97,7 @@ class RecordStore:
             self.glossy.forget(ids)
             self.records.radius[ids] = 0.0
             self.forgotten += len(ids)
+            self.version += 1
 
     @property
     def bytes_per_record(self):

@@ -14,8 +14,12 @@ import pytest
 from core_util import build, quad, surface_below
 from ilv_engine import methods
 from ilv_engine.ilv import ILVCache, ILVSettings
+from ilv_engine.ilv import lookup as interpolation
+from ilv_engine.ilv.clamping import centres_within
 from ilv_engine.ilv.criteria import Criteria, spatial_weight_rate
+from ilv_engine.ilv.lookup import Lookup
 from ilv_engine.ilv.records import compute, pixel_footprint, validity_radius
+from ilv_engine.ilv.spatial import SpatialIndex
 from ilv_engine.integrator import Surface
 from ilv_engine.scene import POINT, Camera, SceneModel
 from ilv_engine.settings import RenderSettings
@@ -118,6 +122,28 @@ def test_neighbour_clamping_ignores_forgotten_records(plane):
     assert cache.records.radius[ids[0]] == pytest.approx(1.0)
 
 
+def test_neighbour_clamping_candidates_without_a_scan():
+    """``centres_within`` (the records whose centres lie in a new sphere, from the index's cells)
+    finds exactly the pairs a full scan finds, each once: radii over six levels (queries whose box
+    is a few cells and ones whose box is hundreds), points on both sides of the index's origin."""
+    rng = np.random.default_rng(2)
+    n, k = 4000, 40
+    index = SpatialIndex(0.002, origin=(0.3, -0.2, 0.1))
+    pos = rng.uniform(-1, 1, (n, 3)).astype(np.float32)
+    index.insert(np.arange(n), pos, np.exp(rng.uniform(np.log(0.004), np.log(0.25), n)))
+    index.insert(np.arange(n, 2 * n), pos + 0.01, np.full(n, 0.01))  # a side table too
+    centres = np.r_[pos, pos + 0.01].astype(np.float64)
+    q_pos = rng.uniform(-1, 1, (k, 3))
+    q_rad = np.exp(rng.uniform(np.log(0.01), np.log(0.6), k))
+    q, r = centres_within(index.snapshot(), q_pos, q_rad)
+    got = set(zip(q.tolist(), r.tolist()))
+    assert len(got) == len(q)
+    d = np.linalg.norm(q_pos[:, None] - centres[None], axis=2)
+    inside = set(zip(*np.nonzero(d < q_rad[:, None] * (1 - 1e-6))))
+    assert len(inside) > 1000 and inside <= got
+    assert got <= set(zip(*np.nonzero(d < q_rad[:, None] * (1 + 1e-4))))
+
+
 # -- extrapolation clamp --------------------------------------------------------------------------
 def test_clamp_extrapolation_keeps_e_within_the_records_range(plane):
     """Two records E = 1 and 2 with a steep gradient along x (+4 / m in red, -4 / m in blue): beyond
@@ -146,6 +172,32 @@ def test_clamp_extrapolation_keeps_e_within_the_records_range(plane):
     e = rec.irradiance[r] + np.einsum("kcx,kx->kc", rec.gradient[r], s.p[q] - rec.position[r])
     e = np.clip(e, 1.0, 2.0).reshape(-1, 2, 3)
     np.testing.assert_allclose(got[True], (w[..., None] * e).sum(1) / w.sum(1)[:, None], rtol=1e-5)
+
+
+@pytest.mark.parametrize("clamp", [False, True])
+def test_irradiance_sums_direct_and_from_pairs(plane, clamp):
+    """The irradiance kernel's sums, made pair by pair as it meets them (flags off) or from its
+    buffered pairs (clamp), are bit for bit the sums from its emitted pairs (the leak guard's path)."""
+    rng = np.random.default_rng(4)
+    n, m = 3000, 2000
+    settings = ILVSettings(clamp_extrapolation=clamp, criteria=Criteria(irradiance_change=1e9))
+    cache = cache_of(plane, clamp_extrapolation=clamp, criteria=settings.criteria)
+    f = fields(np.c_[rng.uniform(-1, 1, (n, 2)), np.zeros(n)], rng.uniform(0.02, 0.1, n))
+    f["irradiance"] = rng.uniform(0.5, 2.0, (n, 3)).astype(np.float32)
+    f["caustic"] = rng.uniform(0.0, 1.0, (n, 3)).astype(np.float32)
+    f["gradient"] = rng.normal(0.0, 2.0, (n, 3, 3)).astype(np.float32)
+    cache.insert(f)
+    s = surface(np.c_[rng.uniform(-1, 1, (m, 2)), np.zeros(m)])
+    di = np.arange(m)
+    rec, sp = cache.store.records, cache.store.spatial.snapshot()
+    looks = [Lookup.empty(m), Lookup.empty(m)]
+    used = interpolation._lookup_irradiance(sp, rec, settings, s, di, looks[0])
+    pairs = interpolation._lookup_irradiance(sp, rec, settings, s, di, looks[1], emit=True)
+    used_pairs = interpolation._reduce_irradiance(rec, settings, s, di, pairs, looks[1])
+    assert looks[0].count.mean() > 5
+    for name in ("count", "weight", "irradiance", "caustic"):
+        np.testing.assert_array_equal(getattr(looks[0], name), getattr(looks[1], name))
+    np.testing.assert_array_equal(used, used_pairs)
 
 
 # -- leak guard -----------------------------------------------------------------------------------
@@ -222,20 +274,90 @@ def test_leak_guard_keeps_records_over_a_convex_crease():
     normals = np.where(pts[:, :1] > 0, [np.sin(half), 0, np.cos(half)], [-np.sin(half), 0, np.cos(half)])
     right = pts[:, 0] > 0
     looks = []
+    rng = np.random.default_rng(5)
+    e = rng.uniform(0.5, 2.0, (right.sum(), 3)).astype(np.float32)
+    grad = rng.normal(0.0, 0.5, (right.sum(), 3, 3)).astype(np.float32)
     for guard in (False, True):
-        cache = cache_of(ctx, leak_guard=guard)
+        cache = cache_of(ctx, leak_guard=guard, criteria=Criteria(irradiance_change=1e9))
         f = fields(pts[right], np.full(right.sum(), 0.5))
         f["normal"] = normals[right].astype(np.float32)
+        f["irradiance"], f["gradient"] = e, grad
         cache.insert(f)
         s = surface(pts[~right])
         s.ns[:] = s.ng[:] = normals[~right]
         looks.append(cache.lookup(s))
     assert (looks[0].count > 0).all()
     np.testing.assert_array_equal(looks[1].count, looks[0].count)
+    # nothing hidden: the guard's sums (from the emitted pairs) are the plain lookup's
+    assert np.ptp(looks[0].irradiance) > 0.1
+    np.testing.assert_allclose(looks[1].irradiance, looks[0].irradiance, rtol=1e-12)
+    np.testing.assert_allclose(looks[1].weight, looks[0].weight, rtol=1e-12)
     assert ctx.tracer.occluded(pts[:1] + [0, 0, 1e-4], (pts[-1] - pts[0])[None], [1.0])[0]  # the chord is hidden
 
 
+def test_leak_guard_keeps_a_crevice_divider():
+    """A shallow valley (two planes, normals 20 degrees apart, facing each other: concave) under a
+    plate 7 cm above its floor, and a divider from the valley's bottom up to the plate: records on
+    one side are hidden from points on the other. The lift of a convex pair (0.5 |AB| |n_A - n_B|)
+    would raise both ends above the plate (the lift itself is not traced), and the ray would pass
+    over the divider; a concave pair is lifted by the offset only, so the guard hides them."""
+    half = np.radians(10.0)
+    sc = SceneModel()
+    sc.materials.add("diffuse", base_color=(0.6, 0.5, 0.4), specular=0.0)
+    for side in (1, -1):
+        up = 0.25 * np.array([side * np.cos(half), 0.0, np.sin(half)])  # from the bottom (x = z = 0) up one side
+        sc.add_mesh(quad(up, up, (0, 0.5, 0)), 0)
+    sc.add_mesh(quad((0, 0, 0.07), (0.6, 0, 0), (0, 0.5, 0)), 0)   # the plate
+    sc.add_mesh(quad((0, 0, 0.035), (0, 0.5, 0), (0, 0, 0.035)), 0)  # the divider, bottom to plate
+    ctx = build(sc)
+    along = np.linspace(0.2, 0.3, 4)
+    pts = np.array([(side * l * np.cos(half), y, l * np.sin(half)) for side in (1, -1) for l in along
+                    for y in (-0.1, 0.1)])
+    normals = np.where(pts[:, :1] > 0, [-np.sin(half), 0, np.cos(half)], [np.sin(half), 0, np.cos(half)])
+    right = pts[:, 0] > 0
+    counts = []
+    for guard in (False, True):
+        cache = cache_of(ctx, leak_guard=guard)
+        f = fields(pts[right], np.full(right.sum(), 0.7))
+        f["normal"] = normals[right].astype(np.float32)
+        cache.insert(f)
+        s = surface(pts[~right])
+        s.ns[:] = s.ng[:] = normals[~right]
+        counts.append(cache.lookup(s).count)
+    assert (counts[0] > 0).all() and (counts[1] == 0).all()
+    # the convex lift would have let the ray over the divider
+    a, b = pts[~right][0], pts[right][0]
+    lift = 0.5 * np.linalg.norm(b - a) * np.linalg.norm(normals[~right][0] - normals[right][0])
+    assert lift * np.cos(half) + a[2] > 0.07
+    a_o, b_o = a + normals[~right][0] * lift, b + normals[right][0] * lift
+    assert not ctx.tracer.occluded(a_o[None], (b_o - a_o)[None], [1.0])[0]
+
+
 def test_leak_guard_render(rooms):
+    """An ILV render that starts from records on the lit side whose wall plane is the floor's
+    (``leaky_records``): without the guard they light the dark room's floor near the wall, where
+    RT's image is exactly 0; with it they are hidden there, the render computes the dark room's
+    own records, and the dark room stays dark (the image is finite, the lit side lit)."""
+    cam = Camera.look_at((0, -2.5, 2.0), (0, 0, 0.2), fov_deg=60, width=16, height=16)
+    st = RenderSettings(pixel_samples=1, light_samples=1, threads=1, seed=1, tile_size=16, gather_m=8, gather_n=16)
+    rt, _ = methods.render(rooms, cam, st, "rt")
+    dark = rt.combined[..., :3].sum(-1) == 0
+    out = {}
+    for guard in (False, True):
+        ilv = ILVSettings(gather_m=8, gather_n=16, leak_guard=guard, criteria=Criteria(irradiance_change=1e9))
+        cache = ILVCache(rooms, st, ilv, key=ILVCache.key_for(rooms.scene, st, ilv))
+        f = leaky_records(cache, rooms, np.random.default_rng(3))
+        cache.insert({k: v[:len(LIT)] for k, v in f.items()})  # the lit side's records only
+        res, _ = methods.render(rooms, cam, st, "ilv", cache=cache, ilv_settings=ilv)
+        assert np.isfinite(res.combined).all()
+        out[guard] = res.combined[..., :3].sum(-1)
+    level = out[True][~dark].mean()
+    assert dark.sum() > 20 and level > 0
+    assert out[False][dark].max() > 0.05 * level  # the leak
+    assert out[True][dark].max() <= 1e-3 * level
+
+
+def test_leak_guard_render_smoke(rooms):
     """An ILV render with the guard on and large records (min_radius 20 % of the diagonal wins over
     the nearest hit) is finite, and its records leave the dark floor dark."""
     cam = Camera.look_at((0, -2.5, 2.0), (0, 0, 0.2), fov_deg=60, width=16, height=16)
