@@ -51,7 +51,7 @@ class ILVSettings:
     # ``bench --parts stability``, the README's "Where it fails" says what each fixes and costs):
     neighbour_clamping: bool = False   # Krivanek et al. 2006: r_i <= r_j + |x_i - x_j| between neighbours
     clamp_extrapolation: bool = False  # gradient-extrapolated E kept within the valid records' own E
-    leak_guard: bool = False           # an occlusion ray between query point and record: hidden records count 0
+    leak_guard: bool = True            # an occlusion ray between query point and record: hidden records count 0
     refresh_age: int = 0               # viewport, still view: records this many frames old are gathered again (0: off)
     refresh_per_frame: int = 32        # ... at most this many a frame
 

@@ -257,7 +257,10 @@ def translational_gradient(L, R, M, N, t, b):
     k = np.arange(N)
     phi = 2 * np.pi * (k + 0.5) / N
     phi_m = 2 * np.pi * k / N
-    inv_r = 1.0 / R  # 0 for inf
+    # 0 for inf; a hit nearer than a ray's offset (a point in the very corner of two walls, whose
+    # grazing cells meet the other wall at t = 0) counts as at the offset: 1 / 0 made the record's
+    # gradient NaN, and ``ILVCache.insert`` dropped it (its gather wasted, the point left to RT)
+    inv_r = 1.0 / np.maximum(R, 1e-4)
     # zenith boundaries between rings j-1 and j (j >= 1), per azimuth k
     r1 = np.maximum(inv_r[:, 1:], inv_r[:, :-1])  # 1 / min(R)
     c1 = (sin_m[1:] * cos2_m[1:])[None, :, None, None] * r1[..., None] * (L[:, 1:] - L[:, :-1])

@@ -3,6 +3,8 @@
 Records go in with ``cache.insert(fields)``; lookups take hand-made ``Surface`` batches. The
 expected values are brute force over every record with the criteria's formula.
 """
+import dataclasses
+
 import numpy as np
 
 from ilv_engine import materials as bsdf
@@ -367,6 +369,9 @@ def test_irradiance_lookup_matches_the_oracle(rng):
     n = rec.normal[pick] + rng.normal(0, 0.2, (4000, 3)).astype(np.float32)
     n = (n / np.linalg.norm(n, axis=1, keepdims=True)).astype(np.float32)
     s = Surface(p, n, n, n, n, rec.material[pick], n, None)
+    # the oracle is the interpolation without the leak guard's occlusion rays (the guard's own
+    # tests, and its sums against these, are in test_ilv_mitigations)
+    cache.settings = dataclasses.replace(cache.settings, leak_guard=False)
     count, weight, irradiance, caustic, uses = oracle.lookup_irradiance(cache, s)
     before = rec.uses.copy()
     look = cache.lookup(s)
