@@ -153,6 +153,9 @@ def ilv_settings_for(scene, args):
         ilv = ILVSettings()
     if getattr(args, "record_gather", None) is not None:
         ilv.gather_m, ilv.gather_n = args.record_gather
+    for name in ("leak_guard", "neighbour_clamping", "clamp_extrapolation"):  # the stability mitigations
+        if getattr(args, name, None) is not None:
+            setattr(ilv, name, bool(getattr(args, name)))
     return ilv
 
 
@@ -392,6 +395,11 @@ def build_parser():
         sp.add_argument("--gather", type=COUNT, nargs=2, metavar=("M", "N"), help="hemisphere cells (eq. 5)")
         sp.add_argument("--light-samples", type=COUNT)
         sp.add_argument("--threads", type=COUNT)
+        for flag, what in (("leak-guard", "an occlusion ray between each point and its records (default on)"),
+                           ("neighbour-clamping", "record radii within a neighbour's plus their distance"),
+                           ("clamp-extrapolation", "gradient-extrapolated irradiance within its records' range")):
+            sp.add_argument(f"--{flag}", action=argparse.BooleanOptionalAction, default=None,
+                            help=f"ilv: {what} (default: the scene's saved setting)")
 
     def render_flags(sp):
         sp.add_argument("--method", choices=["rt", "ilv"], help="default: the scene's saved method, else rt")

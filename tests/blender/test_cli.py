@@ -58,3 +58,22 @@ def test_module_entry_point_runs_without_the_benchmarks():
     probe = "import sys, ilv_engine.cli; print(sorted(m for m in sys.modules if m.startswith('benchmarks')))"
     proc = subprocess.run([sys.executable, "-c", probe], cwd=root, capture_output=True, text=True)
     assert proc.returncode == 0 and proc.stdout.strip() == "[]", proc.stdout + proc.stderr
+
+
+def test_the_stability_flags_override_the_saved_settings(addon, factory):
+    """--leak-guard / --no-leak-guard (and the other mitigations' flags) override what the scene saved;
+    without them the saved value stays."""
+    from ilv_engine.cli import build_parser, ilv_settings_for
+    from sample_scenes import build
+
+    scene = build("cornell_box_1", resolution=(16, 16))
+    scene.ilv_preview.leak_guard = True
+    scene.ilv_preview.neighbour_clamping = True
+    parse = build_parser().parse_args
+    saved = ilv_settings_for(scene, parse(["render", "cornell_box_1", "--out", "x.exr"]))
+    assert saved.leak_guard and saved.neighbour_clamping and not saved.clamp_extrapolation
+    off = ilv_settings_for(scene, parse(["render", "cornell_box_1", "--out", "x.exr", "--no-leak-guard",
+                                         "--no-neighbour-clamping", "--clamp-extrapolation"]))
+    assert not off.leak_guard and not off.neighbour_clamping and off.clamp_extrapolation
+    orbit = ilv_settings_for(scene, parse(["orbit", "cornell_box_1", "--out", "d", "--no-leak-guard"]))
+    assert not orbit.leak_guard and orbit.neighbour_clamping
