@@ -182,6 +182,8 @@ def _leak_guard(tracer, rec, s, pair_sets):
     record's normal (pairs nearer than ``LEAK_GUARD_NEAR`` offsets need none); occluded pairs get w = 0 in place (they stop counting: ``covered`` may then
     ask for records on A's side). ``pair_sets``: (rows of ``s``, records, w) arrays; every pair of
     them is traced in one batch."""
+    if not pair_sets:  # no diffuse point and no glossy pair (e.g. a batch of metal points, no glossy record yet)
+        return
     q = np.concatenate([rows for rows, _, _ in pair_sets])
     r = np.concatenate([recs for _, recs, _ in pair_sets])
     if len(q) == 0:

@@ -257,6 +257,20 @@ def test_leak_guard_in_the_glossy_lookup(rooms):
     assert (counts[True][1] > 0).all()
 
 
+def test_leak_guard_with_nothing_to_test():
+    """A lookup whose points have no diffuse lobe (a rough metal) while no glossy record exists has no
+    pair to trace: the guard has nothing to do (it raised "need at least one array to concatenate")."""
+    sc = SceneModel()
+    sc.materials.add("metal", base_color=(0.9, 0.9, 0.9), metallic=1.0, roughness=0.35)
+    sc.add_mesh(quad((0, 0, 0), (2, 0, 0), (0, 2, 0)), 0)
+    ctx = build(sc)
+    cache = cache_of(ctx, leak_guard=True)
+    look = cache.lookup(surface([(0.5, 0.5, 0.0), (1.0, 1.0, 0.0)], 0))
+    assert (look.count == 0).all() and (look.glossy_count == 0).all() and (look.weight == 0).all()
+    cache.insert(fields([(0.6, 0.5, 0.0)], [0.5], material=0))  # a glossy record now: one pair, traced
+    assert (cache.lookup(surface([(0.5, 0.5, 0.0)], 0)).glossy_count == 1).all()
+
+
 def test_leak_guard_keeps_records_over_a_convex_crease():
     """A roof of two planes meeting at a ridge (normals 20 degrees apart, within the curvature
     criterion): the straight segment between points on either side passes under the ridge, but a
