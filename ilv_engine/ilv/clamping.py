@@ -15,8 +15,8 @@ needs r_j < r_i and d < r_i), so the pairs are found without a scan of the store
 
 * the new records among themselves: a small index of their own spheres, queried at their centres;
 * existing records j that bound a new record i (r_j < r_i, x_j inside sphere i): the centres in
-  the store's spatial index near x_i (``_centres_within_kernel``: every entry of the cells within
-  r_i of x_i, each level's rows of cells a run of its sorted keys);
+  the store's spatial index near x_i (``spatial.Snapshot.centres_within``: every entry of the
+  cells within r_i of x_i, each level's rows of cells a run of its sorted keys);
 * existing records j that a new record bounds (r_j > r_i + d, so x_i inside sphere j): the
   store's index queried at the new centres.
 
@@ -30,31 +30,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import jit
-from .spatial import _BITS, _CHANNEL_BITS, _MASK, SpatialIndex
+from .spatial import SpatialIndex
 
 
 def _pair_bounds(pos_q, rad_q, pos_i, q, i):
     """r_q + |x_q - x_i| of pairs (q, i)."""
     d = np.linalg.norm(np.asarray(pos_q[q], np.float64) - np.asarray(pos_i[i], np.float64), axis=1)
     return np.asarray(rad_q[q], np.float64) + d
-
-
-def centres_within(spatial, points, radius):
-    """Pairs (query, record id) of the records in ``spatial`` (a snapshot) whose centres lie
-    within ``radius`` of ``points``, each pair once."""
-    p = np.asarray(points, np.float64) - spatial.origin
-    rad = np.asarray(radius, np.float64) * (1.0 + 1e-5)  # the entries' centres are float32
-    qs, rs = [], []
-    for lvl in spatial.levels:
-        for keys, ids, sphere in spatial.tables:
-            if len(keys):
-                q, r = _centres_within_kernel(p, rad, float(spatial.h0 * 2.0 ** lvl), int(lvl), keys, ids, sphere)
-                qs.append(q)
-                rs.append(r)
-    if not qs:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    return np.concatenate(qs), np.concatenate(rs)
 
 
 def neighbour_clamp(spatial, position_old, radius_old, position, radius, floor):
@@ -81,7 +63,7 @@ def neighbour_clamp(spatial, position_old, radius_old, position, radius, floor):
     if n:
         # existing records j inside a new sphere i with r_j < r_i: r_i <= r_j + d (forgotten
         # records are out of the index and have radius 0: left out)
-        i, j = centres_within(spatial, position, radius)
+        i, j = spatial.centres_within(position, radius)
         rj = radius_old[j]
         keep = (rj > 0) & (rj < radius[i])
         i, j = i[keep], j[keep]
@@ -102,85 +84,3 @@ def neighbour_clamp(spatial, position_old, radius_old, position, radius, floor):
     shrunk = np.minimum(old, np.maximum(shrunk, floor))
     change = shrunk < old
     return clamped, ids[change], shrunk[change]
-
-
-_LEVEL_SHIFT = 3 * _BITS + _CHANNEL_BITS
-_CELL_BITS = (1 << (3 * _BITS)) - 1  # a key's cell (i, j, k)
-_CELL_RUNS = 256  # at most this many (i, j) cells in a query's box: one run of keys each (their k
-                   # range), else one run per row i (its j range, every k)
-
-
-@jit.helper
-def _wrapped_runs(c0, c1, mask):
-    """Cells c0..c1 as at most two runs (a0, b0), (a1, b1) of masked indices (they wrap modulo
-    2^13); an empty run has a > b."""
-    if c1 - c0 >= mask:
-        return np.int64(0), mask, np.int64(1), np.int64(0)
-    if (c0 & mask) <= (c1 & mask):
-        return c0 & mask, c1 & mask, np.int64(1), np.int64(0)
-    return c0 & mask, mask, np.int64(0), c1 & mask
-
-
-@jit.helper
-def _scan_run(keys, ids, sphere, lo_key, hi_key, h, i, x, y, z, r, q_out, r_out, m):
-    """Append (i, id) for the entries with keys lo_key..hi_key that lie in their record's centre's
-    cell and whose centre is within r of (x, y, z). Returns (q_out, r_out, m), grown as needed."""
-    mask = np.int64(_MASK)
-    e = np.searchsorted(keys, lo_key)
-    while e < keys.shape[0] and keys[e] <= hi_key:
-        sx, sy, sz = sphere[e, 0], sphere[e, 1], sphere[e, 2]
-        dx, dy, dz = x - sx, y - sy, z - sz
-        if dx * dx + dy * dy + dz * dz < r * r:
-            home = (((np.int64(np.floor(sx / h)) & mask) << (2 * _BITS))
-                    | ((np.int64(np.floor(sy / h)) & mask) << _BITS) | (np.int64(np.floor(sz / h)) & mask))
-            if np.int64(keys[e] & np.uint64(_CELL_BITS)) == home:
-                if m == q_out.shape[0]:
-                    q2, r2 = np.empty(2 * m, np.int64), np.empty(2 * m, np.int64)
-                    q2[:m], r2[:m] = q_out[:m], r_out[:m]
-                    q_out, r_out = q2, r2
-                q_out[m] = i
-                r_out[m] = ids[e]
-                m += 1
-        e += 1
-    return q_out, r_out, m
-
-
-@jit.kernel
-def _centres_within_kernel(p, rad, h, lvl, keys, ids, sphere):
-    """``centres_within`` for one level (cell size ``h``) and one table of the index (channel 0):
-    for each query i, the entries of the cells within rad_i of p_i (each cell (i, j)'s k range,
-    or each row i's j range, is one run of sorted keys) whose record's centre lies within rad_i.
-    A record has an entry in every cell its sphere overlaps, so in its centre's cell: only that
-    one is taken (each record once)."""
-    mask = np.int64(_MASK)
-    full = np.int64(1 << _BITS)
-    q_out = np.empty(max(16, 4 * p.shape[0]), np.int64)
-    r_out = np.empty(q_out.shape[0], np.int64)
-    m = 0
-    base = np.uint64(lvl) << np.uint64(_LEVEL_SHIFT)
-    bits = np.uint64(_BITS)
-    for i in range(p.shape[0]):
-        x, y, z, r = p[i, 0], p[i, 1], p[i, 2], rad[i]
-        ci0, ci1 = np.int64(np.floor((x - r) / h)), np.int64(np.floor((x + r) / h))
-        cj0, cj1 = np.int64(np.floor((y - r) / h)), np.int64(np.floor((y + r) / h))
-        ck0, ck1 = np.int64(np.floor((z - r) / h)), np.int64(np.floor((z + r) / h))
-        ci1, cj1 = min(ci1, ci0 + full - 1), min(cj1, cj0 + full - 1)
-        by_cell = (ci1 - ci0 + 1) * (cj1 - cj0 + 1) <= _CELL_RUNS
-        for ci in range(ci0, ci1 + 1):
-            row = base | (np.uint64(ci & mask) << (bits + bits))
-            if by_cell:
-                for cj in range(cj0, cj1 + 1):
-                    cell = row | (np.uint64(cj & mask) << bits)
-                    a0, b0, a1, b1 = _wrapped_runs(ck0, ck1, mask)
-                    for a, b in ((a0, b0), (a1, b1)):
-                        if a <= b:
-                            q_out, r_out, m = _scan_run(keys, ids, sphere, cell | np.uint64(a), cell | np.uint64(b),
-                                                        h, i, x, y, z, r, q_out, r_out, m)
-            else:
-                a0, b0, a1, b1 = _wrapped_runs(cj0, cj1, mask)
-                for a, b in ((a0, b0), (a1, b1)):
-                    if a <= b:
-                        q_out, r_out, m = _scan_run(keys, ids, sphere, row | (np.uint64(a) << bits),
-                                                    row | (np.uint64(b) << bits) | np.uint64(mask), h, i, x, y, z,
-                                                    r, q_out, r_out, m)
-    return q_out[:m].copy(), r_out[:m].copy()

@@ -15,7 +15,6 @@ from core_util import build, quad, surface_below
 from ilv_engine import methods
 from ilv_engine.ilv import ILVCache, ILVSettings
 from ilv_engine.ilv import lookup as interpolation
-from ilv_engine.ilv.clamping import centres_within
 from ilv_engine.ilv.criteria import Criteria, spatial_weight_rate
 from ilv_engine.ilv.lookup import Lookup
 from ilv_engine.ilv.records import compute, pixel_footprint, validity_radius
@@ -135,7 +134,7 @@ def test_neighbour_clamping_candidates_without_a_scan():
     centres = np.r_[pos, pos + 0.01].astype(np.float64)
     q_pos = rng.uniform(-1, 1, (k, 3))
     q_rad = np.exp(rng.uniform(np.log(0.01), np.log(0.6), k))
-    q, r = centres_within(index.snapshot(), q_pos, q_rad)
+    q, r = index.snapshot().centres_within(q_pos, q_rad)
     got = set(zip(q.tolist(), r.tolist()))
     assert len(got) == len(q)
     d = np.linalg.norm(q_pos[:, None] - centres[None], axis=2)
