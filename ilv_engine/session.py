@@ -45,7 +45,7 @@ METHODS = ("rt", "rc", "ilv")
 SPARSE_FRAME = 0.3   # share of pixels without a point above which holes are filled after shading
 # settings a change of which takes effect on the next frame, every point and record kept: the render
 # cache's priority (RenderSettings) and the record refresh (ILVSettings); neither changes a sample
-NEXT_FRAME = ("priority_edges", "priority_change")
+NEXT_FRAME = ("priority_edges", "priority_change", "denoise")
 NEXT_FRAME_ILV = ("refresh_age", "refresh_per_frame")
 
 

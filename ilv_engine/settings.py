@@ -32,6 +32,10 @@ class RenderSettings:
     # times the relative change of its last new sample (its temporal variance; 0: off).
     priority_edges: float = 0.0
     priority_change: float = 0.0
+    # OpenImageDenoise (``denoise.py``; issue 14): F12 denoises the Combined pass (the undenoised image
+    # kept as "Noisy Image"); the viewport denoises a view that has stayed still (Blender's
+    # Denoise / viewport Denoise checkboxes). It changes no sample and no cached point or record.
+    denoise: bool = False
     tile_size: int = 32
     # worker threads (Blender's render threads setting inside Blender; the machine's cores here)
     threads: int = field(default_factory=lambda: max(1, os.cpu_count() or 1))

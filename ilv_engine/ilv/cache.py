@@ -60,7 +60,7 @@ class ILVSettings:
 # noise; records made under another seed are as good an estimate) and the render cache's priority. Every other render setting and
 # every ILV setting can change a record, where the records go, or which records a lookup accepts,
 # so a change of any of them starts a new cache: the next F12 gives what a fresh process gives.
-_NOT_IN_RECORDS = ("threads", "max_rays_per_batch", "seed", "priority_edges", "priority_change")
+_NOT_IN_RECORDS = ("threads", "max_rays_per_batch", "seed", "priority_edges", "priority_change", "denoise")
 # ... and its ILV-settings counterpart: the viewport's record refresh changes records made already,
 # not what a new record is or which records a lookup accepts (an F12's records stay for a toggle)
 _ILV_NOT_IN_RECORDS = ("refresh_age", "refresh_per_frame")
