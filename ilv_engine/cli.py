@@ -1,7 +1,7 @@
 """The command line: ``python -m ilv_engine <command> ...``.
 
 Commands
-  render SCENE --method rt --out OUT.exr [--resolution W H] [--json STATS.json]
+  render SCENE --method rt --out OUT.exr [--resolution W H] [--json STATS.json] [--denoise]
   cycles SCENE --samples N --out OUT.exr [--resolution W H] [--json STATS.json] [--denoise]
   compare IMAGE.exr REFERENCE.exr [--json OUT.json]
   orbit SCENE --method rt|rc|ilv --frames N --degrees D --out DIR [--json STATS.json]
@@ -241,6 +241,8 @@ def run_render(args):
         args.out = os.path.join("out", f"{scene_name(args.scene)}_{args.method}_{args.resolution[0]}x"
                                        f"{args.resolution[1]}.exr")
     st = settings_for(scene, args)
+    if getattr(args, "denoise", None) is not None:  # render --denoise / --no-denoise (else the scene's)
+        st = st.with_(denoise=args.denoise)
     t_export = time.perf_counter()
     model = export_model(bpy)
     t_export = time.perf_counter() - t_export
@@ -251,16 +253,25 @@ def run_render(args):
                        diagnostics=args.diagnostics)
     for m in ctx.render_messages():
         print("ILV Preview:", m, file=sys.stderr)
-    layers = {"": result.combined}
+    combined, denoise_layers, problem = result.combined, {}, None
+    if st.denoise:  # F12's layers: Combined denoised, "Noisy Image", "Denoising Albedo" / "Normal"
+        from .denoise import denoise_render  # noqa: PLC0415
+
+        combined, denoise_layers, problem = denoise_render(ctx, model.camera, st, combined)
+        if problem:
+            print(f"ILV Preview: {problem}", file=sys.stderr)
+    layers = {"": combined}
     layers.update({PASSES[c]: img for c, img in result.passes.items()})
     layers.update({name: img[..., None] for name, img in result.diagnostics.items()})
+    layers.update(denoise_layers)
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     write_exr(args.out, layers)
     stats = {"method": args.method, "scene": args.scene, "width": model.camera.width, "height": model.camera.height,
              "seconds": time.perf_counter() - t_start, "render_seconds": result.stats["seconds"],
              "export_seconds": t_export, "build_seconds": t_build, "rays": result.stats["rays"],
              "triangles": model.triangle_count, "settings": st.as_dict(),
-             "mean_radiance": float(result.combined.mean())}
+             "mean_radiance": float(combined.mean()),
+             "denoised": bool(st.denoise and denoise_layers and problem is None)}
     stats.update({key: result.stats[key] for key in ILV_STAT_KEYS if key in result.stats})
     return stats
 
@@ -410,6 +421,9 @@ def build_parser():
     r = sub.add_parser("render", help="render a scene with ILV Preview")
     scene_flags(r)
     render_flags(r)
+    r.add_argument("--denoise", action=argparse.BooleanOptionalAction, default=None,
+                   help="denoise with Blender's OpenImageDenoise (layers 'Noisy Image', 'Denoising Albedo', "
+                        "'Denoising Normal' added; default: the scene's Denoise setting)")
     r.set_defaults(func=cmd_render)
 
     o = sub.add_parser("orbit", help="frames of a camera orbit through the viewport session")

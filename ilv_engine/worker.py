@@ -4,6 +4,15 @@ Plain Python (no bpy): takes the latest camera and scene model, runs
 ``ViewportSession.step`` in its own thread (it never touches bpy or the depsgraph)
 and publishes the newest image with a version number. The Blender side
 (``blender/viewport.py``) posts cameras and scene models and draws what it publishes.
+
+With the session's ``settings.denoise`` on, a view that has stayed still is denoised with
+OpenImageDenoise (``denoise.py``) on a thread of its own (never in the worker's step, never in
+``view_draw``): first after :data:`DENOISE_START_FRAMES` still frames, then at most once every
+:data:`DENOISE_INTERVAL_S` while refinement goes on, as Cycles' viewport scheduler does
+(``render_scheduler.cpp``: the denoiser runs at its start sample, then about once a second). A
+denoised image is published (a new version) only while the view, the scene and the settings are
+those it was made from; until the view changes, the refined frames feed the next denoise and the
+denoised image stays on screen.
 """
 from __future__ import annotations
 
@@ -16,6 +25,13 @@ import weakref
 from . import jit
 
 log = logging.getLogger("ilv_preview")
+# Still frames before the first denoise. Cycles starts at sample 1, whose image has a sample in
+# every pixel; here the first frame of a still view already is complete (reprojected and
+# filled), so a small count suffices. It is 3, not 1: a drag that pauses for a frame or two
+# (common at 10-30 fps) must not start a 250-800 ms denoise that takes the cores from the frames
+# that follow; three frames are 0.1-0.3 s of stillness, below the moment a user waits for.
+DENOISE_START_FRAMES = 3
+DENOISE_INTERVAL_S = 1.0  # at most one denoise a second while a still view refines (Cycles' scheduler)
 _WORKERS = weakref.WeakSet()  # live viewport workers (the clear-caches operator reaches them here)
 
 
@@ -34,10 +50,24 @@ def stop_all(timeout=2.0):
 
 class ViewportWorker:
     """Runs a session's frames on its own thread. ``error``: what the last frame could not do in one
-    line (an exception, or why the view cannot be rendered), None once a frame succeeds."""
+    line (an exception, or why the view cannot be rendered), None once a frame succeeds.
+    ``messages``: what the user should hear of once (a missing denoiser, a denoise that failed),
+    each once. ``denoiser``: an object like ``denoise.Denoiser`` (``denoise.get_denoiser()`` by default)."""
 
-    def __init__(self, make_session):
+    def __init__(self, make_session, denoiser=None):
         self._make_session = make_session
+        self._denoiser = denoiser
+        self.messages = []
+        self._view = 0                # changes with the camera, the scene, the settings, the overlay
+        self._overlay = None
+        self._denoised_view = None    # the view whose denoised image is on screen
+        self._denoise_wanted = False  # the last frame's settings asked for denoising
+        self._denoise_ms = None       # how long the last denoise took (aux images included)
+        self._denoise_problem = None  # why this worker cannot denoise (the library is missing)
+        self._denoise_cond = threading.Condition()
+        self._denoise_request = None  # (view, ctx, camera, image): the newest still image
+        self._denoise_last = (None, 0.0)  # (view, start time) of the last denoise
+        self._denoise_thread = None
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._camera = None
@@ -101,7 +131,11 @@ class ViewportWorker:
     def stop(self, timeout=2.0):
         self._stop = True
         self._wake.set()
+        with self._denoise_cond:
+            self._denoise_cond.notify_all()
         self._thread.join(timeout)
+        if self._denoise_thread is not None:
+            self._denoise_thread.join(timeout)
         if self.session is not None and not self._thread.is_alive():
             self.session.close()
 
@@ -121,6 +155,8 @@ class ViewportWorker:
                 settings, self._settings = self._settings, None
                 clear, self._clear = self._clear, False
             overlay = options.pop("overlay", None) or "NONE"
+            fresh = overlay != self._overlay  # a new picture: the denoised one of the last no longer fits
+            self._overlay = overlay
             try:
                 if scene is not None:
                     if self.session is None:
@@ -136,6 +172,7 @@ class ViewportWorker:
                                      "" if edit.full else f" ({', '.join(edit.objects)}): kept {edit.points_kept} "
                                      f"points, dropped {edit.points_dropped} points and {edit.records_dropped} records")
                             self._still_frames = 0  # refine the edited picture again
+                            fresh = True
                 if self.session is None:
                     with self._lock:  # keep the settings for the session the first scene makes
                         self._settings = self._settings or settings
@@ -143,10 +180,12 @@ class ViewportWorker:
                 if settings is not None and self.session.configure(*settings):
                     log.info("ILV Preview viewport: settings changed, the caches start again")
                     self._still_frames = 0
+                    fresh = True
                     self._last_camera = None  # refine the new picture again
                 if clear:
                     self.session.clear_caches()
                     self._still_frames = 0
+                    fresh = True
                     self._last_camera = None  # refine the fresh picture again
                 res = self.session.step(camera, **options)
                 problem = res.stats.get("message")  # a view that cannot be rendered: a black frame
@@ -168,15 +207,99 @@ class ViewportWorker:
                 rate = 1.0 / max(now - self._last_publish, 1e-6)
                 self._fps = rate if self._fps is None else 0.8 * self._fps + 0.2 * rate
             self._last_publish = now
+            denoise = (problem is None and overlay == "NONE"
+                       and bool(getattr(getattr(self.session, "settings", None), "denoise", False)))
+            stats = dict(res.stats, fps=self._fps)
+            if denoise and self._denoise_problem:
+                stats["denoise_problem"] = self._denoise_problem
             with self._lock:
-                self.image = image
-                self.version += 1
-                self.stats = dict(res.stats, fps=self._fps)
+                if fresh or not same:
+                    self._view += 1
+                view = self._view
+                self._denoise_wanted = denoise
+                if not denoise:
+                    self._denoised_view = None
+                if self._denoised_view == view:  # the denoised image stays until the next one or a new view
+                    self.stats = dict(stats, denoised=True, denoise_ms=self._denoise_ms)
+                else:
+                    self.image = image
+                    self.version += 1
+                    self.stats = stats
                 # keep refining a still view until every pixel got several samples
                 converged = problem is not None or (same and self._still_frames >= self._refine_frames(options))
                 self.idle = converged and self._camera is camera
+            if denoise and self._still_frames >= DENOISE_START_FRAMES and self._denoise_problem is None:
+                self._offer_denoise(view, camera, res.image)
             if not self.idle:
                 self._wake.set()
+
+    # -- denoise thread ----------------------------------------------------------------
+    def _offer_denoise(self, view, camera, image):
+        """Hand the newest still image to the denoise thread (the newest wins; never waits)."""
+        with self._denoise_cond:
+            self._denoise_request = (view, self.session.ctx, camera, image)
+            if self._denoise_thread is None:
+                self._denoise_thread = threading.Thread(target=self._denoise_loop, name="ilv-denoise", daemon=True)
+                self._denoise_thread.start()
+            self._denoise_cond.notify_all()
+
+    def _next_denoise(self):
+        """The request to denoise now: the newest, once the last denoise of its view is
+        :data:`DENOISE_INTERVAL_S` old (a new view's first at once); None when stopping."""
+        with self._denoise_cond:
+            while not self._stop:
+                request = self._denoise_request
+                if request is None:
+                    self._denoise_cond.wait(0.5)
+                    continue
+                last_view, started = self._denoise_last
+                wait = DENOISE_INTERVAL_S - (time.perf_counter() - started) if last_view == request[0] else 0.0
+                if wait > 0:
+                    self._denoise_cond.wait(wait)  # a newer request may come meanwhile: read again
+                    continue
+                self._denoise_request = None
+                self._denoise_last = (request[0], time.perf_counter())
+                return request
+        return None
+
+    def _denoise_loop(self):
+        from .denoise import denoise_view, get_denoiser  # noqa: PLC0415
+
+        denoiser = self._denoiser if self._denoiser is not None else get_denoiser()
+        aux_view, aux = None, None  # the first hit's albedo and normal of the view last denoised
+        while True:
+            request = self._next_denoise()
+            if request is None:
+                return
+            view, ctx, camera, image = request
+            if not denoiser.available:  # (the library is loaded here, off the worker's thread)
+                self._denoise_problem = denoiser.message
+                self._say_once(f"{denoiser.message}; the viewport is shown undenoised")
+                return
+            if self._view != view:
+                continue  # the view changed while this waited
+            t0 = time.perf_counter()
+            try:
+                out, aux = denoise_view(ctx, camera, image, denoiser, aux=aux if aux_view == view else None)
+            except Exception as exc:  # noqa: BLE001 - one message, the undenoised image, the next one tried
+                self._say_once(f"denoising failed ({exc}); the viewport is shown undenoised")
+                log.debug(traceback.format_exc())
+                aux_view = None
+                continue
+            aux_view = view
+            with self._lock:
+                if self._view != view or not self._denoise_wanted or self._stop:  # changed meanwhile
+                    continue
+                self.image = out
+                self.version += 1
+                self._denoised_view = view
+                self._denoise_ms = 1000 * (time.perf_counter() - t0)
+                self.stats = dict(self.stats, denoised=True, denoise_ms=self._denoise_ms)
+
+    def _say_once(self, message):
+        if message not in self.messages:
+            self.messages.append(message)
+            log.warning("ILV Preview viewport: %s", message)
 
     @staticmethod
     def _refine_frames(options):
@@ -195,4 +318,8 @@ def stats_line(stats, paused=False, idle=False):
     if "records" in stats:
         parts.append(f"{stats['records']} records")
     parts.append(state)
+    if stats.get("denoised"):
+        parts.append("Denoised")
+    elif stats.get("denoise_problem"):
+        parts.append("Denoise not available")
     return " | ".join(parts)

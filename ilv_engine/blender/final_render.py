@@ -31,8 +31,10 @@ import traceback
 import numpy as np
 
 from .compat import pass_name
+from ..denoise import ALBEDO_PASS, NOISY_PASS, NORMAL_PASS, denoise_render, get_denoiser
 from ..environment import Environment
 from ..integrator import COMPONENTS, PASSES, Cancelled, RenderContext
+from ..integrator.context import check_cancel
 from ..methods import render
 
 log = logging.getLogger("ilv_preview")
@@ -71,17 +73,34 @@ def pass_names():
     return tuple(pass_name(PASSES[c]) for c in COMPONENTS)
 
 
+# OpenImageDenoise's passes as Cycles declares them (its add-on's engine.py): name, channels, chan_id, type
+DENOISE_PASSES = ((NOISY_PASS, 4, "RGBA", "COLOR"), (NORMAL_PASS, 3, "XYZ", "VECTOR"),
+                  (ALBEDO_PASS, 3, "RGB", "COLOR"))
+
+
+def denoise_wanted(scene):
+    """Whether F12 of ``scene`` denoises (Sampling > Render > Denoise, ``use_denoising``)."""
+    return bool(getattr(getattr(scene, "ilv_preview", None), "use_denoising", False))
+
+
 def register_passes(engine, scene, view_layer):
-    """Declare the component passes for the compositor (``RenderEngine.update_render_passes``)."""
+    """Declare the component passes for the compositor (``RenderEngine.update_render_passes``), and
+    the denoising passes while Denoise is on (as Cycles does)."""
     engine.register_pass(scene, view_layer, "Combined", 4, "RGBA", "COLOR")
     for name in pass_names():
         engine.register_pass(scene, view_layer, name, 3, "RGB", "COLOR")
+    if denoise_wanted(scene):
+        for name, channels, chan_id, kind in DENOISE_PASSES:
+            engine.register_pass(scene, view_layer, name, channels, chan_id, kind)
 
 
-def add_passes(engine, view_layer_name):
-    """Create the component passes in the render result (before ``begin_result``)."""
+def add_passes(engine, view_layer_name, denoise=False):
+    """Create the component passes (and with ``denoise`` the denoising passes) in the render result
+    (before ``begin_result``)."""
     for name in pass_names():
         engine.add_pass(name, 3, "RGB", layer=view_layer_name)
+    for name, channels, chan_id, _kind in DENOISE_PASSES if denoise else ():
+        engine.add_pass(name, channels, chan_id, layer=view_layer_name)
 
 
 def _keep_records_only():
@@ -106,8 +125,9 @@ def _report(engine, level, message):
 DIAGNOSTIC_PASSES = ("ILV Weight", "ILV Records")
 
 
-def _write_image(engine, width, height, passes=None, combined=None, diagnostics=None):
-    """Write the image and its passes (core rows are top-down, Blender's bottom-up)."""
+def _write_image(engine, width, height, passes=None, combined=None, diagnostics=None, extra=None):
+    """Write the image and its passes (core rows are top-down, Blender's bottom-up); ``extra``:
+    {pass name: (H, W, 3) image} (the denoising passes; an RGBA pass gets alpha 1)."""
     result = engine.begin_result(0, 0, width, height)
     try:
         layer = result.layers[0]
@@ -124,6 +144,13 @@ def _write_image(engine, width, height, passes=None, combined=None, diagnostics=
             render_pass = _find_pass(layer, name)
             if render_pass is not None:
                 render_pass.rect = _rows_up(image[..., None])
+        for name, image in (extra or {}).items():
+            render_pass = _find_pass(layer, name)
+            if render_pass is not None:
+                channels = next((c for n, c, _i, _k in DENOISE_PASSES if n == name), image.shape[-1])
+                full = np.ones((height, width, channels), np.float32)
+                full[..., :3] = image
+                render_pass.rect = _rows_up(full)
     finally:
         engine.end_result(result)
 
@@ -219,7 +246,11 @@ def _render(engine, depsgraph, out):
 
         st, ilv, method = RenderSettings().with_(threads=render_threads(scene.render)), ILVSettings(), "ilv"
 
-    add_passes(engine, depsgraph.view_layer.name)
+    denoiser = get_denoiser() if st.denoise else None
+    if denoiser is not None and not denoiser.available:  # say so, render undenoised
+        _report(engine, "WARNING", f"{denoiser.message}; the image is undenoised")
+        denoiser = None
+    add_passes(engine, depsgraph.view_layer.name, denoise=denoiser is not None)
     diagnostics = bool(getattr(props, "diagnostics", False)) and method == "ilv"
     if diagnostics:
         for name in DIAGNOSTIC_PASSES:
@@ -237,7 +268,11 @@ def _render(engine, depsgraph, out):
                                progress=progress, cancel=cancel, diagnostics=diagnostics)
         if cache is not None and not cancel():  # a worker the stop gave up on keeps nothing
             _LAST_CACHE["cache"] = cache
-        return result
+        combined, extra, problem = result.combined, None, None
+        if denoiser is not None:  # (a cancelled render raised Cancelled above: no denoise)
+            combined, extra, problem = denoise_render(ctx, model.camera, st, combined, denoiser, cancel)
+            check_cancel(cancel)
+        return result, combined, extra, problem
 
     outcome = _run_in_worker(engine, work, method)
     if "error" in outcome:
@@ -248,15 +283,19 @@ def _render(engine, depsgraph, out):
         _report(engine, "INFO", "render cancelled")
         out.leave_to_blender()
         return
-    result = outcome["result"]
+    result, combined, extra, problem = outcome["result"]
     for message in ctx.render_messages():  # met while shading (once each)
         _report(engine, "WARNING", message)
-    out.write(passes=result.passes, combined=result.combined, diagnostics=result.diagnostics)
+    if problem:
+        _report(engine, "WARNING", problem)
+    out.write(passes=result.passes, combined=combined, diagnostics=result.diagnostics, extra=extra)
     stats = result.stats
     line = f"ILV Preview | {method.upper()} | {stats['seconds']:.2f} s | {stats['rays'] / 1e6:.1f} M rays"
     if "records" in stats:
         line += (f" | {stats['records']} records ({stats['records_created']} new) | "
                  f"mean weight {stats['mean_weight']:.2f}")
+    if extra and not problem:
+        line += " | denoised"
     engine.update_stats("", line)
     _report(engine, "INFO", line.replace("ILV Preview | ", "rendered " + f"{width}x{height} "))
 
