@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .camera import generate_rays, project
+from .render_cache.gbuffer import trace_pixels
 from .sampling import luminance
 
 DEPTH_EDGE = 0.01        # a neighbouring pixel's hit off this pixel's plane by over 1 % of its distance: a depth edge
@@ -51,21 +52,9 @@ def first_hits(tracer, camera):
     origin; ``normal`` the hit triangle's geometric normal, flipped to face the ray's origin."""
     H, W = int(camera.height), int(camera.width)
     yy, xx = np.mgrid[0:H, 0:W]
-    o, d = generate_rays(camera, xx.ravel() + 0.5, yy.ravel() + 0.5)
-    hits = tracer.intersect(o, d)
-    hit = hits.hit
-    position = np.zeros((H * W, 3), np.float32)
-    normal = np.zeros((H * W, 3), np.float32)
-    position[hit] = o[hit] + d[hit] * hits.t[hit, None]
-    if hit.any():
-        tri = np.asarray(tracer.triangles, np.float32)[hits.prim[hit]]
-        ng = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        ng /= np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-30)
-        flip = np.einsum("ij,ij->i", ng, d[hit]) > 0
-        ng[flip] *= -1.0
-        normal[hit] = ng
+    hits, _, _, position, normal = trace_pixels(tracer, camera, xx.ravel(), yy.ravel())
     return FirstHits(position.reshape(H, W, 3), normal.reshape(H, W, 3), hits.prim.reshape(H, W).astype(np.int32),
-                     np.where(hit, hits.t, np.float32(np.inf)).astype(np.float32).reshape(H, W))
+                     np.where(hits.hit, hits.t, np.float32(np.inf)).astype(np.float32).reshape(H, W))
 
 
 def edge_pixels(hits):

@@ -98,19 +98,32 @@ def _blackman_harris(x, width):
     return 0.35875 + 0.48829 * np.cos(t) + 0.14128 * np.cos(2 * t) + 0.01168 * np.cos(3 * t)
 
 
-def _filter_cdf(width, filter_type, n):
-    """The 1D pixel filter's support sampled at ``n`` points and its normalised CDF there.
+def filter_support(width=1.5, filter_type="BLACKMAN_HARRIS"):
+    """Half the pixel filter's support in pixels: width/2 for Box, width for Gaussian and
+    Blackman-Harris (Cycles doubles their width)."""
+    return width / 2 if filter_type == "BOX" else width
 
-    Box covers [-width/2, width/2]; Gaussian and Blackman-Harris [-width, width] (Cycles doubles their width).
-    """
-    half = width / 2 if filter_type == "BOX" else width
-    x = np.linspace(-half, half, n)
+
+def filter_weight(x, width=1.5, filter_type="BLACKMAN_HARRIS"):
+    """The 1D pixel filter (not normalised; 1 at 0) at offsets ``x`` in pixels, 0 outside its support."""
+    x = np.asarray(x, np.float64)
     if filter_type == "BOX":
         f = np.ones_like(x)
     elif filter_type == "GAUSSIAN":
         f = np.exp(-2.0 * (2.0 * x / width) ** 2)  # Cycles: exp(-2 v^2), v over [-2, 2] across the doubled width
     else:
         f = _blackman_harris(x, width)
+    return np.where(np.abs(x) <= filter_support(width, filter_type), f, 0.0)
+
+
+def _filter_cdf(width, filter_type, n):
+    """The 1D pixel filter's support sampled at ``n`` points and its normalised CDF there.
+
+    Box covers [-width/2, width/2]; Gaussian and Blackman-Harris [-width, width] (Cycles doubles their width).
+    """
+    half = filter_support(width, filter_type)
+    x = np.linspace(-half, half, n)
+    f = filter_weight(x, width, filter_type)
     cdf = np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(x))])
     return x, cdf / cdf[-1]
 
@@ -137,7 +150,7 @@ def pixel_taps(width=1.5, filter_type="BLACKMAN_HARRIS"):
     hold box-filtered values (one sample anywhere inside each pixel, the render cache's points),
     it gives about what samples drawn from the filter itself give (F12, Cycles).
     """
-    half = width / 2 if filter_type == "BOX" else width
+    half = filter_support(width, filter_type)
     radius = max(int(np.ceil(half - 0.5)), 0)
     x, cdf = _filter_cdf(width, filter_type, 8192 + 1)
     edges = np.clip(np.arange(-radius, radius + 2) - 0.5, -half, half)

@@ -8,11 +8,14 @@ window). Each ``step`` takes a camera and a budget and returns the next image:
   fill holes, recompute only the pixels chosen by priority + error diffusion;
 * ``ilv``: the same render cache, the samples shaded with the 5D ILV cache.
 
-While the camera stays still the render cache keeps refining: the chosen pixels
-(oldest first) get new samples that are averaged into their points, so the image
-converges to the F12 image of that view, and (``ILVSettings.refresh_age``) gathers old ILV
-records of that view again (``ilv/refresh.py``).
-The image shown is filtered with the scene's pixel filter (``render_cache/reconstruction``).
+Every frame's samples are averaged into the points their pixels show where those lie on the
+sample's surface (``PointCache.accumulate``: a running mean and variance, still camera or
+moving), so what stays in view keeps converging during an orbit, and while the camera stays the
+image converges to the F12 image of that view; a still view also (``ILVSettings.refresh_age``)
+gathers its old ILV records again (``ilv/refresh.py``). Holes are filled from their own surface
+only (``gbuffer.hole_surfaces``, ``holes.fill_holes``); the ones no point of it reaches get the
+frame's samples first. The image shown is filtered with the scene's pixel filter, each pixel's
+value where its point lies in it (``render_cache/reconstruction``).
 """
 from __future__ import annotations
 
@@ -31,12 +34,13 @@ from .edits import edit_region
 from .ilv import ILVCache, ILVSettings, RecordPolicy
 from .ilv.refresh import ViewRefresh
 from .integrator import RenderContext, render_image, shade_pixels
+from .render_cache.gbuffer import hole_surfaces
+from .render_cache.holes import fill_holes
 from .render_cache.points import PointCache, relative_change
 from .render_cache.priority import choose_samples, priority_image
 from .render_cache.reconstruction import pixel_filter
-from .render_cache.holes import fill_holes
-from .render_cache.reproject import Frame, reproject
-from .render_cache.samples import SHADE_CHUNK, occluded, sample_count, shade_samples
+from .render_cache.reproject import reproject
+from .render_cache.samples import SHADE_CHUNK, occluded, sample_count, shade_samples, store_samples, unfilled_first
 from .settings import RenderSettings
 
 log = logging.getLogger("ilv_preview")
@@ -89,6 +93,7 @@ class ViewportSession:
         self._overhead_s = 0.0  # the last frame's time outside shading (reprojection, priority ...)
         self._refresh_s = 0.0   # ... and outside the record refresh (``_refresh_records``)
         self._t_frame = 0.0     # when the frame being made began
+        self._accumulated = 0   # the last frame's samples that a point took (``points.accumulate``)
         self.points = None
         self._edits = []  # (new boxes, first view after the edit) of recent object edits (update_scene)
         self.display_filter = True  # filter the shown image with the pixel filter (reconstruction.py)
@@ -305,6 +310,8 @@ class ViewportSession:
         self.frame_index += 1
         stats = {"ms": 1000 * (time.perf_counter() - t0), "pixels": int(pixels), "frame": self.frame_index - 1,
                  "pixel_share": float(pixels) / max(camera.width * camera.height, 1)}
+        if self.method != "rt":
+            stats["accumulated"] = self._accumulated  # samples averaged into a point (points.accumulate)
         if self.cache is not None:
             after = dict(self.cache.stats)
             self._stats_mark = after
@@ -324,13 +331,8 @@ class ViewportSession:
     def _render_cache_step(self, camera, fraction, budget_ms):
         H, W = camera.height, camera.width
         npx = H * W
-        if self.points is None or self.points.capacity < npx:
-            old = self.points
-            self.points = PointCache(2 * npx)
-            if old is not None:  # keep what we had across a resize
-                keep = np.nonzero(old.alive & ~old.mixed)[0]
-                self.points.add(old.position[keep], old.radiance[keep], old.weight[keep], old.object[keep],
-                                normal=old.normal[keep])
+        if self.points is None or self.points.capacity < npx:  # (the points kept across a resize)
+            self.points = PointCache(2 * npx) if self.points is None else self.points.resized(2 * npx)
         still = _same_camera(camera, self._camera)
         if not still:
             self.view_id += 1
@@ -344,19 +346,20 @@ class ViewportSession:
         sparse = frame.empty.mean() > SPARSE_FRAME
         first = not (~frame.empty).any()
         if not first:
-            # the priority image and the error diffusion read the frame's age, W and density, the
-            # hole filling writes its colours: side by side
+            # the priority image and the error diffusion read the frame's age, W, density and the
+            # points' variance, the hole filling writes its colours: side by side
             count = self._sample_count(npx, fraction, budget_ms)
             use_weight = self.cache is not None
             st = self.settings
 
             def prioritize():
-                p = priority_image(frame, use_weight, still, st.priority_edges, st.priority_change, self.points)
+                p = priority_image(frame, use_weight, still, st.priority_edges, st.priority_change, self.points,
+                                   frame.variance)
                 return p, choose_samples(p, count, self.rng)
 
             prio = self._pool.submit(prioritize)
         if not sparse:
-            frame = fill_holes(frame)
+            frame = self._fill(frame, camera, frame.empty, first)
         if first and not self.progressive:
             idx = np.arange(npx)  # the first picture: every pixel
             priority = np.ones((H, W), np.float32)
@@ -365,21 +368,21 @@ class ViewportSession:
             idx = choose_samples(priority, self._sample_count(npx, fraction, budget_ms), self.rng)
         else:
             priority, idx = prio.result()
+            if frame.unfilled is not None and frame.unfilled.any():  # holes no point of their surface reached
+                priority = np.maximum(priority, frame.unfilled.astype(np.float32))
+                idx = unfilled_first(idx, frame.unfilled.ravel(), count, self.rng)  # get the samples first
         self.last_frame, self.last_priority = frame, priority
         t_shade = time.perf_counter()
         budget = self.records_per_frame if self.progressive else None
         # While the camera moves (and two threads are allowed), the shading threads make no ILV
-        # records: the points that need one are shaded as over a record budget (a small RT
-        # gather, W = 0, so the next frames resample them first), and their records are made on
-        # a third thread, a few at a time, while the next frame is prepared (its reprojection,
-        # priority and sampling leave a core mostly idle) and shaded (its lookups see the records
-        # made so far), until the next moving frame hands over its own points (the uncovered
-        # ones it sampled again among them). A still camera makes its records at once, so
-        # refinement converges to the F12 image; one thread (``threads == 1``) keeps every step
-        # in order.
+        # records: the points that need one are shaded as over a record budget (a small RT gather,
+        # W = 0, so the next frames resample them first), their records are made a few at a time on
+        # a third thread while the next frame is prepared and shaded, until the next moving frame
+        # hands over its own points. A still camera makes its records at once (refinement converges
+        # to the F12 image); one thread (``threads == 1``) keeps every step in order.
         defer = DEFER_RECORDS and self.cache is not None and not still and not first and self.settings.threads >= 2
         policy = RecordPolicy(budget, defer)
-        radiance, position, weight, normal, obj = self._shade(camera, idx, still, policy)
+        smp = self._shade(camera, idx, still, policy)
         if policy.deferred:
             self._defer_records(policy.deferred, camera, budget)
         self._last_shade_s = time.perf_counter() - t_shade
@@ -387,26 +390,29 @@ class ViewportSession:
             self._sec_per_pixel = self._last_shade_s / len(idx)
         self._refresh_records(still, budget_ms)
         image = frame.color
-        change = relative_change(radiance, image.reshape(-1, 3)[idx], frame.point.ravel()[idx] >= 0)
+        slot = frame.point.ravel()[idx]
+        change = relative_change(smp.radiance, image.reshape(-1, 3)[idx], slot >= 0)
         self.points.grow_older()  # every point ages a frame; the ones computed now start at 0
-        # progressive refinement while the camera stays: average into the pixel's own point
-        if still:
-            cam_eye = inverse4(camera.view_matrix)[:3, 3].astype(np.float32)
-            refine, radiance = self.points.refine(frame.point.ravel()[idx], self.view_id, cam_eye, position,
-                                                  radiance, weight)
-        else:
-            refine = np.zeros(len(idx), bool)
-        new = ~refine
-        self.points.add(position[new], radiance[new], weight[new], obj[new], self.view_id, normal[new], change[new])
+        frame.offset = np.ascontiguousarray(frame.offset, np.float32)  # (the shown points' places in their pixels)
+        shown, where, self._accumulated = store_samples(self.points, camera, self.view_id, still, idx, slot, smp,
+                                                        change, self.ctx.materials, self.ilv_settings.criteria.s_dir,
+                                                        frame.offset, self._edits[-1][1] if self._edits else None)
         flat = image.reshape(-1, 3)
-        flat[idx] = radiance
+        flat[idx] = shown
         if sparse and len(idx) < npx:  # fill the holes from the points and this frame's samples
             point = frame.point.ravel().copy()
-            point[idx] = np.maximum(point[idx], 0)
-            both = Frame(flat.reshape(H, W, 3), frame.depth, point.reshape(H, W), frame.age, frame.weight,
-                         frame.count)
-            return self._display(fill_holes(both).color), len(idx)
-        return self._display(flat.reshape(H, W, 3)), len(idx)
+            point[idx] = where  # (the fill reads the points' surfaces)
+            both = dataclasses.replace(frame, color=flat.reshape(H, W, 3), point=point.reshape(H, W))
+            return self._display(self._fill(both, camera, both.empty, first).color, frame.offset), len(idx)
+        return self._display(flat.reshape(H, W, 3), frame.offset), len(idx)
+
+    def _fill(self, frame, camera, holes, first):
+        """``holes.fill_holes`` of ``frame``, each hole only from its own surface (``gbuffer.hole_surfaces``:
+        a ray through each of the ``holes``), except in a first picture (no point to fill from)."""
+        if first or not holes.any():
+            return fill_holes(frame)
+        surface = hole_surfaces(self.ctx, camera, holes, self.scene.object_index)
+        return fill_holes(frame, surface, self.points)
 
     def _refresh_records(self, still, budget_ms):
         """The records this still view used gathered again (``ilv/refresh``): on the records thread
@@ -420,11 +426,12 @@ class ViewportSession:
             self._refresh.after_frame(self.cache, self.view_id, still, self.rng, pool, left)
         self._refresh_s = time.perf_counter() - t
 
-    def _display(self, image):
-        """The image shown: the pixels filtered with the scene's pixel filter (``reconstruction``)."""
+    def _display(self, image, offset=None):
+        """The image shown: the pixels filtered with the scene's pixel filter (``reconstruction``), each
+        pixel's value taken where in it its point lies (``offset``, (H, W, 2))."""
         if not self.display_filter:
             return image
-        return pixel_filter(image, self.settings.filter_width, self.settings.filter_type)
+        return pixel_filter(image, self.settings.filter_width, self.settings.filter_type, offset)
 
     def _occluded(self, camera, position, normal):
         """See ``render_cache.samples.occluded`` (reproject's ray test of points an edit may hide)."""

@@ -1,9 +1,16 @@
 """Floyd-Steinberg error diffusion (Floyd & Steinberg 1976): the samples of a frame (Walter et al. 1999, section 5).
 
-The classical loop, left to right and top to bottom, as one kernel (``jit``): each pixel adds
-its value and the errors of (x-1, y-1), (x, y-1), (x+1, y-1) (weights 1/16, 5/16, 3/16) and of
-(x-1, y) (7/16), thresholds, and passes its own error on. The test oracle is the same loop in
-plain Python (``tests/core/oracles/render_cache.py``).
+The classical loop, left to right and top to bottom: each pixel adds its value and the errors of
+(x-1, y-1), (x, y-1), (x+1, y-1) (weights 1/16, 5/16, 3/16) and of (x-1, y) (7/16), in that order,
+thresholds, and passes its own error on. The test oracle is that loop in plain Python
+(``tests/core/oracles/render_cache.py``).
+
+The kernel (``jit``) computes exactly that loop, four rows at a time along a wavefront: pixel (x, y)
+needs (x+1, y-1) and (x-1, y) only, so row y + 1 two pixels behind row y runs beside it. Each pixel
+adds the same terms in the same order (the same bits as one row after another), and the four
+rows' chains of dependent additions overlap instead of waiting on each other.
+``diffuse_samples`` scales the values in the same sweep and lists the chosen pixels (the frame's
+sample choice, ``priority.choose_samples``): no image-sized temporaries.
 """
 from __future__ import annotations
 
@@ -11,28 +18,98 @@ import numpy as np
 
 from .. import jit
 
+ROWS = 4  # rows diffused side by side (``_diffuse_kernel``'s four chains)
+
 
 def error_diffusion(values, threshold=0.5):
     """Binary image (H, W) bool from values in [0, 1] by Floyd-Steinberg error diffusion."""
     v = np.ascontiguousarray(values, np.float64)
-    out = np.zeros(v.shape, bool)
-    _diffuse_kernel(v, float(threshold), out)
+    out = np.empty(v.shape, bool)
+    _diffuse_kernel(v, 1.0, np.inf, float(threshold), out, np.empty(v.size, np.int64))
     return out
 
 
+def diffuse_samples(values, scale=1.0, cap=np.inf, threshold=0.5):
+    """``error_diffusion`` of min(values * scale, cap) (each value as float64, as numpy's
+    ``np.minimum(values.astype(np.float64) * scale, cap)`` gives it), and the flat indices of its
+    chosen pixels in increasing order: ``(mask, indices)``."""
+    v = values if values.flags.c_contiguous else np.ascontiguousarray(values)
+    out = np.empty(v.shape, bool)
+    idx = np.empty(v.size, np.int64)
+    n = _diffuse_kernel(v, float(scale), float(cap), float(threshold), out, idx)
+    return out, idx[:n]
+
+
+@jit.helper
+def _diffuse_pixel(v, scale, cap, threshold, y, x, W, prev, cur, left, out, hits, n):
+    """Pixel (x, y): its value and the four incoming errors added in the classical order; writes its
+    error to ``cur`` and, when chosen, lists it in ``hits`` (branch-free: always written, counted when
+    chosen). Returns (its error, the hits so far)."""
+    val = (min(v[y, x] * scale, cap) * 1.0 + prev[x] * (1.0 / 16) + prev[x + 1] * (5.0 / 16)
+           + prev[x + 2] * (3.0 / 16) + left * (7.0 / 16))
+    hit = val >= threshold
+    out[y, x] = hit
+    e = val - (1.0 if hit else 0.0)
+    cur[x + 1] = e
+    hits[n] = y * W + x
+    return e, n + (1 if hit else 0)
+
+
 @jit.kernel
-def _diffuse_kernel(v, threshold, out):
-    """The classical loop, each pixel's value and four incoming errors added in the order above
-    (the row above left to right, then the left neighbour)."""
+def _diffuse_kernel(v, scale, cap, threshold, out, idx):
+    """Error diffusion of min(v * scale, cap) into ``out``; the chosen flat indices, in order, into
+    ``idx``; returns their count. Rows in groups of four, row r of a group 2 r pixels behind the
+    first (the wavefront: a start, a middle where all four rows step with no test, an end); each
+    row's errors in a ring of five rows (a zero at each end). A last group of fewer rows, or an
+    image narrower than the wavefront, takes the same steps with a test for each row."""
     H, W = v.shape
-    prev = np.zeros(W + 2)  # errors of the row above, shifted by one (zero outside the image)
-    cur = np.zeros(W + 2)
-    w0, w1, w2, w3 = 1.0 / 16, 5.0 / 16, 3.0 / 16, 7.0 / 16
-    for y in range(H):
-        for x in range(W):
-            val = v[y, x] * 1.0 + prev[x] * w0 + prev[x + 1] * w1 + prev[x + 2] * w2 + cur[x] * w3
-            hit = val >= threshold
-            out[y, x] = hit
-            cur[x + 1] = val - (1.0 if hit else 0.0)
-        prev, cur = cur, prev
-        cur[0] = 0.0
+    err = np.zeros((ROWS + 1, W + 2))  # the errors of row y in slot y % 5 (row -1: slot 4, zeros)
+    hits = np.empty((ROWS, W + 1), np.int64)  # a group's chosen pixels, row by row
+    lag = 2 * (ROWS - 1)
+    n = 0
+    for y0 in range(0, H, ROWS):
+        rows = min(ROWS, H - y0)
+        e0 = e1 = e2 = e3 = 0.0
+        n0 = n1 = n2 = n3 = 0
+        p0, c0 = err[(y0 + 4) % 5], err[y0 % 5]
+        p1, c1 = c0, err[(y0 + 1) % 5]
+        p2, c2 = c1, err[(y0 + 2) % 5]
+        p3, c3 = c2, err[(y0 + 3) % 5]
+        h0, h1, h2, h3 = hits[0], hits[1], hits[2], hits[3]
+        if rows == ROWS and W >= lag:
+            for t in range(lag):
+                e0, n0 = _diffuse_pixel(v, scale, cap, threshold, y0, t, W, p0, c0, e0, out, h0, n0)
+                if t >= 2:
+                    e1, n1 = _diffuse_pixel(v, scale, cap, threshold, y0 + 1, t - 2, W, p1, c1, e1, out, h1, n1)
+                if t >= 4:
+                    e2, n2 = _diffuse_pixel(v, scale, cap, threshold, y0 + 2, t - 4, W, p2, c2, e2, out, h2, n2)
+            for t in range(lag, W):
+                e0, n0 = _diffuse_pixel(v, scale, cap, threshold, y0, t, W, p0, c0, e0, out, h0, n0)
+                e1, n1 = _diffuse_pixel(v, scale, cap, threshold, y0 + 1, t - 2, W, p1, c1, e1, out, h1, n1)
+                e2, n2 = _diffuse_pixel(v, scale, cap, threshold, y0 + 2, t - 4, W, p2, c2, e2, out, h2, n2)
+                e3, n3 = _diffuse_pixel(v, scale, cap, threshold, y0 + 3, t - 6, W, p3, c3, e3, out, h3, n3)
+            for t in range(W, W + lag):
+                if t < W + 2:
+                    e1, n1 = _diffuse_pixel(v, scale, cap, threshold, y0 + 1, t - 2, W, p1, c1, e1, out, h1, n1)
+                if t < W + 4:
+                    e2, n2 = _diffuse_pixel(v, scale, cap, threshold, y0 + 2, t - 4, W, p2, c2, e2, out, h2, n2)
+                e3, n3 = _diffuse_pixel(v, scale, cap, threshold, y0 + 3, t - 6, W, p3, c3, e3, out, h3, n3)
+        else:
+            for t in range(W + 2 * (rows - 1)):
+                if t < W:
+                    e0, n0 = _diffuse_pixel(v, scale, cap, threshold, y0, t, W, p0, c0, e0, out, h0, n0)
+                if rows > 1 and 2 <= t < W + 2:
+                    e1, n1 = _diffuse_pixel(v, scale, cap, threshold, y0 + 1, t - 2, W, p1, c1, e1, out, h1, n1)
+                if rows > 2 and 4 <= t < W + 4:
+                    e2, n2 = _diffuse_pixel(v, scale, cap, threshold, y0 + 2, t - 4, W, p2, c2, e2, out, h2, n2)
+                if rows > 3 and 6 <= t:
+                    e3, n3 = _diffuse_pixel(v, scale, cap, threshold, y0 + 3, t - 6, W, p3, c3, e3, out, h3, n3)
+        idx[n:n + n0] = h0[:n0]
+        n += n0
+        idx[n:n + n1] = h1[:n1]
+        n += n1
+        idx[n:n + n2] = h2[:n2]
+        n += n2
+        idx[n:n + n3] = h3[:n3]
+        n += n3
+    return n

@@ -12,6 +12,12 @@ Priority of a pixel, in [0, 1]:
 * plus ``priority_change`` times the point's last relative change (``points.relative_change``,
   clipped to [0, 1]: where shading moves from frame to frame, a point is likely wrong again;
   ``RenderSettings.priority_change``, 0: off),
+* at least min(1, sqrt(variance) / VARIANCE_ERROR) where the point's mean has a known relative
+  variance (``Frame.variance``, from the samples averaged into it, points.py): its relative standard
+  error; a mean VARIANCE_ERROR (10 %) off is as likely wrong as the oldest point (1), so noisy
+  accumulated points are sampled again before converged ones. Unknown variance (fewer than two
+  samples, -1) adds nothing to a moving view (age and density rule there) and gives 1 in a still
+  one (``still``: a point of one sample is the least converged; else the variance term starves it),
 * at least ``priority_edges`` on an edge (``RenderSettings.priority_edges``, 0: off): a pixel whose
   3x3 holds a point more than EDGE_DEPTH farther or nearer (relative), of a normal at a cosine
   below EDGE_COS or on another object (the silhouettes, creases and contacts where reprojected
@@ -26,6 +32,8 @@ The priority image is one kernel (``jit``); its numpy definition is the test ora
 """
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from .. import jit
@@ -33,9 +41,10 @@ from .points import MAX_AGE
 
 EDGE_DEPTH = 0.05  # |d_q - d_p| > EDGE_DEPTH * min(d_p, d_q): a depth edge
 EDGE_COS = 0.9     # n_p . n_q < EDGE_COS (both points with a normal): a crease
+VARIANCE_ERROR = 0.1  # the relative standard error of a point's mean that gives it priority 1
 
 
-def priority_image(frame, use_weight=True, still=False, edges=0.0, change=0.0, points=None):
+def priority_image(frame, use_weight=True, still=False, edges=0.0, change=0.0, points=None, variance=None):
     """The priority (H, W) float32 in [0, 1] of every pixel of ``frame`` (the rules above).
 
     A pixel without a point gets its 3x3's emptiness, or the mean priority of the points around it
@@ -50,6 +59,9 @@ def priority_image(frame, use_weight=True, still=False, edges=0.0, change=0.0, p
     ``change`` (> 0, with ``frame.change``) adds that times each point's change; ``edges`` (> 0)
     raises edge pixels to it, from the frame's depth and, given the frame's ``points`` (the
     PointCache its slots index), their normals and object ids too (without: depth edges only).
+
+    ``variance``: (H, W) relative variances of the points' means (-1: unknown); by default
+    ``frame.variance`` (none on a frame without one).
     """
     out = np.empty(frame.point.shape, np.float32)
     change = float(change) if frame.change is not None else 0.0
@@ -60,22 +72,14 @@ def priority_image(frame, use_weight=True, still=False, edges=0.0, change=0.0, p
     depth_img = np.ascontiguousarray(frame.depth, np.float32) if edges > 0 else none
     normal = points.normal if with_points else np.zeros((1, 3), np.float32)
     obj = points.object if with_points else np.zeros(1, np.int32)
+    variance = frame.variance if variance is None else variance
+    with_variance = variance is not None
+    variance_img = np.ascontiguousarray(variance, np.float32) if with_variance else none
     _priority_kernel(np.ascontiguousarray(frame.point), np.ascontiguousarray(frame.age),
                      np.ascontiguousarray(frame.weight), bool(use_weight), bool(still), np.float32(MAX_AGE),
                      np.float32(max(change, 0.0)), change_img, np.float32(max(edges, 0.0)), depth_img, with_points,
-                     normal, obj, out)
+                     normal, obj, with_variance, variance_img, np.float32(1.0 / VARIANCE_ERROR), out)
     return out
-
-
-@jit.helper
-def _column_sum(p, point, y, x, H):
-    """The priorities of the points among (y - 1, x), (y, x), (y + 1, x), added centre first."""
-    t = p[y, x] if point[y, x] >= 0 else np.float32(0.0)
-    if y > 0 and point[y - 1, x] >= 0:
-        t += p[y - 1, x]
-    if y < H - 1 and point[y + 1, x] >= 0:
-        t += p[y + 1, x]
-    return t
 
 
 @jit.helper
@@ -103,125 +107,271 @@ def _on_edge(point, depth, with_points, normal, obj, y, x, H, W):
     return False
 
 
+@jit.helper
+def _has_row(point, y, H, W, has):
+    """``has[1 + x]`` = 1 where row ``y`` has a point at x, 0 elsewhere (and for a row outside the image)."""
+    if y < 0 or y >= H:
+        for x in range(W):
+            has[1 + x] = np.float32(0.0)
+    else:
+        for x in range(W):
+            has[1 + x] = np.float32(1.0) if point[y, x] >= 0 else np.float32(0.0)
+
+
+@jit.helper
+def _point_row(point, age, weight, use_weight, still, max_age, change_w, change, edges, depth, with_points, normal, obj,
+               with_variance, variance, inv_error, y, H, W, up, mid, down, col, dens, cnt, pm):
+    """Row ``y``'s 3x3 point count ``cnt``, density ``dens`` and its points' priority ``pm[1 + x]`` (0 at holes),
+    from the has-point rows ``up``, ``mid``, ``down`` (y - 1, y, y + 1)."""
+    one = np.float32(1.0)
+    zero = np.float32(0.0)
+    ins_y = np.float32(1 + (y > 0) + (y < H - 1))
+    for x in range(W):  # points in the 3 pixels of each column (0/1 sums: exact in any order)
+        col[1 + x] = up[1 + x] + mid[1 + x] + down[1 + x]
+    for x in range(W):
+        c = col[1 + x] + col[x] + col[2 + x]
+        cnt[x] = c
+        d = c / (ins_y * np.float32(1 + (x > 0) + (x < W - 1)))
+        dens[x] = d
+        v = max(np.float32(age[y, x]) / max_age, one - d)
+        if use_weight:
+            w = weight[y, x]
+            v = v / max(w, np.float32(1e-6)) if w > 0 else one
+        if change_w > 0:
+            v = v + change_w * min(max(change[y, x], zero), one)
+        if with_variance:  # (branch-free: the relative standard error where the variance is known)
+            var = variance[y, x]
+            err = min(np.sqrt(max(var, zero)) * inv_error, one)
+            v = max(v, err) if var > 0 else (max(v, one) if still and var < 0 else v)
+        pm[1 + x] = v if mid[1 + x] > zero else zero
+    # the edges (issue 16), a loop of their own: the one above stays as fast without them (a maximum,
+    # taken after the variance's as before it: the same value)
+    if edges > 0:
+        for x in range(W):
+            if mid[1 + x] > zero and _on_edge(point, depth, with_points, normal, obj, y, x, H, W):
+                pm[1 + x] = max(pm[1 + x], edges)
+
+
 @jit.kernel
 def _priority_kernel(point, age, weight, use_weight, still, max_age, change_w, change, edges, depth, with_points,
-                     normal, obj, out):
-    """``priority_image`` as three passes over the pixels (3x3 sums: the column's three, then the row's)."""
+                     normal, obj, with_variance, variance, inv_error, out):
+    """``priority_image`` in one sweep down the rows: row y + 1's points (their 3x3 density, age, W and the
+    mitigations), then row y's holes from the rows y - 1, y, y + 1 (3x3 sums: each column's three, centre
+    first, then the row's three, centre first). Rolling rows of W + 2 (a zero at each end), no image-sized
+    temporaries."""
     H, W = point.shape
     one = np.float32(1.0)
-    col = np.zeros((H, W), np.float32)   # points in the 3 pixels of each column
-    p = np.zeros((H, W), np.float32)
-    dens = np.zeros((H, W), np.float32)
-    cnt = np.zeros((H, W), np.float32)
+    zero = np.float32(0.0)
+    has = np.zeros((3, W + 2), np.float32)   # has-point rows, slot y % 3
+    pm = np.zeros((3, W + 2), np.float32)    # the points' priorities (0 at holes), slot y % 3
+    dens = np.zeros((2, W), np.float32)      # slot y % 2
+    cnt = np.zeros((2, W), np.float32)
+    col = np.zeros(W + 2, np.float32)
+    colp = np.zeros(W + 2, np.float32)       # the column sums of ``pm`` of one row
+    _has_row(point, 0, H, W, has[0])
+    _has_row(point, 1, H, W, has[1])
+    _point_row(point, age, weight, use_weight, still, max_age, change_w, change, edges, depth, with_points, normal, obj,
+               with_variance, variance, inv_error, 0, H, W, has[2], has[0], has[1], col, dens[0], cnt[0], pm[0])
     for y in range(H):
+        if y + 1 < H:  # the next row's points (its has-point row below first)
+            _has_row(point, y + 2, H, W, has[(y + 2) % 3])
+            _point_row(point, age, weight, use_weight, still, max_age, change_w, change, edges, depth, with_points, normal,
+                       obj, with_variance, variance, inv_error, y + 1, H, W, has[y % 3], has[(y + 1) % 3],
+                       has[(y + 2) % 3], col, dens[(y + 1) % 2], cnt[(y + 1) % 2], pm[(y + 1) % 3])
+        else:
+            pm[(y + 1) % 3, :] = zero
+        if y == 0:
+            pm[2, :] = zero  # (row -1)
+        mid = pm[y % 3]
+        up = pm[(y + 2) % 3]
+        down = pm[(y + 1) % 3]
+        hm = has[y % 3]
+        d = dens[y % 2]
+        c = cnt[y % 2]
+        for x in range(W + 2):
+            colp[x] = (mid[x] + up[x]) + down[x]
         for x in range(W):
-            c = one if point[y, x] >= 0 else np.float32(0.0)
-            if y > 0 and point[y - 1, x] >= 0:
-                c += one
-            if y < H - 1 and point[y + 1, x] >= 0:
-                c += one
-            col[y, x] = c
-    for y in range(H):
-        ins_y = np.float32(1 + (y > 0) + (y < H - 1))
-        for x in range(W):
-            c = col[y, x]
-            if x > 0:
-                c += col[y, x - 1]
-            if x < W - 1:
-                c += col[y, x + 1]
-            cnt[y, x] = c
-            d = c / (ins_y * np.float32(1 + (x > 0) + (x < W - 1)))
-            dens[y, x] = d
-            v = max(np.float32(age[y, x]) / max_age, one - d)
-            if use_weight:
-                w = weight[y, x]
-                v = v / max(w, np.float32(1e-6)) if w > 0 else one
-            p[y, x] = v
-    # the mitigations (issue 16), a pass of their own: the loop above stays as fast without them
-    if change_w > 0 or edges > 0:
-        for y in range(H):
-            for x in range(W):
-                if point[y, x] < 0:
-                    continue
-                v = p[y, x]
-                if change_w > 0:
-                    v = v + change_w * min(max(change[y, x], np.float32(0.0)), one)
-                if edges > 0 and _on_edge(point, depth, with_points, normal, obj, y, x, H, W):
-                    v = max(v, edges)
-                p[y, x] = v
-    # the holes: their 3x3's emptiness, or the mean priority of their neighbours' points
-    for y in range(H):
-        for x in range(W):
-            if point[y, x] >= 0:
-                v = p[y, x]
+            if hm[1 + x] > zero:
+                v = mid[1 + x]
             elif still:
                 v = one
             else:
-                s = _column_sum(p, point, y, x, H)
-                if x > 0:
-                    s += _column_sum(p, point, y, x - 1, H)
-                if x < W - 1:
-                    s += _column_sum(p, point, y, x + 1, H)
-                v = max(one - dens[y, x], s / max(cnt[y, x], one))
-            out[y, x] = min(max(v, np.float32(0.0)), one)
+                s = (colp[1 + x] + colp[x]) + colp[2 + x]
+                v = max(one - d[x], s / max(c[x], one))
+            out[y, x] = min(max(v, zero), one)
 
 
 def choose_samples(priority, count, rng=None):
-    """Pixel indices (flat) of ``count`` samples distributed by error diffusion of ``priority``."""
-    from .dither import error_diffusion  # noqa: PLC0415
+    """Pixel indices (flat, increasing) of ``count`` samples distributed by error diffusion of ``priority``.
+
+    The priorities are scaled so that they add up to ``count`` (values above 1 saturate, so the
+    rest is rescaled until it adds up), diffused (``dither.diffuse_samples``: the scaling, the
+    diffusion and the list of chosen pixels in one sweep), and the few samples the diffusion
+    loses at the image border are drawn at random in proportion to priority. The sums are taken
+    in numpy's order (``_scaled_sum``): the same samples as the numpy form of these steps
+    (``np.minimum(p * scale, 1).sum()`` ...), which the tests keep as the reference.
+    """
+    from .dither import diffuse_samples  # noqa: PLC0415
 
     H, W = priority.shape
     count = int(min(max(count, 0), H * W))
     if count == 0:
         return np.zeros(0, np.int64)
-    p = priority.astype(np.float64)
-    total = p.sum()
+    p = priority if priority.flags.c_contiguous else np.ascontiguousarray(priority)
+    flat = p.reshape(-1)
+    total, positive = _scaled_sum(flat, 1.0, np.inf)
     if total <= 0:
-        p = np.ones_like(p)
-        total = p.sum()
-    # scale to the requested total; values above 1 saturate, so rescale the rest until it adds up
+        p = np.ones((H, W), np.float32)
+        flat = p.reshape(-1)
+        total, positive = float(H * W), H * W
     scale = count / total
     for _ in range(8):
-        s = np.minimum(p * scale, 1.0)
-        got = s.sum()
-        if got >= count * 0.999 or got >= (p > 0).sum():
+        got, _ = _scaled_sum(flat, scale, 1.0)
+        if got >= count * 0.999 or got >= positive:
             break
         scale *= count / max(got, 1e-12)
-    chosen = error_diffusion(np.minimum(p * scale, 1.0))
-    idx = np.nonzero(chosen.ravel())[0]
-    flat = p.ravel()
+    chosen, idx = diffuse_samples(p, scale, 1.0)
     # error diffusion loses the error pushed past the image border, so the count is off by a few
     # per cent at low densities: add (or drop) samples at random in proportion to priority
     rng = rng if rng is not None else np.random.default_rng(0)
     if len(idx) > count:
         idx = rng.choice(idx, count, replace=False)
     elif len(idx) < count:
-        free = np.ones(H * W, bool)
-        free[idx] = False
-        rest = np.flatnonzero(free)  # the pixels not chosen, in order (as setdiff1d gave them)
-        w = flat[rest] + 1e-12
-        idx = np.concatenate([idx, _draw_without_replacement(rest, w, count - len(idx), rng)])
+        need = count - len(idx)
+        if 2 * need > H * W - len(idx):
+            rest = np.flatnonzero(~chosen.reshape(-1))  # the pixels not chosen, in order
+            w = flat[rest].astype(np.float64) + 1e-12
+            extra = rng.choice(rest, need, replace=False, p=w / w.sum())
+        else:
+            cdf = _scratch(H * W)  # the running sum of the unchosen pixels' priority + 1e-12
+            last = _unchosen_cdf_kernel(flat, chosen.reshape(-1), cdf)
+            extra = _draw_without_replacement(cdf, last, need, rng)
+        idx = np.concatenate([idx, extra])
     return np.sort(idx)
 
 
-def _draw_without_replacement(items, weights, k, rng):
-    """``k`` of ``items`` drawn one after another in proportion to ``weights`` (each at most once):
-    batches of draws with replacement from one cumulative sum, keeping each item's first draw that
-    is not taken yet (the same distribution as ``rng.choice(items, k, replace=False, p=...)``,
-    without its checks and normalisation over every item: a few per cent of a frame's samples
-    are topped up this way)."""
-    if 2 * k > len(items):
-        return rng.choice(items, k, replace=False, p=weights / weights.sum())
-    cdf = np.cumsum(weights)
-    taken = np.zeros(len(items), bool)
+_SCRATCH = threading.local()
+
+
+def _scratch(n):
+    """A float64 buffer of ``n`` kept for this thread's next call (a fresh image-sized array each
+    frame costs as much in page faults as the pass that fills it)."""
+    buf = getattr(_SCRATCH, "cdf", None)
+    if buf is None or len(buf) != n:
+        buf = _SCRATCH.cdf = np.empty(n)
+    return buf
+
+
+def _scaled_sum(flat, scale, cap):
+    """(sum of min(flat * scale, cap) in float64, the count of positive values): the sum in
+    numpy's order for a float64 array (``_pairwise_kernel``)."""
+    out = np.zeros(2)
+    _pairwise_kernel(flat, float(scale), float(cap), out)
+    return float(out[0]), int(out[1])
+
+
+PAIRWISE_BUFFER = 8192  # numpy's ufunc buffer: a reduction adds the pairwise sums of blocks this long in turn
+PAIRWISE_BLOCK = 128    # numpy's pairwise summation: a block this long or shorter takes 8 running sums
+
+
+@jit.helper
+def _pairwise_leaf(flat, lo, n, scale, cap):
+    """numpy's pairwise_sum of min(flat[lo:lo + n] * scale, cap) for n <= PAIRWISE_BLOCK: 8 running sums."""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += min(flat[i] * scale, cap)
+        return res
+    r0, r1 = min(flat[lo] * scale, cap), min(flat[lo + 1] * scale, cap)
+    r2, r3 = min(flat[lo + 2] * scale, cap), min(flat[lo + 3] * scale, cap)
+    r4, r5 = min(flat[lo + 4] * scale, cap), min(flat[lo + 5] * scale, cap)
+    r6, r7 = min(flat[lo + 6] * scale, cap), min(flat[lo + 7] * scale, cap)
+    end = lo + n - n % 8
+    i = lo + 8
+    while i < end:
+        r0 += min(flat[i] * scale, cap)
+        r1 += min(flat[i + 1] * scale, cap)
+        r2 += min(flat[i + 2] * scale, cap)
+        r3 += min(flat[i + 3] * scale, cap)
+        r4 += min(flat[i + 4] * scale, cap)
+        r5 += min(flat[i + 5] * scale, cap)
+        r6 += min(flat[i + 6] * scale, cap)
+        r7 += min(flat[i + 7] * scale, cap)
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < lo + n:
+        res += min(flat[i] * scale, cap)
+        i += 1
+    return res
+
+
+@jit.kernel
+def _pairwise_kernel(flat, scale, cap, out):
+    """``out`` = (sum of min(flat * scale, cap), count of flat > 0), the sum as numpy's ``sum`` of a
+    float64 array adds it: blocks of PAIRWISE_BUFFER in turn, each by pairwise summation (halves
+    cut at a multiple of 8 until PAIRWISE_BLOCK long), here with an explicit stack of tasks."""
+    positive = 0
+    for i in range(flat.size):
+        positive += 1 if flat[i] > 0 else 0
+    todo = np.empty((64, 3), np.int64)  # (start, length, halves done) of the ranges still to add
+    sums = np.empty(64)                 # the partial sums, in order
+    total = 0.0
+    for lo in range(0, flat.size, PAIRWISE_BUFFER):
+        todo[0, 0], todo[0, 1], todo[0, 2] = lo, min(PAIRWISE_BUFFER, flat.size - lo), 0
+        k = 1
+        m = 0
+        while k > 0:
+            k -= 1
+            a, n = todo[k, 0], todo[k, 1]
+            if n <= PAIRWISE_BLOCK:
+                sums[m] = _pairwise_leaf(flat, a, n, scale, cap)
+                m += 1
+            elif todo[k, 2] == 1:  # both halves added: their sum
+                m -= 1
+                sums[m - 1] = sums[m - 1] + sums[m]
+            else:  # this range again after its halves, the first half on top
+                n2 = n // 2
+                n2 -= n2 % 8
+                todo[k, 2] = 1
+                todo[k + 1, 0], todo[k + 1, 1], todo[k + 1, 2] = a + n2, n - n2, 0
+                todo[k + 2, 0], todo[k + 2, 1], todo[k + 2, 2] = a, n2, 0
+                k += 3
+        total += sums[0]
+    out[0] = total
+    out[1] = positive
+
+
+@jit.kernel
+def _unchosen_cdf_kernel(flat, chosen, cdf):
+    """``cdf`` = the running sum over the pixels of their priority + 1e-12, 0 for the ``chosen``
+    ones (each sum as ``np.cumsum(flat[rest].astype(np.float64) + 1e-12)`` over the unchosen pixels
+    ``rest`` adds it, one after another: adding 0 changes no bit); returns the last unchosen pixel."""
+    acc = 0.0
+    last = -1
+    for i in range(flat.size):
+        free = not chosen[i]
+        acc += (flat[i] * 1.0 + 1e-12) if free else 0.0
+        cdf[i] = acc
+        last = i if free else last
+    return last
+
+
+def _draw_without_replacement(cdf, last, k, rng):
+    """``k`` pixels drawn one after another in proportion to their weights, the increments of
+    ``cdf`` (each at most once; a pixel of weight 0 never): batches of draws with replacement,
+    keeping each pixel's first draw that is not taken yet (the same distribution as
+    ``rng.choice(pixels, k, replace=False, p=...)`` without its checks and normalisation over every
+    pixel: a few per cent of a frame's samples are topped up this way, fewer than half the pixels
+    left). ``last``: the last pixel of weight > 0 (where a draw at the very end goes)."""
+    taken = np.zeros(len(cdf), bool)
     out = []
     need = k
     while need > 0:
-        j = np.minimum(np.searchsorted(cdf, rng.random(2 * need + 8) * cdf[-1], side="right"), len(items) - 1)
+        j = np.minimum(np.searchsorted(cdf, rng.random(2 * need + 8) * cdf[-1], side="right"), last)
         j = j[~taken[j]]
         _, first = np.unique(j, return_index=True)
         j = j[np.sort(first)][:need]
         taken[j] = True
         out.append(j)
         need -= len(j)
-    return items[np.concatenate(out)]
+    return np.concatenate(out)

@@ -7,26 +7,130 @@ spreads every sample over about three pixels. Without that the render cache's si
 and shading edges are jagged where the reference's are soft, and after an orbit those
 one-pixel-wide edges held most of the last frame's error (78 % in the top 1 % of pixels,
 Cornell Box 1 at 256 x 256). The filter is applied to the image shown, never to the points.
-One kernel (``jit``); its numpy definition (two passes of shifted sums) is the test oracle
+
+With the points' subpixel positions (``offset``: where inside its pixel each point projects) the
+filter is F12's own: each pixel's value is a sample at (x + ox, y + oy), and the output pixel
+(x + 0.5, y + 0.5) weights its neighbours' samples by the continuous filter at their true distance
+(``sampling.filter_weight``, separable as Cycles samples it), normalised by the sum of the weights.
+So a point a quarter pixel from the edge counts more in the pixel it is near; on a still camera the
+averaged samples sit near their pixel centres and the result is close to the tap filter's.
+
+Kernels (``jit``); their numpy definitions (shifted sums) are the test oracles
 ``tests/core/oracles/render_cache.py``.
 """
 from __future__ import annotations
 
 import numpy as np
 
+import logging
+from functools import lru_cache
+
 from .. import jit
-from ..sampling import pixel_taps
+from ..sampling import filter_support, filter_weight, pixel_taps
+
+log = logging.getLogger("ilv_preview")
+PROFILE_STEPS = 4097  # samples of the 1D filter over [0, its half support] (linear interpolation: error ~1e-7)
 
 
-def pixel_filter(image, filter_width=1.5, filter_type="BLACKMAN_HARRIS"):
-    """``image`` (H, W, 3) filtered separably with the pixel filter's taps, renormalised at the border."""
+def pixel_filter(image, filter_width=1.5, filter_type="BLACKMAN_HARRIS", offset=None):
+    """``image`` (H, W, 3) filtered separably with the pixel filter's taps, renormalised at the border.
+
+    ``offset`` ((H, W, 2) float32 in [0, 1), optional; clamped to [0, 1], not-a-number read as 0):
+    where inside its pixel each value was sampled (x, y); the output then weights each sample by
+    the filter at its true distance from the pixel centre (module docstring). One of another
+    shape is ignored (logged)."""
     taps = pixel_taps(float(filter_width), str(filter_type))
     if len(taps) == 1:
         return image
     img = np.ascontiguousarray(image, np.float32)
     out = np.empty(img.shape, np.float32)
-    _filter_kernel(img, np.asarray(taps, np.float32), out)
+    if offset is not None and np.shape(offset) != img.shape[:2] + (2,):
+        log.warning("pixel_filter: offset of shape %s for an image of shape %s; ignored", np.shape(offset), img.shape)
+        offset = None
+    if offset is None:
+        _filter_kernel(img, np.asarray(taps, np.float32), out)
+    else:
+        profile, half = filter_profile(float(filter_width), str(filter_type))
+        _offset_filter_kernel(img, np.ascontiguousarray(offset, np.float32), profile, np.float32(half),
+                              len(taps) // 2, out)
     return out
+
+
+@lru_cache(maxsize=8)
+def filter_profile(filter_width=1.5, filter_type="BLACKMAN_HARRIS"):
+    """``(profile, half)``: the 1D filter (``sampling.filter_weight``) at ``PROFILE_STEPS`` evenly
+    spaced distances over [0, half], half its support; float32, read only."""
+    half = filter_support(filter_width, filter_type)
+    profile = filter_weight(np.linspace(0.0, half, PROFILE_STEPS), filter_width, filter_type).astype(np.float32)
+    profile.flags.writeable = False
+    return profile, half
+
+
+@jit.helper
+def _weights_at(profile, scale, o, radius, out, y, x):
+    """``out[y, x, j]``: the filter (``profile``, ``scale`` steps a pixel; 0 beyond it) of a sample at
+    offset ``o`` (clamped to [0, 1], not-a-number read as 0) inside pixel p + j - radius, seen from
+    the centre of pixel p: at distance j - radius + o - 0.5."""
+    last = len(profile) - 1
+    if not o > 0:
+        o = np.float32(0.0)
+    elif o > 1:
+        o = np.float32(1.0)
+    for j in range(2 * radius + 1):
+        t = abs(np.float32(j - radius) + o - np.float32(0.5)) * scale
+        if t < last:
+            i = int(t)
+            f = t - np.float32(i)
+            out[y, x, j] = profile[i] * (np.float32(1.0) - f) + profile[i + 1] * f
+        else:
+            out[y, x, j] = profile[last] if t == last else np.float32(0.0)
+
+
+@jit.kernel
+def _offset_filter_kernel(img, offset, profile, half, radius, out):
+    """``pixel_filter`` with ``offset``: each pixel's weights toward the output pixels d = -r .. r
+    before it in x and in y (``_weights_at``), then each output pixel's normalised sum over its
+    (2 r + 1)^2 neighbours, in rows then columns (three taps, the default, written out inside)."""
+    H, W = img.shape[0], img.shape[1]
+    n = 2 * radius + 1
+    scale = np.float32(len(profile) - 1) / half
+    wx = np.empty((H, W, n), np.float32)
+    wy = np.empty((H, W, n), np.float32)
+    for y in range(H):
+        for x in range(W):
+            _weights_at(profile, scale, offset[y, x, 0], radius, wx, y, x)
+            _weights_at(profile, scale, offset[y, x, 1], radius, wy, y, x)
+    for y in range(H):
+        inner_y = radius <= y < H - radius
+        for x in range(W):
+            r = g = b = den = np.float32(0.0)
+            if n == 3 and inner_y and 0 < x < W - 1:
+                for dy in range(-1, 2):
+                    yy = y + dy
+                    for dx in range(-1, 2):
+                        w = wx[yy, x + dx, dx + 1] * wy[yy, x + dx, dy + 1]
+                        r += w * img[yy, x + dx, 0]
+                        g += w * img[yy, x + dx, 1]
+                        b += w * img[yy, x + dx, 2]
+                        den += w
+            else:
+                for dy in range(-radius, radius + 1):
+                    yy = y + dy
+                    if yy < 0 or yy >= H:
+                        continue
+                    for dx in range(-radius, radius + 1):
+                        xx = x + dx
+                        if xx < 0 or xx >= W:
+                            continue
+                        w = wx[yy, xx, dx + radius] * wy[yy, xx, dy + radius]
+                        r += w * img[yy, xx, 0]
+                        g += w * img[yy, xx, 1]
+                        b += w * img[yy, xx, 2]
+                        den += w
+            if den > 0:
+                out[y, x, 0], out[y, x, 1], out[y, x, 2] = r / den, g / den, b / den
+            else:  # (no weight: a filter narrower than a pixel's reach)
+                out[y, x, 0], out[y, x, 1], out[y, x, 2] = img[y, x, 0], img[y, x, 1], img[y, x, 2]
 
 
 @jit.kernel

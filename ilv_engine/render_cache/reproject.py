@@ -16,8 +16,14 @@ The pixels left without a point are filled by ``holes.fill_holes``.
 
 The passes are kernels (``jit``): one loop over the points (projection and z-buffer, in runs of
 slots taken in turns by the threads, each into its own z-buffer, then merged) and loops over the
-pixels (culling, the frame's images, in bands of rows). Their numpy definition is the test oracle
-``tests/core/oracles/render_cache.py``.
+pixels in bands of rows: the culling, whose first pass also gathers the winners' attributes into the
+frame's images, and the emptying of the culled pixels after the ray test. Their numpy definition is
+the test oracle ``tests/core/oracles/render_cache.py``.
+
+Besides colour, depth, age, W and change, the frame gives each pixel its point's subpixel position
+(``offset``: where in the pixel it projects, for the display filter's reconstruction) and its
+relative variance of the mean (``variance``: m2 / (n (n - 1)) / (lum^2 + VARIANCE_FLOOR) from the
+points' Welford sums, -1 when unknown (fewer than VARIANCE_MIN_SAMPLES); the priority image raises noisy points).
 """
 from __future__ import annotations
 
@@ -32,6 +38,12 @@ from .points import MAX_AGE
 ISOLATED = 3  # points in its 3x3 (itself included) below which an older point is ray-tested
 PIECES_PER_THREAD = 4  # runs of slots / bands of rows per thread (taken in turns, see jit.in_turns)
 NO_VIEW = np.iinfo(np.int64).min  # ``view=None`` in the kernels (no point has this view id)
+VARIANCE_FLOOR = 0.01  # the squared luminance added to the denominator of ``Frame.variance`` (dark points)
+# ``Frame.variance`` is known from this many samples of a point on (fewer: -1). A variance from two or
+# three samples of heavy-tailed noise (a rare bright path) is often near 0: the priority would stop
+# sampling that point while its mean is still far off (measured on test_edits' hall, 48 still frames at a
+# quarter of the pixels: two seeds' images 0.032 apart (mean abs / mean) with a minimum of 2, 0.026 with 8)
+VARIANCE_MIN_SAMPLES = 8
 
 
 @dataclass
@@ -45,6 +57,9 @@ class Frame:
     weight: np.ndarray   # (H, W) float32 ILV weight W of the point (0 where empty)
     count: np.ndarray    # (H, W) int32 points that projected into the pixel (before z-test)
     change: np.ndarray = None  # (H, W) float32 the point's last relative change (0 where empty; points.py)
+    offset: np.ndarray = None  # (H, W, 2) float32 where in its pixel the point projects, [0, 1)^2 (0.5 where empty)
+    variance: np.ndarray = None  # (H, W) float32 the point's relative variance of its mean (-1: unknown, empty)
+    unfilled: np.ndarray = None  # (H, W) bool holes no compatible point reached (``holes.fill_holes`` sets it)
 
     @property
     def empty(self):
@@ -76,8 +91,8 @@ def reproject(points, camera, depth_tolerance=0.1, view=None, occluded=None, sus
     point_img = np.full(npx, -1, np.int64)
     count = np.zeros(npx, np.int32)
     vid = NO_VIEW if view is None else int(view)
+    m, half_w, half_h = _projection(camera)
     if points.alive.any():
-        m = (camera.projection_matrix @ camera.view_matrix).astype(np.float32)
         vz = camera.view_matrix[2].astype(np.float32)
         cam_to_world = inverse4(camera.view_matrix)
         if camera.is_ortho:
@@ -86,7 +101,7 @@ def reproject(points, camera, depth_tolerance=0.1, view=None, occluded=None, sus
             e = cam_to_world[:3, 3].astype(np.float32)
         near = np.float32(0.0 if camera.is_ortho else 1e-6)
         args = (points.position, points.normal, points.alive, points.mixed, points.view, points.age, m, vz, e,
-                bool(camera.is_ortho), np.float32(0.5 * W), np.float32(0.5 * H), near, vid)
+                bool(camera.is_ortho), half_w, half_h, near, vid)
         # runs of slots taken in turns by the threads, each into its own z-buffer (made by the
         # thread on its first run), merged afterwards by ranges of pixels
         runs = PIECES_PER_THREAD * threads
@@ -118,24 +133,51 @@ def reproject(points, camera, depth_tolerance=0.1, view=None, occluded=None, sus
         region, before = np.zeros((1, 1), bool), 0
     if region.shape != (H, W):
         region = np.zeros((H, W), bool)
-    scratch = (np.empty((H, W, 3), np.float32), np.empty((H, W), np.float32), np.empty((H, W), np.bool_),
-               np.empty((H, W), np.float32), np.empty((H, W), np.float32), np.empty((H, W, 3), np.float32),
-               np.empty((H, W), np.float32))
+    # the frame's images, written by the culling's gather pass (the winners' attributes) and
+    # emptied where culled afterwards
+    color = np.empty((H, W, 3), np.float32)
+    age = np.empty((H, W), np.uint8)
+    weight = np.empty((H, W), np.float32)
+    change = np.empty((H, W), np.float32)
+    offset = np.empty((H, W, 2), np.float32)
+    variance = np.empty((H, W), np.float32)
+    m2 = getattr(points, "m2", None)
+    has_m2 = m2 is not None
+    m2 = m2 if has_m2 else np.zeros(1, np.float32)
+    samples = points.samples if has_m2 else np.zeros(1, np.int32)
+    scratch = (np.empty((H, W, 3), np.float32), np.empty((H, W), np.float32), np.empty((H, W), np.float32),
+               np.empty((H, W), np.float32), np.empty((H, W), np.float32), np.empty((H, W), np.float32),
+               np.empty((H, W), np.float32), np.empty((H, W, 3), np.float32))
     args = (point2, depth2, points.age, points.view, points.normal, vid, np.float32(1.0 + depth_tolerance),
-            occluded is not None, region, before, culled, ask, np.float32(ISOLATED))
+            occluded is not None, region, before, culled, ask, np.float32(ISOLATED),
+            points.position, points.radiance, points.weight, points.change, m2, samples, has_m2, m, half_w, half_h,
+            color, age, weight, change, offset, variance)
     bands = min(PIECES_PER_THREAD * threads, max(H // 8, 1))  # bands of rows (at least 8), taken in turns
     jit.in_turns(lambda k, t: _cull_kernel(*args, k * H // bands, (k + 1) * H // bands, *scratch), bands, threads)
     if occluded is not None and ask.any():
         slots = point2[ask]
         culled[ask] = occluded(camera, points.position[slots], points.normal[slots])
-    color = np.zeros((H, W, 3), np.float32)
-    age = np.empty((H, W), np.uint8)
-    weight = np.zeros((H, W), np.float32)
-    change = np.zeros((H, W), np.float32)
-    fargs = (point2, depth2, culled, points.radiance, points.age, points.weight, points.change, color, age, weight,
-             change, np.uint8(MAX_AGE))
-    jit.in_turns(lambda k, t: _frame_kernel(*fargs, k * H // bands, (k + 1) * H // bands), bands, threads)
-    return Frame(color, depth2, point2, age, weight, count.reshape(H, W), change)
+    fargs = (point2, depth2, culled, color, age, weight, change, offset, variance, np.uint8(MAX_AGE))
+    jit.in_turns(lambda k, t: _empty_culled_kernel(*fargs, k * H // bands, (k + 1) * H // bands), bands, threads)
+    return Frame(color, depth2, point2, age, weight, count.reshape(H, W), change, offset, variance)
+
+
+def _projection(camera):
+    """The fused 4x4 (float32) and the half image size that ``_project_point`` takes (``camera.project``)."""
+    m = (camera.projection_matrix @ camera.view_matrix).astype(np.float32)
+    return m, np.float32(0.5 * camera.width), np.float32(0.5 * camera.height)
+
+
+@jit.helper
+def _project_point(x, y, z, m, half_w, half_h):
+    """Continuous pixel coordinates (px, py) of a world point, as ``camera.project`` computes them."""
+    one = np.float32(1.0)
+    cx = x * m[0, 0] + y * m[0, 1] + z * m[0, 2] + m[0, 3]
+    cy = x * m[1, 0] + y * m[1, 1] + z * m[1, 2] + m[1, 3]
+    w = x * m[3, 0] + y * m[3, 1] + z * m[3, 2] + m[3, 3]
+    if not abs(w) > np.float32(1e-12):
+        w = np.float32(1e-12)
+    return (cx / w + one) * half_w, (one - cy / w) * half_h
 
 
 @jit.kernel
@@ -147,20 +189,12 @@ def _zbuffer_kernel(position, normal, alive, mixed, pview, age, m, vz, e, ortho,
     hit by its own pixel's ray: it wins that pixel); among a pixel's points with the smallest key the
     youngest wins (the last slot of those), and the pixel's depth is the smallest depth among that
     key's points. ``zbest`` and ``abest`` receive each pixel's key and age."""
-    one = np.float32(1.0)
-    tiny = np.float32(1e-12)
     for i in range(lo, hi):
         if not alive[i]:
             continue
         x, y, z = position[i, 0], position[i, 1], position[i, 2]
-        cx = x * m[0, 0] + y * m[0, 1] + z * m[0, 2] + m[0, 3]
-        cy = x * m[1, 0] + y * m[1, 1] + z * m[1, 2] + m[1, 3]
-        w = x * m[3, 0] + y * m[3, 1] + z * m[3, 2] + m[3, 3]
+        px, py = _project_point(x, y, z, m, half_w, half_h)
         d = -(x * vz[0] + y * vz[1] + z * vz[2] + vz[3])
-        if not abs(w) > tiny:
-            w = tiny
-        px = (cx / w + one) * half_w
-        py = (one - cy / w) * half_h
         if not (px >= 0 and px < width and py >= 0 and py < height and d > near and d < np.inf):
             continue
         nx, ny, nz = normal[i, 0], normal[i, 1], normal[i, 2]
@@ -210,85 +244,130 @@ def _merge_zbuffers_kernel(point_img, depth_img, count, zbest, abest, point2, de
                 point_img[q], abest[q] = point2[q], abest2[q]
 
 
+@jit.helper
+def _sum3(src, dst, n, step):
+    """dst[j] = src[j] + src[j - step] + src[j + step] over flat rows of ``n`` values (terms outside
+    left out; the oracle's order: centre, before, after): loops the compiler vectorizes."""
+    for j in range(n):
+        dst[j] = src[j]
+    for j in range(step, n):
+        dst[j] += src[j - step]
+    for j in range(n - step):
+        dst[j] += src[j + step]
+
+
+@jit.helper
+def _min5(src, dst, n):
+    """dst[j] = the minimum of src[j - 2 .. j + 2] (terms outside left out)."""
+    for j in range(n):
+        dst[j] = src[j]
+    for k in range(1, 3):
+        for j in range(k, n):
+            dst[j] = min(dst[j], src[j - k])
+        for j in range(n - k):
+            dst[j] = min(dst[j], src[j + k])
+
+
+@jit.helper
+def _column3(src, dst, tmp, y, H):
+    """Row ``y`` of ``dst`` (H, n): the column sums of rows y, y - 1, y + 1 of ``src`` in that order,
+    made in ``tmp`` (this band's own row) and then copied: bands whose margins overlap write the same
+    rows of ``dst``, each value once and final (a sum built in place would be read half made)."""
+    n = src.shape[1]
+    for j in range(n):
+        tmp[j] = src[y, j]
+    if y > 0:
+        for j in range(n):
+            tmp[j] += src[y - 1, j]
+    if y < H - 1:
+        for j in range(n):
+            tmp[j] += src[y + 1, j]
+    for j in range(n):
+        dst[y, j] = tmp[j]
+
+
 @jit.kernel
 def _cull_kernel(point2, depth2, age, pview, normal, view, factor, test_edges, region, before, culled, ask,
-                 isolated, y0, y1, nrm, fresh_d, fresh, cd, cc, cn, m0):
+                 isolated, position, radiance, weight, change, m2, samples, has_m2, m, half_w, half_h,
+                 color, age_img, weight_img, change_img, offset, variance, y0, y1, nrm, dm, hc, fresh_d, m0, cd, cc,
+                 cn):
     """Depth culling against the 3x3 average and fresh points' 5x5 minimum; ``ask``: the pixels
     whose 3x3 normals disagree, with fewer than ``isolated`` points in their 3x3, or in ``region``
-    and older than ``before``, for the ray test.
+    and older than ``before``, for the ray test. The first pass also writes rows ``y0`` to ``y1``
+    of the frame's images: the winners' colour, age, W, change, subpixel offset and variance.
 
     Rows ``y0`` to ``y1`` of ``culled`` and ``ask``; the per-pixel passes before run over two more
     rows each side (the neighbourhoods need them), into the shared scratch images ``nrm`` ...
-    ``m0``: bands run side by side (threads taking them in turns), and where their margins
-    overlap they write equal values.
+    ``cn``: bands run side by side (threads taking them in turns), and where their margins
+    overlap they write equal values. The neighbourhood sums and minima run over whole rows
+    (``_column3``, ``_sum3``, ``_min5``: loops without branches) in the oracle's order.
     """
     H, W = point2.shape
-    zero, one = np.float32(0.0), np.float32(1.0)
+    zero, one, inf = np.float32(0.0), np.float32(1.0), np.float32(np.inf)
     a0, a1 = max(y0 - 2, 0), min(y1 + 2, H)  # the rows the first passes cover
+    row_min = np.empty(W, np.float32)
     for y in range(a0, a1):
+        frame_row = y0 <= y < y1
         for x in range(W):
             s = point2[y, x]
             if s >= 0:
+                d = depth2[y, x]
                 nrm[y, x, 0], nrm[y, x, 1], nrm[y, x, 2] = normal[s, 0], normal[s, 1], normal[s, 2]
                 f = age[s] == 0 or (view != NO_VIEW and pview[s] == view)
-                fresh[y, x] = f
-                fresh_d[y, x] = depth2[y, x] if f else np.float32(np.inf)
+                fresh_d[y, x] = d if f else inf
+                dm[y, x], hc[y, x] = d, one
+                if frame_row:
+                    r, g, b = radiance[s, 0], radiance[s, 1], radiance[s, 2]
+                    color[y, x, 0], color[y, x, 1], color[y, x, 2] = r, g, b
+                    age_img[y, x] = age[s]
+                    weight_img[y, x] = weight[s]
+                    change_img[y, x] = change[s]
+                    px, py = _project_point(position[s, 0], position[s, 1], position[s, 2], m, half_w, half_h)
+                    offset[y, x, 0], offset[y, x, 1] = px - np.floor(px), py - np.floor(py)
+                    v = np.float32(-1.0)
+                    if has_m2 and samples[s] >= VARIANCE_MIN_SAMPLES:
+                        n = np.float64(samples[s])
+                        lum = r * np.float32(0.2126) + g * np.float32(0.7152) + b * np.float32(0.0722)
+                        v = np.float32(np.float64(m2[s]) / (n * (n - 1.0)) / (np.float64(lum) ** 2 + VARIANCE_FLOOR))
+                    variance[y, x] = v
             else:
                 nrm[y, x, 0], nrm[y, x, 1], nrm[y, x, 2] = zero, zero, zero
-                fresh[y, x] = False
-                fresh_d[y, x] = np.float32(np.inf)
-    # the 5x5 minimum of fresh depths (a 3x3 minimum of a 3x3 minimum): rows here, columns below
-    for y in range(a0, a1):
+                fresh_d[y, x] = inf
+                dm[y, x], hc[y, x] = zero, zero
+                if frame_row:
+                    color[y, x, 0], color[y, x, 1], color[y, x, 2] = zero, zero, zero
+                    age_img[y, x] = MAX_AGE
+                    weight_img[y, x], change_img[y, x] = zero, zero
+                    offset[y, x, 0], offset[y, x, 1] = np.float32(0.5), np.float32(0.5)
+                    variance[y, x] = np.float32(-1.0)
+        # the 5x5 minimum of fresh depths (a 5-wide minimum of a 5-tall one): rows here, columns below
+        # (into this band's row, then copied: see ``_column3``)
+        _min5(fresh_d[y], row_min, W)
         for x in range(W):
-            v = fresh_d[y, x]
-            for xx in range(max(x - 2, 0), min(x + 3, W)):
-                v = min(v, fresh_d[y, xx])
-            m0[y, x] = v
-    # 3x3 sums of depth, count and normal: columns here (y), rows below (x)
-    b0, b1 = max(y0 - 1, 0), min(y1 + 1, H)
-    for y in range(b0, b1):
-        for x in range(W):
-            h = point2[y, x] >= 0
-            d = depth2[y, x] if h else zero
-            c = one if h else zero
-            n0, n1, n2 = nrm[y, x, 0], nrm[y, x, 1], nrm[y, x, 2]
-            if y > 0:
-                h = point2[y - 1, x] >= 0
-                d += depth2[y - 1, x] if h else zero
-                c += one if h else zero
-                n0 += nrm[y - 1, x, 0]
-                n1 += nrm[y - 1, x, 1]
-                n2 += nrm[y - 1, x, 2]
-            if y < H - 1:
-                h = point2[y + 1, x] >= 0
-                d += depth2[y + 1, x] if h else zero
-                c += one if h else zero
-                n0 += nrm[y + 1, x, 0]
-                n1 += nrm[y + 1, x, 1]
-                n2 += nrm[y + 1, x, 2]
-            cd[y, x], cc[y, x] = d, c
-            cn[y, x, 0], cn[y, x, 1], cn[y, x, 2] = n0, n1, n2
+            m0[y, x] = row_min[x]
+    # 3x3 sums of depth, count and normal: columns here, rows below
+    nrm3, cn3 = nrm.reshape((H, 3 * W)), cn.reshape((H, 3 * W))
+    tmp = np.empty(3 * W, np.float32)
+    for y in range(max(y0 - 1, 0), min(y1 + 1, H)):
+        _column3(dm, cd, tmp, y, H)
+        _column3(hc, cc, tmp, y, H)
+        _column3(nrm3, cn3, tmp, y, H)
+    m1r, dsr, dcr, snr = np.empty(W, np.float32), np.empty(W, np.float32), np.empty(W, np.float32), \
+        np.empty(3 * W, np.float32)
     for y in range(y0, y1):
         for x in range(W):
-            if point2[y, x] < 0 or fresh[y, x]:
+            m1r[x] = m0[y, x]
+        for yy in range(max(y - 2, 0), min(y + 3, H)):
+            for x in range(W):
+                m1r[x] = min(m1r[x], m0[yy, x])
+        _sum3(cd[y], dsr, W, 1)
+        _sum3(cc[y], dcr, W, 1)
+        _sum3(cn3[y], snr, 3 * W, 3)
+        for x in range(W):
+            if point2[y, x] < 0 or fresh_d[y, x] < inf:
                 continue
-            m1 = m0[y, x]
-            for yy in range(max(y - 2, 0), min(y + 3, H)):
-                m1 = min(m1, m0[yy, x])
-            dsum, dcnt = cd[y, x], cc[y, x]
-            s0, s1, s2 = cn[y, x, 0], cn[y, x, 1], cn[y, x, 2]
-            if x > 0:
-                dsum += cd[y, x - 1]
-                dcnt += cc[y, x - 1]
-                s0 += cn[y, x - 1, 0]
-                s1 += cn[y, x - 1, 1]
-                s2 += cn[y, x - 1, 2]
-            if x < W - 1:
-                dsum += cd[y, x + 1]
-                dcnt += cc[y, x + 1]
-                s0 += cn[y, x + 1, 0]
-                s1 += cn[y, x + 1, 1]
-                s2 += cn[y, x + 1, 2]
+            dsum, dcnt = dsr[x], dcr[x]
+            s0, s1, s2 = snr[3 * x], snr[3 * x + 1], snr[3 * x + 2]
             avg = dsum / max(dcnt, one)
             d = depth2[y, x]
             behind = d > avg * factor
@@ -300,7 +379,7 @@ def _cull_kernel(point2, depth2, age, pview, normal, view, factor, test_edges, r
                         if (yy != y or xx != x) and point2[yy, xx] >= 0 and depth2[yy, xx] * factor < d:
                             nearer += 1
                 behind = 2 * nearer > dcnt - 1
-            if (behind and dcnt >= 3) or d > m1 * factor:
+            if (behind and dcnt >= 3) or d > m1r[x] * factor:
                 culled[y, x] = True
                 continue
             if not test_edges:
@@ -312,24 +391,18 @@ def _cull_kernel(point2, depth2, age, pview, normal, view, factor, test_edges, r
                 ask[y, x] = True
 
 
-
 @jit.kernel
-def _frame_kernel(point2, depth2, culled, radiance, age, weight, change, color, age_img, weight_img, change_img,
-                  max_age, y0, y1):
-    """The frame's rows ``y0`` to ``y1``: culled pixels emptied, the winners' colour, age, W and change."""
+def _empty_culled_kernel(point2, depth2, culled, color, age, weight, change, offset, variance, max_age, y0, y1):
+    """Rows ``y0`` to ``y1`` of the frame: the culled pixels emptied (as pixels no point reached)."""
     W = point2.shape[1]
+    zero = np.float32(0.0)
     for y in range(y0, y1):
         for x in range(W):
-            s = point2[y, x]
-            if s >= 0 and culled[y, x]:
+            if culled[y, x]:
                 point2[y, x] = -1
                 depth2[y, x] = np.inf
-                s = -1
-            if s >= 0:
-                color[y, x, 0], color[y, x, 1], color[y, x, 2] = radiance[s, 0], radiance[s, 1], radiance[s, 2]
-                age_img[y, x] = age[s]
-                weight_img[y, x] = weight[s]
-                change_img[y, x] = change[s]
-            else:
-                age_img[y, x] = max_age
-
+                color[y, x, 0], color[y, x, 1], color[y, x, 2] = zero, zero, zero
+                age[y, x] = max_age
+                weight[y, x], change[y, x] = zero, zero
+                offset[y, x, 0], offset[y, x, 1] = np.float32(0.5), np.float32(0.5)
+                variance[y, x] = np.float32(-1.0)

@@ -22,7 +22,7 @@ from ilv_engine.session import ViewportSession
 from oracles import render_cache as oracle
 from test_session import ILV, SETTINGS, room
 
-FIELDS = ("color", "depth", "point", "age", "weight", "count", "change")
+FIELDS = ("color", "depth", "point", "age", "weight", "count", "change", "offset", "variance")
 
 
 @pytest.mark.parametrize("shape", [(1, 1), (5, 9), (13, 17), (32, 8)])
@@ -486,3 +486,166 @@ def test_a_session_gives_the_same_frames_from_the_same_seed():
 
     for x, y in zip(run(), run()):
         np.testing.assert_array_equal(x, y)
+
+
+# -- the frame's subpixel offsets and variances, the variance priority (issue 14) -----------------
+def test_frame_offsets_are_where_each_point_falls_in_its_pixel(rng):
+    """A point thrown through a random spot of each pixel: the frame gives that spot back; holes 0.5."""
+    cam = Camera.look_at((0, -3, 2), (0, 0, 0), width=24, height=16, fov_deg=50)
+    H, W = cam.height, cam.width
+    yy, xx = np.mgrid[0:H, 0:W]
+    spot = rng.uniform(0.05, 0.95, (H, W, 2)).astype(np.float32)
+    o, d = generate_rays(cam, xx.ravel() + spot[..., 0].ravel(), yy.ravel() + spot[..., 1].ravel())
+    t = -o[:, 2] / d[:, 2]
+    cache = PointCache(1000)
+    cache.add((o + d * t[:, None]).astype(np.float32)[:-5], np.ones((H * W - 5, 3), np.float32))
+    f = reproject(cache, cam)
+    has = ~f.empty
+    assert has.sum() == H * W - 5
+    np.testing.assert_allclose(f.offset[has], spot[has], atol=2e-3)
+    assert (f.offset[~has] == 0.5).all() and (f.variance == -1).all()  # one sample each: unknown
+
+
+def test_frame_variance_is_the_relative_variance_of_the_mean(rng):
+    cam = Camera.look_at((0, -3, 2), (0, 0, 0), width=24, height=16, fov_deg=50)
+    pts, _ = plane_points(cam)
+    cache = PointCache(1000)
+    slots = cache.add(pts, np.full((len(pts), 3), 0.5, np.float32))
+    n = rng.integers(0, 6, len(pts))
+    cache.samples[slots] = n
+    cache.m2 = np.zeros(cache.capacity, np.float32)  # the cache's Welford sums (set here by hand)
+    cache.m2[slots] = rng.random(len(pts)).astype(np.float32)
+    f = reproject(cache, cam)
+    var = f.variance.ravel()
+    ok = n >= 2
+    expect = cache.m2[slots][ok] / (n[ok] * (n[ok] - 1)) / (0.5 ** 2 + 0.01)
+    np.testing.assert_allclose(var[ok], expect, rtol=1e-5)
+    assert (var[~ok] == -1).all()
+    np.testing.assert_array_equal(f.variance, oracle.reproject(cache, cam).variance)
+    del cache.m2  # a cache without variances: every pixel unknown
+    assert (reproject(cache, cam).variance == -1).all()
+
+
+@pytest.mark.parametrize("threads", [1, 3])
+def test_reprojection_offsets_and_variances_match_their_oracle(orbit, threads, rng):
+    s, cams = orbit
+    points = copy.deepcopy(s.points)
+    points.samples[:] = rng.integers(0, 5, points.capacity)
+    points.m2 = (rng.random(points.capacity) * 0.1).astype(np.float32)
+    a = oracle.reproject(points, cams[9], view=10_000)
+    b = reproject(points, cams[9], view=10_000, threads=threads)
+    assert (b.variance >= 0).mean() > 0.2 and ((b.offset > 0) & (b.offset < 1)).all()
+    assert_same_frames(a, b)
+
+
+def test_noisy_points_get_priority_up_to_one():
+    cam = Camera.look_at((0, 0, 5), (0, 0, 0), up=(0, 1, 0), width=8, height=8, fov_deg=40)
+    pts, _ = plane_points(cam)
+    cache = PointCache(100)
+    cache.add(pts, np.ones((64, 3), np.float32))
+    cache.grow_older(amount=51)  # age 0.2
+    f = reproject(cache, cam)
+    f.variance = np.full((8, 8), -1.0, np.float32)
+    f.variance[1, 1] = 0.05 ** 2    # 5 % relative error of the mean: half way to the maximum
+    f.variance[1, 4] = 0.5          # far beyond 10 %: the maximum
+    f.variance[1, 6] = 0.01 ** 2    # 1 %: below the age's 0.2, nothing changes
+    f.variance[6, 6] = 0.0          # converged: nothing changes
+    p = priority_image(f, use_weight=False)
+    assert p[1, 1] == pytest.approx(0.5, rel=1e-5) and p[1, 4] == 1.0
+    assert p[1, 6] == pytest.approx(0.2, rel=1e-5) and p[6, 6] == pytest.approx(0.2, rel=1e-5)
+    assert p[4, 1] == pytest.approx(0.2, rel=1e-5)  # unknown (-1): age alone
+    np.testing.assert_array_equal(p, oracle.priority_image(f, use_weight=False))
+    f.variance = None
+    assert priority_image(f, use_weight=False)[1, 4] == pytest.approx(0.2, rel=1e-5)
+
+
+@pytest.mark.parametrize("still", [False, True])
+def test_priority_image_with_variances_matches_its_oracle(orbit, still, rng):
+    s, cams = orbit
+    frame = reproject(s.points, cams[8], view=s.view_id + 1)
+    frame.point[rng.random(frame.point.shape) < 0.2] = -1
+    frame.variance = np.where(rng.random(frame.point.shape) < 0.5, -1.0,
+                              rng.random(frame.point.shape) ** 4 * 0.05).astype(np.float32)
+    a = priority_image(frame, use_weight=True, still=still, edges=0.3, change=0.5, points=s.points)
+    np.testing.assert_array_equal(a, oracle.priority_image(frame, use_weight=True, still=still, edges=0.3,
+                                                           change=0.5, points=s.points))
+    assert (a > priority_image(frame, still=still, edges=0.3, change=0.5, points=s.points,
+                               variance=np.full(frame.point.shape, -1, np.float32))).any()
+
+
+def _choose_samples_numpy(priority, count, rng):
+    """``choose_samples`` as numpy steps (its form before the fused kernels): the reference its kernels
+    must give the same samples as (numpy's sums, ``np.cumsum``, the same draws of ``rng``)."""
+    H, W = priority.shape
+    count = int(min(max(count, 0), H * W))
+    if count == 0:
+        return np.zeros(0, np.int64)
+    p = priority.astype(np.float64)
+    total = p.sum()
+    if total <= 0:
+        p = np.ones_like(p)
+        total = p.sum()
+    scale = count / total
+    for _ in range(8):
+        got = np.minimum(p * scale, 1.0).sum()
+        if got >= count * 0.999 or got >= (p > 0).sum():
+            break
+        scale *= count / max(got, 1e-12)
+    idx = np.flatnonzero(oracle.error_diffusion(np.minimum(p * scale, 1.0)))
+    if len(idx) > count:
+        idx = rng.choice(idx, count, replace=False)
+    elif len(idx) < count:
+        rest = np.setdiff1d(np.arange(H * W), idx)
+        w = p.ravel()[rest] + 1e-12
+        k = count - len(idx)
+        if 2 * k > len(rest):
+            extra = rng.choice(rest, k, replace=False, p=w / w.sum())
+        else:
+            cdf, taken, out = np.cumsum(w), np.zeros(len(rest), bool), []
+            while k > 0:
+                j = np.minimum(np.searchsorted(cdf, rng.random(2 * k + 8) * cdf[-1], side="right"), len(rest) - 1)
+                j = j[~taken[j]]
+                _, first = np.unique(j, return_index=True)
+                j = j[np.sort(first)][:k]
+                taken[j] = True
+                out.append(j)
+                k -= len(j)
+            extra = rest[np.concatenate(out)]
+        idx = np.concatenate([idx, extra])
+    return np.sort(idx)
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (3, 5), (4, 6), (7, 3), (9, 130), (61, 47)])
+def test_choose_samples_equals_its_numpy_steps(shape, rng):
+    """The fused kernels (numpy's summation order, the wavefront diffusion, the running sum of the
+    unchosen pixels) choose exactly the samples of the numpy steps: sparse and dense counts, values
+    that saturate, zero priorities, an all-zero image."""
+    H, W = shape
+    images = [rng.random(shape).astype(np.float32), (rng.random(shape) ** 8).astype(np.float32),
+              np.zeros(shape, np.float32), np.where(rng.random(shape) < 0.5, 0, 1).astype(np.float32)]
+    images[1][0, 0] = 1.0
+    for p in images:
+        for count in sorted({1, 2, 5, H * W // 7, H * W // 2, H * W - 1, H * W}):
+            a = choose_samples(p, count, np.random.default_rng(count))
+            b = _choose_samples_numpy(p, count, np.random.default_rng(count))
+            np.testing.assert_array_equal(a, b)
+            assert len(a) == min(max(count, 0), H * W)
+
+
+def test_choose_samples_on_a_frame_equals_its_numpy_steps(orbit):
+    """A real frame's priority image (the orbit's points seen from a moved camera): the kernel's
+    samples are the numpy steps' at a frame's counts."""
+    s, cams = orbit
+    p = priority_image(reproject(s.points, cams[8], view=s.view_id + 1))
+    assert 0 < p.mean() < 1
+    for count in (16, 200, 1500):
+        np.testing.assert_array_equal(choose_samples(p, count, np.random.default_rng(7)),
+                                      _choose_samples_numpy(p, count, np.random.default_rng(7)))
+
+
+@pytest.mark.parametrize("shape", [(4, 1), (4, 5), (5, 6), (6, 7), (8, 6), (11, 3), (2, 40), (3, 64)])
+def test_error_diffusion_wavefront_edges_equal_the_classic_loop(shape, rng):
+    """The four-row wavefront's start, end and last group of fewer rows, and images narrower than it."""
+    for scale in (1.0, 0.05):
+        v = rng.random(shape) * scale
+        np.testing.assert_array_equal(error_diffusion(v), oracle.error_diffusion(v))

@@ -80,7 +80,7 @@ def test_points_keep_their_last_change():
     slots = pc.add(np.zeros((3, 3), np.float32), old, view=4, change=np.float32([0.1, 0.2, 0.3]))
     np.testing.assert_array_equal(pc.change[slots], np.float32([0.1, 0.2, 0.3]))
     # a still view's sample: the change against the running mean its pixel showed
-    pc.refine(slots, 4, np.float32([0, 0, -5]), np.zeros((3, 3), np.float32), new, np.ones(3, np.float32))
+    pc.accumulate(slots, 4, True, np.float32([0, 0, -5]), np.zeros((3, 3), np.float32), new, np.ones(3, np.float32))
     np.testing.assert_allclose(pc.change[slots], relative_change(new, old), rtol=1e-6)
 
 

@@ -507,3 +507,96 @@ def test_configure_applies_priority_and_refresh_settings_on_the_next_frame():
     assert s.configure(new.with_(light_samples=3), "ilv", ilv) is True
     assert len(s.points) == 0 and s.last_frame is None and s.cache is not cache and len(s.cache) == 0
     s.close()
+
+
+# -- accumulation and the edge-aware holes (issue 14) --------------------------------------------
+def test_an_orbit_keeps_accumulating_into_the_points_that_stay_in_view():
+    """A moving camera's samples average into the points they land on (``PointCache.accumulate``), so
+    what stays in view keeps converging: by the end most shown points hold more than one sample."""
+    c = cam(32, 24)
+    s = ViewportSession(room(), SETTINGS, "rc", fraction=0.25, seed=2)
+    cams = orbit_cameras(c, s.scene, 12, 12.0)
+    taken = []
+    for cm in cams:
+        r = s.step(cm)
+        taken.append(r.stats["accumulated"] / r.stats["pixels"])
+    assert taken[0] == 0.0  # the first picture: nothing to average into
+    assert min(taken[1:]) > 0.3  # measured 0.45-0.6 (the rest: holes, silhouettes, new surfaces)
+    from ilv_engine.render_cache.reproject import reproject
+
+    shown = reproject(s.points, cams[-1], view=s.view_id + 1).point
+    n = s.points.samples[shown[shown >= 0]]
+    # without it every moving frame's sample is a new point of one sample (n > 1 nowhere)
+    assert np.median(n) >= 2 and (n > 1).mean() > 0.4, ((n > 1).mean(), n.mean())
+    assert (s.points.m2[shown[shown >= 0]][n > 1] > 0).mean() > 0.5  # the noise of their samples
+    s.close()
+
+
+def test_holes_get_their_surface_and_the_unfilled_ones_the_samples_first(monkeypatch):
+    """Moving frames trace the surface behind their holes for the fill (``gbuffer.hole_surfaces``);
+    holes no point of their own surface reaches (``frame.unfilled``) get priority 1 and samples."""
+    import ilv_engine.session as session_module
+
+    traced = []
+    real = session_module.hole_surfaces
+
+    def spy(ctx, camera, mask, object_index):
+        traced.append(mask.copy())
+        return real(ctx, camera, mask, object_index)
+
+    monkeypatch.setattr(session_module, "hole_surfaces", spy)
+    from ilv_engine.camera import project
+
+    c = cam(40, 32)
+    s = ViewportSession(room(), SETTINGS, "rc", fraction=1.0, seed=4)
+    chosen = []
+    shade = s._shade
+    monkeypatch.setattr(s, "_shade", lambda camera, idx, *a, **k: chosen.append(idx) or shade(camera, idx, *a, **k))
+    s.step(c)
+    assert traced == []  # a first picture has no point to fill from
+    s.step(c)
+    # a region of 12 x 12 pixels loses its points (as a disocclusion does): its inner pixels are
+    # farther than the 7x7 filter reaches from every point
+    px, py, _ = project(c, s.points.position)
+    s.points.alive &= ~((px >= 10) & (px < 22) & (py >= 10) & (py < 22))
+    moved = orbit_cameras(c, s.scene, 2, 0.5)[1]
+    s.step(moved, fraction=0.02)
+    frame, idx = s.last_frame, chosen[-1]
+    assert frame.empty.mean() < session_module.SPARSE_FRAME
+    np.testing.assert_array_equal(traced[-1], frame.empty)  # the holes' surfaces were traced
+    unfilled = frame.unfilled
+    assert unfilled.sum() >= 16 and not (unfilled & ~frame.empty).any()
+    assert (s.last_priority[unfilled] == 1).all()
+    holes = np.flatnonzero(unfilled)
+    assert len(idx) == round(0.02 * 40 * 32) < len(holes) and np.isin(idx, holes).all()
+    px, py, _ = project(moved, s.points.position)  # the region loses its points again ...
+    s.points.alive &= ~((px >= 10) & (px < 22) & (py >= 10) & (py < 22))
+    s.step(moved, fraction=0.2)  # ... and gets samples for every unfilled hole, and some more
+    unfilled, idx = s.last_frame.unfilled, chosen[-1]
+    assert 0 < unfilled.sum() < len(idx) and np.isin(np.flatnonzero(unfilled), idx).all()
+    s.close()
+
+
+def test_a_frames_samples_set_where_in_their_pixels_the_shown_values_lie():
+    """``Frame.offset`` of the sampled pixels: where the point shown there projects in its pixel
+    (the display filter weights by that true position); refinement moves a point to the mean of its
+    samples' hits, so a still view's converged pixels sit near their centres."""
+    from ilv_engine.camera import project
+    from ilv_engine.render_cache.reproject import reproject
+
+    c = cam(24, 20)
+    s = ViewportSession(room(), SETTINGS, "rc", fraction=1.0, seed=6)
+    s.step(c)
+    off = s.last_frame.offset
+    assert off.shape == (20, 24, 2) and (off >= 0).all() and (off < 1).all()
+    assert np.abs(off - 0.5).mean() > 0.15  # one sample a pixel, anywhere in it (uniform: 0.25)
+    for _ in range(30):
+        s.step(c)
+    off = s.last_frame.offset
+    shown = reproject(s.points, c, view=s.view_id).point
+    plain = (shown >= 0) & ~s.points.mixed[np.maximum(shown, 0)]
+    px, py, _ = project(c, s.points.position[shown[plain]])
+    ys, xs = np.nonzero(plain)
+    np.testing.assert_allclose(off[plain], np.stack([px - xs, py - ys], axis=1), atol=1e-3)
+    assert np.abs(off[plain] - 0.5).mean() < 0.1  # the mean of 30 hits all over the pixel
+    s.close()

@@ -19,8 +19,8 @@ import numpy as np
 
 from ilv_engine.camera import inverse4, project
 from ilv_engine.render_cache.points import MAX_AGE
-from ilv_engine.render_cache.priority import EDGE_COS, EDGE_DEPTH
-from ilv_engine.render_cache.reproject import ISOLATED, Frame
+from ilv_engine.render_cache.priority import EDGE_COS, EDGE_DEPTH, VARIANCE_ERROR
+from ilv_engine.render_cache.reproject import ISOLATED, VARIANCE_FLOOR, VARIANCE_MIN_SAMPLES, Frame
 from ilv_engine.sampling import pixel_taps
 
 FILL_3X3 = ((1, 2, 1), (2, 4, 2), (1, 2, 1))
@@ -216,7 +216,32 @@ def reproject(points, camera, depth_tolerance=0.1, view=None, occluded=None, sus
     age = np.where(has, points.age[slot], np.uint8(MAX_AGE))
     weight = np.where(has, points.weight[slot], np.float32(0.0))
     change = np.where(has, points.change[slot], np.float32(0.0))
-    return Frame(color, depth2, point2, age, weight, count.reshape(H, W), change)
+    # where in its pixel each winner projects (0.5, the centre, where empty)
+    wpx, wpy, _ = project(camera, points.position[slot.ravel()])
+    offset = np.stack([wpx - np.floor(wpx), wpy - np.floor(wpy)], -1).reshape(H, W, 2).astype(np.float32)
+    offset[~has] = 0.5
+    return Frame(color, depth2, point2, age, weight, count.reshape(H, W), change, offset,
+                 frame_variance(points, point2))
+
+
+def frame_variance(points, point):
+    """``Frame.variance``: each pixel's point's relative variance of its mean, m2 / (n (n - 1)) /
+    (lum(mean)^2 + VARIANCE_FLOOR) for n >= VARIANCE_MIN_SAMPLES samples; -1 (unknown) for fewer, empty pixels, or a
+    cache without ``m2``."""
+    out = np.full(point.shape, -1.0, np.float32)
+    m2 = getattr(points, "m2", None)
+    if m2 is None:
+        return out
+    has = point >= 0
+    slot = point[has]
+    n = points.samples[slot].astype(np.float64)
+    rad = points.radiance[slot]
+    f32 = np.float32
+    lum = rad[:, 0] * f32(0.2126) + rad[:, 1] * f32(0.7152) + rad[:, 2] * f32(0.0722)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = m2[slot].astype(np.float64) / (n * (n - 1.0)) / (lum.astype(np.float64) ** 2 + VARIANCE_FLOOR)
+    out[has] = np.where(n >= VARIANCE_MIN_SAMPLES, v, -1.0).astype(np.float32)
+    return out
 
 
 
@@ -242,16 +267,19 @@ def _gather(weighted, hasf, ys, xs, radius, weights=None):
     return num, den
 
 
-def fill_holes(frame):
+def fill_holes(frame, surface=None, points=None):
     """``holes.fill_holes``: 3x3 weighted, 7x7 prefilter where sparse, then growth passes.
 
     Each filter runs as a gather over the pixels that need it when they are few (a sixth of a
     jittered point set's pixels end up empty after a small camera move), over the whole image
-    when they are many.
+    when they are many. With ``surface`` and ``points``: :func:`_surface_fill`.
     """
     has = ~frame.empty
     hole = ~has
     n_holes = int(hole.sum())
+    frame.unfilled = np.zeros(hole.shape, bool)
+    if surface is not None and points is not None:
+        return _surface_fill(frame, surface, points)
     if n_holes == 0 or n_holes == hole.size:  # nothing to fill, or nothing to fill from
         return frame
     hasf = has.astype(np.float32)
@@ -320,6 +348,97 @@ def fill_holes(frame):
     return frame
 
 
+def _shifted(a, dy, dx, fill):
+    """``a[y + dy, x + dx]`` at each pixel (y, x), ``fill`` outside the image."""
+    H, W = a.shape[:2]
+    out = np.full_like(a, fill)
+    ys, yd = slice(max(dy, 0), H + min(dy, 0)), slice(max(-dy, 0), H + min(-dy, 0))
+    xs, xd = slice(max(dx, 0), W + min(dx, 0)), slice(max(-dx, 0), W + min(-dx, 0))
+    out[yd, xd] = a[ys, xs]
+    return out
+
+
+def _surface_images(frame, surface, points):
+    """Each pixel's surface: (kind, object, normal, depth, position) of its point or its traced hole."""
+    from ilv_engine.render_cache.holes import BACKGROUND, SURFACE, UNKNOWN
+
+    has = ~frame.empty
+    slot = np.where(has, frame.point, 0)
+    pn = points.normal[slot]
+    kind = np.where(has, np.where((pn == 0).all(-1), BACKGROUND, SURFACE),
+                    np.where(~surface.mask, UNKNOWN, np.where(np.isfinite(surface.depth), SURFACE, BACKGROUND)))
+    return (kind, np.where(has, points.object[slot], surface.object),
+            np.where(has[..., None], pn, surface.normal).astype(np.float32),
+            np.where(has, frame.depth, surface.depth).astype(np.float32),
+            np.where(has[..., None], points.position[slot], surface.position).astype(np.float32))
+
+
+def same_surface(p, q):
+    """``holes._same_surface`` of the images ``p`` (the holes) and ``q`` (their neighbours), as
+    ``_surface_images`` gives them: where q lies on p's surface."""
+    from ilv_engine.render_cache.holes import BACKGROUND, SAME_DEPTH, SAME_NORMAL, SAME_PLANE, SURFACE, UNKNOWN
+
+    kp, op, n_p, dp, xp = p
+    kq, oq, nq, dq, xq = q
+    c = n_p[..., 0] * nq[..., 0] + n_p[..., 1] * nq[..., 1] + n_p[..., 2] * nq[..., 2]
+    d = xq - xp
+    plane = n_p[..., 0] * d[..., 0] + n_p[..., 1] * d[..., 1] + n_p[..., 2] * d[..., 2]
+    with np.errstate(invalid="ignore"):  # inf depths of background pixels: masked by their kind
+        on = ((np.abs(c) >= np.float32(SAME_NORMAL))
+              & ((np.abs(dq - dp) <= np.float32(SAME_DEPTH) * dp) | (np.abs(plane) <= np.float32(SAME_PLANE) * dp)))
+    return ((kp == UNKNOWN) | ((kp == BACKGROUND) & (kq == BACKGROUND))
+            | ((kp == SURFACE) & (kq == SURFACE) & (oq == op) & on))
+
+
+def _neighbour_mean(color, source, images, radius, tent, blind=False):
+    """Weighted colour sum and weight over each pixel's (2 radius + 1)^2 window of the ``source``
+    pixels on its surface (any, with ``blind``), in the kernel's order (rows, then columns)."""
+    fills = (-1, -1, 0, np.inf, 0)
+    num = np.zeros(color.shape, np.float32)
+    den = np.zeros(color.shape[:2], np.float32)
+    for dy in range(-radius, radius + 1):
+        for dx in range(-radius, radius + 1):
+            q = tuple(_shifted(a, dy, dx, f) for a, f in zip(images, fills))
+            ok = _shifted(source, dy, dx, False)
+            if not blind:
+                ok &= same_surface(images, q)
+            w = np.float32((2 - abs(dy)) * (2 - abs(dx)) if tent else 1.0)
+            num += np.where(ok[..., None], w * _shifted(color, dy, dx, 0.0), np.float32(0.0))
+            den += np.where(ok, w, np.float32(0.0))
+    return num, den
+
+
+def _surface_fill(frame, surface, points):
+    """``holes.fill_holes`` with surfaces: the 3x3 tent, else the 7x7 box, over the points on each
+    hole's surface; then rings of 8-neighbour tent means over the compatible known pixels until
+    none is added, then the same over any known pixels. ``frame.unfilled``: the holes the 3x3
+    and 7x7 left."""
+    has = ~frame.empty
+    hole = ~has
+    if not hole.any() or hole.all():
+        frame.unfilled = hole.copy()
+        return frame
+    images = _surface_images(frame, surface, points)
+    color = frame.color.astype(np.float32).copy()
+    known = has.copy()
+    for radius, tent in ((1, True), (3, False)):
+        num, den = _neighbour_mean(color, has, images, radius, tent)
+        ok = ~known & (den > 0)
+        color[ok] = num[ok] / den[ok, None]
+        known |= ok
+    frame.unfilled = ~known
+    for blind in (False, True):
+        while True:
+            num, den = _neighbour_mean(color, known, images, 1, True, blind)
+            ok = ~known & (den > 0)
+            if not ok.any():
+                break
+            color[ok] = num[ok] / den[ok, None]
+            known |= ok
+    frame.color = color
+    return frame
+
+
 def _edges(frame, points=None):
     """(H, W) bool: points with a point in their 3x3 more than EDGE_DEPTH nearer or farther (relative),
     of another object or (both with a normal) a normal at a cosine below EDGE_COS."""
@@ -350,9 +469,10 @@ def _edges(frame, points=None):
     return edge
 
 
-def priority_image(frame, use_weight=True, still=False, edges=0.0, change=0.0, points=None):
-    """``priority.priority_image``: age, density, 1 / W, + change, edges raised; holes from their 3x3's
-    emptiness or neighbours."""
+def priority_image(frame, use_weight=True, still=False, edges=0.0, change=0.0, points=None, variance=None):
+    """``priority.priority_image``: age, density, 1 / W, + change, edges raised, the relative standard
+    error of the mean / VARIANCE_ERROR (capped at 1) raised; holes from their 3x3's emptiness or
+    neighbours."""
     has = ~frame.empty
     p = frame.age.astype(np.float32) / MAX_AGE
     inside = _neighbour_sum(np.ones(has.shape, np.float32), BOX_3X3)  # fewer neighbours at the border
@@ -367,6 +487,13 @@ def priority_image(frame, use_weight=True, still=False, edges=0.0, change=0.0, p
         p = np.where(has, p + np.float32(change) * np.clip(frame.change, 0, 1).astype(np.float32), p)
     if edges > 0:
         p = np.where(_edges(frame, points), np.maximum(p, np.float32(edges)), p)
+    variance = frame.variance if variance is None else variance
+    if variance is not None:
+        var = np.asarray(variance, np.float32)
+        err = np.minimum(np.sqrt(np.maximum(var, 0)) * np.float32(1.0 / VARIANCE_ERROR), np.float32(1.0))
+        p = np.where(has & (var > 0), np.maximum(p, err), p)
+        if still:  # a point of unknown variance (one sample) in a still view: the least converged
+            p = np.where(has & (var < 0), np.float32(1.0), p)
     if still:
         p = np.where(has, p, 1.0)
     else:
@@ -396,17 +523,42 @@ def error_diffusion(values, threshold=0.5):
     return out
 
 
-def pixel_filter(image, filter_width=1.5, filter_type="BLACKMAN_HARRIS"):
-    """``reconstruction.pixel_filter``: two separable passes of shifted sums, renormalised at the border."""
+def pixel_filter(image, filter_width=1.5, filter_type="BLACKMAN_HARRIS", offset=None):
+    """``reconstruction.pixel_filter``: two separable passes of shifted sums, renormalised at the border;
+    with ``offset`` :func:`offset_pixel_filter`."""
     taps = pixel_taps(float(filter_width), str(filter_type))
     if len(taps) == 1:
         return image
+    if offset is not None:
+        return offset_pixel_filter(image, filter_width, filter_type, offset, len(taps) // 2)
     img = np.asarray(image, np.float32)
     H, W = img.shape[:2]
     out = separable_taps(separable_taps(img, taps, 0), taps, 1)
     ones = np.ones(max(H, W), np.float32)
     norm = np.outer(separable_taps(ones[:H], taps, 0), separable_taps(ones[:W], taps, 0))
     return out / norm[..., None]
+
+
+def offset_pixel_filter(image, filter_width, filter_type, offset, radius):
+    """``reconstruction.pixel_filter`` with ``offset``: every sample (x + ox, y + oy) within ``radius``
+    pixels weighted by the continuous filter (``sampling.filter_weight``, float64) at its distance in
+    x times that in y from the output pixel's centre, normalised by the weights' sum."""
+    from ilv_engine.sampling import filter_weight
+
+    img = np.asarray(image, np.float64)
+    off = np.nan_to_num(np.clip(np.asarray(offset, np.float64), 0.0, 1.0))
+    H, W = img.shape[:2]
+    num = np.zeros(img.shape, np.float64)
+    den = np.zeros((H, W), np.float64)
+    for dy in range(-radius, radius + 1):
+        for dx in range(-radius, radius + 1):
+            # output pixel p gathers q = p + (dx, dy): its sample lies d + o - 0.5 from p's centre
+            wx = filter_weight(dx + _shifted(off[..., 0], dy, dx, np.nan) - 0.5, filter_width, filter_type)
+            wy = filter_weight(dy + _shifted(off[..., 1], dy, dx, np.nan) - 0.5, filter_width, filter_type)
+            w = wx * wy  # (outside the image the offset is nan: no sample, weight 0)
+            num += w[..., None] * _shifted(img, dy, dx, 0.0)
+            den += w
+    return np.where(den[..., None] > 0, num / np.where(den > 0, den, 1.0)[..., None], img).astype(np.float32)
 
 
 def add(points, position, radiance, weight=None, obj=None, view=-1, normal=None, change=None):

@@ -1,0 +1,202 @@
+"""Issue 14, part B: the edge-aware hole fill (``gbuffer.hole_surfaces`` + ``fill_holes(frame, surface,
+points)``) and the subpixel pixel filter (``pixel_filter(..., offset)``), each against its numpy oracle
+(tests/core/oracles/render_cache.py) and against what it is for: never crossing surfaces."""
+import copy
+import types
+
+import numpy as np
+import pytest
+
+from ilv_engine.camera import project
+from ilv_engine.flicker import first_hits
+from ilv_engine.render_cache.gbuffer import HoleSurface, hole_surfaces
+from ilv_engine.render_cache.holes import fill_holes
+from ilv_engine.render_cache.points import PointCache
+from ilv_engine.render_cache.reconstruction import pixel_filter
+from ilv_engine.render_cache.reproject import Frame
+from ilv_engine.sampling import filter_weight
+from ilv_engine.scene import Camera
+from ilv_engine.tracer import Tracer
+from oracles import render_cache as oracle
+from test_session import room
+
+N = 48
+
+
+@pytest.fixture(scope="module")
+def view():
+    """The room seen through every pixel: its first hits as points (colour per object and facing),
+    and a tracer for ``hole_surfaces``."""
+    sc = room()
+    tr = Tracer(sc.triangles, threads=1)
+    cam = Camera.look_at((0.0, -0.95, 1.0), (0.0, 1.0, 0.7), fov_deg=70, width=N, height=N)
+    h = first_hits(tr, cam)
+    obj = np.where(h.hit, sc.object_index[np.maximum(h.prim, 0)], -1).astype(np.int32)
+    depth = np.full((N, N), 1e4, np.float32)
+    depth[h.hit] = project(cam, h.position[h.hit])[2]
+    base = np.array([[0.7, 0.7, 0.7], [0.8, 0.2, 0.2]], np.float32)
+    color = (base[np.maximum(obj, 0)] * (0.3 + np.abs(h.normal @ np.float32([0.3, 0.5, 0.8]))[..., None]))
+    color = np.where(obj[..., None] >= 0, color, np.float32(0.05)).astype(np.float32)
+    return types.SimpleNamespace(scene=sc, ctx=types.SimpleNamespace(tracer=tr), camera=cam, hits=h, obj=obj,
+                                 depth=depth, color=color)
+
+
+def frame_of(v, has):
+    """The frame whose points are ``v``'s first hits at the pixels ``has`` (slots in a shuffled order)."""
+    pc = PointCache(2 * N * N)
+    order = np.random.default_rng(3).permutation(N * N)
+    slots = np.empty(N * N, np.int64)
+    slots[order] = pc.add(v.hits.position.reshape(-1, 3)[order], v.color.reshape(-1, 3)[order],
+                          obj=v.obj.ravel()[order], normal=v.hits.normal.reshape(-1, 3)[order])
+    f = Frame(np.where(has[..., None], v.color, 0).astype(np.float32), np.where(has, v.depth, np.inf).astype(np.float32),
+              np.where(has, slots.reshape(N, N), -1), np.zeros((N, N), np.uint8), np.zeros((N, N), np.float32),
+              has.astype(np.int32))
+    return f, pc
+
+
+def disoccluded(rng, share=0.1, box=(12, 34, 8, 30)):
+    has = rng.random((N, N)) >= share
+    y0, y1, x0, x1 = box
+    has[y0:y1, x0:x1] = False
+    return has
+
+
+def test_hole_surfaces_are_the_first_hits(view):
+    mask = disoccluded(np.random.default_rng(0))
+    mask = ~mask
+    s = hole_surfaces(view.ctx, view.camera, mask, view.scene.object_index)
+    h = view.hits
+    np.testing.assert_array_equal(s.mask, mask)
+    hit = mask & h.hit
+    np.testing.assert_allclose(s.depth[hit], view.depth[hit], rtol=1e-5)
+    assert np.isinf(s.depth[~hit]).all()
+    np.testing.assert_array_equal(s.normal[hit], h.normal[hit])
+    np.testing.assert_array_equal(s.object[hit], view.obj[hit])
+    assert (s.object[~hit] == -1).all() and (s.normal[~mask] == 0).all()
+    assert set(np.unique(s.object[hit])) == {0, 1}  # the room and the block
+    # a mask of the wrong shape traces nothing, without an error
+    bad = hole_surfaces(view.ctx, view.camera, np.ones((3, 3), bool), view.scene.object_index)
+    assert not bad.mask.any() and bad.depth.shape == (N, N)
+
+
+@pytest.mark.parametrize("share", [0.05, 0.3, 0.9])
+def test_surface_fill_matches_its_oracle(view, share):
+    rng = np.random.default_rng(int(share * 100))
+    has = disoccluded(rng, share)
+    f, pc = frame_of(view, has)
+    s = hole_surfaces(view.ctx, view.camera, f.empty, view.scene.object_index)
+    s.mask[0, :7] = False  # a few holes of unknown surface: filled as the plain fill would
+    a = oracle.fill_holes(copy.deepcopy(f), s, pc)
+    b = fill_holes(copy.deepcopy(f), s, pc)
+    np.testing.assert_array_equal(a.unfilled, b.unfilled)
+    np.testing.assert_allclose(a.color, b.color, rtol=1e-6, atol=1e-7)
+    assert np.isfinite(b.color).all() and (b.color.max(-1) > 0).all()
+    np.testing.assert_array_equal(b.color[has], f.color[has])  # the points keep their colours
+    assert b.unfilled.any() and not b.unfilled[has].any()
+
+
+def test_holes_take_colour_only_from_their_surface(view):
+    """Every hole on the block, the room or the background shows that surface's colour (the points'
+    colour is constant per surface facet here), where the blind fill mixes them at the block's edges."""
+    has = disoccluded(np.random.default_rng(1), 0.2)
+    f, pc = frame_of(view, has)
+    s = hole_surfaces(view.ctx, view.camera, f.empty, view.scene.object_index)
+    got = fill_holes(copy.deepcopy(f), s, pc)
+    blind = fill_holes(copy.deepcopy(f))
+    hole = ~has
+    err = np.abs(got.color - view.color).max(-1)[hole]
+    err_blind = np.abs(blind.color - view.color).max(-1)[hole]
+    assert np.median(err) < 1e-6  # a hole's neighbours on its surface facet have its colour
+    assert (err < 1e-6).mean() > 0.97
+    assert (err_blind > 1e-3).mean() > 3 * max((err > 1e-3).mean(), 0.01)
+    assert not np.array_equal(blind.unfilled, got.unfilled) and not blind.unfilled.any()
+    # background (the closed room shows none: its top rows made background here) only from background
+    f.color[:6] = 0.05
+    pc.normal[f.point[:6][has[:6]]] = 0.0
+    s.depth[:6], s.normal[:6], s.object[:6] = np.inf, 0.0, -1
+    got = fill_holes(copy.deepcopy(f), s, pc)
+    bg = hole.copy()
+    bg[6:] = False
+    assert bg.sum() > 10
+    np.testing.assert_allclose(got.color[bg], 0.05, rtol=1e-6)
+    below = hole[6:9] & ~got.unfilled[6:9]
+    assert below.any() and (got.color[6:9][below] > 0.1).all()  # the surface below takes none of it
+
+
+def test_unfilled_marks_what_no_nearby_compatible_point_reaches(view):
+    rng = np.random.default_rng(2)
+    has = disoccluded(rng, 0.0)
+    block = view.obj == 1
+    has &= ~block  # the block has no point at all: its holes take the blind fill and are unfilled
+    f, pc = frame_of(view, has)
+    s = hole_surfaces(view.ctx, view.camera, f.empty, view.scene.object_index)
+    got = fill_holes(copy.deepcopy(f), s, pc)
+    assert got.unfilled[block].all()
+    assert np.isfinite(got.color[block]).all() and (got.color[block].max(-1) > 0).all()
+    # the middle of the disoccluded box, more than 3 pixels from every point: unfilled, but coloured
+    # from its own surface (the compatible fill at any distance)
+    inner = np.zeros((N, N), bool)
+    inner[16:30, 12:26] = True
+    inner &= ~block & view.hits.hit
+    assert inner.any() and got.unfilled[inner].all()
+    assert np.abs(got.color - view.color).max(-1)[inner].max() < 0.15
+    # next to points of its surface: filled, not unfilled
+    rim = np.zeros((N, N), bool)
+    rim[12, 8:30] = True
+    rim &= ~block
+    assert not got.unfilled[rim & (view.obj == 0)].any()
+
+
+def test_surface_fill_edge_cases(view):
+    has = disoccluded(np.random.default_rng(4), 0.1)
+    f, pc = frame_of(view, has)
+    s = hole_surfaces(view.ctx, view.camera, f.empty, view.scene.object_index)
+    blind = fill_holes(copy.deepcopy(f)).color
+    # without the point cache, or with a surface of another shape: the blind fill, nothing raised
+    np.testing.assert_array_equal(fill_holes(copy.deepcopy(f), s).color, blind)
+    np.testing.assert_array_equal(fill_holes(copy.deepcopy(f), HoleSurface.empty((5, 5)), pc).color, blind)
+    # nothing traced: every hole of unknown surface, the plain 3x3 / 7x7 rule
+    got = fill_holes(copy.deepcopy(f), HoleSurface.empty((N, N)), pc)
+    near = ~got.unfilled & ~has
+    np.testing.assert_allclose(got.color[near], blind[near], rtol=1e-6)
+    # no holes; all holes
+    full = fill_holes(frame_of(view, np.ones((N, N), bool))[0], s, pc)
+    assert not full.unfilled.any()
+    none = fill_holes(frame_of(view, np.zeros((N, N), bool))[0], s, pc)
+    assert none.unfilled.all()
+
+
+# -- the subpixel pixel filter -----------------------------------------------------------------------
+@pytest.mark.parametrize("width, kind", [(1.5, "BLACKMAN_HARRIS"), (2.5, "GAUSSIAN"), (3.0, "BOX"), (2.0, "BOX")])
+@pytest.mark.parametrize("shape", [(1, 1), (2, 7), (37, 53)])
+def test_offset_filter_matches_its_oracle(width, kind, shape, rng):
+    img = (rng.random(shape + (3,)) ** 4 * 50).astype(np.float32)
+    off = rng.random(shape + (2,)).astype(np.float32)
+    got = pixel_filter(img, width, kind, off)
+    np.testing.assert_allclose(got, oracle.pixel_filter(img, width, kind, off), rtol=2e-6, atol=1e-6)
+
+
+def test_offset_filter_weights_samples_by_their_true_distance():
+    img = np.zeros((9, 9, 3), np.float32)
+    img[4, 4] = 1.0
+    off = np.full((9, 9, 2), 0.5, np.float32)  # every sample at its pixel centre
+    out = pixel_filter(img, 1.5, "BLACKMAN_HARRIS", off)[..., 0]
+    f0, f1 = filter_weight([0.0, 1.0])
+    # the neighbour's output: the impulse's weight f(1) f(0) over the sum of its 3x3's weights
+    norm = (f0 + 2 * f1) ** 2
+    assert out[4, 5] == pytest.approx(f1 * f0 / norm, rel=1e-5)
+    assert out[4, 4] == pytest.approx(f0 * f0 / norm, rel=1e-5)
+    # the impulse sampled near its pixel's right edge counts more to the right than to the left
+    off[4, 4] = (0.95, 0.5)
+    out = pixel_filter(img, 1.5, "BLACKMAN_HARRIS", off)[..., 0]
+    assert out[4, 5] > 3 * out[4, 3] > 0
+    # a flat image stays flat (normalised by the weights' sum), borders included
+    flat = np.full((6, 5, 3), 0.25, np.float32)
+    rnd = np.random.default_rng(0).random((6, 5, 2)).astype(np.float32)
+    np.testing.assert_allclose(pixel_filter(flat, 1.5, "BLACKMAN_HARRIS", rnd), 0.25, rtol=1e-6)
+    # a one-pixel box leaves the image alone; an offset of the wrong shape is ignored
+    assert pixel_filter(img, 1.0, "BOX", off) is img
+    np.testing.assert_array_equal(pixel_filter(img, 1.5, "BLACKMAN_HARRIS", rnd), pixel_filter(img))
+    bad = off.copy()
+    bad[0, 0] = (np.nan, 7.0)  # clamped / read as 0, never a crash
+    assert np.isfinite(pixel_filter(img, 1.5, "BLACKMAN_HARRIS", bad)).all()
