@@ -50,7 +50,12 @@ def parse_args():
     p.add_argument("--first-timeout-s", type=float, default=90.0, help="ILV: wait this long at most for a first image")
     p.add_argument("--converge-s", type=float, default=30.0, help="ILV: wait this long at most for 'converged'")
     p.add_argument("--cycles-converge-s", type=float, default=8.0)
-    p.add_argument("--pixel-size", type=int, default=8, help="ILV viewport_pixel_size (the region / N is rendered)")
+    p.add_argument("--pixel-size", default="AUTO", choices=["AUTO", "1", "2", "4", "8"],
+                   help="ILV viewport_pixel_size (the region / N is rendered; AUTO: Blender's interface pixel size, "
+                        "1 in this window)")
+    p.add_argument("--budget-ms", type=float, default=100.0,
+                   help="ILV: the viewport's Frame Time budget (Budget: Time per Frame); 0: the scene's own "
+                        "budget (Share of Pixels, 8 %%)")
     p.add_argument("--ui-timer-ms", type=float, default=20.0)
     p.add_argument("--f12", default="", help="also render F12 (ILV) from the window and write_still to this path")
     p.add_argument("--edit-object", default="",
@@ -261,6 +266,11 @@ def set_mode(space, mode):
     elif mode == "ilv":
         scene.render.engine = "ILV_PREVIEW"
         scene.ilv_preview.viewport_pixel_size = ARGS.pixel_size
+        if ARGS.budget_ms > 0:
+            scene.ilv_preview.viewport_budget = "TIME"
+            scene.ilv_preview.viewport_budget_ms = ARGS.budget_ms
+        REPORT["pixel_size"] = {"property": ARGS.pixel_size,
+                                "preferences_pixel_size": float(bpy.context.preferences.system.pixel_size)}
         space.shading.type = "RENDERED"
     elif mode == "cycles":
         scene.render.engine = "CYCLES"

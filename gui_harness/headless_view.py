@@ -7,7 +7,9 @@ engine rendered its last image for). The view is replayed through the project's
 own ``ViewportSession`` with the settings the viewport uses (the scene's ILV
 Preview properties are the defaults here, as in the .blend): the first frame
 shades every pixel, then N still frames refine it, as the viewport worker does
-until it reports "converged" (16 / fraction frames, 200 at the default 8 %).
+until it reports "converged" (16 / fraction frames, 200 at the default 8 %). With ``--budget-ms``
+(the window's Time per Frame budget) the session is made as the viewport makes it: progressive, with
+the viewport's records a frame and that budget.
 """
 from __future__ import annotations
 
@@ -28,6 +30,9 @@ def main():
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steps", type=int, default=None, help="still frames after the first (default 16 / fraction)")
     p.add_argument("--method", default="ilv")
+    p.add_argument("--budget-ms", type=float, default=None,
+                   help="the window's Frame Time budget: replayed as the viewport makes its session "
+                        "(progressive, VIEWPORT_RECORDS_PER_FRAME records a frame, this budget)")
     args = p.parse_args()
 
     import bpy  # noqa: F401,PLC0415
@@ -50,7 +55,13 @@ def main():
                               not cam["is_ortho"])  # the worker's camera: in the model's coordinates already
     fraction = 0.08
     steps = args.steps if args.steps is not None else int(16 / fraction)
-    session = ViewportSession(model, st, args.method, ilv, fraction=fraction, seed=args.seed)
+    if args.budget_ms:
+        from ilv_engine.blender.viewport import VIEWPORT_RECORDS_PER_FRAME  # noqa: PLC0415
+
+        session = ViewportSession(model, st, args.method, ilv, fraction=fraction, budget_ms=args.budget_ms,
+                                  seed=args.seed, progressive=True, records_per_frame=VIEWPORT_RECORDS_PER_FRAME)
+    else:
+        session = ViewportSession(model, st, args.method, ilv, fraction=fraction, seed=args.seed)
     t0 = time.perf_counter()
     res = session.step(camera)
     first = time.perf_counter() - t0

@@ -13,7 +13,9 @@ Steps (every subprocess has a timeout; Xvfb and Blender are killed and the root'
    missing or with --build; each must hold only its platform's wheels), then Blender's
    own ``extension install-file -r user_default -e`` of the linux-x64 one; preferences: no splash; a check
    that the add-on is enabled, the ILV_PREVIEW engine registered and embreex imports;
-   that the bundled numba runs the compiled kernels (the same result as their numpy form);
+   that the bundled numba runs the compiled kernels (the same result as their numpy form); one
+   small viewport session (the startup cube) compiles the viewport's kernels into the extension's
+   cache (``extension.viewport_warmup_s``), so that no window run waits for numba;
 3. each sample scene's .blend built by that Blender (sample_scenes builders);
 4. per scene, the window (``gui_script.py``): Solid, ILV Preview and Cycles orbits,
    rates, view_draw times, screenshots, the converged ILV image as .npy;
@@ -116,7 +118,13 @@ def parse_args():
     p.add_argument("--converge-s", type=float, default=30.0,
                    help="ILV: the fixed wait after the orbit (ends early when the worker reports converged)")
     p.add_argument("--cycles-converge-s", type=float, default=5.0)
-    p.add_argument("--pixel-size", type=int, default=8)
+    p.add_argument("--pixel-size", default="AUTO", choices=["AUTO", "1", "2", "4", "8"],
+                   help="the scene's ILV Preview viewport Pixel Size (AUTO: Blender's interface pixel size, 1 in "
+                        "the 1280 x 800 Xvfb window: the viewport renders the region's own resolution)")
+    p.add_argument("--budget-ms", type=float, default=100.0,
+                   help="the ILV viewport's Frame Time budget (the 3D view at its native ~1280 x 800 pixels: a "
+                        "Share of Pixels of 8 %% is 80 000 shaded pixels a frame, whose first image took over 90 s "
+                        "on two loaded cores); 0: the scene's Share of Pixels. The headless replay uses the same")
     p.add_argument("--gui-timeout", type=int, default=420, help="seconds per scene's window run")
     p.add_argument("--render-timeout", type=int, default=600)
     p.add_argument("--no-ilv-workaround", action="store_true",
@@ -272,6 +280,30 @@ try:  # the compiled kernels: numba from the bundled wheels, against the classic
     out["jit"]["numba_file"] = numba.__file__
 except Exception as exc:
     out["jit"] = {"error": repr(exc)}
+try:  # the viewport's first session after an install compiles its kernels into the extension's cache
+    # (a minute and more on two loaded cores, before a first image): done once here, on the startup
+    # file's cube, moving then still, so that every window run measures the viewport, not numba
+    import time
+    ext = mods[0] + ".ilv_engine"
+    export = importlib.import_module(ext + ".blender.export")
+    props = importlib.import_module(ext + ".blender.properties")
+    session_mod = importlib.import_module(ext + ".session")
+    vp = importlib.import_module(ext + ".blender.viewport")
+    scene = bpy.context.scene
+    dg = bpy.context.evaluated_depsgraph_get()
+    st, method, ilv = props.session_settings(scene, viewport=True)
+    session = session_mod.ViewportSession(export.export_scene(dg, camera=False), st, method, ilv, budget_ms=100.0,
+                                          progressive=True, records_per_frame=vp.VIEWPORT_RECORDS_PER_FRAME)
+    cam = scene.camera
+    t0 = time.perf_counter()
+    for k in range(4):  # a first frame, a moved camera, then still frames
+        view = cam.matrix_world.inverted()
+        view[0][3] += 0.05 * min(k, 1)
+        session.step(export.camera_from_view(view, cam.calc_matrix_camera(dg, x=32, y=24), 32, 24, True))
+    session.close()
+    out["viewport_warmup_s"] = round(time.perf_counter() - t0, 2)
+except Exception as exc:
+    out["viewport_warmup_error"] = repr(exc)
 print("ILV-HARNESS-INSTALL " + json.dumps(out))
 """
 
@@ -330,6 +362,9 @@ def install(run, st, zip_name, manifest, report):
           and not log_errors(text))
     check(report, "extension_enabled_engine_embreex", ok,
           {k: info.get(k) for k in ("addons", "embreex", "module_file")} | {"log_errors": log_errors(text)})
+    rec["viewport_warmup_s"] = info.get("viewport_warmup_s")  # a figure: the first session's compile
+    check(report, "extension_viewport_session", m is not None and info.get("viewport_warmup_s") is not None,
+          {k: info.get(k) for k in ("viewport_warmup_s", "viewport_warmup_error")})
     j = info.get("jit", {})
     check(report, "extension_compiled_kernels", str(j.get("status", "")).startswith("compiled kernels: numba")
           and j.get("same") is True and "/extensions/" in str(j.get("numba_file", "")), j)
@@ -431,7 +466,7 @@ def gui_runs(run, args, scenes, report):
                 "--python", f"{STAGE}/gui_script.py", "--", "--out", out, "--steps", str(args.steps),
                 "--step-ms", str(args.step_ms), "--step-deg", str(args.step_deg),
                 "--converge-s", str(args.converge_s), "--cycles-converge-s", str(args.cycles_converge_s),
-                "--pixel-size", str(args.pixel_size)]
+                "--pixel-size", str(args.pixel_size), "--budget-ms", str(args.budget_ms)]
         if name in args.f12_scenes:
             argv += ["--f12", f"{out}/f12_window_"]
         edit = dict(e.split(":", 1) for e in args.edit_scenes.split(",") if ":" in e).get(name)
@@ -481,6 +516,8 @@ def host_headless(args, scenes, out, report, root):
                        os.path.join(d, f"replay_seed{seed}.npy"), "--seed", str(seed)]
                 if isinstance(still, int) and still >= 0:
                     cmd += ["--steps", str(still)]
+                if args.budget_ms > 0:
+                    cmd += ["--budget-ms", str(args.budget_ms)]
                 hb[f"replay_seed{seed}"] = _host(cmd, os.path.join(d, f"replay_seed{seed}.log"), 600, env)
         cmd = [args.python, "-m", "ilv_engine", "render", blend, "--method", "ilv", "--resolution",
                str(args.resolution[0]), str(args.resolution[1]), "--out", os.path.join(d, "cli_ilv.exr"),

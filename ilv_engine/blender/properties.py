@@ -87,8 +87,46 @@ def render_threads(render=None):
     return max(1, int(count)) if count else max(1, os.cpu_count() or 1)
 
 
-def settings_from_properties(props, render=None) -> RenderSettings:
-    """The core's settings from ``Scene.ilv_preview`` (and the threads of ``Scene.render``)."""
+# Viewport pixel size, as Blender's ``RenderSettings.preview_pixel_size`` that Cycles draws (Performance >
+# Viewport > Pixel Size): Automatic follows Blender's interface pixel size (``Preferences.system.pixel_size``:
+# the display's density times Interface > Resolution Scale) as Cycles' viewport does. The enum's numbers are the sizes themselves,
+# so a file saved when this was an IntProperty of 1, 2, 4 or 8 reads back the same size.
+PIXEL_SIZE_ITEMS = [
+    ("AUTO", "Automatic", "Automatic pixel size, depends on display scaling (Blender's interface pixel size)", 0),
+    ("1", "1x", "Render at full resolution", 1),
+    ("2", "2x", "Render at 50% resolution", 2),
+    ("4", "4x", "Render at 25% resolution", 4),
+    ("8", "8x", "Render at 12.5% resolution", 8),
+]
+
+
+def viewport_pixel_size(props, preferences=None) -> int:
+    """The viewport's pixel size N (the region / N is rendered): the property's size, or with Automatic
+    Blender's rule for its viewports' Automatic pixel size (``BKE_render_preview_pixel_size`` in
+    blenkernel/intern/scene.cc, which Cycles' viewport uses): 2 where the interface pixel size
+    ``preferences.system.pixel_size`` exceeds 1.5 (a high-density display), else 1 (1 without
+    preferences). An old file's size that is no item (3, 16: Blender reads the enum as "") is used as
+    it was. Read on the main thread (view_draw), where ``bpy.context.preferences`` may be read."""
+    value = getattr(props, "viewport_pixel_size", "AUTO")
+    if value in ("1", "2", "4", "8"):
+        return int(value)
+    if value != "AUTO":  # an old file's IntProperty that is no item (Blender reads it as ""): its own size
+        stored = props.get("viewport_pixel_size") if hasattr(props, "get") else None
+        if isinstance(stored, int) and stored >= 1:
+            return min(stored, 16)  # the old property's max
+    system = getattr(preferences, "system", None)
+    try:
+        return 2 if float(getattr(system, "pixel_size", 1.0)) > 1.5 else 1  # (NaN: 1)
+    except (TypeError, ValueError):  # not a number: full resolution
+        return 1
+
+
+def settings_from_properties(props, render=None, viewport=False) -> RenderSettings:
+    """The core's settings from ``Scene.ilv_preview`` (and the threads of ``Scene.render``).
+
+    ``viewport``: the 3D view's settings, whose OpenImageDenoise switch is Sampling > Viewport >
+    Denoise (``use_preview_denoising``); F12's is Sampling > Render > Denoise (``use_denoising``), as
+    in Cycles."""
     return RenderSettings(
         pixel_samples=int(props.pixel_samples),
         gather_m=int(props.gather_m),
@@ -102,6 +140,7 @@ def settings_from_properties(props, render=None) -> RenderSettings:
         priority_edges=typed(props.priority_edges),
         priority_change=typed(props.priority_change),
         threads=render_threads(render),
+        denoise=bool(props.use_preview_denoising if viewport else props.use_denoising),
     )
 
 
@@ -118,7 +157,7 @@ def session_settings(scene, viewport=False):
 
     Methods: F12 ``ilv`` or ``rt``; the viewport ``ilv`` or ``rc`` (the render cache alone)."""
     props = scene.ilv_preview
-    return (settings_from_properties(props, scene.render), method_of(props, viewport),
+    return (settings_from_properties(props, scene.render, viewport), method_of(props, viewport),
             ilv_settings_from_properties(props))
 
 
@@ -183,9 +222,19 @@ def _make_classes():
             name="Frame Time", default=33.0, min=1.0, max=10000.0,
             description="Target time of a viewport frame in milliseconds; the render cache recomputes as "
                         "many pixels as fit")
-        viewport_pixel_size: IntProperty(
-            name="Pixel Size", default=1, min=1, max=16,
-            description="Render the viewport at 1/N of its resolution (faster for large regions, blockier)")
+        viewport_pixel_size: EnumProperty(
+            name="Pixel Size", default="AUTO", items=PIXEL_SIZE_ITEMS,
+            description="Pixel size for viewport rendering: the viewport renders 1/N of its region's "
+                        "resolution (faster for large regions, blockier), as Cycles' Viewport Pixel Size")
+        # -- Denoise (OpenImageDenoise, as Cycles' switches: denoise.py) ----------------------------
+        use_denoising: BoolProperty(
+            name="Denoise", default=False,
+            description="Denoise the rendered image (F12) with OpenImageDenoise, guided by the first hit's "
+                        "albedo and normal; the undenoised image is kept as the pass 'Noisy Image'")
+        use_preview_denoising: BoolProperty(  # (not "Denoise" again: no two drawn labels alike)
+            name="Denoise View", default=False,
+            description="Denoise the viewport with OpenImageDenoise once the view has stayed still for a "
+                        "few frames, then at most once a second while it refines")
         priority_edges: FloatProperty(
             name="Edge Priority", default=_DEFAULTS.priority_edges, min=0.0, max=1.0, subtype="FACTOR",
             description="Pixels on a depth, normal or object edge are recomputed at least at this priority "

@@ -1,7 +1,11 @@
 """Render properties panels (shown when ILV Preview is the render engine), laid out as Cycles' are.
 
 * Sampling: Method, Quality (Draft / Preview / Final, Custom once edited), Samples, Light Samples;
-  * Viewport: the render cache's budget, pixel size, overlay, pause, edge and change priority, and the operators;
+  * Render: Denoise, OpenImageDenoise on F12 (``use_denoising``), where Cycles has it;
+  * Viewport: the render cache's budget, pixel size (Automatic: Blender's interface pixel size, as
+    Cycles' Viewport Pixel Size), overlay, pause, edge and change priority, Denoise (OpenImageDenoise
+    on a still view, ``use_preview_denoising``) and the operators; both Denoise checkboxes are greyed
+    with the reason below them where the library is missing (``denoise.get_denoiser()``);
   * Light Vectors (closed): the record gather and the criteria of section 4.2;
     * Stability (closed): the irradiance cache's mitigations (neighbour clamping, extrapolation clamp,
       leak guard, record refresh);
@@ -50,6 +54,40 @@ class ILVPREVIEW_PT_sampling(ILVPreviewPanel, bpy.types.Panel):
         col.prop(props, "light_samples")
 
 
+def denoiser_status():
+    """(available, reason) of OpenImageDenoise (``denoise.get_denoiser()``): the reason is one line,
+    None when it is available. Never raises into a panel's draw: a denoiser module that cannot be
+    imported or loaded is a reason too."""
+    try:
+        from ..denoise import get_denoiser  # noqa: PLC0415  (lazy: it finds and loads the library)
+
+        denoiser = get_denoiser()
+        available = bool(denoiser.available)
+        return available, None if available else (denoiser.message or "OpenImageDenoise is not available")
+    except Exception as exc:  # noqa: BLE001
+        return False, f"OpenImageDenoise is not available ({type(exc).__name__}: {exc})"
+
+
+def draw_denoise(layout, props, switch):
+    """The Denoise checkbox (``switch``: ``use_denoising`` or ``use_preview_denoising``), greyed with
+    the reason below it where OpenImageDenoise is missing (a file that has it on renders undenoised)."""
+    available, reason = denoiser_status()
+    col = layout.column()
+    col.active = available
+    col.prop(props, switch)
+    if not available:
+        col.label(text="Not available: " + reason, icon="ERROR")
+
+
+class ILVPREVIEW_PT_sampling_render(ILVPreviewPanel, bpy.types.Panel):
+    bl_label = "Render"
+    bl_parent_id = "ILVPREVIEW_PT_sampling"
+
+    def draw(self, context):
+        layout, props = self.begin(context)
+        draw_denoise(layout, props, "use_denoising")
+
+
 class ILVPREVIEW_PT_viewport(ILVPreviewPanel, bpy.types.Panel):
     bl_label = "Viewport"
     bl_parent_id = "ILVPREVIEW_PT_sampling"
@@ -65,6 +103,7 @@ class ILVPREVIEW_PT_viewport(ILVPreviewPanel, bpy.types.Panel):
         col = layout.column(align=True)
         col.prop(props, "priority_edges")
         col.prop(props, "priority_change")
+        draw_denoise(layout, props, "use_preview_denoising")
         row = layout.row(align=True)
         row.operator("ilv_preview.clear_caches", icon="TRASH")
         row.operator("ilv_preview.compare_cycles", icon="IMAGE_DATA")
@@ -161,7 +200,8 @@ class ILVPREVIEW_PT_performance_threads(ILVPreviewPanel, bpy.types.Panel):
 
 
 # parents before their sub-panels (Blender registers a sub-panel only after its parent)
-classes = (ILVPREVIEW_PT_sampling, ILVPREVIEW_PT_viewport, ILVPREVIEW_PT_light_vectors, ILVPREVIEW_PT_stability,
+classes = (ILVPREVIEW_PT_sampling, ILVPREVIEW_PT_sampling_render, ILVPREVIEW_PT_viewport, ILVPREVIEW_PT_light_vectors,
+           ILVPREVIEW_PT_stability,
            ILVPREVIEW_PT_advanced, ILVPREVIEW_PT_light_paths, ILVPREVIEW_PT_performance, ILVPREVIEW_PT_performance_threads)
 
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -108,7 +108,7 @@ class ViewportController:
         from ..worker import stats_line  # noqa: PLC0415
         from .draw import ImageTexture  # noqa: PLC0415
         from .export import camera_from_view  # noqa: PLC0415
-        from .properties import session_settings  # noqa: PLC0415
+        from .properties import session_settings, viewport_pixel_size  # noqa: PLC0415
 
         if self.worker is None:
             return
@@ -117,7 +117,7 @@ class ViewportController:
         self._post_settings(session_settings(depsgraph.scene, viewport=True))
         region, rv3d = context.region, context.region_data
         props = depsgraph.scene.ilv_preview
-        ps = max(1, int(props.viewport_pixel_size))
+        ps = viewport_pixel_size(props, _preferences(context))
         w, h = max(1, region.width // ps), max(1, region.height // ps)
         camera = camera_from_view(rv3d.view_matrix, rv3d.window_matrix, w, h,
                                   rv3d.is_perspective).relative_to(self.origin)
@@ -173,6 +173,16 @@ def stop_redraw_timer():
 
     if bpy.app.timers.is_registered(_poll_redraws):
         bpy.app.timers.unregister(_poll_redraws)
+
+
+def _preferences(context):
+    """Blender's preferences (``context.preferences``; ``bpy.context``'s for a context that lacks them)."""
+    prefs = getattr(context, "preferences", None)
+    if prefs is None:
+        import bpy  # noqa: PLC0415
+
+        prefs = bpy.context.preferences
+    return prefs
 
 
 def _same(a, b):

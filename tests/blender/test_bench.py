@@ -5,10 +5,13 @@ charts and the summary exist; not the values (they depend on the machine)."""
 import json
 import math
 import time
+from types import SimpleNamespace
 
 import pytest
 
 from benchmarks.bench import main
+from benchmarks.bench.driver import _profile
+from benchmarks.bench.profiles import PROFILES
 from ilv_engine.blender import reference
 
 CURVE_KEYS = {"seconds", "relmse", "flip", "label"}
@@ -170,3 +173,68 @@ def test_faults_part_runs_on_request(tmp_path):
             assert r["frames"] == frames and r["nonfinite_frames"] == 0 and r["exceptions"] == 0, r
             assert _number(r["ms_median"]) and _number(r["peak_rss_mb"]) and r["peak_rss_mb"] > 0
     assert "Fault runs" in data["summary_markdown"]
+
+
+def _args(scenes, parts, **overrides):
+    base = dict(tiny=True, quick=False, scenes=scenes, parts=parts, f12_resolution=None, orbit_resolution=None,
+                reference_samples=None, budget_ms=None, still_s=None, viewport_resolution=None)
+    return SimpleNamespace(**{**base, **overrides})
+
+
+def test_every_part_takes_any_scene(tmp_path):
+    """``--scenes`` takes sample names, stress_* names, a .blend and a builder .py for every part (issue 14)."""
+    builder = tmp_path / "my_room.py"
+    builder.write_text("def build(resolution=(64, 64)):\n    raise NotImplementedError\n")
+    blend = tmp_path / "my_file.blend"
+    blend.write_bytes(b"")  # a file's contents are Blender's to judge when the part opens it
+    scenes = ["stress_thin_wall", str(builder), str(blend)]
+    parts = ["f12", "orbit", "scaling", "faults", "stability", "viewport"]
+    _, prof = _profile(_args(scenes, parts))
+    assert prof["scenes"] == scenes and prof["stability"]["scenes"] == scenes and prof["viewport"]["scenes"] == scenes
+    assert prof["scaling"]["scene"] == "stress_thin_wall"  # the scaling and faults parts take the first
+    assert prof["faults"]["random_views"]["scene"] == prof["faults"]["resize_storm"]["scene"] == "stress_thin_wall"
+    with pytest.raises(SystemExit, match="no such file"):
+        _profile(_args([str(tmp_path / "missing.blend")], ["f12"]))
+    with pytest.raises(SystemExit, match="unknown scene"):
+        _profile(_args(["no_such_scene"], ["orbit"]))
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "my_room.py").write_text(builder.read_text())
+    with pytest.raises(SystemExit, match="alike"):  # the outputs are named by the stem
+        _profile(_args([str(builder), str(tmp_path / "sub" / "my_room.py")], ["f12"]))
+
+
+def test_viewport_part_arguments():
+    _, prof = _profile(_args(None, ["viewport"], reference_samples=128, budget_ms=[33.0, 250.0], still_s=2.5,
+                             viewport_resolution=[640, 400]))
+    vp = prof["viewport"]
+    assert prof["parts"] == ["viewport"] and vp["reference_samples"] == prof["f12"]["reference_samples"] == 128
+    assert vp["budgets_ms"] == [33.0, 250.0] and vp["still_s"] == 2.5 and vp["resolutions"] == [[640, 400]]
+    _, prof = _profile(_args(None, None))
+    assert "viewport" not in prof["parts"]  # not a default part (hours in the full mode)
+    full = PROFILES["full"]["viewport"]
+    assert full["resolutions"] == [[512, 512], [1280, 800]] and full["budgets_ms"] == [33, 100, 250]
+    assert full["frames"] == full["orbit_frames"] == 40 and full["degrees"] == 20.0 and full["reference_every"] == 4
+    assert full["reference_samples"] == 1024 and full["still_s"] == 10.0 and full["memory"]["resolution"] == [1280, 800]
+
+
+def test_a_builder_scene_through_the_orbit_and_table1(tmp_path):
+    """A user's builder .py (named by its stem) through the orbit and Table 1 at the tiny size."""
+    import bpy
+
+    builder = tmp_path / "my_box.py"
+    builder.write_text("from sample_scenes import cornell_box_1\n\n\ndef build(resolution=(64, 64)):\n"
+                       "    return cornell_box_1.build(resolution=resolution)\n")
+    saved = reference.CACHE
+    reference.CACHE = str(tmp_path / "references")
+    try:
+        rc = main(["--tiny", "--parts", "orbit", "table1", "--scenes", str(builder), "--out", str(tmp_path / "out")])
+    finally:
+        reference.CACHE = saved
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+    data = json.loads((tmp_path / "out" / "bench.json").read_text())
+    assert rc == 0 and list(data["scenes"]) == ["my_box"] and data["settings"]["scenes"] == [str(builder)]
+    (row,) = data["table1"]
+    assert row["scene"] == "my_box" and "paper" not in row and _number(row["ilv"]["relmse_next"])
+    views = data["scenes"]["my_box"]["orbit"]["reference"]["views"]
+    assert views and all(v["key"].startswith("my_box_") for v in views)
+    assert {"orbit_my_box.png", "orbit_my_box.svg"} <= set(data["charts"]) and "| my_box |" in data["summary_markdown"]

@@ -154,8 +154,8 @@ def test_scene_arguments(tmp_path):
     builder.write_text("def build(resolution=(64, 64)):\n    raise NotImplementedError\n")
     _, prof = _profile(_args(["stress_thin_wall", "cornell_box_1", str(builder)], ["stability"]))
     assert prof["stability"]["scenes"] == ["stress_thin_wall", "cornell_box_1", str(builder)]
-    with pytest.raises(SystemExit, match="with --parts stability alone"):
-        _profile(_args([str(builder)], ["f12", "stability"]))  # the other parts take sample names only
+    _, prof = _profile(_args([str(builder)], ["f12", "stability"]))  # every part takes a file (issue 14)
+    assert prof["scenes"] == prof["stability"]["scenes"] == [str(builder)]
     with pytest.raises(SystemExit, match="unknown scene"):
         _profile(_args(["no_such_scene"], ["stability"]))
     _, prof = _profile(_args(None, None))

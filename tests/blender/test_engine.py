@@ -177,3 +177,25 @@ def test_f12_renders_where_no_gpu_context_can_be_made(tmp_path):
     # the control: the same render asking for a GPU context cannot run here
     res = f12(tmp_path / "gpu.exr", True)
     assert res.returncode != 0 and not (tmp_path / "gpu.exr").exists(), res.stdout[-2000:]
+
+
+def test_a_files_viewport_pixel_size_and_denoise_switches_survive_a_save_and_load(addon, factory, tmp_path):
+    """The viewport Pixel Size was an IntProperty (1-16): a file stores the number, which the enum's
+    items carry (issue 14), so an old file's 4 reads back as 4x; Automatic and the denoise switches are
+    saved as set."""
+    bpy = factory
+    properties = sys.modules[f"{addon.__name__}.ilv_engine.blender.properties"]
+    path = str(tmp_path / "pixel_size.blend")
+    scene = sample_scenes.build("cornell_box_1", resolution=(16, 16))
+    scene.ilv_preview["viewport_pixel_size"] = 4  # what the old IntProperty wrote
+    scene.ilv_preview.use_preview_denoising = True
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    props = bpy.context.scene.ilv_preview
+    assert props.viewport_pixel_size == "4" and properties.viewport_pixel_size(props) == 4
+    assert (props.use_denoising, props.use_preview_denoising) == (False, True)
+    props.viewport_pixel_size = "AUTO"
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    assert bpy.context.scene.ilv_preview.viewport_pixel_size == "AUTO"

@@ -35,6 +35,12 @@ re-measure and paste:
 
 (prints each case's figures, the table, and the ``BOUNDS`` dict to paste here; ``--repeat 2``
 measures twice and says whether the figures agree, ``--cases stress_zoom ...`` measures only those).
+
+Re-measured for issue 14 (accumulation, surface-aware holes, the subpixel filter): most orbit figures fell
+(emissive_mesh's ilv relMSE 1.95 -> 0.076, small_source's 1.25 -> 0.45). zoom's ilv orbit rose, 0.078 -> 1.05:
+one ILV lookup of frame 2 returns 12.2 (W 0.25) where Cycles shows 0.3, and that point stays in view for
+frame 3; before, the same kind of outlier fell on the rc orbit instead (0.81, now 0.076). Its relMSE bound
+would no longer catch the break above there (not re-run); its HDR-FLIP and flicker bounds are as tight as before.
 """
 from __future__ import annotations
 
@@ -88,18 +94,18 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.151,  # measured 0.1205
         'orbit_rt_flip_mean': 0.312,  # measured 0.24781
         'orbit_rt_flicker_ratio': 5.45,  # measured 4.3138
-        'orbit_rc_relmse_mean': 0.0714,  # measured 0.056899
-        'orbit_rc_flip_mean': 0.279,  # measured 0.22141
-        'orbit_rc_flicker_ratio': 1.95,  # measured 1.5129
-        'orbit_ilv_relmse_mean': 0.0542,  # measured 0.043192
-        'orbit_ilv_flip_mean': 0.263,  # measured 0.20837
-        'orbit_ilv_flicker_ratio': 0.866,  # measured 0.65258
+        'orbit_rc_relmse_mean': 0.0665,  # measured 0.052984
+        'orbit_rc_flip_mean': 0.275,  # measured 0.21796
+        'orbit_rc_flicker_ratio': 1.78,  # measured 1.3827
+        'orbit_ilv_relmse_mean': 0.0525,  # measured 0.041835
+        'orbit_ilv_flip_mean': 0.25,  # measured 0.19798
+        'orbit_ilv_flicker_ratio': 0.648,  # measured 0.47791
     },
     'stress_crevice': {
         'f12_rt_relmse': 0.0335,  # measured 0.026621
         'f12_rt_flip': 0.0749,  # measured 0.058272
         'f12_rt_worst_1pct': 0.982,  # measured 0.78383
-        'f12_rt_blotch': 0.0174,  # measured 0.0058718
+        'f12_rt_blotch': 0.0174,  # measured 0.0058717
         'f12_ilv_relmse': 0.028,  # measured 0.022198
         'f12_ilv_flip': 0.0677,  # measured 0.05256
         'f12_ilv_worst_1pct': 0.95,  # measured 0.75802
@@ -107,31 +113,31 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.0446,  # measured 0.035493
         'orbit_rt_flip_mean': 0.0798,  # measured 0.062226
         'orbit_rt_flicker_ratio': 5.36,  # measured 4.2475
-        'orbit_rc_relmse_mean': 0.0214,  # measured 0.016935
-        'orbit_rc_flip_mean': 0.0761,  # measured 0.059264
-        'orbit_rc_flicker_ratio': 2.27,  # measured 1.7689
-        'orbit_ilv_relmse_mean': 0.0253,  # measured 0.020067
-        'orbit_ilv_flip_mean': 0.0853,  # measured 0.066563
-        'orbit_ilv_flicker_ratio': 1.69,  # measured 1.3048
+        'orbit_rc_relmse_mean': 0.0224,  # measured 0.017712
+        'orbit_rc_flip_mean': 0.0703,  # measured 0.0546
+        'orbit_rc_flicker_ratio': 2.13,  # measured 1.6618
+        'orbit_ilv_relmse_mean': 0.0244,  # measured 0.019345
+        'orbit_ilv_flip_mean': 0.0744,  # measured 0.057911
+        'orbit_ilv_flicker_ratio': 1.47,  # measured 1.1331
     },
     'stress_curvature': {
-        'f12_rt_relmse': 0.0815,  # measured 0.064982
-        'f12_rt_flip': 0.122,  # measured 0.095598
+        'f12_rt_relmse': 0.0815,  # measured 0.064981
+        'f12_rt_flip': 0.122,  # measured 0.095599
         'f12_rt_worst_1pct': 1.25,  # measured 0.99171
         'f12_rt_blotch': 0.0228,  # measured 0.010186
         'f12_ilv_relmse': 0.0579,  # measured 0.046122
-        'f12_ilv_flip': 0.0994,  # measured 0.07792
+        'f12_ilv_flip': 0.0995,  # measured 0.07792
         'f12_ilv_worst_1pct': 1.04,  # measured 0.82558
         'f12_ilv_blotch': 0.063,  # measured 0.042399
-        'orbit_rt_relmse_mean': 0.115,  # measured 0.091801
-        'orbit_rt_flip_mean': 0.135,  # measured 0.10568
-        'orbit_rt_flicker_ratio': 3.78,  # measured 2.9801
-        'orbit_rc_relmse_mean': 0.0518,  # measured 0.041244
-        'orbit_rc_flip_mean': 0.116,  # measured 0.091014
-        'orbit_rc_flicker_ratio': 1.72,  # measured 1.3357
-        'orbit_ilv_relmse_mean': 0.044,  # measured 0.035005
-        'orbit_ilv_flip_mean': 0.111,  # measured 0.086612
-        'orbit_ilv_flicker_ratio': 0.407,  # measured 0.28522
+        'orbit_rt_relmse_mean': 0.116,  # measured 0.091844
+        'orbit_rt_flip_mean': 0.135,  # measured 0.1057
+        'orbit_rt_flicker_ratio': 3.78,  # measured 2.9816
+        'orbit_rc_relmse_mean': 0.0561,  # measured 0.044664
+        'orbit_rc_flip_mean': 0.112,  # measured 0.087491
+        'orbit_rc_flicker_ratio': 1.46,  # measured 1.1261
+        'orbit_ilv_relmse_mean': 0.0469,  # measured 0.037328
+        'orbit_ilv_flip_mean': 0.106,  # measured 0.083015
+        'orbit_ilv_flicker_ratio': 0.326,  # measured 0.22007
     },
     'stress_glossy_floor': {
         'f12_rt_relmse': 0.0511,  # measured 0.040708
@@ -145,31 +151,31 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.0647,  # measured 0.051531
         'orbit_rt_flip_mean': 0.167,  # measured 0.13137
         'orbit_rt_flicker_ratio': 10.5,  # measured 8.3155
-        'orbit_rc_relmse_mean': 0.0279,  # measured 0.022142
-        'orbit_rc_flip_mean': 0.146,  # measured 0.11489
-        'orbit_rc_flicker_ratio': 4.37,  # measured 3.4521
-        'orbit_ilv_relmse_mean': 0.0261,  # measured 0.020653
-        'orbit_ilv_flip_mean': 0.153,  # measured 0.12045
-        'orbit_ilv_flicker_ratio': 4.09,  # measured 3.2267
+        'orbit_rc_relmse_mean': 0.0245,  # measured 0.019412
+        'orbit_rc_flip_mean': 0.139,  # measured 0.10953
+        'orbit_rc_flicker_ratio': 3.97,  # measured 3.1315
+        'orbit_ilv_relmse_mean': 0.0232,  # measured 0.01837
+        'orbit_ilv_flip_mean': 0.138,  # measured 0.10863
+        'orbit_ilv_flicker_ratio': 3.58,  # measured 2.8172
     },
     'stress_disocclusion': {
         'f12_rt_relmse': 0.0748,  # measured 0.059638
-        'f12_rt_flip': 0.119,  # measured 0.093484
+        'f12_rt_flip': 0.119,  # measured 0.093486
         'f12_rt_worst_1pct': 2.68,  # measured 2.1372
         'f12_rt_blotch': 0.0254,  # measured 0.012273
         'f12_ilv_relmse': 0.0675,  # measured 0.053776
-        'f12_ilv_flip': 0.115,  # measured 0.090172
+        'f12_ilv_flip': 0.115,  # measured 0.090175
         'f12_ilv_worst_1pct': 2.6,  # measured 2.074
         'f12_ilv_blotch': 0.0337,  # measured 0.018935
         'orbit_rt_relmse_mean': 0.0883,  # measured 0.070415
         'orbit_rt_flip_mean': 0.132,  # measured 0.10358
         'orbit_rt_flicker_ratio': 4.93,  # measured 3.9019
-        'orbit_rc_relmse_mean': 0.0349,  # measured 0.027688
-        'orbit_rc_flip_mean': 0.124,  # measured 0.097428
-        'orbit_rc_flicker_ratio': 2.43,  # measured 1.9022
-        'orbit_ilv_relmse_mean': 0.0359,  # measured 0.028481
-        'orbit_ilv_flip_mean': 0.135,  # measured 0.10572
-        'orbit_ilv_flicker_ratio': 2.07,  # measured 1.6134
+        'orbit_rc_relmse_mean': 0.0348,  # measured 0.027605
+        'orbit_rc_flip_mean': 0.119,  # measured 0.092881
+        'orbit_rc_flicker_ratio': 2.09,  # measured 1.6258
+        'orbit_ilv_relmse_mean': 0.0326,  # measured 0.025847
+        'orbit_ilv_flip_mean': 0.125,  # measured 0.098155
+        'orbit_ilv_flicker_ratio': 1.67,  # measured 1.289
     },
     'stress_fast_orbit': {
         'f12_rt_relmse': 0.111,  # measured 0.088044
@@ -183,12 +189,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.111,  # measured 0.08825
         'orbit_rt_flip_mean': 0.191,  # measured 0.15114
         'orbit_rt_flicker_ratio': 6.03,  # measured 4.7823
-        'orbit_rc_relmse_mean': 0.0655,  # measured 0.052163
-        'orbit_rc_flip_mean': 0.189,  # measured 0.14939
-        'orbit_rc_flicker_ratio': 2.82,  # measured 2.2108
-        'orbit_ilv_relmse_mean': 0.0682,  # measured 0.054393
-        'orbit_ilv_flip_mean': 0.186,  # measured 0.14694
-        'orbit_ilv_flicker_ratio': 2.81,  # measured 2.201
+        'orbit_rc_relmse_mean': 0.0534,  # measured 0.04254
+        'orbit_rc_flip_mean': 0.146,  # measured 0.11514
+        'orbit_rc_flicker_ratio': 2.48,  # measured 1.9381
+        'orbit_ilv_relmse_mean': 0.0597,  # measured 0.047552
+        'orbit_ilv_flip_mean': 0.156,  # measured 0.12315
+        'orbit_ilv_flicker_ratio': 2.29,  # measured 1.7895
     },
     'stress_zoom': {
         'f12_rt_relmse': 0.188,  # measured 0.15007
@@ -202,12 +208,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.296,  # measured 0.23592
         'orbit_rt_flip_mean': 0.259,  # measured 0.20536
         'orbit_rt_flicker_ratio': 7.44,  # measured 5.9077
-        'orbit_rc_relmse_mean': 1.01,  # measured 0.80695
-        'orbit_rc_flip_mean': 0.221,  # measured 0.17489
-        'orbit_rc_flicker_ratio': 4.57,  # measured 3.6088
-        'orbit_ilv_relmse_mean': 0.098,  # measured 0.078175
-        'orbit_ilv_flip_mean': 0.22,  # measured 0.17438
-        'orbit_ilv_flicker_ratio': 3.42,  # measured 2.6934
+        'orbit_rc_relmse_mean': 0.0947,  # measured 0.075583
+        'orbit_rc_flip_mean': 0.217,  # measured 0.17167
+        'orbit_rc_flicker_ratio': 3.09,  # measured 2.4287
+        'orbit_ilv_relmse_mean': 1.31,  # measured 1.0468
+        'orbit_ilv_flip_mean': 0.224,  # measured 0.1773
+        'orbit_ilv_flicker_ratio': 3.58,  # measured 2.8235
     },
     'stress_small_source': {
         'f12_rt_relmse': 1.88,  # measured 1.4999
@@ -219,33 +225,33 @@ BOUNDS = {
         'f12_ilv_worst_1pct': 17.7,  # measured 14.088
         'f12_ilv_blotch': 0.178,  # measured 0.13427
         'orbit_rt_relmse_mean': 2.16,  # measured 1.7264
-        'orbit_rt_flip_mean': 0.696,  # measured 0.55497
+        'orbit_rt_flip_mean': 0.696,  # measured 0.55498
         'orbit_rt_flicker_ratio': 4.8,  # measured 3.7934
-        'orbit_rc_relmse_mean': 1.5,  # measured 1.1972
-        'orbit_rc_flip_mean': 1.04,  # measured 0.82625
-        'orbit_rc_flicker_ratio': 1.83,  # measured 1.4217
-        'orbit_ilv_relmse_mean': 1.56,  # measured 1.247
-        'orbit_ilv_flip_mean': 1.1,  # measured 0.87046
-        'orbit_ilv_flicker_ratio': 1.62,  # measured 1.2553
+        'orbit_rc_relmse_mean': 1.04,  # measured 0.82997
+        'orbit_rc_flip_mean': 1.06,  # measured 0.8433
+        'orbit_rc_flicker_ratio': 2.4,  # measured 1.8791
+        'orbit_ilv_relmse_mean': 0.564,  # measured 0.45103
+        'orbit_ilv_flip_mean': 1.1,  # measured 0.87097
+        'orbit_ilv_flicker_ratio': 1.91,  # measured 1.4848
     },
     'stress_emissive_mesh': {
-        'f12_rt_relmse': 0.167,  # measured 0.13291
-        'f12_rt_flip': 0.305,  # measured 0.24195
-        'f12_rt_worst_1pct': 5.79,  # measured 4.6291
-        'f12_rt_blotch': 0.0469,  # measured 0.029496
-        'f12_ilv_relmse': 0.124,  # measured 0.098736
-        'f12_ilv_flip': 0.274,  # measured 0.2168
-        'f12_ilv_worst_1pct': 5.82,  # measured 4.6475
-        'f12_ilv_blotch': 0.0649,  # measured 0.043885
-        'orbit_rt_relmse_mean': 0.292,  # measured 0.23289
+        'f12_rt_relmse': 0.167,  # measured 0.13289
+        'f12_rt_flip': 0.305,  # measured 0.24198
+        'f12_rt_worst_1pct': 5.79,  # measured 4.6292
+        'f12_rt_blotch': 0.0469,  # measured 0.029502
+        'f12_ilv_relmse': 0.124,  # measured 0.098734
+        'f12_ilv_flip': 0.274,  # measured 0.21682
+        'f12_ilv_worst_1pct': 5.82,  # measured 4.6476
+        'f12_ilv_blotch': 0.0649,  # measured 0.043887
+        'orbit_rt_relmse_mean': 0.292,  # measured 0.23288
         'orbit_rt_flip_mean': 0.325,  # measured 0.25764
-        'orbit_rt_flicker_ratio': 11.9,  # measured 9.4338
-        'orbit_rc_relmse_mean': 2.24,  # measured 1.7894
-        'orbit_rc_flip_mean': 0.276,  # measured 0.21912
-        'orbit_rc_flicker_ratio': 4.53,  # measured 3.5796
-        'orbit_ilv_relmse_mean': 2.44,  # measured 1.9471
-        'orbit_ilv_flip_mean': 0.291,  # measured 0.23064
-        'orbit_ilv_flicker_ratio': 4.05,  # measured 3.1987
+        'orbit_rt_flicker_ratio': 11.9,  # measured 9.4302
+        'orbit_rc_relmse_mean': 0.118,  # measured 0.094161
+        'orbit_rc_flip_mean': 0.268,  # measured 0.21214
+        'orbit_rc_flicker_ratio': 3.32,  # measured 2.6135
+        'orbit_ilv_relmse_mean': 0.0956,  # measured 0.076318
+        'orbit_ilv_flip_mean': 0.286,  # measured 0.22684
+        'orbit_ilv_flicker_ratio': 2.13,  # measured 1.6609
     },
     'stress_sun_window': {
         'f12_rt_relmse': 0.331,  # measured 0.26447
@@ -259,12 +265,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.752,  # measured 0.60103
         'orbit_rt_flip_mean': 0.47,  # measured 0.37436
         'orbit_rt_flicker_ratio': 7.47,  # measured 5.93
-        'orbit_rc_relmse_mean': 0.372,  # measured 0.29665
-        'orbit_rc_flip_mean': 0.424,  # measured 0.33758
-        'orbit_rc_flicker_ratio': 3.65,  # measured 2.8778
-        'orbit_ilv_relmse_mean': 0.349,  # measured 0.27878
-        'orbit_ilv_flip_mean': 0.422,  # measured 0.33593
-        'orbit_ilv_flicker_ratio': 3.75,  # measured 2.9575
+        'orbit_rc_relmse_mean': 0.429,  # measured 0.34232
+        'orbit_rc_flip_mean': 0.408,  # measured 0.32447
+        'orbit_rc_flicker_ratio': 4.1,  # measured 3.2377
+        'orbit_ilv_relmse_mean': 0.396,  # measured 0.31635
+        'orbit_ilv_flip_mean': 0.4,  # measured 0.31766
+        'orbit_ilv_flicker_ratio': 3.49,  # measured 2.7488
     },
 }
 

@@ -255,3 +255,108 @@ def test_blenders_own_panels_include_the_engine(addon, factory):
     for name in ("RENDER_PT_format", "RENDER_PT_output", "RENDER_PT_color_management", "RENDER_PT_frame_range"):
         panel = getattr(bpy.types, name)
         assert "ILV_PREVIEW" in panel.COMPAT_ENGINES, name
+
+
+# -- pixel size and denoising (issue 14) ----------------------------------------------------
+def test_the_viewport_pixel_size_is_cycles_enum_and_keeps_old_files_sizes(addon, factory):
+    """Items and numbers as Cycles' preview_pixel_size, Automatic the default; the enum's numbers are
+    the sizes, so a file saved with the old IntProperty (1, 2, 4, 8) reads back the same size, and
+    one that held another size (3) keeps it."""
+    bpy = factory
+    properties = _module(addon, "blender.properties")
+    props = bpy.context.scene.ilv_preview
+    rna = props.bl_rna.properties["viewport_pixel_size"]
+    assert rna.type == "ENUM" and props.viewport_pixel_size == "AUTO"
+    assert [(i.identifier, i.value) for i in rna.enum_items] == [("AUTO", 0), ("1", 1), ("2", 2), ("4", 4), ("8", 8)]
+    prefs = lambda size: types.SimpleNamespace(system=types.SimpleNamespace(pixel_size=size))  # noqa: E731
+    # Blender's own rule (BKE_render_preview_pixel_size): 2 above an interface pixel size of 1.5, else 1
+    assert properties.viewport_pixel_size(props, bpy.context.preferences) == (
+        2 if bpy.context.preferences.system.pixel_size > 1.5 else 1)
+    assert [properties.viewport_pixel_size(props, prefs(s)) for s in (1.0, 2.0, 1.4, 1.6, 3.0, 0.5, float("nan"))] == [
+        1, 2, 1, 2, 2, 1, 1]
+    assert properties.viewport_pixel_size(props, None) == 1
+    for old in (1, 2, 4, 8, 3):  # what an IntProperty stored
+        props["viewport_pixel_size"] = old
+        assert properties.viewport_pixel_size(props, prefs(2.0)) == old
+    assert props.viewport_pixel_size == ""  # Blender reads 3 as no item (with a warning)
+    props.viewport_pixel_size = "4"
+    assert properties.viewport_pixel_size(props, prefs(2.0)) == 4
+
+
+def test_each_denoise_switch_feeds_its_own_render(addon, factory):
+    """Sampling > Render > Denoise is F12's, Sampling > Viewport > Denoise View the viewport's (Cycles'
+    use_denoising and use_preview_denoising), both off by default."""
+    bpy = factory
+    properties = _module(addon, "blender.properties")
+    scene = bpy.context.scene
+    props = scene.ilv_preview
+    assert (props.use_denoising, props.use_preview_denoising) == (False, False)
+    for f12, view in ((True, False), (False, True), (True, True), (False, False)):
+        props.use_denoising, props.use_preview_denoising = f12, view
+        assert properties.session_settings(scene)[0].denoise is f12
+        assert properties.session_settings(scene, viewport=True)[0].denoise is view
+        assert properties.settings_from_properties(props, scene.render).denoise is f12
+
+
+class _ActiveLayout(_Layout):
+    """A recording layout that also records whether each property is drawn greyed (``active``)."""
+
+    def __init__(self, bpy, record, labels, active=True):
+        super().__init__(bpy, record, labels)
+        self.active = active
+
+    def prop(self, data, name, text=None, **kwargs):
+        super().prop(data, name, text, **kwargs)
+        self._record.append(("active", name, self.active))
+
+    def _sub(self, *args, **kwargs):
+        return _ActiveLayout(self._bpy, self._record, self._labels, self.active)
+
+    column = row = box = split = _sub
+
+
+def _draw_active(bpy, panel, scene):
+    record = []
+    fake = types.SimpleNamespace(layout=_ActiveLayout(bpy, record, []))
+    fake.begin = types.MethodType(panel.begin, fake)
+    panel.draw(fake, types.SimpleNamespace(scene=scene, engine=scene.render.engine))
+    return record
+
+
+@pytest.mark.parametrize("available", [True, False])
+def test_the_denoise_checkboxes_are_where_cycles_has_them_and_say_when_the_library_is_missing(
+        addon, factory, monkeypatch, available):
+    bpy = factory
+    ui = _module(addon, "blender.ui")
+    scene = bpy.context.scene
+    scene.render.engine = "ILV_PREVIEW"
+    reason = "OpenImageDenoise not found beside Blender (set ILV_PREVIEW_OIDN)"
+    denoiser = types.SimpleNamespace(available=available, message=None if available else reason)
+    fake = types.ModuleType(f"{addon.__name__}.ilv_engine.denoise")
+    fake.get_denoiser = lambda: denoiser
+    monkeypatch.setitem(sys.modules, fake.__name__, fake)
+    assert ui.ILVPREVIEW_PT_sampling_render.bl_parent_id == "ILVPREVIEW_PT_sampling"
+    assert ui.ILVPREVIEW_PT_sampling_render.bl_label == "Render"
+    for panel, switch, other in ((ui.ILVPREVIEW_PT_sampling_render, "use_denoising", "use_preview_denoising"),
+                                 (ui.ILVPREVIEW_PT_viewport, "use_preview_denoising", "use_denoising")):
+        record = _draw_active(bpy, panel, scene)
+        assert ("prop", switch) in record and ("prop", other) not in record, panel.__name__
+        assert ("active", switch, available) in record  # greyed where the library is missing
+        labels = [r[1] for r in record if r[0] == "label"]
+        assert labels == ([] if available else ["Not available: " + reason])
+
+
+def test_the_denoiser_status_never_raises_into_a_panel(addon, factory, monkeypatch):
+    ui = _module(addon, "blender.ui")
+    fake = types.ModuleType(f"{addon.__name__}.ilv_engine.denoise")
+
+    def broken():
+        raise OSError("libOpenImageDenoise.so.2: cannot open shared object file")
+
+    fake.get_denoiser = broken
+    monkeypatch.setitem(sys.modules, fake.__name__, fake)
+    available, reason = ui.denoiser_status()
+    assert available is False and "cannot open shared object file" in reason
+    monkeypatch.delitem(sys.modules, fake.__name__)
+    available, reason = ui.denoiser_status()  # the real module (or its absence): a status either way
+    assert isinstance(available, bool) and (reason is None) == available

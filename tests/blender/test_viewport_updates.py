@@ -217,3 +217,239 @@ def test_view_draw_posts_changed_settings_without_a_view_update(addon, factory):
         assert posted[0].light_samples == first[0][0].light_samples + 3
     finally:
         controller.worker = None
+
+
+# -- the viewport's pixel size and bad input (issue 14) --------------------------------------
+class _DrawEngine(_Engine):
+    """The RenderEngine methods view_draw calls, recorded."""
+
+    def __init__(self):
+        super().__init__()
+        self.stats = []
+
+    def update_stats(self, stats, info):
+        self.stats.append(info)
+
+    def bind_display_space_shader(self, scene):
+        pass
+
+    def unbind_display_space_shader(self):
+        pass
+
+
+class _Texture:
+    """Stands in for draw.ImageTexture (headless Blender has no GPU context): keeps what it is given."""
+
+    def __init__(self):
+        self.image, self.version = None, -1
+
+    def update(self, image, version):
+        self.image, self.version = np.array(image), version
+
+    def draw(self, *args):
+        pass
+
+    def free(self):
+        pass
+
+
+def _region_context(width, height, view, window, perspective=True, pixel_size=1.0):
+    import types
+
+    return types.SimpleNamespace(
+        region=types.SimpleNamespace(width=width, height=height),
+        region_data=types.SimpleNamespace(view_matrix=np.asarray(view), window_matrix=np.asarray(window),
+                                          is_perspective=perspective),
+        preferences=types.SimpleNamespace(system=types.SimpleNamespace(pixel_size=pixel_size)))
+
+
+def _camera_view(bpy, scene, width, height):
+    """The scene camera's view and projection for a region of ``width`` x ``height`` (as rv3d's)."""
+    cam = scene.camera
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    window = cam.calc_matrix_camera(depsgraph, x=width, y=height)
+    return np.array(cam.matrix_world.inverted()), np.array(window)
+
+
+def test_view_draw_renders_the_pixel_size_of_the_property_or_of_blenders_preferences(addon, factory):
+    """Pixel Size as Cycles' viewport one: Automatic follows Blender's interface pixel size (2 above
+    1.5, else 1), 1x-8x divide the region; the camera handed to the worker has the region / N pixels."""
+    from ilv_engine.blender import viewport
+
+    bpy = factory
+    scene = sample_scenes.build("cornell_box_1", resolution=(16, 16))
+    controller = viewport.ViewportController()
+    controller.worker = worker = _PostRecorder()
+    worker.latest = lambda: (None, 0, {})
+    worker.error = None
+    view, window = _camera_view(bpy, scene, 640, 400)
+    depsgraph = types_depsgraph(scene)
+
+    def posted(pixel_size_property, preferences_pixel_size):
+        scene.ilv_preview.viewport_pixel_size = pixel_size_property
+        worker.posts.clear()
+        context = _region_context(640, 400, view, window, pixel_size=preferences_pixel_size)
+        controller.view_draw(_DrawEngine(), context, depsgraph)
+        camera = controller._posted[0]  # the camera last handed over (an unchanged one is not posted again)
+        assert all(p["camera"] is camera for p in worker.posts if "camera" in p)
+        return camera.width, camera.height
+
+    try:
+        assert scene.ilv_preview.viewport_pixel_size == "AUTO"  # the default, as Cycles'
+        assert posted("AUTO", 1.0) == (640, 400)
+        assert posted("AUTO", 2.0) == (320, 200)  # a high-density display
+        assert posted("AUTO", 1.4) == (640, 400)
+        assert posted("AUTO", 0.5) == (640, 400)  # at least 1
+        assert posted("2", 1.0) == (320, 200)
+        assert posted("8", 2.0) == (80, 50)  # a fixed size ignores the preferences
+    finally:
+        controller.worker = None
+
+
+def types_depsgraph(scene):
+    import types
+
+    return types.SimpleNamespace(scene=scene)
+
+
+@pytest.fixture
+def live_viewport(addon, factory, monkeypatch):
+    """A controller with its real worker and session on Cornell Box 1 (no GPU: the texture is
+    recorded). ``frame(context)`` draws until a new image is shown and returns (image, worker error,
+    the last stats line); the render cache recomputes a frame-time budget of pixels."""
+    import time
+
+    from ilv_engine.blender import draw, viewport
+
+    bpy = factory
+    monkeypatch.setattr(draw, "ImageTexture", _Texture)
+    scene = sample_scenes.build("cornell_box_1", resolution=(16, 16))
+    props = scene.ilv_preview
+    props.viewport_budget, props.viewport_budget_ms = "TIME", 30.0
+    props.viewport_pixel_size = "1"
+    controller = viewport.ViewportController()
+    engine = _DrawEngine()
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    controller.view_update(engine, bpy.context, depsgraph)
+
+    def frame(context, timeout=120.0):
+        """The first image of the view in ``context`` (a still view's refinements of the last view
+        can arrive before the worker takes the new camera: they are drawn and passed over)."""
+        drawn = controller.texture.version if controller.texture is not None else -1
+        size = (context.region.height, context.region.width)  # pixel size 1
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < timeout:
+            controller.view_draw(engine, context, depsgraph)
+            tex = controller.texture
+            if tex is not None and tex.version > drawn and tex.image.shape[:2] == size \
+                    and controller.worker._last_camera is controller._posted[0]:
+                return tex.image, controller.worker.error, engine.stats[-1]
+            time.sleep(0.02)
+        raise AssertionError(f"no new image in {timeout} s (worker error: {controller.worker.error})")
+
+    yield bpy, scene, controller, engine, frame
+    controller.free()
+    viewport.stop_redraw_timer()
+
+
+def _sensible(image, height, width):
+    assert image.shape[:2] == (height, width)
+    assert np.isfinite(image).all() and (image >= 0).all()
+
+
+def test_a_1x1_region_gives_a_one_pixel_image_and_the_next_frame_recovers(live_viewport):
+    bpy, scene, controller, engine, frame = live_viewport
+    view, window = _camera_view(bpy, scene, 1, 1)
+    image, error, _ = frame(_region_context(1, 1, view, window))
+    _sensible(image, 1, 1)
+    assert error is None and not engine.reports
+    assert image.max() > 0  # the one pixel sees the lit box
+    view, window = _camera_view(bpy, scene, 24, 16)  # the region grows again
+    image, error, _ = frame(_region_context(24, 16, view, window))
+    _sensible(image, 16, 24)
+    assert error is None and image.mean() > 0
+
+
+def test_an_orthographic_view_renders(live_viewport):
+    bpy, scene, controller, engine, frame = live_viewport
+    cam = scene.camera.data
+    cam.type, cam.ortho_scale = "ORTHO", 1.2 * max(scene.camera.dimensions) + 1.0
+    view, window = _camera_view(bpy, scene, 24, 16)
+    assert window[3][3] == pytest.approx(1.0)  # an orthographic projection
+    ortho, error, _ = frame(_region_context(24, 16, view, window, perspective=False))
+    _sensible(ortho, 16, 24)
+    assert error is None and not engine.reports
+    assert ortho.mean() > 0.01 and (ortho.max(axis=2) > 0).mean() > 0.5  # the box fills most of the view
+
+
+def test_a_view_from_inside_an_object_renders_and_the_next_frame_recovers(live_viewport):
+    """The eye inside Cornell Box 1's short block sees the block's inner faces (as Cycles does:
+    nothing to report), no error; back outside, the box again."""
+    from mathutils import Matrix
+
+    bpy, scene, controller, engine, frame = live_viewport
+    block = bpy.data.objects["Short Block"]
+    centre = sum((block.matrix_world @ v.co for v in block.data.vertices), block.location * 0) / len(block.data.vertices)
+    eye = scene.camera.matrix_world.copy()
+    eye.translation = centre
+    inside = np.array(eye.inverted())
+    _, window = _camera_view(bpy, scene, 24, 16)
+    image, error, _ = frame(_region_context(24, 16, inside, window))
+    _sensible(image, 16, 24)
+    assert error is None and not engine.reports
+    view, window = _camera_view(bpy, scene, 24, 16)
+    outside, error, _ = frame(_region_context(24, 16, view, window))
+    _sensible(outside, 16, 24)
+    assert error is None and (outside.max(axis=2) > 0).mean() > 0.5
+
+
+def test_a_view_that_cannot_be_rendered_says_why_and_the_next_frame_recovers(live_viewport):
+    bpy, scene, controller, engine, frame = live_viewport
+    view, window = _camera_view(bpy, scene, 24, 16)
+    broken = np.array(view)
+    broken[:3, :3] = 0.0  # a zero scale: a singular view
+    image, error, stats = frame(_region_context(24, 16, broken, window))
+    _sensible(image, 16, 24)
+    assert error and "singular" in error and "singular" in stats  # the status bar says why
+    image, error, stats = frame(_region_context(24, 16, view, window))
+    _sensible(image, 16, 24)
+    assert error is None and "error" not in stats and image.mean() > 0
+
+
+def _array_bytes(obj, seen=None, depth=0):
+    """Bytes of the numpy arrays reachable from ``obj``'s attributes (a session and its caches)."""
+    seen = set() if seen is None else seen
+    if id(obj) in seen or depth > 4:
+        return 0
+    seen.add(id(obj))
+    if isinstance(obj, np.ndarray):
+        return obj.nbytes if obj.base is None else 0
+    if isinstance(obj, dict):
+        items = obj.values()
+    elif isinstance(obj, (list, tuple)):
+        items = obj
+    elif hasattr(obj, "__dict__") and type(obj).__module__.startswith(("ilv_engine", "numpy")):
+        items = vars(obj).values()
+    else:
+        return 0
+    return sum(_array_bytes(v, seen, depth + 1) for v in items)
+
+
+def test_a_4k_region_costs_what_its_caches_need(live_viewport):
+    """3840 x 2160 at pixel size 1: a first image, and the session's arrays are the point cache (2
+    points a pixel, 63 bytes each: ~1 GB at 4K) and a few per-pixel images, nothing more. Measured
+    (2 cores, HEAD of issue 14's start): 1195 MiB of arrays, 151 bytes a pixel, peak RSS 1.9 GB, the
+    first frame 51 s (it shades 8 % of the pixels whatever the budget: no cost a pixel is known yet)."""
+    bpy, scene, controller, engine, frame = live_viewport
+    w, h = 3840, 2160
+    view, window = _camera_view(bpy, scene, w, h)
+    image, error, stats = frame(_region_context(w, h, view, window), timeout=300.0)
+    _sensible(image, h, w)
+    assert error is None and not engine.reports
+    session = controller.worker.session
+    points = session.points
+    total = _array_bytes(session)
+    per_pixel = total / (w * h)
+    print(f"4K session arrays: {total / 2**20:.0f} MiB, {per_pixel:.0f} bytes a pixel; stats: {stats}")
+    assert per_pixel < 250, per_pixel  # 2 x 63-80 bytes of points (part C adds 17) + per-pixel images
+    assert points.capacity <= 2 * w * h
