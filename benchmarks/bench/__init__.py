@@ -1,11 +1,14 @@
 """The benchmark suite: every figure of the project in one JSON, with charts and a summary table.
 
-    .venv/bin/python -m benchmarks.bench [--scenes cornell_box_1 ...] [--quick] [--out out/bench]
-                                         [--parts f12 orbit table1 scaling faults stability] [--f12-resolution N]
-                                         [--orbit-resolution N] [--reference-samples N]
+    .venv/bin/python -m benchmarks.bench [--scenes SCENE ...] [--quick] [--out out/bench]
+                                         [--parts f12 orbit table1 scaling faults stability viewport]
+                                         [--f12-resolution N] [--orbit-resolution N] [--reference-samples N]
+                                         [--budget-ms MS ...] [--still-s S] [--viewport-resolution W H]
 
-(run from the repository root). Parts (all but ``faults`` and ``stability`` run by default; one measurement after the
-other), one module each:
+(run from the repository root). A SCENE is a sample-scene name (``stress_*`` included), a ``.blend`` or a builder
+``.py``, as ``python -m ilv_engine render`` takes it, for every part (the outputs are named by its stem; the
+scaling part's resolution axis and the faults part's viewport runs take the first). Parts (all but ``faults``,
+``stability`` and ``viewport`` run by default; one measurement after the other), one module each:
 
 * ``f12``:    per scene, error against wall time of a whole image: the RT at a ladder of
   hemisphere resolutions (gather M x N), the ILV at a ladder of accuracy settings, Cycles (CPU)
@@ -32,6 +35,14 @@ other), one module each:
   (+ OIDN) at the ilv's time (relMSE, HDR-FLIP, worst 1 %, blotch share), the case's orbit for rt, rc,
   ilv and Cycles 1 spp with a reference of every view (error, temporal flicker against the reference
   orbit's), and each mitigation toggled against the defaults (``stability.MITIGATIONS``).
+
+* ``viewport``: only with ``--parts viewport``: issue 14's equal-time benchmark: orbits (20 degrees in 40
+  frames) through the viewport session at frame budgets of 33 / 100 / 250 ms, 512 x 512 and 1280 x 800,
+  beside Cycles at the same budget as its viewport does it (the resolution divider whose 1-sample render
+  fits, upscaled, +- OIDN); per-frame relMSE and HDR-FLIP against Cycles 1024 spp of each view; after the
+  camera stops, error against wall time (refinement, then OIDN) against Cycles' progressive render (+ OIDN):
+  the time to relMSE 0.01 and 0.003; the session's memory at 1280 x 800. ``--quick``: Cornell Box 1 at
+  256 x 256, 100 ms, 12 frames, 64 spp references, 3 s still (the CI smoke test).
 
 The other modules: ``common`` (scene loading, Cycles renders and references, errors, memory),
 ``profiles`` (what each mode runs), ``charts``, ``summary`` (the markdown table), ``driver``

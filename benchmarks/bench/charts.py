@@ -204,3 +204,72 @@ def chart_stability(stab, out):
     paths = _save(fig, out, "stability")
     plt.close(fig)
     return paths
+
+
+# the viewport part's curves: the ILV, Cycles at the budget's divider (+ OIDN), and after the stop
+VIEWPORT_STYLE = {"ilv": ("tab:green", "^", "-"), "ilv_oidn": ("tab:olive", "v", "-"),
+                  "cycles": ("tab:gray", "x", "--"), "cycles_oidn": ("tab:purple", "D", "--")}
+VIEWPORT_LABEL = {"ilv": "ILV", "ilv_oidn": "ILV + OIDN", "cycles": "Cycles", "cycles_oidn": "Cycles + OIDN"}
+
+
+def _viewport_curve(ax, pts, x, y, curve, label):
+    xy = [(p[x], p[y]) for p in pts if _pos(p.get(y)) and (x == "frame" or _pos(p.get(x)))]
+    if xy:
+        c, mk, ls = VIEWPORT_STYLE[curve]
+        ax.plot([a for a, _ in xy], [b for _, b in xy], marker=mk, ms=4, color=c, ls=ls, label=label)
+
+
+def chart_viewport(name, entry, out):
+    """The viewport part, a figure per resolution (viewport_<scene>_<W>x<H>.png / .svg): per budget the per-frame
+    relMSE and HDR-FLIP of the ILV beside Cycles at that budget (its divider, + OIDN where it fits), then the
+    error against wall time after the camera stops (every budget's ILV, ILV + OIDN, Cycles' progressive render
+    +- OIDN), the thresholds 0.01 and 0.003 dashed."""
+    plt = _plt()
+    paths = []
+    for key, run in entry["runs"].items():
+        budgets = run["budgets"]
+        fig, axes = plt.subplots(2, len(budgets) + 1, figsize=(5 * (len(budgets) + 1), 8.5), layout="constrained",
+                                 squeeze=False)
+        for col, (b, v) in enumerate(budgets.items()):
+            for row, metric in enumerate(("relmse", "flip")):
+                ax = axes[row, col]
+                _viewport_curve(ax, v["ilv"]["frames"], "frame", metric, "ilv",
+                                f"ILV ({v['ilv']['ms_median']:.0f} ms median)")
+                for curve in ("cycles", "cycles_oidn"):
+                    c = v.get(curve)
+                    if c and c.get("frames"):
+                        _viewport_curve(ax, c["frames"], "frame", metric, curve,
+                                        f"{VIEWPORT_LABEL[curve]} 1 spp /{c['divider']}"
+                                        + ("" if c["fits"] else " (does not fit)"))
+                ax.set_yscale("log")
+                ax.set_xlabel("frame")
+                ax.set_ylabel("relMSE (eps 0.01)" if metric == "relmse" else "HDR-FLIP")
+                ax.set_title(f"budget {b} ms", fontsize=9)
+                ax.grid(True, which="both", alpha=0.3)
+                ax.legend(fontsize=7)
+        for row, metric in enumerate(("relmse", "flip")):
+            ax = axes[row, -1]
+            for b, v in budgets.items():
+                for curve in ("ilv", "ilv_oidn"):
+                    _viewport_curve(ax, v["still"][curve], "seconds", metric, curve,
+                                    f"{VIEWPORT_LABEL[curve]} {b} ms")
+            for curve in ("cycles", "cycles_oidn"):
+                if curve in run["still_cycles"]:
+                    _viewport_curve(ax, run["still_cycles"][curve], "seconds", metric, curve,
+                                    f"{VIEWPORT_LABEL[curve]} progressive")
+            if metric == "relmse":
+                for thr in (0.01, 0.003):
+                    ax.axhline(thr, color="red", ls=":", lw=1)
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_xlabel("seconds after the camera stops")
+            ax.set_ylabel("relMSE (eps 0.01)" if metric == "relmse" else "HDR-FLIP")
+            ax.set_title("after the stop", fontsize=9)
+            ax.grid(True, which="both", alpha=0.3)
+            ax.legend(fontsize=7)
+        w, h = run["resolution"]
+        fig.suptitle(f"{name} viewport {w}x{h}: {run['orbit']}, against Cycles {run['reference']['samples']} spp "
+                     f"of each view (frames {run['reference']['frames']})")
+        paths += _save(fig, out, f"viewport_{name}_{key}")
+        plt.close(fig)
+    return paths

@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 
-from ilv_engine.blender.scenes import load_scene
+from ilv_engine.blender.scenes import SceneError, load_scene, scene_path
 
 # The repository root: ``out/bench`` by default, the scaling children run there, ``sample_scenes`` is in it.
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -30,9 +30,24 @@ def bpy_module():
     return bpy
 
 
-def load(name, resolution):
-    """Open sample scene ``name`` at ``resolution`` x ``resolution``; the ``bpy`` scene."""
-    return load_scene(name, (resolution, resolution))
+def load(spec, resolution):
+    """Open scene ``spec`` (a sample-scene name, a ``.blend`` or a builder ``.py``) at ``resolution``: a side N
+    (N x N) or (W, H); the ``bpy`` scene."""
+    size = (resolution, resolution) if np.isscalar(resolution) else tuple(resolution)
+    return load_scene(spec, size)
+
+
+def check_scenes(specs):
+    """Refuse (SystemExit, one line per scene) the ``--scenes`` entries that name no scene: every part takes a
+    sample-scene name (``stress_*`` included), a ``.blend`` or a builder ``.py``, as ``render`` does."""
+    bad = []
+    for spec in specs:
+        try:
+            scene_path(spec)
+        except SceneError as exc:
+            bad.append(str(exc))
+    if bad:
+        raise SystemExit("unknown scene(s): " + "; ".join(bad))
 
 
 def export():

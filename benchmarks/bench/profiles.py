@@ -6,16 +6,21 @@ hold the profile that ran (after the command-line overrides).
 """
 from sample_scenes import PAPER_SCENES, STRESS_SCENES, USER_SCENES
 
-# what --scenes accepts (the stability part also takes a .blend or a builder .py); the profiles run the
-# paper's by default, the stability part the stress scenes
+# the sample-scene names --scenes accepts (every part also takes a .blend or a builder .py); the profiles run
+# the paper's by default, the stability part the stress scenes
 ALL_SCENES = PAPER_SCENES + USER_SCENES + STRESS_SCENES
-PARTS = ("f12", "orbit", "table1", "scaling", "faults", "stability")
-# ``faults`` (long runs, GBs of memory) and ``stability`` (the stress cases, an hour) only when asked
+PARTS = ("f12", "orbit", "table1", "scaling", "faults", "stability", "viewport")
+# ``faults`` (long runs, GBs of memory), ``stability`` (the stress cases, an hour) and ``viewport`` (issue 14's
+# equal-time viewport benchmark: hours at 1280 x 800 with 1024 spp references) only when asked
 DEFAULT_PARTS = ("f12", "orbit", "table1", "scaling")
 # the stability part's mitigations (stability.MITIGATIONS), each toggled against the defaults
 _MITIGATIONS = ["neighbour_clamping", "clamp_extrapolation", "leak_guard", "screen_spacing", "refresh",
                 "priority_edges", "priority_change"]
 SCHEMA = 1
+# issue 14's viewport part (``viewport.py``): orbits of 20 degrees in 40 frames (``frames``: how many of them
+# run, at the orbit's speed), errors at every ``reference_every``-th frame and the last, ``still_s`` seconds of
+# the stopped view; ``memory``: the session's growth at 1280 x 800 in a child process (``scaling``)
+_VIEWPORT_ORBIT = {"orbit_frames": 40, "degrees": 20.0, "reference_every": 4, "timing_repeats": 2}
 
 # RT ladder: 16 pixel samples, 4 light samples, hemisphere cells M x N (shared by a pixel's samples).
 _RT_COMMON = {"pixel_samples": 16, "light_samples": 4}
@@ -54,6 +59,9 @@ PROFILES = {
         "stability": {"scenes": list(STRESS_SCENES), "f12_resolution": 128, "f12_reference_samples": 1024,
                       "orbit_resolution": 96, "orbit_reference_samples": 256, "fraction": 0.08, "frames": None,
                       "hold_frames": 6, "mitigations": list(_MITIGATIONS), "cycles_seed": 1},
+        "viewport": {**_VIEWPORT_ORBIT, "scenes": list(PAPER_SCENES), "resolutions": [[512, 512], [1280, 800]],
+                     "budgets_ms": [33, 100, 250], "frames": 40, "reference_samples": 1024, "still_s": 10.0,
+                     "memory": {"resolution": [1280, 800], "budget_ms": 100, "frames": 40, "still_frames": 20}},
     },
     "quick": {
         "scenes": list(PAPER_SCENES),
@@ -77,6 +85,10 @@ PROFILES = {
         "stability": {"scenes": list(STRESS_SCENES), "f12_resolution": 64, "f12_reference_samples": 1024,
                       "orbit_resolution": 48, "orbit_reference_samples": 256, "fraction": 0.08, "frames": None,
                       "hold_frames": 4, "mitigations": list(_MITIGATIONS), "cycles_seed": 1},
+        # the CI smoke test (tests/blender/test_bench_viewport.py)
+        "viewport": {**_VIEWPORT_ORBIT, "scenes": ["cornell_box_1"], "resolutions": [[256, 256]], "budgets_ms": [100],
+                     "frames": 12, "reference_samples": 64, "still_s": 3.0,
+                     "memory": {"resolution": [1280, 800], "budget_ms": 100, "frames": 12, "still_frames": 8}},
     },
     "tiny": {
         "scenes": ["cornell_box_1"],
@@ -102,6 +114,9 @@ PROFILES = {
                       "f12_reference_samples": 32, "orbit_resolution": 16, "orbit_reference_samples": 16,
                       "fraction": 0.2, "frames": 4, "hold_frames": 2, "mitigations": list(_MITIGATIONS),
                       "cycles_seed": 1},
+        "viewport": {**_VIEWPORT_ORBIT, "scenes": ["cornell_box_1"], "resolutions": [[32, 24]], "budgets_ms": [50],
+                     "frames": 5, "reference_every": 2, "reference_samples": 16, "still_s": 1.0, "timing_repeats": 1,
+                     "memory": {"resolution": [64, 40], "budget_ms": 50, "frames": 3, "still_frames": 2}},
         "rt_settings": {"pixel_samples": 1, "gather_m": 4, "gather_n": 8, "light_samples": 1},
         "ilv_settings": {"gather_m": 8, "gather_n": 16},
     },

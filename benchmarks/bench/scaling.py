@@ -126,6 +126,8 @@ def scaling_point(spec):
         row.update(rss_before_mb=before, peak_rss_mb=mem.peak())
         row["growth_mb"] = row["peak_rss_mb"] - before
         rows = [row]
+    elif kind == "viewport":
+        rows = [viewport_memory_row(spec, mem)]
     elif kind == "textures":
         before = mem.start()
         rows = texture_lookups(spec["size"], spec["lookups"])
@@ -134,6 +136,48 @@ def scaling_point(spec):
     else:
         raise ValueError(f"unknown scaling point {kind!r}")
     return {"rows": rows, "baseline_rss_mb": baseline, "process_peak_rss_mb": Memory.process_peak()}
+
+
+def viewport_memory_row(spec, mem):
+    """The viewport session's memory (issue 14): its peak RSS growth over the exported scene through an orbit
+    and a still view as the viewport runs it (``viewport._session``: progressive, a frame budget)."""
+    from .viewport import _session  # noqa: PLC0415  (viewport imports common, as this module does)
+
+    w, h = spec["resolution"]
+    load(spec["scene"], (w, h))
+    model = export()
+    before = mem.start()
+    session = _session(model, RenderSettings(**spec["rt_settings"]), ILVSettings(**spec["ilv_settings"]),
+                       spec["budget_ms"])
+    cams = orbit_cameras(model.camera, model, spec["orbit_frames"], spec["degrees"])[:spec["frames"]]
+    try:
+        stats = [session.step(cam).stats for cam in cams + [cams[-1]] * spec["still_frames"]]
+        held = mem.rss()
+    finally:
+        session.close()
+    row = {"scene": spec["scene"], "resolution": [w, h], "pixels": w * h, "budget_ms": spec["budget_ms"],
+           "frames": len(cams), "still_frames": spec["still_frames"], "records": stats[-1].get("records"),
+           "ms_median": median([s["ms"] for s in stats]), "rss_before_mb": before, "peak_rss_mb": mem.peak(),
+           "rss_held_mb": held}
+    row["growth_mb"] = row["peak_rss_mb"] - before
+    return row
+
+
+def viewport_memory(prof, log, tmp):
+    """``viewport_memory_row`` of the profile's viewport memory point in a fresh child process."""
+    cfg = prof["viewport"]
+    spec = dict(cfg["memory"], kind="viewport", scene=cfg["memory"].get("scene") or cfg["scenes"][0],
+                orbit_frames=cfg["orbit_frames"], degrees=cfg["degrees"],
+                rt_settings=prof.get("rt_settings", {}), ilv_settings=prof.get("ilv_settings", {}))
+    r = _run_point(spec, tmp)
+    if "error" in r:
+        log(f"viewport memory: FAILED {r['error']}")
+        return {"error": r["error"], "spec": spec}
+    (row,) = r["rows"]
+    log(f"viewport memory {row['resolution'][0]}x{row['resolution'][1]}: +{row['growth_mb']:.0f} MiB "
+        f"({r['seconds']:.0f} s)")
+    return dict(row, method=Memory().method + "; a fresh process; growth_mb = peak - RSS after the scene is "
+                "built and exported", target_growth_mb=400, seconds=r["seconds"])
 
 
 def _run_point(spec, tmp, flag="--scaling-point"):

@@ -176,3 +176,80 @@ def stability_markdown(data):
                 f"{pair(base_o.get('hold', {}), o.get('hold'), 'relmse_last', '{:.4f}')} | "
                 f"{pair(base_o, o, 'ms_median_next', '{:.0f}')} | {pair(base_o, o, 'records', '{}')} |")
     return "\n".join(lines) + "\n"
+
+
+def viewport_markdown(data):
+    """The viewport part's tables ("" when it did not run): per scene, resolution and budget the orbit's mean
+    errors beside Cycles at that budget, then the time to relMSE 0.01 / 0.003 after the stop, then memory."""
+    vp = data.get("viewport")
+    if not vp or not vp.get("scenes"):
+        return ""
+    s = vp["settings"]
+    f3, f4 = "{:.3f}", "{:.4f}"
+
+    def cyc(v, key, field, fmt):
+        c = v.get(key)
+        if not c:
+            return "-"
+        if not c.get("frames"):
+            return f"does not fit ({_f(c['render_ms'], '{:.0f}')} ms at /{c['divider']})"
+        return _f(c.get(field), fmt) + ("" if c["fits"] else " (over budget)")
+
+    lines = ["", f"Viewport at equal frame time (`--parts viewport`): orbits of {s['degrees']} degrees in "
+             f"{s['orbit_frames']} frames (the first {s['frames']} run), through the viewport session (frame budget, "
+             "progressive); errors every "
+             f"{s['reference_every']} frames and at the last against Cycles {s['reference_samples']} spp of each view. "
+             "Cycles: 1 sample at the resolution divider whose render (less a bpy call's fixed cost) fits the "
+             "budget, upscaled bilinearly; + OIDN where the denoised render fits. Ratio = ILV / the better Cycles "
+             "(targets: relMSE <= 0.5, FLIP < 1).", "",
+             "| scene | size | budget | ILV ms (median) | ILV relMSE / FLIP | Cycles /div (render ms) | "
+             "Cycles relMSE / FLIP | + OIDN /div | + OIDN relMSE / FLIP | ratio relMSE / FLIP |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, e in vp["scenes"].items():
+        for key, run in e["runs"].items():
+            for b, v in run["budgets"].items():
+                il, r = v["ilv"], v.get("ratios", {})
+                c, d = v.get("cycles", {}), v.get("cycles_oidn")
+                lines.append(
+                    f"| {name} | {key} | {b} ms | {il['ms_median']:.0f} | {_f(il['relmse_mean'], f4)} / "
+                    f"{_f(il['flip_mean'], f3)} | /{c.get('divider', '-')} ({_f(c.get('render_ms'), '{:.0f}')}) | "
+                    f"{cyc(v, 'cycles', 'relmse_mean', f4)} / {cyc(v, 'cycles', 'flip_mean', f3)} | "
+                    + (f"/{d['divider']} ({_f(d['render_ms'], '{:.0f}')})" if d else "-") + " | "
+                    + (f"{cyc(v, 'cycles_oidn', 'relmse_mean', f4)} / {cyc(v, 'cycles_oidn', 'flip_mean', f3)}"
+                       if d and d.get("frames") else cyc(v, "cycles_oidn", "relmse_mean", f4)) + " | "
+                    f"{_f(r.get('relmse_mean'), '{:.2f}')} / {_f(r.get('flip_mean'), '{:.2f}')} |")
+    lines += ["", f"After the camera stops ({s['still_s']:g} s; the ILV refining the last view at each budget, "
+              "denoised as the viewport does it, its clock counting steps and denoising; Cycles' progressive render "
+              "at 1, 2, 4 ... samples, each a whole timed render): time to relMSE 0.01 / 0.003 (- : not within the "
+              "time). Target: ILV's time to 0.003 <= 0.5 x Cycles + OIDN's.", "",
+              "| scene | size | budget | ILV | ILV + OIDN | Cycles | Cycles + OIDN | ILV / Cycles + OIDN (0.003) | "
+              "ILV relMSE at the end |", "|---|---|---|---|---|---|---|---|---|"]
+    for name, e in vp["scenes"].items():
+        for key, run in e["runs"].items():
+            ct = run["still_cycles"]["time_to"]
+
+            def both(tt):
+                return f"{_t(tt['0.01'])} / {_t(tt['0.003'])}" if tt else "-"
+
+            for b, v in run["budgets"].items():
+                st = v["still"]
+                end = st["ilv"][-1]["relmse"] if st["ilv"] else None
+                lines.append(f"| {name} | {key} | {b} ms | {both(st['time_to']['ilv'])} | "
+                             f"{both(st['time_to']['ilv_oidn']) if st['ilv_oidn'] else '-'} | "
+                             f"{both(ct.get('cycles'))} | {both(ct.get('cycles_oidn'))} | "
+                             f"{_f(st.get('time_to_0.003_over_cycles_oidn'), '{:.2f}')} | {_f(end, f4)} |")
+        note = e["denoiser"]["message"]
+        if note:
+            lines.append(f"\nILV + OIDN not run for {name}: {note}")
+    m = vp.get("memory")
+    if m:
+        lines.append("")
+        if "error" in m:
+            lines.append(f"Viewport memory: the measurement failed ({m['error']}).")
+        else:
+            lines.append(f"Viewport memory ({m['scene']}, {m['resolution'][0]} x {m['resolution'][1]}, "
+                         f"{m['budget_ms']} ms budget, {m['frames']} orbit + {m['still_frames']} still frames, {m['records']} records): "
+                         f"the session's peak RSS growth over the exported scene {m['growth_mb']:.0f} MiB (target <= "
+                         f"{m['target_growth_mb']} MB), {m['rss_held_mb'] - m['rss_before_mb']:.0f} MiB held at the "
+                         f"end; {m['method']}.")
+    return "\n".join(lines) + "\n"
