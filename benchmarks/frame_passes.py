@@ -44,6 +44,9 @@ def main(argv=None):
     from ilv_engine.ilv import ILVSettings  # noqa: PLC0415
     from ilv_engine.settings import RenderSettings  # noqa: PLC0415
 
+    from benchmarks.bench.viewport import warm_up  # noqa: PLC0415
+
+    warm_up(print)  # the kernels compiled (or loaded) first: the figures are the steady state's
     load(args.scene, tuple(args.resolution))
     model = export()
     times = defaultdict(float)

@@ -35,7 +35,7 @@ from .ilv import ILVCache, ILVSettings, RecordPolicy
 from .ilv.refresh import ViewRefresh
 from .integrator import RenderContext, render_image, shade_pixels
 from .render_cache.gbuffer import hole_surfaces
-from .render_cache.holes import fill_holes
+from .render_cache.holes import ambiguous_holes, fill_holes
 from .render_cache.points import PointCache, relative_change
 from .render_cache.priority import choose_samples, priority_image
 from .render_cache.reconstruction import pixel_filter
@@ -46,6 +46,10 @@ from .settings import RenderSettings
 log = logging.getLogger("ilv_preview")
 
 METHODS = ("rt", "rc", "ilv")
+# a pixel's shading cost is measured on frames of at least this many samples (a few samples cost
+# mostly the frame's fixed shading work, its records among them: measured 1.5 ms a sample for 16
+# at 512 x 512, against 22 us in the first picture, which then kept the next frames at 16 samples)
+RATE_MIN_SAMPLES = 256
 SPARSE_FRAME = 0.3   # share of pixels without a point above which holes are filled after shading
 # settings a change of which takes effect on the next frame, every point and record kept: the render
 # cache's priority (RenderSettings) and the record refresh (ILVSettings); neither changes a sample
@@ -368,9 +372,13 @@ class ViewportSession:
             idx = choose_samples(priority, self._sample_count(npx, fraction, budget_ms), self.rng)
         else:
             priority, idx = prio.result()
-            if frame.unfilled is not None and frame.unfilled.any():  # holes no point of their surface reached
-                priority = np.maximum(priority, frame.unfilled.astype(np.float32))
-                idx = unfilled_first(idx, frame.unfilled.ravel(), count, self.rng)  # get the samples first
+            # holes no point of their surface reached get the samples first, and in a still view every
+            # hole does (the view is complete before its points are refined)
+            tiers = ([frame.empty] if still else []) + ([frame.unfilled] if frame.unfilled is not None else [])
+            for holes in tiers:  # (the last tier's pixels come first)
+                if holes.any():
+                    priority = np.maximum(priority, holes.astype(np.float32))
+                    idx = unfilled_first(idx, holes.ravel(), count, self.rng)
         self.last_frame, self.last_priority = frame, priority
         t_shade = time.perf_counter()
         budget = self.records_per_frame if self.progressive else None
@@ -386,8 +394,10 @@ class ViewportSession:
         if policy.deferred:
             self._defer_records(policy.deferred, camera, budget)
         self._last_shade_s = time.perf_counter() - t_shade
-        if len(idx):
-            self._sec_per_pixel = self._last_shade_s / len(idx)
+        if len(idx):  # (fewer samples: only a lower cost, as after a first frame that compiled the kernels)
+            rate = self._last_shade_s / len(idx)
+            if len(idx) >= RATE_MIN_SAMPLES or self._sec_per_pixel is None or rate < self._sec_per_pixel:
+                self._sec_per_pixel = rate
         self._refresh_records(still, budget_ms)
         image = frame.color
         slot = frame.point.ravel()[idx]
@@ -403,15 +413,18 @@ class ViewportSession:
             point = frame.point.ravel().copy()
             point[idx] = where  # (the fill reads the points' surfaces)
             both = dataclasses.replace(frame, color=flat.reshape(H, W, 3), point=point.reshape(H, W))
-            return self._display(self._fill(both, camera, both.empty, first).color, frame.offset), len(idx)
+            return self._display(self._fill(both, camera, both.empty, first, blind=True).color, frame.offset), len(idx)
         return self._display(flat.reshape(H, W, 3), frame.offset), len(idx)
 
-    def _fill(self, frame, camera, holes, first):
+    def _fill(self, frame, camera, holes, first, blind=False):
         """``holes.fill_holes`` of ``frame``, each hole only from its own surface (``gbuffer.hole_surfaces``:
-        a ray through each of the ``holes``), except in a first picture (no point to fill from)."""
-        if first or not holes.any():
+        a ray through each of the ``holes`` whose window spans surfaces or holds no point,
+        ``holes.ambiguous_holes``), except in a first picture (no point to fill from) or ``blind``
+        (a sparse frame: the progressive start's coarse picture, as Cycles' first one is coarse)."""
+        if first or blind or not holes.any():
             return fill_holes(frame)
-        surface = hole_surfaces(self.ctx, camera, holes, self.scene.object_index)
+        mask = holes & ambiguous_holes(frame, self.points)
+        surface = hole_surfaces(self.ctx, camera, mask, self.scene.object_index)
         return fill_holes(frame, surface, self.points)
 
     def _refresh_records(self, still, budget_ms):

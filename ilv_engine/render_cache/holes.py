@@ -71,6 +71,51 @@ def fill_holes(frame, surface=None, points=None):
     return frame
 
 
+def ambiguous_holes(frame, points, radius=3):
+    """(H, W) bool: the holes of ``frame`` whose surface the fill needs to know (``gbuffer.hole_surfaces``):
+    those with no point within ``radius`` (the 7x7 filter's reach: a disocclusion the fill would flood
+    from whatever lies around it), or whose window's points lie on more than one surface (objects
+    differ, depths differ by more than SAME_DEPTH of the nearest, or a normal component by more than
+    1 - SAME_NORMAL: a silhouette, a contact, a crease). A hole among points of one surface (most of
+    the scattered holes a small move leaves) is filled the same with or without its own surface, so
+    its ray is not traced: measured at 512 x 512, a progressive first picture leaves 92 % of the pixels
+    empty, and tracing them all took 140-190 ms a frame."""
+    empty = frame.point < 0
+    if not empty.any():
+        return empty
+    has = ~empty
+    slot = np.where(has, frame.point, 0)
+    depth = np.where(has, frame.depth, np.nan).astype(np.float32)
+    obj = np.where(has, points.object[slot], np.iinfo(np.int32).min).astype(np.float64)
+    obj[empty] = np.nan
+    nrm = points.normal[slot].astype(np.float32)
+    nrm[empty] = np.nan
+    fields = [depth, obj] + [nrm[..., c] for c in range(3)]
+    lo = [_window(f, radius, np.fmin) for f in fields]
+    hi = [_window(f, radius, np.fmax) for f in fields]
+    with np.errstate(invalid="ignore"):
+        none = np.isnan(lo[0])
+        mixed = (hi[0] > lo[0] * (1 + SAME_DEPTH)) | (hi[1] != lo[1])
+        for c in range(3):
+            mixed |= (hi[2 + c] - lo[2 + c]) > (1 - SAME_NORMAL)
+    return empty & (none | mixed)
+
+
+def _window(a, radius, reduce):
+    """``reduce`` (np.fmin / np.fmax: NaN where all are NaN) of ``a`` over the (2 radius + 1)^2 window
+    of each pixel (separable: rows, then columns; outside the image: NaN)."""
+    H, W = a.shape
+    pad = np.full((H + 2 * radius, W + 2 * radius), np.nan, a.dtype)
+    pad[radius:radius + H, radius:radius + W] = a
+    rows = pad[:, 0:W].copy()
+    for k in range(1, 2 * radius + 1):
+        reduce(rows, pad[:, k:k + W], out=rows)
+    out = rows[0:H].copy()
+    for k in range(1, 2 * radius + 1):
+        reduce(out, rows[k:k + H], out=out)
+    return out
+
+
 def _fits(surface, points, H, W):
     """Whether ``surface`` and ``points`` describe an (H, W) frame (else the blind fill, logged)."""
     if points is None:

@@ -16,8 +16,9 @@ Priority of a pixel, in [0, 1]:
   variance (``Frame.variance``, from the samples averaged into it, points.py): its relative standard
   error; a mean VARIANCE_ERROR (10 %) off is as likely wrong as the oldest point (1), so noisy
   accumulated points are sampled again before converged ones. Unknown variance (fewer than two
-  samples, -1) adds nothing to a moving view (age and density rule there) and gives 1 in a still
-  one (``still``: a point of one sample is the least converged; else the variance term starves it),
+  samples, -1) adds nothing to a moving view (age and density rule there) and gives UNKNOWN_STILL in
+  a still one (a point of few samples is among the least converged, else the variance term starves
+  it; below a hole's 1, so a still view's holes still come first),
 * at least ``priority_edges`` on an edge (``RenderSettings.priority_edges``, 0: off): a pixel whose
   3x3 holds a point more than EDGE_DEPTH farther or nearer (relative), of a normal at a cosine
   below EDGE_COS or on another object (the silhouettes, creases and contacts where reprojected
@@ -42,6 +43,7 @@ from .points import MAX_AGE
 EDGE_DEPTH = 0.05  # |d_q - d_p| > EDGE_DEPTH * min(d_p, d_q): a depth edge
 EDGE_COS = 0.9     # n_p . n_q < EDGE_COS (both points with a normal): a crease
 VARIANCE_ERROR = 0.1  # the relative standard error of a point's mean that gives it priority 1
+UNKNOWN_STILL = 0.5   # a still view's point of unknown variance (fewer than reproject.VARIANCE_MIN_SAMPLES)
 
 
 def priority_image(frame, use_weight=True, still=False, edges=0.0, change=0.0, points=None, variance=None):
@@ -125,6 +127,7 @@ def _point_row(point, age, weight, use_weight, still, max_age, change_w, change,
     from the has-point rows ``up``, ``mid``, ``down`` (y - 1, y, y + 1)."""
     one = np.float32(1.0)
     zero = np.float32(0.0)
+    unknown_still = np.float32(UNKNOWN_STILL)
     ins_y = np.float32(1 + (y > 0) + (y < H - 1))
     for x in range(W):  # points in the 3 pixels of each column (0/1 sums: exact in any order)
         col[1 + x] = up[1 + x] + mid[1 + x] + down[1 + x]
@@ -142,7 +145,7 @@ def _point_row(point, age, weight, use_weight, still, max_age, change_w, change,
         if with_variance:  # (branch-free: the relative standard error where the variance is known)
             var = variance[y, x]
             err = min(np.sqrt(max(var, zero)) * inv_error, one)
-            v = max(v, err) if var > 0 else (max(v, one) if still and var < 0 else v)
+            v = max(v, err) if var > 0 else (max(v, unknown_still) if still and var < 0 else v)
         pm[1 + x] = v if mid[1 + x] > zero else zero
     # the edges (issue 16), a loop of their own: the one above stays as fast without them (a maximum,
     # taken after the variance's as before it: the same value)

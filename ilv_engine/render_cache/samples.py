@@ -20,6 +20,7 @@ from ..integrator import COMPONENTS, shade_pixels
 from ..sampling import luminance
 
 SHADE_CHUNK = 16384  # pixels shaded in one batch
+MIN_SHADE_SHARE = 0.25  # ``sample_count``: the share of a frame budget the samples get however long the fixed work
 # a GGX lobe is view-dependent enough to count as glossy (``view_dependence``) when its share of
 # the reflectance, lum(F0) / (lum(kd) + lum(F0)), is at least this: Principled's default specular
 # layer on a light diffuse wall (F0 0.034 beside kd 0.68: 5 %) is not, on a dark one (kd 0.05: 40 %) it is
@@ -74,9 +75,11 @@ def subpixel(camera, position, idx):
 def sample_count(npx, fraction, budget_ms, sec_per_pixel, overhead_s):
     """Pixels to sample this frame: ``fraction`` of the ``npx`` pixels, or with a frame budget
     (``budget_ms``) and a measured cost a pixel what the budget has time for after the fixed work
-    of the last frame (``overhead_s``), at least 16."""
+    of the last frame (``overhead_s``), but at least MIN_SHADE_SHARE of the budget's worth (where the
+    fixed work alone overruns the budget, a large viewport on few cores, the frame runs over
+    rather than sample nothing: 16 pixels a frame never filled a 1280 x 800 view), at least 16."""
     if budget_ms is not None and sec_per_pixel:
-        left = budget_ms / 1000.0 - overhead_s
+        left = max(budget_ms / 1000.0 - overhead_s, MIN_SHADE_SHARE * budget_ms / 1000.0)
         return int(np.clip(left / sec_per_pixel, 16, npx))
     return int(np.clip(round(fraction * npx), 1, npx))
 

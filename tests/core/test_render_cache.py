@@ -13,9 +13,9 @@ from ilv_engine.camera import generate_rays
 from ilv_engine.render_cache.dither import error_diffusion
 from ilv_engine.render_cache.holes import fill_holes
 from ilv_engine.render_cache.points import MAX_AGE, PointCache
-from ilv_engine.render_cache.priority import choose_samples, priority_image
+from ilv_engine.render_cache.priority import UNKNOWN_STILL, choose_samples, priority_image
 from ilv_engine.render_cache.reconstruction import pixel_filter
-from ilv_engine.render_cache.reproject import Frame, reproject
+from ilv_engine.render_cache.reproject import VARIANCE_MIN_SAMPLES, Frame, reproject
 from ilv_engine.scene import Camera
 from ilv_engine.camera import orbit_cameras
 from ilv_engine.session import ViewportSession
@@ -261,9 +261,12 @@ def test_priority_from_age_density_and_weight():
     p = priority_image(f)                           # next to the W = 0 point (1)
     around = [p[y, x] for y in range(3) for x in range(3) if (y, x) not in ((1, 1), (2, 2))]
     assert p[1, 1] == pytest.approx(np.mean(around), rel=1e-5) and p[1, 1] > 2 / 9
-    # a still camera: every pixel this view has not sampled yet gets the maximum
+    # a still camera: every pixel this view has not sampled yet gets the maximum, and a point of
+    # unknown variance (one sample) at least UNKNOWN_STILL
     p = priority_image(f, still=True)
-    assert p[1, 1] == 1.0 and p[4, 4] == 1.0 and p[1, 7] == pytest.approx(0.2, rel=1e-5)
+    assert p[1, 1] == 1.0 and p[4, 4] == 1.0 and p[1, 7] == pytest.approx(UNKNOWN_STILL, rel=1e-5)
+    f.variance = None  # (a frame without variances: age and density alone)
+    assert priority_image(f, still=True)[1, 7] == pytest.approx(0.2, rel=1e-5)
     assert MAX_AGE == 255
 
 
@@ -511,13 +514,14 @@ def test_frame_variance_is_the_relative_variance_of_the_mean(rng):
     pts, _ = plane_points(cam)
     cache = PointCache(1000)
     slots = cache.add(pts, np.full((len(pts), 3), 0.5, np.float32))
-    n = rng.integers(0, 6, len(pts))
+    n = rng.integers(0, 2 * VARIANCE_MIN_SAMPLES, len(pts))
     cache.samples[slots] = n
     cache.m2 = np.zeros(cache.capacity, np.float32)  # the cache's Welford sums (set here by hand)
     cache.m2[slots] = rng.random(len(pts)).astype(np.float32)
     f = reproject(cache, cam)
     var = f.variance.ravel()
-    ok = n >= 2
+    ok = n >= VARIANCE_MIN_SAMPLES  # (fewer: unknown)
+    assert 0 < ok.mean() < 1
     expect = cache.m2[slots][ok] / (n[ok] * (n[ok] - 1)) / (0.5 ** 2 + 0.01)
     np.testing.assert_allclose(var[ok], expect, rtol=1e-5)
     assert (var[~ok] == -1).all()
@@ -530,7 +534,7 @@ def test_frame_variance_is_the_relative_variance_of_the_mean(rng):
 def test_reprojection_offsets_and_variances_match_their_oracle(orbit, threads, rng):
     s, cams = orbit
     points = copy.deepcopy(s.points)
-    points.samples[:] = rng.integers(0, 5, points.capacity)
+    points.samples[:] = rng.integers(0, 2 * VARIANCE_MIN_SAMPLES, points.capacity)
     points.m2 = (rng.random(points.capacity) * 0.1).astype(np.float32)
     a = oracle.reproject(points, cams[9], view=10_000)
     b = reproject(points, cams[9], view=10_000, threads=threads)

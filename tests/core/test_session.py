@@ -533,8 +533,8 @@ def test_an_orbit_keeps_accumulating_into_the_points_that_stay_in_view():
 
 
 def test_holes_get_their_surface_and_the_unfilled_ones_the_samples_first(monkeypatch):
-    """Moving frames trace the surface behind their holes for the fill (``gbuffer.hole_surfaces``);
-    holes no point of their own surface reaches (``frame.unfilled``) get priority 1 and samples."""
+    """Moving frames trace the surface behind their holes for the fill (``gbuffer.hole_surfaces``, the
+    holes ``holes.ambiguous_holes`` picks); holes no point of their own surface reaches (``frame.unfilled``) get priority 1 and samples."""
     import ilv_engine.session as session_module
 
     traced = []
@@ -563,9 +563,11 @@ def test_holes_get_their_surface_and_the_unfilled_ones_the_samples_first(monkeyp
     s.step(moved, fraction=0.02)
     frame, idx = s.last_frame, chosen[-1]
     assert frame.empty.mean() < session_module.SPARSE_FRAME
-    np.testing.assert_array_equal(traced[-1], frame.empty)  # the holes' surfaces were traced
+    traced_mask = traced[-1]  # holes only, those whose window spans surfaces or holds no point
+    assert traced_mask.any() and not (traced_mask & ~frame.empty).any()
     unfilled = frame.unfilled
     assert unfilled.sum() >= 16 and not (unfilled & ~frame.empty).any()
+    assert traced_mask[unfilled].all()  # (an untraced hole is filled from any neighbour: never unfilled)
     assert (s.last_priority[unfilled] == 1).all()
     holes = np.flatnonzero(unfilled)
     assert len(idx) == round(0.02 * 40 * 32) < len(holes) and np.isin(idx, holes).all()

@@ -19,7 +19,7 @@ import numpy as np
 
 from ilv_engine.camera import inverse4, project
 from ilv_engine.render_cache.points import MAX_AGE
-from ilv_engine.render_cache.priority import EDGE_COS, EDGE_DEPTH, VARIANCE_ERROR
+from ilv_engine.render_cache.priority import EDGE_COS, EDGE_DEPTH, UNKNOWN_STILL, VARIANCE_ERROR
 from ilv_engine.render_cache.reproject import ISOLATED, VARIANCE_FLOOR, VARIANCE_MIN_SAMPLES, Frame
 from ilv_engine.sampling import pixel_taps
 
@@ -493,7 +493,7 @@ def priority_image(frame, use_weight=True, still=False, edges=0.0, change=0.0, p
         err = np.minimum(np.sqrt(np.maximum(var, 0)) * np.float32(1.0 / VARIANCE_ERROR), np.float32(1.0))
         p = np.where(has & (var > 0), np.maximum(p, err), p)
         if still:  # a point of unknown variance (one sample) in a still view: the least converged
-            p = np.where(has & (var < 0), np.float32(1.0), p)
+            p = np.where(has & (var < 0), np.maximum(p, np.float32(UNKNOWN_STILL)), p)
     if still:
         p = np.where(has, p, 1.0)
     else:
