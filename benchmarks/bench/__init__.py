@@ -4,6 +4,7 @@
                                          [--parts f12 orbit table1 scaling faults stability viewport]
                                          [--f12-resolution N] [--orbit-resolution N] [--reference-samples N]
                                          [--budget-ms MS ...] [--still-s S] [--viewport-resolution W H]
+                                         [--reference-every K]
 
 (run from the repository root). A SCENE is a sample-scene name (``stress_*`` included), a ``.blend`` or a builder
 ``.py``, as ``python -m ilv_engine render`` takes it, for every part (the outputs are named by its stem; the

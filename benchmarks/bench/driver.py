@@ -56,6 +56,8 @@ def _profile(args):
         prof["viewport"]["budgets_ms"] = list(args.budget_ms)
     if getattr(args, "still_s", None):
         prof["viewport"]["still_s"] = args.still_s
+    if getattr(args, "reference_every", None):
+        prof["viewport"]["reference_every"] = args.reference_every
     if getattr(args, "viewport_resolution", None):
         prof["viewport"]["resolutions"] = [list(args.viewport_resolution)]
     if "table1" in prof["parts"] and "orbit" not in prof["parts"]:
@@ -181,6 +183,8 @@ def main(argv=None):
                    help="samples of the F12 and the viewport part's Cycles references")
     p.add_argument("--budget-ms", type=float, nargs="+", metavar="MS", help="viewport part: the frame budgets")
     p.add_argument("--still-s", type=float, metavar="S", help="viewport part: seconds of the stopped view")
+    p.add_argument("--reference-every", type=int, metavar="K",
+                   help="viewport part: a reference (and the errors) at every K-th frame and the last (default 4)")
     p.add_argument("--viewport-resolution", type=int, nargs=2, metavar=("W", "H"),
                    help="viewport part: one resolution instead of the profile's")
     p.add_argument("--scaling-point", help=argparse.SUPPRESS)  # a child process: one scaling measurement
