@@ -77,8 +77,9 @@ def ambiguous_holes(frame, points, radius=3):
     from whatever lies around it), or whose window's points lie on more than one surface (objects
     differ, depths differ by more than SAME_DEPTH of the nearest, or a normal component by more than
     1 - SAME_NORMAL: a silhouette, a contact, a crease). A hole among points of one surface (most of
-    the scattered holes a small move leaves) is filled the same with or without its own surface, so
-    its ray is not traced: measured at 512 x 512, a progressive first picture leaves 92 % of the pixels
+    the scattered holes a small move leaves) is taken to lie on that surface and its ray is not
+    traced (a hole on another surface that left no point within 3 pixels, a thin object whose
+    points were all culled, is then filled from the surface around it and is not marked unfilled): measured at 512 x 512, a progressive first picture leaves 92 % of the pixels
     empty, and tracing them all took 140-190 ms a frame."""
     empty = frame.point < 0
     if not empty.any():

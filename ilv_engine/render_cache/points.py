@@ -102,8 +102,11 @@ class PointCache:
         size: they start again from their means, one sample each)."""
         out = PointCache(capacity)
         keep = np.nonzero(self.alive & ~self.mixed)[0]
-        out.add(self.position[keep], self.radiance[keep], self.weight[keep], self.object[keep],
-                normal=self.normal[keep], glossy=self.glossy[keep], delta=self.delta[keep], view_dir=self.view_dir[keep])
+        slots = out.add(self.position[keep], self.radiance[keep], self.weight[keep], self.object[keep],
+                        normal=self.normal[keep], glossy=self.glossy[keep], delta=self.delta[keep],
+                        view_dir=self.view_dir[keep])
+        # each keeps the view that last sampled it (an edit's ``since`` and the session's edit list read it)
+        out.view[slots] = self.view[keep[len(keep) - len(slots):]]
         return out
 
     def grow_older(self, slots=None, amount=1):
@@ -139,9 +142,10 @@ class PointCache:
         * Any other point takes a sample of its own surface only, not mixed, not delta, and for a
           glossy point along a direction within ``s_dir`` of its ``view_dir`` (ILV's S_dir criterion).
 
-        The mean: Welford's update with the count capped at N_MAX (at the cap, m2 is scaled to
-        keep its variance m2 / (n - 1) and the newest sample weighs 1 / N_MAX: an exponential
-        moving average). The position, too, becomes the mean of the samples' hit points (not
+        The mean: Welford's update with the count capped at N_MAX for samples of other views (at
+        the cap, m2 is scaled to keep its variance m2 / (n - 1) and the newest sample weighs
+        1 / N_MAX: an exponential moving average); a still view's own samples are all averaged, so
+        its image converges. A sample whose luminance is not finite is taken by no point. The position, too, becomes the mean of the samples' hit points (not
         for a mixed point): where the mean's light came from, the pixel's centre once a still
         view has sampled it all over. History rejection (A-SVGF): a sample of the point's own
         surface farther than K_SIGMA max(sigma, SIGMA_FLOOR lum + CHANGE_FLOOR) from the mean
@@ -302,6 +306,8 @@ def _accumulate_kernel(slot, view, still, position, radiance, weight, obj, norma
                 if c < s_dir:
                     continue
         x, mean = _lum(radiance, i), _lum(P_radiance, s)
+        if not np.isfinite(x):  # (a sample that is not a number: no point takes it, it stays a sample)
+            continue
         n = np.int64(P_samples[s])
         plain = not other and not P_mixed[s]  # samples of one surface: their spread is the shading's noise
         if plain and not own and n >= REJECT_MIN:  # (a still view's own samples: all of them, unbiased)
@@ -311,7 +317,7 @@ def _accumulate_kernel(slot, view, still, position, radiance, weight, obj, norma
                 P_alive[s] = False  # history rejected: the sample starts a new point
                 continue
         m2 = P_m2[s]
-        if n >= n_max:  # forget one sample's worth, keeping the variance m2 / (n - 1)
+        if n >= n_max and not own:  # forget one sample's worth, keeping the variance m2 / (n - 1)
             m2 = m2 * np.float32(n_max - 2) / np.float32(n - 1)
             n = n_max - 1
         n += 1

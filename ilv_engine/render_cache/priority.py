@@ -15,8 +15,8 @@ Priority of a pixel, in [0, 1]:
 * at least min(1, sqrt(variance) / VARIANCE_ERROR) where the point's mean has a known relative
   variance (``Frame.variance``, from the samples averaged into it, points.py): its relative standard
   error; a mean VARIANCE_ERROR (10 %) off is as likely wrong as the oldest point (1), so noisy
-  accumulated points are sampled again before converged ones. Unknown variance (fewer than two
-  samples, -1) adds nothing to a moving view (age and density rule there) and gives UNKNOWN_STILL in
+  accumulated points are sampled again before converged ones. Unknown variance (fewer than
+  ``reproject.VARIANCE_MIN_SAMPLES`` samples, -1) adds nothing to a moving view (age and density rule there) and gives UNKNOWN_STILL in
   a still one (a point of few samples is among the least converged, else the variance term starves
   it; below a hole's 1, so a still view's holes still come first),
 * at least ``priority_edges`` on an edge (``RenderSettings.priority_edges``, 0: off): a pixel whose

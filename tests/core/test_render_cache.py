@@ -262,7 +262,7 @@ def test_priority_from_age_density_and_weight():
     around = [p[y, x] for y in range(3) for x in range(3) if (y, x) not in ((1, 1), (2, 2))]
     assert p[1, 1] == pytest.approx(np.mean(around), rel=1e-5) and p[1, 1] > 2 / 9
     # a still camera: every pixel this view has not sampled yet gets the maximum, and a point of
-    # unknown variance (one sample) at least UNKNOWN_STILL
+    # unknown variance (fewer than VARIANCE_MIN_SAMPLES samples) at least UNKNOWN_STILL
     p = priority_image(f, still=True)
     assert p[1, 1] == 1.0 and p[4, 4] == 1.0 and p[1, 7] == pytest.approx(UNKNOWN_STILL, rel=1e-5)
     f.variance = None  # (a frame without variances: age and density alone)

@@ -188,3 +188,40 @@ def test_unfilled_holes_get_the_samples_first():
     few = unfilled_first(chosen, np.arange(100) < 40, 10, rng)
     assert len(few) == 10 and (few < 40).all()
     np.testing.assert_array_equal(unfilled_first(chosen, np.zeros(100, bool), 20, rng), chosen)
+
+
+def still(pc, slot, radiance, view=1):
+    """One sample of the still view ``view`` (the point's own) landing on ``slot``: (taken, shown)."""
+    taken, shown = pc.accumulate(slot, view, True, EYE, np.zeros((1, 3), np.float32), np.float32([radiance]),
+                                 np.float32([0.5]), np.int32([3]), UP, DOWN, np.float32([0.01]))
+    return bool(taken[0]), shown[0]
+
+
+def test_a_still_views_own_point_averages_every_sample_past_n_max():
+    """Progressive refinement converges: no cap on a still view's own samples (with the cap the mean of
+    alternating 1 / 3 samples would keep moving by 1 / N_MAX of each)."""
+    pc, slot = one_point((1.0,) * 3, view=1)
+    for k in range(1, 3 * N_MAX):
+        assert still(pc, slot, (3.0,) * 3 if k % 2 else (1.0,) * 3)[0]
+    assert pc.samples[slot[0]] == 3 * N_MAX
+    assert pc.radiance[slot[0], 0] == pytest.approx(2.0, abs=1e-5)
+    taken, shown = still(pc, slot, (3.0,) * 3)
+    assert shown[0] == pytest.approx(2.0 + 1.0 / (3 * N_MAX + 1), rel=1e-5)
+
+
+def test_a_sample_that_is_not_finite_goes_into_no_point():
+    pc, slot = one_point((1.0,) * 3, view=1)
+    for value in (np.nan, np.inf):
+        assert not moving(pc, slot, (value,) * 3)[0]
+        assert not still(pc, slot, (value,) * 3)[0]
+    assert pc.samples[slot[0]] == 1 and np.isfinite(pc.radiance[slot[0]]).all() and pc.m2[slot[0]] == 0
+
+
+def test_a_resized_cache_keeps_the_view_that_last_sampled_each_point():
+    pc = PointCache(8)
+    pc.add(np.zeros((3, 3), np.float32), np.ones((3, 3), np.float32), view=7)
+    pc.add(np.ones((2, 3), np.float32), np.ones((2, 3), np.float32), view=9)
+    big = pc.resized(32)
+    assert sorted(big.view[big.alive].tolist()) == [7, 7, 7, 9, 9]
+    small = pc.resized(2)  # (more points than slots: the last ones stay, with their views)
+    assert sorted(small.view[small.alive].tolist()) == [9, 9]

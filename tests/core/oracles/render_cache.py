@@ -492,7 +492,7 @@ def priority_image(frame, use_weight=True, still=False, edges=0.0, change=0.0, p
         var = np.asarray(variance, np.float32)
         err = np.minimum(np.sqrt(np.maximum(var, 0)) * np.float32(1.0 / VARIANCE_ERROR), np.float32(1.0))
         p = np.where(has & (var > 0), np.maximum(p, err), p)
-        if still:  # a point of unknown variance (one sample) in a still view: the least converged
+        if still:  # a point of unknown variance (fewer than VARIANCE_MIN_SAMPLES samples) in a still view
             p = np.where(has & (var < 0), np.maximum(p, np.float32(UNKNOWN_STILL)), p)
     if still:
         p = np.where(has, p, 1.0)
