@@ -36,11 +36,12 @@ re-measure and paste:
 (prints each case's figures, the table, and the ``BOUNDS`` dict to paste here; ``--repeat 2``
 measures twice and says whether the figures agree, ``--cases stress_zoom ...`` measures only those).
 
-Re-measured for issue 14 (accumulation, surface-aware holes, the subpixel filter): most orbit figures fell
-(emissive_mesh's ilv relMSE 1.95 -> 0.076, small_source's 1.25 -> 0.45). zoom's ilv orbit rose, 0.078 -> 1.05:
-one ILV lookup of frame 2 returns 12.2 (W 0.25) where Cycles shows 0.3, and that point stays in view for
-frame 3; before, the same kind of outlier fell on the rc orbit instead (0.81, now 0.076). Its relMSE bound
-would no longer catch the break above there (not re-run); its HDR-FLIP and flicker bounds are as tight as before.
+Re-measured for issue 14 (accumulation, surface-aware holes, the subpixel filter, the sample floor): of the
+orbit relMSE means, emissive_mesh's fell (rc 1.79 -> 0.91, ilv 1.95 -> 1.42), small_source's too (rc 1.20 ->
+0.79, ilv 1.25 -> 0.39), zoom's rc 0.81 -> 0.072; zoom's ilv rose, 0.078 -> 0.94 (looked at with this issue's first version, at
+1.05: one ILV lookup of frame 2 returned 12.2 where Cycles shows 0.3, W 0.25, and that point stayed in view
+for frame 3); before, the same kind of outlier fell on the rc orbit instead. Its relMSE bound would no longer catch
+the break above there (not re-run); its HDR-FLIP and flicker bounds are as tight as before.
 """
 from __future__ import annotations
 
@@ -94,12 +95,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.151,  # measured 0.1205
         'orbit_rt_flip_mean': 0.312,  # measured 0.24781
         'orbit_rt_flicker_ratio': 5.45,  # measured 4.3138
-        'orbit_rc_relmse_mean': 0.0665,  # measured 0.052984
-        'orbit_rc_flip_mean': 0.275,  # measured 0.21796
-        'orbit_rc_flicker_ratio': 1.78,  # measured 1.3827
-        'orbit_ilv_relmse_mean': 0.0525,  # measured 0.041835
-        'orbit_ilv_flip_mean': 0.25,  # measured 0.19798
-        'orbit_ilv_flicker_ratio': 0.648,  # measured 0.47791
+        'orbit_rc_relmse_mean': 0.0671,  # measured 0.053466
+        'orbit_rc_flip_mean': 0.276,  # measured 0.21857
+        'orbit_rc_flicker_ratio': 1.79,  # measured 1.386
+        'orbit_ilv_relmse_mean': 0.055,  # measured 0.043764
+        'orbit_ilv_flip_mean': 0.261,  # measured 0.20651
+        'orbit_ilv_flicker_ratio': 0.666,  # measured 0.49246
     },
     'stress_crevice': {
         'f12_rt_relmse': 0.0335,  # measured 0.026621
@@ -113,12 +114,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.0446,  # measured 0.035493
         'orbit_rt_flip_mean': 0.0798,  # measured 0.062226
         'orbit_rt_flicker_ratio': 5.36,  # measured 4.2475
-        'orbit_rc_relmse_mean': 0.0224,  # measured 0.017712
-        'orbit_rc_flip_mean': 0.0703,  # measured 0.0546
-        'orbit_rc_flicker_ratio': 2.13,  # measured 1.6618
-        'orbit_ilv_relmse_mean': 0.0244,  # measured 0.019345
-        'orbit_ilv_flip_mean': 0.0744,  # measured 0.057911
-        'orbit_ilv_flicker_ratio': 1.47,  # measured 1.1331
+        'orbit_rc_relmse_mean': 0.0245,  # measured 0.019412
+        'orbit_rc_flip_mean': 0.0755,  # measured 0.058722
+        'orbit_rc_flicker_ratio': 2.15,  # measured 1.6769
+        'orbit_ilv_relmse_mean': 0.0251,  # measured 0.019886
+        'orbit_ilv_flip_mean': 0.0808,  # measured 0.063038
+        'orbit_ilv_flicker_ratio': 1.48,  # measured 1.1436
     },
     'stress_curvature': {
         'f12_rt_relmse': 0.0815,  # measured 0.064981
@@ -132,12 +133,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.116,  # measured 0.091844
         'orbit_rt_flip_mean': 0.135,  # measured 0.1057
         'orbit_rt_flicker_ratio': 3.78,  # measured 2.9816
-        'orbit_rc_relmse_mean': 0.0561,  # measured 0.044664
-        'orbit_rc_flip_mean': 0.112,  # measured 0.087491
-        'orbit_rc_flicker_ratio': 1.46,  # measured 1.1261
-        'orbit_ilv_relmse_mean': 0.0469,  # measured 0.037328
-        'orbit_ilv_flip_mean': 0.106,  # measured 0.083015
-        'orbit_ilv_flicker_ratio': 0.326,  # measured 0.22007
+        'orbit_rc_relmse_mean': 0.0558,  # measured 0.044427
+        'orbit_rc_flip_mean': 0.116,  # measured 0.090895
+        'orbit_rc_flicker_ratio': 1.46,  # measured 1.1258
+        'orbit_ilv_relmse_mean': 0.0472,  # measured 0.037547
+        'orbit_ilv_flip_mean': 0.111,  # measured 0.087024
+        'orbit_ilv_flicker_ratio': 0.328,  # measured 0.22175
     },
     'stress_glossy_floor': {
         'f12_rt_relmse': 0.0511,  # measured 0.040708
@@ -151,12 +152,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.0647,  # measured 0.051531
         'orbit_rt_flip_mean': 0.167,  # measured 0.13137
         'orbit_rt_flicker_ratio': 10.5,  # measured 8.3155
-        'orbit_rc_relmse_mean': 0.0245,  # measured 0.019412
-        'orbit_rc_flip_mean': 0.139,  # measured 0.10953
-        'orbit_rc_flicker_ratio': 3.97,  # measured 3.1315
-        'orbit_ilv_relmse_mean': 0.0232,  # measured 0.01837
-        'orbit_ilv_flip_mean': 0.138,  # measured 0.10863
-        'orbit_ilv_flicker_ratio': 3.58,  # measured 2.8172
+        'orbit_rc_relmse_mean': 0.0287,  # measured 0.022739
+        'orbit_rc_flip_mean': 0.143,  # measured 0.11223
+        'orbit_rc_flicker_ratio': 3.98,  # measured 3.1437
+        'orbit_ilv_relmse_mean': 0.0259,  # measured 0.020544
+        'orbit_ilv_flip_mean': 0.145,  # measured 0.11388
+        'orbit_ilv_flicker_ratio': 3.63,  # measured 2.8587
     },
     'stress_disocclusion': {
         'f12_rt_relmse': 0.0748,  # measured 0.059638
@@ -170,12 +171,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.0883,  # measured 0.070415
         'orbit_rt_flip_mean': 0.132,  # measured 0.10358
         'orbit_rt_flicker_ratio': 4.93,  # measured 3.9019
-        'orbit_rc_relmse_mean': 0.0348,  # measured 0.027605
-        'orbit_rc_flip_mean': 0.119,  # measured 0.092881
-        'orbit_rc_flicker_ratio': 2.09,  # measured 1.6258
-        'orbit_ilv_relmse_mean': 0.0326,  # measured 0.025847
-        'orbit_ilv_flip_mean': 0.125,  # measured 0.098155
-        'orbit_ilv_flicker_ratio': 1.67,  # measured 1.289
+        'orbit_rc_relmse_mean': 0.0375,  # measured 0.029826
+        'orbit_rc_flip_mean': 0.129,  # measured 0.10113
+        'orbit_rc_flicker_ratio': 2.1,  # measured 1.6359
+        'orbit_ilv_relmse_mean': 0.0347,  # measured 0.027537
+        'orbit_ilv_flip_mean': 0.137,  # measured 0.10759
+        'orbit_ilv_flicker_ratio': 1.74,  # measured 1.3492
     },
     'stress_fast_orbit': {
         'f12_rt_relmse': 0.111,  # measured 0.088044
@@ -189,12 +190,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.111,  # measured 0.08825
         'orbit_rt_flip_mean': 0.191,  # measured 0.15114
         'orbit_rt_flicker_ratio': 6.03,  # measured 4.7823
-        'orbit_rc_relmse_mean': 0.0534,  # measured 0.04254
-        'orbit_rc_flip_mean': 0.146,  # measured 0.11514
-        'orbit_rc_flicker_ratio': 2.48,  # measured 1.9381
-        'orbit_ilv_relmse_mean': 0.0597,  # measured 0.047552
-        'orbit_ilv_flip_mean': 0.156,  # measured 0.12315
-        'orbit_ilv_flicker_ratio': 2.29,  # measured 1.7895
+        'orbit_rc_relmse_mean': 0.0635,  # measured 0.050567
+        'orbit_rc_flip_mean': 0.18,  # measured 0.14204
+        'orbit_rc_flicker_ratio': 2.57,  # measured 2.0118
+        'orbit_ilv_relmse_mean': 0.0805,  # measured 0.064229
+        'orbit_ilv_flip_mean': 0.195,  # measured 0.15382
+        'orbit_ilv_flicker_ratio': 2.37,  # measured 1.8499
     },
     'stress_zoom': {
         'f12_rt_relmse': 0.188,  # measured 0.15007
@@ -208,12 +209,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.296,  # measured 0.23592
         'orbit_rt_flip_mean': 0.259,  # measured 0.20536
         'orbit_rt_flicker_ratio': 7.44,  # measured 5.9077
-        'orbit_rc_relmse_mean': 0.0947,  # measured 0.075583
-        'orbit_rc_flip_mean': 0.217,  # measured 0.17167
-        'orbit_rc_flicker_ratio': 3.09,  # measured 2.4287
-        'orbit_ilv_relmse_mean': 1.31,  # measured 1.0468
-        'orbit_ilv_flip_mean': 0.224,  # measured 0.1773
-        'orbit_ilv_flicker_ratio': 3.58,  # measured 2.8235
+        'orbit_rc_relmse_mean': 0.0908,  # measured 0.072408
+        'orbit_rc_flip_mean': 0.22,  # measured 0.17434
+        'orbit_rc_flicker_ratio': 3.06,  # measured 2.4078
+        'orbit_ilv_relmse_mean': 1.18,  # measured 0.939
+        'orbit_ilv_flip_mean': 0.224,  # measured 0.17754
+        'orbit_ilv_flicker_ratio': 3.53,  # measured 2.7776
     },
     'stress_small_source': {
         'f12_rt_relmse': 1.88,  # measured 1.4999
@@ -227,12 +228,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 2.16,  # measured 1.7264
         'orbit_rt_flip_mean': 0.696,  # measured 0.55498
         'orbit_rt_flicker_ratio': 4.8,  # measured 3.7934
-        'orbit_rc_relmse_mean': 1.04,  # measured 0.82997
-        'orbit_rc_flip_mean': 1.06,  # measured 0.8433
-        'orbit_rc_flicker_ratio': 2.4,  # measured 1.8791
-        'orbit_ilv_relmse_mean': 0.564,  # measured 0.45103
-        'orbit_ilv_flip_mean': 1.1,  # measured 0.87097
-        'orbit_ilv_flicker_ratio': 1.91,  # measured 1.4848
+        'orbit_rc_relmse_mean': 0.986,  # measured 0.78827
+        'orbit_rc_flip_mean': 1.06,  # measured 0.84463
+        'orbit_rc_flicker_ratio': 2.42,  # measured 1.8894
+        'orbit_ilv_relmse_mean': 0.491,  # measured 0.39216
+        'orbit_ilv_flip_mean': 1.1,  # measured 0.8714
+        'orbit_ilv_flicker_ratio': 1.89,  # measured 1.4675
     },
     'stress_emissive_mesh': {
         'f12_rt_relmse': 0.167,  # measured 0.13289
@@ -246,12 +247,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.292,  # measured 0.23288
         'orbit_rt_flip_mean': 0.325,  # measured 0.25764
         'orbit_rt_flicker_ratio': 11.9,  # measured 9.4302
-        'orbit_rc_relmse_mean': 0.118,  # measured 0.094161
-        'orbit_rc_flip_mean': 0.268,  # measured 0.21214
-        'orbit_rc_flicker_ratio': 3.32,  # measured 2.6135
-        'orbit_ilv_relmse_mean': 0.0956,  # measured 0.076318
-        'orbit_ilv_flip_mean': 0.286,  # measured 0.22684
-        'orbit_ilv_flicker_ratio': 2.13,  # measured 1.6609
+        'orbit_rc_relmse_mean': 1.15,  # measured 0.91207
+        'orbit_rc_flip_mean': 0.282,  # measured 0.2235
+        'orbit_rc_flicker_ratio': 3.42,  # measured 2.6939
+        'orbit_ilv_relmse_mean': 1.79,  # measured 1.4244
+        'orbit_ilv_flip_mean': 0.298,  # measured 0.23625
+        'orbit_ilv_flicker_ratio': 2.21,  # measured 1.7243
     },
     'stress_sun_window': {
         'f12_rt_relmse': 0.331,  # measured 0.26447
@@ -265,12 +266,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.752,  # measured 0.60103
         'orbit_rt_flip_mean': 0.47,  # measured 0.37436
         'orbit_rt_flicker_ratio': 7.47,  # measured 5.93
-        'orbit_rc_relmse_mean': 0.429,  # measured 0.34232
+        'orbit_rc_relmse_mean': 0.415,  # measured 0.33165
         'orbit_rc_flip_mean': 0.408,  # measured 0.32447
-        'orbit_rc_flicker_ratio': 4.1,  # measured 3.2377
-        'orbit_ilv_relmse_mean': 0.396,  # measured 0.31635
-        'orbit_ilv_flip_mean': 0.4,  # measured 0.31766
-        'orbit_ilv_flicker_ratio': 3.49,  # measured 2.7488
+        'orbit_rc_flicker_ratio': 4.09,  # measured 3.2265
+        'orbit_ilv_relmse_mean': 0.573,  # measured 0.45768
+        'orbit_ilv_flip_mean': 0.42,  # measured 0.33395
+        'orbit_ilv_flicker_ratio': 3.55,  # measured 2.7987
     },
 }
 
