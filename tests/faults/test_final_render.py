@@ -40,6 +40,10 @@ bpy.ops.render.render()
 scene.render.resolution_percentage = 100
 addon.ilv_engine.blender.final_render.free_last_cache()  # no records to reuse: the 128 px F12 takes seconds (4.4 here)
 sent = {}
+# Python's own SIGINT handler (KeyboardInterrupt in the main thread), whatever Blender installed (two
+# fresh-clone CI runs of 2026-12-17 saw the render end with no error; perhaps a handler of Blender's took
+# the signal and the render ended as a quiet cancel through test_break: a guess, not reproduced here)
+signal.signal(signal.SIGINT, signal.default_int_handler)
 
 def ctrl_c():
     while not any(t.name == "ilv-final-render" for t in threading.enumerate()):
@@ -81,9 +85,9 @@ def test_ctrl_c_during_a_headless_f12_stops_the_worker_and_ends_cleanly():
         assert not run.timed_out, f"no end within {HANG_S} s:\n{run.text[-3000:]}"
         assert run.rc >= 0 and run.rc != 139, f"killed by a signal (exit code {run.rc}):\n{run.text[-3000:]}"
         res = _result(run)
-        # (one fresh-clone CI run of 2026-12-17 saw the render end normally 3.9 s after the signal, no
-        # error and no traceback: the signal did not reach the render's wait. Not reproduced; a second
-        # run must then show the interruption, so a render that ignores Ctrl+C still fails)
+        # (fresh-clone CI runs of 2026-12-17 saw the render end 3.7-3.9 s after the signal with no error
+        # and no traceback: the signal did not reach the render's wait as KeyboardInterrupt. Not
+        # reproduced; a second run must then show the interruption, so a render that ignores Ctrl+C fails)
         if res["error"] is not None or attempt == 1:
             break
     assert res["signalled"], f"the render ended before the signal: {res}\n{run.text[-3000:]}"
