@@ -243,7 +243,7 @@ def test_worker_denoises_a_still_view_and_not_a_moving_one():
         session.on_step = move
         w.post(camera=cams[0], scene=sc, fraction=0.5)
         # the orbit ends and the camera stays: a denoised version comes, and the stats line says so
-        assert wait(lambda: w.latest()[2].get("denoised"))  # (60 s: a fresh-clone CI run under load failed a wait here)
+        assert wait(lambda: w.latest()[2].get("denoised"))  # (60 s: a fresh-clone CI run failed one of this test's waits)
         image, version, stats = w.latest()
         assert np.all(image == 7.0) and "Denoised" in stats_line(stats)
         first = fake.seen[0]
