@@ -131,3 +131,45 @@ class StandInOperator:
 
     def report(self, level, message):
         self.reports.append((set(level), message))
+
+
+def finite_number(v):
+    """Whether ``v`` is an int or float (not a bool) and finite."""
+    import math  # noqa: PLC0415
+
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def non_finite_paths(v, path=""):
+    """Paths ("/key/0/...") of the floats under ``v`` (dicts and lists) that are not finite (NaN, Inf)."""
+    import math  # noqa: PLC0415
+
+    if isinstance(v, dict):
+        return [p for k, x in v.items() for p in non_finite_paths(x, f"{path}/{k}")]
+    if isinstance(v, list):
+        return [p for i, x in enumerate(v) for p in non_finite_paths(x, f"{path}/{i}")]
+    return [path] if isinstance(v, float) and not math.isfinite(v) else []
+
+
+def run_bench(tmp_path_factory, label, argv):
+    """``benchmarks.bench.main(argv + ["--out", ...])`` with a fresh reference cache of its own (the run
+    renders its references), the factory settings read after it: (exit code, seconds, out folder, bench.json)."""
+    import json  # noqa: PLC0415
+
+    import bpy  # noqa: PLC0415
+
+    from benchmarks.bench import main  # noqa: PLC0415
+    from ilv_engine.blender import reference  # noqa: PLC0415
+
+    tmp = tmp_path_factory.mktemp(label)
+    saved = reference.CACHE
+    reference.CACHE = str(tmp / "references")
+    (tmp / "references").mkdir()
+    try:
+        t0 = time.perf_counter()
+        rc = main(list(argv) + ["--out", str(tmp / "out")])
+        seconds = time.perf_counter() - t0
+    finally:
+        reference.CACHE = saved
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+    return rc, seconds, tmp / "out", json.loads((tmp / "out" / "bench.json").read_text())

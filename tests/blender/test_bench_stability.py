@@ -3,17 +3,14 @@ cases, 16-24 px, the motion cut to 4 frames), with its own reference cache.
 
 Checks the JSON's structure, that every figure is finite and in its range, that the chart and the
 tables exist, and the part's scene arguments; not the values (they depend on the machine)."""
-import json
 import math
-import time
 from types import SimpleNamespace
 
 import pytest
 
-from benchmarks.bench import main
 from benchmarks.bench.driver import _profile
 from benchmarks.bench.stability import MITIGATIONS, toggled
-from ilv_engine.blender import reference
+from blender_util import finite_number, non_finite_paths, run_bench
 from ilv_engine.ilv import ILVSettings
 from ilv_engine.settings import RenderSettings
 
@@ -22,36 +19,12 @@ ORBIT_KEYS = {"frames", "relmse_mean", "flip_mean", "flicker", "flicker_ratio", 
               "per_pair_flicker", "ms_first"}
 
 
-def _number(v):
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _non_finite(v, path=""):
-    """Paths of the numbers under ``v`` that are not finite (NaN, Inf)."""
-    if isinstance(v, dict):
-        return [p for k, x in v.items() for p in _non_finite(x, f"{path}/{k}")]
-    if isinstance(v, list):
-        return [p for i, x in enumerate(v) for p in _non_finite(x, f"{path}/{i}")]
-    return [path] if isinstance(v, float) and not math.isfinite(v) else []
+_number, _non_finite = finite_number, non_finite_paths
 
 
 @pytest.fixture(scope="module")
 def stability_run(tmp_path_factory):
-    import bpy
-
-    tmp = tmp_path_factory.mktemp("bench_stability")
-    saved = reference.CACHE
-    reference.CACHE = str(tmp / "references")  # fresh references: the run renders them itself
-    (tmp / "references").mkdir()
-    try:
-        t0 = time.perf_counter()
-        rc = main(["--tiny", "--parts", "stability", "--out", str(tmp / "out")])
-        seconds = time.perf_counter() - t0
-    finally:
-        reference.CACHE = saved
-        bpy.ops.wm.read_factory_settings(use_empty=True)
-    data = json.loads((tmp / "out" / "bench.json").read_text())
-    return rc, seconds, tmp / "out", data
+    return run_bench(tmp_path_factory, "bench_stability", ["--tiny", "--parts", "stability"])
 
 
 def test_exits_cleanly(stability_run):

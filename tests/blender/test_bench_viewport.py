@@ -4,51 +4,23 @@ its own reference cache; and the part's pure pieces (upscaling, the divider choi
 
 Checks the JSON's fields, that every figure is finite, that the frame times respect the budget loosely (a hard
 floor: median < 4x the budget), that the charts and tables exist; not the values (they depend on the machine)."""
-import json
-import math
-import time
 
 import numpy as np
 import pytest
 
-from benchmarks.bench import main
 from benchmarks.bench.viewport import THRESHOLDS, choose_divider, divider_sizes, time_to, upscale
-from ilv_engine.blender import reference
+from blender_util import finite_number, non_finite_paths, run_bench
 
 FRAME_KEYS = {"frame", "ms"}
 ERROR_KEYS = {"relmse", "flip"}
 
 
-def _number(v):
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _non_finite(v, path=""):
-    """Paths of the numbers under ``v`` that are not finite (NaN, Inf)."""
-    if isinstance(v, dict):
-        return [p for k, x in v.items() for p in _non_finite(x, f"{path}/{k}")]
-    if isinstance(v, list):
-        return [p for i, x in enumerate(v) for p in _non_finite(x, f"{path}/{i}")]
-    return [path] if isinstance(v, float) and not math.isfinite(v) else []
+_number, _non_finite = finite_number, non_finite_paths
 
 
 @pytest.fixture(scope="module")
 def viewport_run(tmp_path_factory):
-    import bpy
-
-    tmp = tmp_path_factory.mktemp("bench_viewport")
-    saved = reference.CACHE
-    reference.CACHE = str(tmp / "references")  # fresh references: the run renders them itself
-    (tmp / "references").mkdir()
-    try:
-        t0 = time.perf_counter()
-        rc = main(["--quick", "--parts", "viewport", "--out", str(tmp / "out")])
-        seconds = time.perf_counter() - t0
-    finally:
-        reference.CACHE = saved
-        bpy.ops.wm.read_factory_settings(use_empty=True)
-    data = json.loads((tmp / "out" / "bench.json").read_text())
-    return rc, seconds, tmp / "out", data
+    return run_bench(tmp_path_factory, "bench_viewport", ["--quick", "--parts", "viewport"])
 
 
 def test_exits_cleanly(viewport_run):
