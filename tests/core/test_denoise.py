@@ -255,10 +255,14 @@ def test_worker_denoises_a_still_view_and_not_a_moving_one():
         assert np.all(w.latest()[0] == 7.0) and len(fake.calls) >= 2
         gaps = np.diff(fake.calls)
         assert gaps.min() >= 0.9 * worker_module.DENOISE_INTERVAL_S
-        # the camera moves again: the undenoised frames show at once
+        # the camera moves again: the undenoised frames show at once. It keeps moving (each frame posts
+        # the other of two views): a view still again for DENOISE_START_FRAMES 2 ms frames would be
+        # denoised before a 10 ms poll saw its undenoised frames (a fresh-clone CI run under load).
+        back = iter([cams[1], cams[0]] * 1000)
+        session.on_step = lambda _camera: w.post(camera=next(back, cams[0]))
         w.post(camera=cams[0])
-        assert wait(lambda: np.all(w.latest()[0] == 0.5))
-        assert not w.latest()[2].get("denoised")
+        assert wait(lambda: np.all(w.latest()[0] == 0.5) and not w.latest()[2].get("denoised"))
+        session.on_step = None
         assert w.messages == [] and w.error is None
     finally:
         w.stop()
