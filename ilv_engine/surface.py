@@ -29,6 +29,9 @@ class Surface:
     bary: np.ndarray = None  # (n, 2) barycentric (u, v) of the hit in its triangle (weights 1-u-v, u, v)
     bsdf: object = None      # per-point BSDF table (``MaterialTable``) where textures vary it; None: the scene's
     row: np.ndarray = None   # (n,) row of each point in ``bsdf`` (None with it)
+    # (n,) world width of the camera ray's beam where it reached the point through mirrors or glass
+    # (``integrator.differentials``); NaN where seen directly (the camera's pixel), None: not known
+    footprint: np.ndarray = None
 
     def lobes(self, materials):
         """``(table, rows)``: the BSDF rows of the points, in ``bsdf`` where textures made
@@ -96,14 +99,16 @@ def subset_of(s: Surface, i):
         return s
     return Surface(*(None if a is None else a[i] for a in (s.p, s.ng, s.ns, s.ng_raw, s.ns_raw, s.mat, s.wo, s.prim,
                                                            s.bary)), bsdf=s.bsdf,
-                   row=None if s.row is None else s.row[i])
+                   row=None if s.row is None else s.row[i],
+                   footprint=None if s.footprint is None else s.footprint[i])
 
 
 def repeat_surface(s: Surface, a, b, k):
     """The interactions a..b-1 of ``s``, each repeated ``k`` times in a row (a gather's rays)."""
     return Surface(*(None if x is None else np.repeat(x[a:b], k, axis=0)
                      for x in (s.p, s.ng, s.ns, s.ng_raw, s.ns_raw, s.mat, s.wo, s.prim, s.bary)), bsdf=s.bsdf,
-                   row=None if s.row is None else np.repeat(s.row[a:b], k))
+                   row=None if s.row is None else np.repeat(s.row[a:b], k),
+                   footprint=None if s.footprint is None else np.repeat(s.footprint[a:b], k))
 
 
 _ARRAYS = ("p", "ng", "ns", "ng_raw", "ns_raw", "mat", "wo", "prim", "bary")
@@ -116,6 +121,9 @@ def concat_surfaces(parts, materials=None):
     table, stands for the parts without: it is needed only when some part has rows)."""
     out = Surface(*(None if getattr(parts[0], f) is None else np.concatenate([getattr(q, f) for q in parts])
                     for f in _ARRAYS))
+    if any(q.footprint is not None for q in parts):  # NaN (seen directly) where a part has none
+        out.footprint = np.concatenate([np.full(len(q.p), np.nan, np.float32) if q.footprint is None
+                                        else np.asarray(q.footprint, np.float32) for q in parts])
     if all(q.bsdf is None for q in parts):
         return out
     if all(q.bsdf is parts[0].bsdf for q in parts):

@@ -152,7 +152,7 @@ class ILVCache:
         n = len(s.p)
         if n == 0:
             return np.zeros(0, np.int64)
-        footprint = record_fields.pixel_footprint(self.camera if camera is None else camera, s.p)
+        footprint = record_fields.pixel_footprint(self.camera if camera is None else camera, s.p, s.footprint)
         fields = record_fields.compute(self.ctx, self.rt, self.settings, s, rng, cancel, footprint,
                                        self.diagonal, self.frame)
         ids = self.insert(fields)

@@ -188,15 +188,16 @@ def one_per_cell(p, h, rng, ids):
 def seed(cache, camera, fraction, rng, cancel=None):
     """Section 2.1.2: records at a random set of pixels before the image, so no scan-line bias."""
     from ..camera import generate_rays  # noqa: PLC0415
-    from ..integrator import COMPONENTS, camera_chain  # noqa: PLC0415
+    from ..integrator import COMPONENTS, camera_chain, pixel_differentials  # noqa: PLC0415
 
     n = max(1, int(fraction * camera.width * camera.height))
     px = rng.integers(0, camera.width, n)
     py = rng.integers(0, camera.height, n)
-    o, d = generate_rays(camera, px + rng.random(n), py + rng.random(n))
+    fx, fy = px + rng.random(n), py + rng.random(n)
+    o, d = generate_rays(camera, fx, fy)
     scratch = {c: np.zeros((n, 3)) for c in COMPONENTS}
     sp = camera_chain(cache.ctx, cache.rt, o, d, np.arange(n), np.zeros(n, np.int64),
-                      np.ones(n, np.float32), scratch, rng, cancel)
+                      np.ones(n, np.float32), scratch, rng, cancel, differentials=pixel_differentials(camera, fx, fy, o, d))
     if len(sp.pixel):
         look = cache.lookup(sp.surface)
         need = np.nonzero(~cache.covered(sp.surface, look))[0]

@@ -167,6 +167,9 @@ def validity_radius(settings, d_avg, d_min, kappa, footprint, diagonal):
     # no pixel bound without a camera (inf): 0 there, so min_radius_pixels = 0 (the spacing off) needs no 0 * inf
     lo = st.min_radius * diagonal + st.min_radius_pixels * np.where(np.isfinite(px), px, 0.0)
     hi = np.minimum(st.max_radius * diagonal, np.where(np.isfinite(px), st.max_radius_pixels * px, np.inf))
+    # a very large pixel (seen through a diverging lens) or a tiny one: the diagonal's bounds win
+    lo = np.minimum(lo, st.max_radius * diagonal)
+    hi = np.maximum(hi, lo)
     radius = np.clip(radius, lo, hi)
     # Never reach across the nearest surface the gather saw (thin walls): the radius stays
     # within that distance (with a margin: a wall seen at a slant is nearer than its hit),
@@ -177,15 +180,25 @@ def validity_radius(settings, d_avg, d_min, kappa, footprint, diagonal):
     return radius, d_avg
 
 
-def pixel_footprint(camera, p):
-    """World-space size of one pixel of ``camera`` at points p (inf without a camera)."""
+def pixel_footprint(camera, p, through=None):
+    """World-space size of one pixel of ``camera`` at points p: inf without a camera and for points
+    not in front of it (a point behind the camera, seen in a mirror, has no pixel size there).
+    ``through`` (optional, (n,)): the footprints the camera chain carried to points it reached
+    through mirrors or glass (``Surface.footprint``; NaN where seen directly), which replace the
+    direct view's where they are given."""
     if camera is None:
-        return np.full(len(p), np.inf)
-    per_unit = 2.0 / (abs(camera.projection_matrix[1, 1]) * camera.height)
-    if camera.is_ortho:
-        return np.full(len(p), per_unit)
-    depth = -(np.c_[p, np.ones(len(p))] @ camera.view_matrix.T)[:, 2]
-    return np.maximum(depth, 1e-6) * per_unit
+        out = np.full(len(p), np.inf)
+    else:
+        per_unit = 2.0 / (abs(camera.projection_matrix[1, 1]) * camera.height)
+        if camera.is_ortho:
+            out = np.full(len(p), per_unit)
+        else:
+            depth = -(np.c_[p, np.ones(len(p))] @ camera.view_matrix.T)[:, 2]
+            out = np.where(depth > 0, np.maximum(depth, 1e-6) * per_unit, np.inf)
+    if through is not None:
+        through = np.asarray(through, np.float64)
+        out = np.where(np.isnan(through), out, through)
+    return out
 
 
 def with_change_rate(fields):

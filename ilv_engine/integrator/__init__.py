@@ -15,7 +15,7 @@ The background is not sampled and is gathered by rays that escape. :class:`Surfa
 live in ``ilv_engine.surface`` (shared with the caches and sessions) and are re-exported here.
 """
 from ..surface import Surface, concat_surfaces, subset_of, surface_at
-from .camera_paths import ShadingPoints, camera_chain, shade_pixels
+from .camera_paths import ShadingPoints, camera_chain, pixel_differentials, shade_pixels
 from .context import COMPONENTS, PASSES, Cancelled, RenderContext
 from .gather import gather_cells, indirect_gather
 from .nee import direct_light
@@ -23,5 +23,5 @@ from .paths import continue_paths
 from .render import RenderResult, render_image, tiles
 
 __all__ = ["COMPONENTS", "PASSES", "Cancelled", "RenderContext", "RenderResult", "ShadingPoints", "Surface",
-           "camera_chain", "concat_surfaces", "continue_paths", "direct_light", "gather_cells", "indirect_gather",
+           "camera_chain", "pixel_differentials", "concat_surfaces", "continue_paths", "direct_light", "gather_cells", "indirect_gather",
            "render_image", "shade_pixels", "subset_of", "surface_at", "tiles"]

@@ -12,7 +12,7 @@ goes to "specular", through a first refraction to "transmission".
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -21,6 +21,7 @@ from ..camera import generate_rays
 from ..sampling import filter_table, grid_shape, sample_filter
 from ..surface import Surface, concat_surfaces, empty_surface, subset_of, surface_at
 from ..tracer import offset_origin
+from . import differentials as raydiff
 from .context import COMPONENTS, check_cancel, finite_samples
 from .gather import gather_cells, indirect_gather
 from .nee import direct_light
@@ -39,12 +40,17 @@ class ShadingPoints:
     tag: np.ndarray      # (n,) 0: seen directly, 1: through a reflection, 2: through a refraction
 
 
-def camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel, first=None):
+def camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel, first=None, differentials=None):
     """Follow camera rays through delta events (Lspec) to their shading points.
 
     Adds emission, lights and background seen on the way to ``out`` (component ->
     (n_pixels, 3)) with per-ray ``weight``; returns the :class:`ShadingPoints`. ``first``, a dict,
     receives the camera rays' first hits (``t``, ``prim``).
+
+    ``differentials`` (optional): ``f(indices) -> RayDifferentials`` of the camera rays
+    (:func:`pixel_differentials`). With it, rays met by a mirror or glass carry their ray
+    differentials along the chain, and the shading points they reach get ``surface.footprint``, the
+    world width of their pixel's beam there (NaN for the points seen directly).
     """
     n = len(o)
     beta = np.ones((n, 3), np.float32)
@@ -55,6 +61,7 @@ def camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel, first=N
     has_world = not env.is_black
     found = []
     depth = 0
+    rd = None  # the chain's ray differentials (after the first delta event)
     while len(o):
         check_cancel(cancel)
         hits = ctx.tracer.intersect(o, d)
@@ -78,18 +85,32 @@ def camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel, first=N
         nl = np.nonzero(~is_delta)[0]
         if len(nl):
             g = sel[nl]
-            found.append(ShadingPoints(subset_of(s, nl), beta[g], pixel[g], sample[g], tag[g]))
+            sub = subset_of(s, nl)
+            if differentials is not None:
+                fp = (np.full(len(g), np.nan, np.float32) if rd is None
+                      else raydiff.footprint(rd.subset(g), d[g], hits.t[g]).astype(np.float32))
+                sub = replace(sub, footprint=fp)
+            found.append(ShadingPoints(sub, beta[g], pixel[g], sample[g], tag[g]))
         dl = np.nonzero(is_delta)[0]
         if len(dl) == 0:
             break
         g = sel[dl]
         dirs, tint, refr = bsdf.delta_scatter(tab, rows[dl], s.ng_raw[dl], s.ns_raw[dl], d[g],
                                               rng.random(len(dl)).astype(np.float32))
+        if differentials is not None:
+            ior = np.asarray(tab.ior[rows[dl]], np.float64)
+            entering = np.einsum("ij,ij->i", s.ng_raw[dl], d[g]) < 0
+            eta = np.where(entering, ior, 1.0 / np.maximum(ior, 1e-6))
+            rd = raydiff.scatter(differentials(g) if rd is None else rd.subset(g), d[g], hits.t[g], dirs, refr, eta,
+                                 s.ns_raw[dl], s.ng_raw[dl], ctx.scene.triangles, ctx.scene.normals, s.prim[dl],
+                                 s.bary[dl])
         ngl[g] += ~refr
         ntr[g] += refr
         tag[g] = np.where(tag[g] == _TAG_NONE, np.where(refr, _TAG_REFRACT, _TAG_REFLECT), tag[g])
         ok = (ngl[g] <= st.glossy_bounces) & (ntr[g] <= st.transmission_bounces) & (depth < st.max_bounces)
         keep = g[ok]
+        if rd is not None:
+            rd = rd.subset(np.nonzero(ok)[0])
         o = offset_origin(s.p[dl[ok]], s.ng_raw[dl[ok]], dirs[ok])
         d = dirs[ok]
         beta = beta[keep] * tint[ok]
@@ -106,6 +127,13 @@ def camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel, first=N
 
 
 _TAG_TARGET = {_TAG_REFLECT: "specular", _TAG_REFRACT: "transmission"}
+
+
+def pixel_differentials(camera, fx, fy, o, d):
+    """``camera_chain``'s ``differentials``: the ray differentials of the camera rays (o, d) through
+    the continuous pixel positions (fx, fy), made only for the rays asked for (those a mirror or
+    glass meets first)."""
+    return lambda i: raydiff.camera_differentials(camera, fx[i], fy[i], o[i], d[i])
 
 
 def _to_passes(out, pixel, tag, value, component):
@@ -154,7 +182,8 @@ def shade_pixels(ctx, st, camera, px, py, rng, cancel=None, indirect=None, weigh
     if sample_xy is not None:
         sample_xy["x"], sample_xy["y"], sample_xy["o"], sample_xy["d"] = fx, fy, o, d
     weight = np.full(n * S, 1.0 / S, np.float32)
-    sp = camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel, first=sample_xy)
+    sp = camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel, first=sample_xy,
+                      differentials=pixel_differentials(camera, fx, fy, o, d))
     if len(sp.pixel):
         s = sp.surface
         w = sp.beta / S
