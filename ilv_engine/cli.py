@@ -73,6 +73,7 @@ COUNT = _number(int, lambda v: v >= 1, ">= 1")
 SEED = _number(int, lambda v: v >= 0, ">= 0")
 PIXELS = _number(int, lambda v: RESOLUTION_RANGE[0] <= v <= RESOLUTION_RANGE[1],
                  "between {} and {} (Blender's resolution range)".format(*RESOLUTION_RANGE))
+PHOTONS = _number(int, lambda v: 0 <= v <= 1 << 24, "between 0 and 16777216")
 FINITE = _number(float, lambda v: True, "finite")
 POSITIVE = _number(float, lambda v: v > 0, "> 0")
 FRACTION = _number(float, lambda v: 0 < v <= 1, "in (0, 1]")
@@ -133,7 +134,8 @@ def settings_for(scene, args):
         st = settings_from_properties(props, scene.render)
     changes = {}
     for flag, names in (("samples", ["pixel_samples"]), ("gather", ["gather_m", "gather_n"]),
-                        ("light_samples", ["light_samples"]), ("seed", ["seed"]), ("threads", ["threads"])):
+                        ("light_samples", ["light_samples"]), ("caustic_photons", ["caustic_photons"]),
+                        ("seed", ["seed"]), ("threads", ["threads"])):
         value = getattr(args, flag, None)
         if value is not None:
             changes.update(zip(names, value if len(names) == 2 else [value]))
@@ -285,7 +287,9 @@ def cmd_cycles(args):
     _emit(stats, args.json)
 
 
-ILV_STAT_KEYS = ("records_created", "records_reused", "records", "mean_weight", "bytes_per_record", "gather_rays")
+ILV_STAT_KEYS = ("records_created", "records_reused", "records", "mean_weight", "bytes_per_record", "gather_rays",
+                 "caustic_photons", "caustic_photons_shot", "caustic_passes", "caustic_radius", "caustic_seconds",
+                 "caustic_bytes")
 
 
 def errors(img, ref):
@@ -405,6 +409,8 @@ def build_parser():
         sp.add_argument("--samples", type=COUNT, help=samples_help)
         sp.add_argument("--gather", type=COUNT, nargs=2, metavar=("M", "N"), help="hemisphere cells (eq. 5)")
         sp.add_argument("--light-samples", type=COUNT)
+        sp.add_argument("--caustic-photons", type=PHOTONS,
+                        help="photons shot at the mirrors and glass per pass for the caustics (0: the gathers find them)")
         sp.add_argument("--threads", type=COUNT)
         for flag, what in (("leak-guard", "an occlusion ray between each point and its records (default on)"),
                            ("neighbour-clamping", "record radii within a neighbour's plus their distance"),

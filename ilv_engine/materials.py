@@ -335,6 +335,46 @@ def delta_scatter(mt: MaterialTable, mat, ng_raw, ns_raw, d, u):
     return new_dir, tint, refracted
 
 
+@jit.kernel
+def _delta_split_kernel(glass, mirror, ior, tint, mat, ng_raw, ns_raw, d, refl_dir, refl_tint, refr_dir, refr_tint,
+                        fresnel):
+    for i in range(mat.shape[0]):
+        m = mat[i]
+        gx, gy, gz = ng_raw[i, 0], ng_raw[i, 1], ng_raw[i, 2]
+        sx, sy, sz = ns_raw[i, 0], ns_raw[i, 1], ns_raw[i, 2]
+        dx, dy, dz = d[i, 0], d[i, 1], d[i, 2]
+        fr = 1.0
+        if glass[m]:
+            entering = gx * dx + gy * dy + gz * dz < 0
+            c = -(sx * dx + sy * dy + sz * dz) if entering else sx * dx + sy * dy + sz * dz
+            eta = ior[m] if entering else 1.0 / ior[m]
+            fr = fresnel_dielectric(min(max(c, 0.0), 1.0), eta)[0]
+        wx, wy, wz, tr, tg, tb, _ = delta_scatter_helper(glass, mirror, ior, tint, m, gx, gy, gz, sx, sy, sz,
+                                                         dx, dy, dz, np.float32(-1.0))  # u < F: the mirror branch
+        refl_dir[i, 0], refl_dir[i, 1], refl_dir[i, 2] = wx, wy, wz
+        refl_tint[i, 0], refl_tint[i, 1], refl_tint[i, 2] = tr, tg, tb
+        wx, wy, wz, tr, tg, tb, refracted = delta_scatter_helper(glass, mirror, ior, tint, m, gx, gy, gz, sx, sy,
+                                                                 sz, dx, dy, dz, np.float32(0.999999))  # u >= F < 1
+        if not refracted:  # a mirror, or total internal reflection: one branch, weight 1
+            fr = 1.0
+        refr_dir[i, 0], refr_dir[i, 1], refr_dir[i, 2] = wx, wy, wz
+        refr_tint[i, 0], refr_tint[i, 1], refr_tint[i, 2] = tr, tg, tb
+        fresnel[i] = fr
+
+
+def delta_split(mt: MaterialTable, mat, ng_raw, ns_raw, d):
+    """Both branches of rays ``d`` at delta materials, for splitting instead of choosing: (reflected
+    direction, its tint, refracted direction, its tint, F). The reflection weighs F and the refraction
+    1 - F (each tint as :func:`delta_scatter` gives it, without the Fresnel factor); a mirror, or glass
+    under total internal reflection, has F = 1 (no refraction)."""
+    n = len(mat)
+    f32 = np.float32
+    out = [np.empty((n, 3), f32) for _ in range(4)]
+    fresnel = np.empty(n, np.float64)
+    _delta_split_kernel(mt.glass, mt.mirror, mt.ior, mt.tint, np.asarray(mat), np.asarray(ng_raw, f32),
+                        np.asarray(ns_raw, f32), np.asarray(d, f32), *out, fresnel)
+    return out[0], out[1], out[2], out[3], fresnel.astype(f32)
+
 # -- the compiled form of ``evaluate`` for one direction (``jit``; next-event estimation's kernel) --
 
 @jit.helper

@@ -24,8 +24,12 @@ def render(ctx, camera, st, method="rt", cache=None, ilv_settings=None, progress
     one is made.
     ``diagnostics`` adds ``result.diagnostics`` = {"ILV Weight": (H, W), "ILV Records": (H, W)}.
     """
+    caustics = ctx.caustics_for(st)  # the caustic cache first (``caustics``): every pixel's paths read it
     if method == "rt":
-        return render_image(ctx, camera, st, progress=progress, cancel=cancel), None
+        result = render_image(ctx, camera, st, progress=progress, cancel=cancel)
+        if caustics is not None:
+            result.stats.update(caustics.summary())
+        return result, None
     if method != "ilv":
         raise ValueError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
     ilv_settings = ilv_settings or ILVSettings()
@@ -46,6 +50,8 @@ def render(ctx, camera, st, method="rt", cache=None, ilv_settings=None, progress
         "bytes_per_record": cache.summary()["bytes_per_record"],
         "gather_rays": after["gather_rays"] - before["gather_rays"],
     })
+    if caustics is not None:
+        result.stats.update(caustics.summary())
     if diagnostics:
         from .ilv.diagnostics import record_image, weight_image  # noqa: PLC0415
 

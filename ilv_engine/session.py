@@ -37,7 +37,7 @@ from .integrator import RenderContext, render_image, shade_pixels
 from .render_cache.gbuffer import hole_surfaces
 from .render_cache.holes import ambiguous_holes, fill_holes
 from .render_cache.points import PointCache, relative_change
-from .render_cache.priority import choose_samples, priority_image
+from .render_cache.priority import choose_samples, priority_image, specular_priority
 from .render_cache.reconstruction import pixel_filter
 from .render_cache.reproject import reproject
 from .render_cache.samples import SHADE_CHUNK, occluded, sample_count, shade_samples, store_samples, unfilled_first
@@ -359,6 +359,7 @@ class ViewportSession:
             def prioritize():
                 p = priority_image(frame, use_weight, still, st.priority_edges, st.priority_change, self.points,
                                    frame.variance)
+                p = specular_priority(p, frame, self.points, still)
                 return p, choose_samples(p, count, self.rng)
 
             prio = self._pool.submit(prioritize)

@@ -26,6 +26,10 @@ class RenderSettings:
     diffuse_bounces: int = 4
     glossy_bounces: int = 4
     transmission_bounces: int = 12
+    # The caustic cache (``caustics``; issue 15): photons shot per pass from the lights at the mirrors
+    # and glass, whose density estimate is Lcaust at every non-delta vertex; 0: off (then the gathers'
+    # rays that reach a light through mirrors or glass carry the caustics, as before).
+    caustic_photons: int = 262144
     seed: int = 0
     # The render cache's priority (viewport; issue 16): a pixel on a depth / normal / object edge of
     # the frame gets at least priority_edges (0: off); a point's priority rises by priority_change

@@ -136,6 +136,7 @@ def settings_from_properties(props, render=None, viewport=False) -> RenderSettin
         diffuse_bounces=int(props.diffuse_bounces),
         glossy_bounces=int(props.glossy_bounces),
         transmission_bounces=int(props.transmission_bounces),
+        caustic_photons=int(getattr(props, "caustic_photons", _DEFAULTS.caustic_photons)),
         seed=int(props.seed),
         priority_edges=typed(props.priority_edges),
         priority_change=typed(props.priority_change),
@@ -337,6 +338,11 @@ def _make_classes():
                                     description="Limit of perfect mirror reflections along a path")
         transmission_bounces: IntProperty(name="Transmission Bounces", default=_DEFAULTS.transmission_bounces,
                                           min=0, max=1024, description="Limit of refractions along a path")
+        caustic_photons: IntProperty(
+            name="Caustic Photons", default=_DEFAULTS.caustic_photons, min=0, max=1 << 24,
+            description="Photons shot from the lights at the mirrors and glass, whose density gives the caustics "
+                        "(light through mirrors or glass onto other surfaces) everywhere; 0: the gathers' rays "
+                        "find the caustics (noisier). Nothing is shot in a scene without mirrors or glass")
 
     return [ILVPreviewSceneSettings]
 

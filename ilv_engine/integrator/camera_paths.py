@@ -27,6 +27,11 @@ from .gather import gather_cells, indirect_gather
 from .nee import direct_light
 
 _TAG_NONE, _TAG_REFLECT, _TAG_REFRACT = 0, 1, 2
+# A camera ray's first delta events are split rather than chosen: glass sends on both the reflected
+# ray (weight F) and the refracted one (1 - F), so that a pixel of glass is not noisy for its few
+# samples that happened to reflect (a bright light's highlight, the room behind the camera); later
+# events choose one branch by F (their rays are far fewer than the pixels).
+SPLIT_EVENTS = 1
 
 
 @dataclass
@@ -94,28 +99,39 @@ def camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel, first=N
         dl = np.nonzero(is_delta)[0]
         if len(dl) == 0:
             break
-        g = sel[dl]
-        dirs, tint, refr = bsdf.delta_scatter(tab, rows[dl], s.ng_raw[dl], s.ns_raw[dl], d[g],
-                                              rng.random(len(dl)).astype(np.float32))
+        if depth < SPLIT_EVENTS:  # both branches, weighted by Fresnel (see SPLIT_EVENTS)
+            rdir, rtint, tdir, ttint, fr = bsdf.delta_split(tab, rows[dl], s.ng_raw[dl], s.ns_raw[dl], d[sel[dl]])
+            two = np.nonzero(fr < 1)[0]
+            src = np.concatenate([np.arange(len(dl)), two])
+            dirs = np.concatenate([rdir, tdir[two]])
+            tint = np.concatenate([rtint * fr[:, None], ttint[two] * (1 - fr[two])[:, None]])
+            refr = np.concatenate([np.zeros(len(dl), bool), np.ones(len(two), bool)])
+        else:
+            src = np.arange(len(dl))
+            dirs, tint, refr = bsdf.delta_scatter(tab, rows[dl], s.ng_raw[dl], s.ns_raw[dl], d[sel[dl]],
+                                                  rng.random(len(dl)).astype(np.float32))
+        g = sel[dl[src]]  # the ray of each child (a split ray has two)
         if differentials is not None:
-            ior = np.asarray(tab.ior[rows[dl]], np.float64)
-            entering = np.einsum("ij,ij->i", s.ng_raw[dl], d[g]) < 0
+            ior = np.asarray(tab.ior[rows[dl[src]]], np.float64)
+            entering = np.einsum("ij,ij->i", s.ng_raw[dl[src]], d[g]) < 0
             eta = np.where(entering, ior, 1.0 / np.maximum(ior, 1e-6))
             rd = raydiff.scatter(differentials(g) if rd is None else rd.subset(g), d[g], hits.t[g], dirs, refr, eta,
-                                 s.ns_raw[dl], s.ng_raw[dl], ctx.scene.triangles, ctx.scene.normals, s.prim[dl],
-                                 s.bary[dl])
-        ngl[g] += ~refr
-        ntr[g] += refr
-        tag[g] = np.where(tag[g] == _TAG_NONE, np.where(refr, _TAG_REFRACT, _TAG_REFLECT), tag[g])
-        ok = (ngl[g] <= st.glossy_bounces) & (ntr[g] <= st.transmission_bounces) & (depth < st.max_bounces)
+                                 s.ns_raw[dl[src]], s.ng_raw[dl[src]], ctx.scene.triangles, ctx.scene.normals,
+                                 s.prim[dl[src]], s.bary[dl[src]])
+        ngl_c = ngl[g] + ~refr
+        ntr_c = ntr[g] + refr
+        tag_c = np.where(tag[g] == _TAG_NONE, np.where(refr, _TAG_REFRACT, _TAG_REFLECT), tag[g]).astype(np.int8)
+        ok = (ngl_c <= st.glossy_bounces) & (ntr_c <= st.transmission_bounces) & (depth < st.max_bounces)
+        ok &= tint.max(axis=1) > 0
         keep = g[ok]
         if rd is not None:
             rd = rd.subset(np.nonzero(ok)[0])
-        o = offset_origin(s.p[dl[ok]], s.ng_raw[dl[ok]], dirs[ok])
+        at = dl[src[ok]]
+        o = offset_origin(s.p[at], s.ng_raw[at], dirs[ok])
         d = dirs[ok]
         beta = beta[keep] * tint[ok]
-        pixel, sample, tag, weight = pixel[keep], sample[keep], tag[keep], weight[keep]
-        ngl, ntr = ngl[keep], ntr[keep]
+        pixel, sample, weight = pixel[keep], sample[keep], weight[keep]
+        tag, ngl, ntr = tag_c[ok], ngl_c[ok], ntr_c[ok]
         depth += 1
     if not found:
         return ShadingPoints(empty_surface(), np.zeros((0, 3), np.float32), np.zeros(0, np.int64), np.zeros(0, np.int64),
@@ -199,6 +215,9 @@ def shade_pixels(ctx, st, camera, px, py, rng, cancel=None, indirect=None, weigh
                 num = np.bincount(sp.pixel, weights=weight, minlength=n)[:n]
                 den = np.bincount(sp.pixel, minlength=n)[:n]
                 weights[:] = np.where(den > 0, num / np.maximum(den, 1), 1.0)
+        photons = ctx.caustics_for(st) if hasattr(ctx, "caustics_for") else None
+        if photons is not None:  # Lcaust from the caustic cache (the paths no longer carry it)
+            lcaus = lcaus + photons.radiance(s)
         _to_passes(out, sp.pixel, sp.tag, w * ldir, "direct")
         _to_passes(out, sp.pixel, sp.tag, w * lind, "indirect")
         _to_passes(out, sp.pixel, sp.tag, w * lcaus, "caustics")

@@ -85,6 +85,10 @@ class RenderContext:
     # constant, opaque materials (the paper's scenes): then nothing of it runs
     shading: object = None
     guard: SampleGuard = field(default_factory=SampleGuard)  # non-finite samples left out (counted)
+    # the caustic cache (``caustics.CausticCache``) of the settings ``caustics_for`` last built it for
+    caustics: object = None
+    _caustics_key: tuple = None
+    _caustics_lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
 
     @staticmethod
     def build(scene, tracer_threads=1):
@@ -105,6 +109,25 @@ class RenderContext:
         tracer = Tracer(tris, threads=tracer_threads, opacity=shading.opacity if alpha else None,
                         cutout=shading.cutout if alpha else None)
         return RenderContext(scene, tracer, mt, LightSet(scene, mt), ng, shading)
+
+    def caustics_for(self, st):
+        """The caustic cache for the settings ``st`` (built on the first call, kept while the photon
+        count and the bounce limits stay; None where ``st.caustic_photons`` is 0 or the scene has no
+        mirrors or glass for a light to shine through). Every thread of a render gets the same one."""
+        count = int(getattr(st, "caustic_photons", 0))
+        key = (count, st.max_bounces, st.glossy_bounces, st.transmission_bounces, st.seed)
+        if key == self._caustics_key:
+            return self.caustics
+        with self._caustics_lock:
+            if key != self._caustics_key:
+                from ..caustics import CausticCache  # noqa: PLC0415
+
+                cache = None
+                if count > 0 and CausticCache.needed(self):
+                    cache = CausticCache(self, st, seed=st.seed)
+                    cache.refine(count)
+                self.caustics, self._caustics_key = cache, key
+        return self.caustics
 
     def render_messages(self):
         """What renders of this context met that the user should hear of, once each: the

@@ -9,7 +9,11 @@ refracted. Emitters and lights are seen by rays only after delta events (elsewhe
 estimation covers them); so is an image world (a light of ``LightSet``), while a constant world,
 which is no light, is collected by every ray that escapes (``Environment.radiance`` either way).
 Light reached through delta events only (a light seen through glass or in a mirror) is the caustic
-component Lcaust.
+component Lcaust. Where the scene has a caustic cache (``ctx.caustics_for``: photons from the lights
+through the mirrors and glass), paths no longer count lights and emitters they reach after delta
+events (the photons carry that light): each non-delta vertex adds the cache's Lcaust instead
+(``CausticCache.secondary``), so no light is counted twice. Light from the world through glass
+stays with the paths (no photons leave the world).
 
 One compiled kernel (``_bounce_kernel``) makes every path's next ray, at delta and non-delta
 vertices alike, so one form serves every scene.
@@ -53,7 +57,10 @@ def continue_paths(ctx, st: RenderSettings, o, d, rng, cancel, diffuse_done=1, f
     env = ctx.lights.environment
     has_world = not env.is_black
     world_after_delta_only = ctx.lights.samples_environment  # next-event estimation covers the rest
-    has_lights = any(i >= 0 for i in ctx.lights.ids)
+    photons = ctx.caustics_for(st) if hasattr(ctx, "caustics_for") else None
+    # lights seen after delta events: the photons' where the cache is (see the module docstring)
+    has_lights = photons is None and any(i >= 0 for i in ctx.lights.ids)
+    emitters_after_delta = photons is None
     depth = 0
     while len(idx):
         hits = _trace_bounce(ctx, o, d, depth, cancel, first_hit, first_prim)
@@ -71,7 +78,7 @@ def continue_paths(ctx, st: RenderSettings, o, d, rng, cancel, diffuse_done=1, f
         s = surface_at(ctx, o, d, hits, sel)
         mt, rows = s.lobes(ctx.materials)
         pd_s = prev_delta[sel]
-        if pd_s.any():  # emissive surfaces seen after delta events
+        if emitters_after_delta and pd_s.any():  # emissive surfaces seen after delta events
             e = np.nonzero(pd_s & mt.emissive[rows])[0]
             if len(e):
                 g = sel[e]
@@ -81,7 +88,10 @@ def continue_paths(ctx, st: RenderSettings, o, d, rng, cancel, diffuse_done=1, f
         ci = np.nonzero(~is_delta & (nd_s <= st.diffuse_bounces))[0]
         if len(ci):
             g = sel[ci]
-            ind[idx[g]] += beta[g] * direct_light(ctx, subset_of(s, ci), rng, 1)
+            sub = subset_of(s, ci)
+            ind[idx[g]] += beta[g] * direct_light(ctx, sub, rng, 1)
+            if photons is not None:
+                ind[idx[g]] += beta[g] * photons.secondary(sub)
         go = np.nonzero(is_delta | ((nd_s < st.diffuse_bounces) & (depth < st.max_bounces)))[0]
         if len(go) == 0:
             break

@@ -24,6 +24,10 @@ Priority of a pixel, in [0, 1]:
   below EDGE_COS or on another object (the silhouettes, creases and contacts where reprojected
   points go wrong first and the ILV interpolation leaks).
 
+A pixel seen through glass or in a mirror (its point ``delta``) does not move like the surface it
+shows, so while the camera moves its reprojected colour lags and smears: in a moving view such a
+point gets at least SPECULAR_MOVING (``specular_priority``; a class of its own, below a hole's 1).
+
 The requested number of samples is then chosen by Floyd-Steinberg error diffusion
 of the priority image scaled to that total (``dither.error_diffusion``), so samples
 spread out in proportion to priority with no clumps.
@@ -44,6 +48,7 @@ EDGE_DEPTH = 0.05  # |d_q - d_p| > EDGE_DEPTH * min(d_p, d_q): a depth edge
 EDGE_COS = 0.9     # n_p . n_q < EDGE_COS (both points with a normal): a crease
 VARIANCE_ERROR = 0.1  # the relative standard error of a point's mean that gives it priority 1
 UNKNOWN_STILL = 0.5   # a still view's point of unknown variance (fewer than reproject.VARIANCE_MIN_SAMPLES)
+SPECULAR_MOVING = 0.5  # a moving view's point on a mirror or glass (what it shows moves otherwise)
 
 
 def priority_image(frame, use_weight=True, still=False, edges=0.0, change=0.0, points=None, variance=None):
@@ -82,6 +87,20 @@ def priority_image(frame, use_weight=True, still=False, edges=0.0, change=0.0, p
                      np.float32(max(change, 0.0)), change_img, np.float32(max(edges, 0.0)), depth_img, with_points,
                      normal, obj, with_variance, variance_img, np.float32(1.0 / VARIANCE_ERROR), out)
     return out
+
+
+def specular_priority(priority, frame, points, still):
+    """``priority`` raised to SPECULAR_MOVING at the pixels whose point is on a mirror or glass
+    (``points.delta``), in a moving view (``still`` False); ``priority`` itself otherwise."""
+    if still or points is None or not points.delta.any():
+        return priority
+    slot = frame.point
+    has = slot >= 0
+    delta = np.zeros(slot.shape, bool)
+    delta[has] = points.delta[slot[has]]
+    if not delta.any():
+        return priority
+    return np.where(delta, np.maximum(priority, np.float32(SPECULAR_MOVING)), priority).astype(np.float32)
 
 
 @jit.helper

@@ -166,7 +166,8 @@ def test_caustic_through_mirror_gather():
     """
     ctx = build(caustic_scene())
     s = surface_below(ctx, [(0.0, 0.0, 0.0)])
-    st = RenderSettings(gather_m=128, gather_n=64, diffuse_bounces=1)
+    # the gather carries the caustic where the caustic cache is off (tests/core/test_caustics.py: on)
+    st = RenderSettings(gather_m=128, gather_n=64, diffuse_bounces=1, caustic_photons=0)
     rng = np.random.default_rng(0)
     u1, u2 = gather_cells(st, np.zeros(1, np.int64), 1, rng)
     assert u1.shape == (1, 128 * 64)
@@ -216,7 +217,7 @@ def test_continue_paths_mirror_into_lamp_is_caustic():
     s2 = np.sqrt(0.5)
     sc.add_mesh(quad((3, 0, 2), (0, 2, 0), (2 * s2, 0, 2 * s2)), mir, name="Mirror")  # normal (-1, 0, 1)/sqrt 2
     ctx = build(sc)
-    st = RenderSettings(diffuse_bounces=4)
+    st = RenderSettings(diffuse_bounces=4, caustic_photons=0)  # the paths' caustics (the cache off)
     o = np.array([[0, 0, 2], [0, 0, 2.6]], np.float32)
     d = np.array([[1, 0, 0], [1, 0, 0]], np.float32)
     ind, caus = continue_paths(ctx, st, o, d, np.random.default_rng(0), None)
@@ -455,7 +456,7 @@ def test_path_continuation_through_glass_and_mirrors_matches_its_oracle(rng):
     ctx = build(_delta_room())
     assert ctx.materials.glass.any() and ctx.materials.mirror.any()
     org, wi = _gather_rays(ctx, rng)
-    st = RenderSettings(diffuse_bounces=4)
+    st = RenderSettings(diffuse_bounces=4, caustic_photons=0)  # the oracle's paths carry the caustics
     (ia, ca, fa, pa), (ib, cb, fb, pb) = _both_continuations(ctx, org, wi, st)
     np.testing.assert_array_equal(fa, fb)
     np.testing.assert_array_equal(pa, pb)

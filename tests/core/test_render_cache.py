@@ -13,7 +13,8 @@ from ilv_engine.camera import generate_rays
 from ilv_engine.render_cache.dither import error_diffusion
 from ilv_engine.render_cache.holes import fill_holes
 from ilv_engine.render_cache.points import MAX_AGE, PointCache
-from ilv_engine.render_cache.priority import UNKNOWN_STILL, choose_samples, priority_image
+from ilv_engine.render_cache.priority import (SPECULAR_MOVING, UNKNOWN_STILL, choose_samples, priority_image,
+                                               specular_priority)
 from ilv_engine.render_cache.reconstruction import pixel_filter
 from ilv_engine.render_cache.reproject import VARIANCE_MIN_SAMPLES, Frame, reproject
 from ilv_engine.scene import Camera
@@ -407,6 +408,28 @@ def test_reprojection_rules_on_random_points(density, rng):
 def test_display_filter_matches_its_oracle(width, kind, shape, rng):
     img = (rng.random(shape + (3,)) ** 4 * 50).astype(np.float32)
     np.testing.assert_array_equal(pixel_filter(img, width, kind), oracle.pixel_filter(img, width, kind))
+
+
+def test_mirror_and_glass_points_get_their_own_priority_while_the_view_moves():
+    """Issue 15: a pixel seen through glass or in a mirror lags while orbiting (its colour belongs to
+    the old view): in a moving view its point gets at least SPECULAR_MOVING, in a still one nothing
+    changes, and the other points keep their priority."""
+    cam = Camera.look_at((0, 0, 5), (0, 0, 0), up=(0, 1, 0), width=8, height=8, fov_deg=40)
+    pts, _ = plane_points(cam)
+    cache = PointCache(100)
+    delta = np.zeros(64, bool)
+    delta[:16] = True  # the first two rows: glass
+    cache.add(pts, np.ones((64, 3), np.float32), delta=delta, glossy=delta)
+    cache.grow_older(amount=51)  # age 0.2
+    f = reproject(cache, cam)
+    p = priority_image(f, use_weight=False)
+    moving = specular_priority(p, f, cache, still=False)
+    glass = np.zeros((8, 8), bool)
+    glass[cache.delta[f.point] & (f.point >= 0)] = True
+    assert glass.sum() == 16
+    np.testing.assert_allclose(moving[glass], SPECULAR_MOVING)
+    np.testing.assert_array_equal(moving[~glass], p[~glass])
+    assert specular_priority(p, f, cache, still=True) is p
 
 
 @pytest.mark.parametrize("still", [False, True])
