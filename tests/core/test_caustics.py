@@ -183,3 +183,33 @@ def test_bad_lights_and_mirrors_take_bounded_time_and_stay_finite():
     cache.refine(50_000)
     assert np.isfinite(cache.photons.power).all()
     assert time.perf_counter() - t0 < 60
+
+
+def test_a_floor_inside_glass_gets_the_caustic_the_paths_give():
+    """An open glass box (no bottom) on a floor, a sphere light above: the floor under it lies inside
+    the glass. Photons and the camera paths' gather (the cache off) agree there: photons scale by
+    1 / eta^2 entering the glass, the adjoint of the paths' unscaled radiance (Cycles'). Without the
+    factor the photons gave 2.25 times the gathers (Cornell Box 2's floor under its block).
+    The gather's 256 x 512 cells see the light in about 3 % of them: a standard error near 1.2 %."""
+    sc = SceneModel()
+    f = sc.materials.add("floor", base_color=(0.5,) * 3, specular=0.0)
+    sc.add_mesh(quad((0, 0, 0), (10, 0, 0), (0, 10, 0)), f)
+    glass = sc.materials.add("glass", base_color=(1, 1, 1), transmission=1.0, ior=1.5, roughness=0.0)
+    walls = box((-1, -1, 0), (1, 1, 1.5))
+    bottom = np.all(np.abs(walls[:, :, 2]) < 1e-9, axis=1)
+    sc.add_mesh(walls[~bottom], glass)
+    sc.lights.add(POINT, position=(0, 0, 3), power=(100,) * 3, radius=0.5, soft_falloff=False)
+    ctx = build(sc)
+    st = RenderSettings(caustic_photons=1 << 19, gather_m=256, gather_n=512, diffuse_bounces=1)
+    cache = ctx.caustics_for(st)
+    for _ in range(3):
+        cache.refine(1 << 19)
+    s = surface_below(ctx, [(0.0, 0.0, 0.0)], height=0.001)
+    e, se, count = estimate_with_error(cache, np.zeros(3), np.array([0.0, 0.0, 1.0]))
+    rng = np.random.default_rng(0)
+    u1, u2 = gather_cells(st, np.zeros(1, np.int64), 1, rng)
+    _, caus = indirect_gather(ctx, st.with_(caustic_photons=0), s, u1, u2, rng, None)
+    path = caus[0, 0] / 0.5 * np.pi  # kd / pi E
+    assert count > 150
+    assert abs(e[0] - path) < 4 * np.hypot(se[0], 0.012 * path), (e[0], se[0], path)
+    assert abs(e[0] * 2.25 - path) > 0.5 * path  # the factor matters
