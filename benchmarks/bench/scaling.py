@@ -126,6 +126,26 @@ def scaling_point(spec):
         row.update(rss_before_mb=before, peak_rss_mb=mem.peak())
         row["growth_mb"] = row["peak_rss_mb"] - before
         rows = [row]
+    elif kind == "caustics":
+        from ilv_engine.caustics import CausticCache  # noqa: PLC0415
+        from ilv_engine.settings import RenderSettings  # noqa: PLC0415
+
+        load(spec["scene"], spec["resolution"])
+        ctx = RenderContext.build(export())
+        before = mem.start()
+        cache = CausticCache(ctx, RenderSettings())
+        t0 = time.perf_counter()
+        stored = cache.refine(spec["photons"])
+        seconds = time.perf_counter() - t0
+        rng = np.random.default_rng(0)
+        pick = rng.integers(0, max(stored, 1), 100_000)
+        t0 = time.perf_counter()
+        cache.estimate(cache.photons.position[pick], cache.photons.normal[pick])
+        est = time.perf_counter() - t0
+        rows = [{"scene": spec["scene"], "photons_shot": spec["photons"], "photons_stored": int(stored),
+                 "build_seconds": seconds, "cache_mb": cache.nbytes / 2 ** 20, "radius": cache.radius,
+                 "estimate_us_per_point": est / len(pick) * 1e6, "rss_before_mb": before,
+                 "peak_rss_mb": mem.peak(), "growth_mb": mem.peak() - before}]
     elif kind == "viewport":
         rows = [viewport_memory_row(spec, mem)]
     elif kind == "textures":
@@ -257,6 +277,16 @@ def bench_scaling(prof, log, tmp):
                                "ns per lookup: median of 3 calls after one warm-up call, one thread",
                        "size": tx["size"], "lookups": tx["lookups"], "target_ns_linear": 50, "points": pts,
                        "processes": procs}
+    cc = cfg.get("caustics")
+    if cc:
+        pts, procs = collect("caustics", [{"kind": "caustics", "scene": cc["scene"], "resolution": cc["resolution"],
+                                           "photons": n} for n in cc["photons"]],
+                             lambda rows: f"caustics {rows[0]['photons_shot']} photons: {rows[0]['build_seconds']:.2f} s, "
+                                          f"{rows[0]['cache_mb']:.0f} MB, +{rows[0]['growth_mb']:.0f} MiB")
+        out["caustics"] = {"what": "CausticCache.refine(photons) on the scene (one pass: shooting, the grid, the "
+                                   "later vertices' table), then CausticCache.estimate at 100,000 stored photons' "
+                                   "places (points in the caustics: the dense case)", "scene": cc["scene"],
+                           "points": pts, "processes": procs}
     mpts = []
     for part in ("resolution", "triangles"):
         for p in out[part]["points"]:

@@ -117,6 +117,16 @@ def summary_markdown(data):
             for (data_kind, access), m in by.items():
                 lines.append(f"| {data_kind} | {access} | "
                              + " | ".join(_f(m.get(k), "{:.0f}") for k in ("Closest", "Linear", "Cubic")) + " |")
+        cc = sc.get("caustics")
+        if cc:
+            lines += ["", f"The caustic cache against photons ({cc['scene']}; one pass, then estimates at 100,000 "
+                      "stored photons):", "",
+                      "| photons shot | stored | build s | cache MB | radius | us / estimate | growth (MiB) |",
+                      "|---|---|---|---|---|---|---|"]
+            for p in cc["points"]:
+                lines.append(f"| {p['photons_shot']} | {p['photons_stored']} | {p['build_seconds']:.2f} | "
+                             f"{p['cache_mb']:.0f} | {p['radius']:.4f} | {p['estimate_us_per_point']:.1f} | "
+                             f"{p['growth_mb']:.0f} |")
     return "\n".join(lines) + "\n"
 
 

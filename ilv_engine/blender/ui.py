@@ -175,7 +175,9 @@ class ILVPREVIEW_PT_light_paths(ILVPreviewPanel, bpy.types.Panel):
         col.prop(props, "diffuse_bounces", text="Diffuse")
         col.prop(props, "glossy_bounces", text="Mirror")
         col.prop(props, "transmission_bounces", text="Transmission")
-        layout.prop(props, "caustic_photons")
+        col = layout.column(align=True)
+        col.label(text="Caustics")
+        col.prop(props, "caustic_photons", text="Photons")
 
 
 class ILVPREVIEW_PT_performance(ILVPreviewPanel, bpy.types.Panel):
