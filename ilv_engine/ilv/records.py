@@ -137,8 +137,9 @@ def compute(ctx, rt, settings, s, rng, cancel=None, footprint=None, diagonal=1.0
         _gather_batch(ctx, rt, s, a, min(n, a + step), M, N, rng, cancel, out)
     d_avg = np.concatenate(out["d_avg"])
     kappa = curvature(ctx, s.prim)
+    through = None if getattr(s, "footprint", None) is None else ~np.isnan(np.asarray(s.footprint, np.float64))
     radius, d_avg = validity_radius(settings, d_avg, np.concatenate(out["d_min"]), kappa,
-                                    np.full(n, np.inf) if footprint is None else footprint, diagonal)
+                                    np.full(n, np.inf) if footprint is None else footprint, diagonal, through)
     fields = {
         "position": s.p, "normal": s.ns, "sigma": s.wo,
         "light_vector": np.concatenate(out["light_vector"]),
@@ -154,11 +155,16 @@ def compute(ctx, rt, settings, s, rng, cancel=None, footprint=None, diagonal=1.0
     return fields
 
 
-def validity_radius(settings, d_avg, d_min, kappa, footprint, diagonal):
+def validity_radius(settings, d_avg, d_min, kappa, footprint, diagonal, through=None):
     """(radius, d_avg) of records (section 4.2.1): ``radius_scale`` d_avg, within the curvature
     limit arccos(S_curv) / |dn/dx|, between the bounds in units of the diagonal and of pixels
     (``footprint``: one pixel's world size, inf without a camera), never across the nearest
-    surface the gather saw (``d_min``, thin walls). d_avg comes back at least the radius."""
+    surface the gather saw (``d_min``, thin walls). d_avg comes back at least the radius.
+
+    ``through`` (optional, (n,) bool): the points seen through mirrors or glass (their footprint the
+    beam's). Their pixels' lower bound never makes a record larger than its surface allows (d_avg,
+    curvature): a diverging lens's wide beam forced records of a quarter of the diagonal there, and
+    the direct view's points near them used them (Sphere Flake 3's walls 3 % too bright)."""
     st = settings
     with np.errstate(divide="ignore"):
         curv_limit = np.where(kappa > 0, np.arccos(st.criteria.s_curv) / kappa, np.inf)
@@ -169,6 +175,8 @@ def validity_radius(settings, d_avg, d_min, kappa, footprint, diagonal):
     hi = np.minimum(st.max_radius * diagonal, np.where(np.isfinite(px), st.max_radius_pixels * px, np.inf))
     # a very large pixel (seen through a diverging lens) or a tiny one: the diagonal's bounds win
     lo = np.minimum(lo, st.max_radius * diagonal)
+    if through is not None:
+        lo = np.where(through, np.minimum(lo, np.maximum(radius, st.min_radius * diagonal)), lo)
     hi = np.maximum(hi, lo)
     radius = np.clip(radius, lo, hi)
     # Never reach across the nearest surface the gather saw (thin walls): the radius stays

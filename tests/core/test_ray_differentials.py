@@ -152,3 +152,21 @@ def test_records_seen_in_a_mirror_behind_the_camera_have_a_surfaces_size():
     # and the beam (about 8 units long through the mirror) bounds them as pixels of the mirror view
     fp = sp.surface.footprint[seen]
     assert np.all(r <= settings.max_radius_pixels * fp * 1.001 + 1e-6)
+
+
+def test_a_wide_beam_never_makes_a_record_larger_than_its_surface_allows():
+    """Seen through a diverging lens a pixel's beam is wide: its 4-pixel lower bound would force a
+    record of a quarter of the diagonal where d_avg allows 0.3 (Sphere Flake 3's floor and walls got
+    3 % too bright from such records). Through glass the bound stops at the surface's radius; seen
+    directly the spacing rule stays."""
+    from ilv_engine.ilv.records import validity_radius
+
+    st = ILVSettings()
+    d_avg, d_min, kappa = np.array([0.3, 0.3]), np.array([5.0, 5.0]), np.zeros(2)
+    wide = np.array([2.0, 2.0])  # 4 pixels of it: 8 units, past the diagonal's quarter
+    r, _ = validity_radius(st, d_avg, d_min, kappa, wide, 10.0, through=np.array([True, False]))
+    np.testing.assert_allclose(r[0], 0.3)                        # as large as the surface allows
+    np.testing.assert_allclose(r[1], st.max_radius * 10.0)       # the direct view's spacing (bounded)
+    tiny, _ = validity_radius(st, np.array([1e-4]), np.array([5.0]), np.zeros(1), np.array([2.0]), 10.0,
+                              through=np.array([True]))
+    np.testing.assert_allclose(tiny, st.min_radius * 10.0)       # never below the diagonal's floor
