@@ -410,7 +410,8 @@ def build_parser():
         sp.add_argument("--gather", type=COUNT, nargs=2, metavar=("M", "N"), help="hemisphere cells (eq. 5)")
         sp.add_argument("--light-samples", type=COUNT)
         sp.add_argument("--caustic-photons", type=PHOTONS,
-                        help="photons shot at the mirrors and glass per pass for the caustics (0: the gathers find them)")
+                        help="photons shot at the mirrors and glass per pass for the caustics "
+                             "(0: the gathers find them)")
         sp.add_argument("--threads", type=COUNT)
         for flag, what in (("leak-guard", "an occlusion ray between each point and its records (default on)"),
                            ("neighbour-clamping", "record radii within a neighbour's plus their distance"),

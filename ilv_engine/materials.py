@@ -362,6 +362,15 @@ def _delta_split_kernel(glass, mirror, ior, tint, mat, ng_raw, ns_raw, d, refl_d
         fresnel[i] = fr
 
 
+def ior_ratio(mt: MaterialTable, mat, ng_raw, d):
+    """(n,) float32: the IOR ratio eta = n_transmitted / n_incident that rays ``d`` cross at
+    materials ``mat`` (stored normals ``ng_raw``): the IOR entering, its inverse leaving, as
+    ``delta_scatter`` refracts."""
+    ior = np.asarray(mt.ior[mat], np.float32)
+    entering = np.einsum("ij,ij->i", np.asarray(ng_raw, np.float32), np.asarray(d, np.float32)) < 0
+    return np.where(entering, ior, np.float32(1.0) / np.maximum(ior, np.float32(1e-6)))
+
+
 def delta_split(mt: MaterialTable, mat, ng_raw, ns_raw, d):
     """Both branches of rays ``d`` at delta materials, for splitting instead of choosing: (reflected
     direction, its tint, refracted direction, its tint, F). The reflection weighs F and the refraction

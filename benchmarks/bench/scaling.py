@@ -281,8 +281,9 @@ def bench_scaling(prof, log, tmp):
     if cc:
         pts, procs = collect("caustics", [{"kind": "caustics", "scene": cc["scene"], "resolution": cc["resolution"],
                                            "photons": n} for n in cc["photons"]],
-                             lambda rows: f"caustics {rows[0]['photons_shot']} photons: {rows[0]['build_seconds']:.2f} s, "
-                                          f"{rows[0]['cache_mb']:.0f} MB, +{rows[0]['growth_mb']:.0f} MiB")
+                             lambda rows: f"caustics {rows[0]['photons_shot']} photons: "
+                                          f"{rows[0]['build_seconds']:.2f} s, {rows[0]['cache_mb']:.0f} MB, "
+                                          f"+{rows[0]['growth_mb']:.0f} MiB")
         out["caustics"] = {"what": "CausticCache.refine(photons) on the scene (one pass: shooting, the grid, the "
                                    "later vertices' table), then CausticCache.estimate at 100,000 stored photons' "
                                    "places (points in the caustics: the dense case)", "scene": cc["scene"],

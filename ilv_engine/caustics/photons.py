@@ -8,8 +8,9 @@ its Fresnel weight, so the power is only tinted) and are stored where they first
 surface, if a delta event came before. A refraction also scales the power by 1 / eta^2 (eta: the IOR
 ratio crossed): the camera paths carry radiance through glass unscaled, as Cycles does, and photons
 must be their adjoint (else a surface inside glass, the floor under an open glass block, gets eta^2 =
-2.25 times the caustic Cycles shows; through a slab the two factors cancel). A photon whose first hit is not a delta surface carries
-direct light, which next-event estimation already has: it is dropped.
+2.25 times the caustic Cycles shows; through a slab the two factors cancel). A photon whose first
+hit is not a delta surface carries direct light, which next-event estimation already has: it is
+dropped.
 
 Each photon's power is the flux it stands for: the light's emitted radiant intensity (or radiance
 times area) over its sampling density, divided by the photons shot. Emitters: area lights (one
@@ -189,9 +190,7 @@ def trace(ctx, st, o, d, power, rng):
         ntr[g] += refr
         # the adjoint of the camera paths' refraction, which carries radiance unscaled (as Cycles does):
         # flux into a denser medium counts 1 / eta^2 of itself, out of it eta^2
-        ior = np.asarray(tab.ior[rows[dl]], np.float32)
-        entering = np.einsum("ij,ij->i", s.ng_raw[dl], d[g]) < 0
-        eta = np.where(entering, ior, np.float32(1.0) / np.maximum(ior, np.float32(1e-6)))
+        eta = bsdf.ior_ratio(tab, rows[dl], s.ng_raw[dl], d[g])
         tint = np.where(refr[:, None], tint / (eta * eta)[:, None], tint)
         ok = (ngl[g] <= st.glossy_bounces) & (ntr[g] <= st.transmission_bounces) & (depth < st.max_bounces)
         keep = g[ok]

@@ -197,7 +197,8 @@ def seed(cache, camera, fraction, rng, cancel=None):
     o, d = generate_rays(camera, fx, fy)
     scratch = {c: np.zeros((n, 3)) for c in COMPONENTS}
     sp = camera_chain(cache.ctx, cache.rt, o, d, np.arange(n), np.zeros(n, np.int64),
-                      np.ones(n, np.float32), scratch, rng, cancel, differentials=pixel_differentials(camera, fx, fy, o, d))
+                      np.ones(n, np.float32), scratch, rng, cancel,
+                      differentials=pixel_differentials(camera, fx, fy, o, d))
     if len(sp.pixel):
         look = cache.lookup(sp.surface)
         need = np.nonzero(~cache.covered(sp.surface, look))[0]

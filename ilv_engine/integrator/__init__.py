@@ -23,5 +23,5 @@ from .paths import continue_paths
 from .render import RenderResult, render_image, tiles
 
 __all__ = ["COMPONENTS", "PASSES", "Cancelled", "RenderContext", "RenderResult", "ShadingPoints", "Surface",
-           "camera_chain", "pixel_differentials", "concat_surfaces", "continue_paths", "direct_light", "gather_cells", "indirect_gather",
-           "render_image", "shade_pixels", "subset_of", "surface_at", "tiles"]
+           "camera_chain", "concat_surfaces", "continue_paths", "direct_light", "gather_cells", "indirect_gather",
+           "pixel_differentials", "render_image", "shade_pixels", "subset_of", "surface_at", "tiles"]

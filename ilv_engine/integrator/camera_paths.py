@@ -112,9 +112,7 @@ def camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel, first=N
                                                   rng.random(len(dl)).astype(np.float32))
         g = sel[dl[src]]  # the ray of each child (a split ray has two)
         if differentials is not None:
-            ior = np.asarray(tab.ior[rows[dl[src]]], np.float64)
-            entering = np.einsum("ij,ij->i", s.ng_raw[dl[src]], d[g]) < 0
-            eta = np.where(entering, ior, 1.0 / np.maximum(ior, 1e-6))
+            eta = bsdf.ior_ratio(tab, rows[dl[src]], s.ng_raw[dl[src]], d[g])
             rd = raydiff.scatter(differentials(g) if rd is None else rd.subset(g), d[g], hits.t[g], dirs, refr, eta,
                                  s.ns_raw[dl[src]], s.ng_raw[dl[src]], ctx.scene.triangles, ctx.scene.normals,
                                  s.prim[dl[src]], s.bary[dl[src]])

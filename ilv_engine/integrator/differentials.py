@@ -17,9 +17,10 @@ the change of the shading normal over the footprint, dn (from the triangle's cor
 (eta: the IOR ratio the ray crosses, as ``materials.delta_scatter`` uses it). The *footprint* of a
 ray at a point, the world width of the beam of one pixel there, is sqrt(|(w_x x w_y) . D|): the
 square root of the beam's cross-section at right angles to the ray, before its projection on the
-surface, as ``ilv.records.pixel_footprint`` measures a pixel of the direct view. Through a glass sphere it grows or shrinks with the sphere's lensing,
-which is what the ILV records seen through glass are sized by (paper section 4.2.1's screen-space
-radius bound): a record is as large as the surface allows, however the ray got there.
+surface, as ``ilv.records.pixel_footprint`` measures a pixel of the direct view. Through a glass
+sphere it grows or shrinks with the sphere's lensing; the ILV records seen through glass take
+their pixel bounds from it (paper section 4.2.1's screen-space radius bound), and a record is as
+large as its surface allows, however the ray got there.
 
 Only rays that meet a delta surface need these; the camera chain makes them at its first delta
 event, so a scene without mirrors or glass computes none.

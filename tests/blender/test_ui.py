@@ -123,7 +123,8 @@ def test_the_panels_are_laid_out_as_cycles_does(addon, factory):
     assert criteria <= {name for kind, name in drawn["Light Vectors"] if kind == "prop"}
     assert not criteria & {name for kind, name in drawn["Sampling"] + drawn["Viewport"] if kind == "prop"}
     light_paths = {name for kind, name in drawn["Light Paths"] if kind == "prop"}
-    assert light_paths == {"max_bounces", "diffuse_bounces", "glossy_bounces", "transmission_bounces", "caustic_photons"}
+    assert light_paths == {"max_bounces", "diffuse_bounces", "glossy_bounces", "transmission_bounces",
+                           "caustic_photons"}
 
 
 @pytest.mark.parametrize("mode", ["AUTO", "FIXED"])
