@@ -131,6 +131,11 @@ def test_scaling_curves_have_points(bench_run):
     for p in rec:
         assert _number(p["us_per_query"]) and _number(p["peak_rss_mb"])
     assert sc["memory"]["points"] and sc["memory"]["method"]
+    caustic = sc["caustics"]["points"]  # issue 15: the caustic cache against photons
+    assert [p["photons_shot"] for p in caustic] == cfg["caustics"]["photons"]
+    for p in caustic:
+        assert p["photons_stored"] > 0 and _number(p["build_seconds"]) and _number(p["cache_mb"])
+        assert _number(p["estimate_us_per_point"]) and _number(p["growth_mb"])
 
 
 def test_charts_and_summary_are_written(bench_run):
