@@ -38,6 +38,7 @@ shaded as diffuse. One table lookup where a full estimate searches 27 cells.
 from __future__ import annotations
 
 import threading
+import time
 
 import numpy as np
 
@@ -97,8 +98,6 @@ class CausticCache:
 
     def refine(self, count):
         """Shoot one pass of ``count`` photons, store what lands, shrink the radius, rebuild the grid."""
-        import time  # noqa: PLC0415
-
         t0 = time.perf_counter()
         if self.target is None or len(self.photons) >= MAX_PHOTONS:
             return 0

@@ -25,6 +25,23 @@ def box(lo, hi):
     return np.concatenate(faces)
 
 
+def smooth_sphere(center, radius, rings=48, segments=96):
+    """A UV sphere's triangles (outward) and its smooth corner normals (the sphere's own)."""
+    th = np.linspace(0, np.pi, rings + 1)
+    ph = np.linspace(0, 2 * np.pi, segments + 1)
+    n = np.stack([np.sin(th)[:, None] * np.cos(ph)[None], np.sin(th)[:, None] * np.sin(ph)[None],
+                  np.cos(th)[:, None] * np.ones_like(ph)[None]], axis=-1)
+    tris, nrm = [], []
+    for i in range(rings):
+        for j in range(segments):
+            a, b, c, d = (i, j), (i + 1, j), (i + 1, j + 1), (i, j + 1)
+            faces = ([[a, b, d]] if i > 0 else []) + ([[b, c, d]] if i < rings - 1 else [])
+            for f in faces:
+                nrm.append([n[k] for k in f])
+                tris.append([n[k] * radius + np.asarray(center) for k in f])
+    return np.array(tris), np.array(nrm)
+
+
 def surface_below(ctx, points, height=0.01):
     """Surface records at ``points`` of a horizontal surface, seen from just above (wo = +Z)."""
     p = np.asarray(points, np.float32).reshape(-1, 3)

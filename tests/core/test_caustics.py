@@ -7,14 +7,13 @@ import time
 
 import numpy as np
 
-from core_util import box, build, quad, surface_below
+from core_util import box, build, quad, smooth_sphere, surface_below
 from ilv_engine.caustics import CausticCache
 from ilv_engine.caustics import cache as caustic_cache
 from ilv_engine.integrator import gather_cells, indirect_gather, shade_pixels
 from ilv_engine.scene import POINT, Camera, SceneModel
 from ilv_engine.settings import RenderSettings
 
-from test_ray_differentials import smooth_sphere
 
 
 def mirror_scene(P=100.0, r=1.0, h_light=1.2, h_mirror=2.3, half=3.0):

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core_util import build, quad
+from core_util import build, quad, smooth_sphere
 from ilv_engine.camera import generate_rays
 from ilv_engine.ilv import ILVCache, ILVSettings
 from ilv_engine.ilv.records import pixel_footprint
@@ -20,23 +20,6 @@ class Refract:
 
     def random(self, n):
         return np.full(n, 0.999)
-
-
-def smooth_sphere(center, radius, rings=48, segments=96):
-    """A UV sphere's triangles (outward) and its smooth corner normals (the sphere's own)."""
-    th = np.linspace(0, np.pi, rings + 1)
-    ph = np.linspace(0, 2 * np.pi, segments + 1)
-    n = np.stack([np.sin(th)[:, None] * np.cos(ph)[None], np.sin(th)[:, None] * np.sin(ph)[None],
-                  np.cos(th)[:, None] * np.ones_like(ph)[None]], axis=-1)
-    tris, nrm = [], []
-    for i in range(rings):
-        for j in range(segments):
-            a, b, c, d = (i, j), (i + 1, j), (i + 1, j + 1), (i, j + 1)
-            faces = ([[a, b, d]] if i > 0 else []) + ([[b, c, d]] if i < rings - 1 else [])
-            for f in faces:
-                nrm.append([n[k] for k in f])
-                tris.append([n[k] * radius + np.asarray(center) for k in f])
-    return np.array(tris), np.array(nrm)
 
 
 def chain(ctx, camera, fx, fy, rng=None):
