@@ -225,7 +225,9 @@ def _build_table(ph, h):
     plane of the photons' mean normal cuts from the cell (module docstring)."""
     if len(ph) == 0 or h <= 0:
         return None
-    origin = ph.position.min(axis=0).astype(np.float32) - np.float32(h)
+    # half a cell off the lowest photons: the plane they often lie on (a floor) is mid-cell, not on
+    # a boundary where rounding put its photons and the points looking them up in either layer
+    origin = ph.position.min(axis=0).astype(np.float32) - np.float32(1.5 * h)
     keys = _table_keys(ph.position, ph.normal, origin, h)
     ukeys, inv = np.unique(keys, return_inverse=True)
     flux = np.zeros((len(ukeys), 3))

@@ -212,3 +212,20 @@ def test_a_floor_inside_glass_gets_the_caustic_the_paths_give():
     assert count > 150
     assert abs(e[0] - path) < 4 * np.hypot(se[0], 0.012 * path), (e[0], se[0], path)
     assert abs(e[0] * 2.25 - path) > 0.5 * path  # the factor matters
+
+
+def test_the_later_vertices_table_sees_a_floor_on_which_the_photons_lie():
+    """The floor is the lowest surface photons land on: its plane was the table's cell boundary, so
+    rounding split its photons and its points between two layers, and 43 % of the lookups found no
+    photon (the table's mean E was 0.57 of the full estimate's). With the plane mid-cell the table
+    agrees with the estimate on average (cells of 2 radii: within 5 %) and misses no point."""
+    ctx = build(mirror_scene())
+    cache = ctx.caustics_for(RenderSettings())
+    rng = np.random.default_rng(0)
+    pts = np.c_[rng.uniform(-1, 1, (2000, 2)), np.zeros(2000)].astype(np.float32)
+    s = surface_below(ctx, pts, height=0.01)
+    s.p[:, 2] += rng.uniform(-2e-6, 2e-6, len(pts)).astype(np.float32)  # hits scatter about the plane
+    e, _ = cache.estimate(s.p, s.ng)
+    table = cache.secondary(s)[:, 0] / (0.5 / np.pi)
+    assert (table > 0).all()
+    np.testing.assert_allclose(table.mean(), e[:, 0].mean(), rtol=0.05)
