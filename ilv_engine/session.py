@@ -12,9 +12,11 @@ Every frame's samples are averaged into the points their pixels show where those
 sample's surface (``PointCache.accumulate``: a running mean and variance, still camera or
 moving), so what stays in view keeps converging during an orbit, and while the camera stays the
 image converges to the F12 image of that view; a still view also (``ILVSettings.refresh_age``)
-gathers its old ILV records again (``ilv/refresh.py``). Holes are filled from their own surface
-only (``gbuffer.hole_surfaces``, ``holes.fill_holes``); the ones no point of it reaches get the
-frame's samples first. The image shown is filtered with the scene's pixel filter, each pixel's
+gathers its old ILV records again (``ilv/refresh.py``). Every pixel's primary ray is traced each
+frame (``gbuffer.primary_gbuffer``, once for a still view): a reprojected point is shown only
+where it lies on the surface its pixel shows (``gbuffer.keep_visible``), holes are filled from
+their own surface only (``holes.fill_holes``), and the ones no point of it reaches get the frame's
+samples first. The image shown is filtered with the scene's pixel filter, each pixel's
 value where its point lies in it (``render_cache/reconstruction``).
 """
 from __future__ import annotations
@@ -30,12 +32,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .camera import inverse4, view_problem
-from .edits import edit_region
 from .ilv import ILVCache, ILVSettings, RecordPolicy
 from .ilv.refresh import ViewRefresh
 from .integrator import RenderContext, render_image, shade_pixels
-from .render_cache.gbuffer import hole_surfaces
-from .render_cache.holes import ambiguous_holes, fill_holes
+from .render_cache.gbuffer import keep_visible, primary_gbuffer
+from .render_cache.holes import fill_holes
 from .render_cache.points import PointCache, relative_change
 from .render_cache.priority import choose_samples, priority_image, specular_priority
 from .render_cache.reconstruction import pixel_filter
@@ -184,6 +185,7 @@ class ViewportSession:
         self.cache = None
         self._refresh = ViewRefresh()  # (the old one joined: ``_join_records``)
         self.last_frame = self.last_priority = None
+        self._gbuffer = None  # (camera, gbuffer.HoleSurface) of the last frame
         self._edits = []
         if self.method == "ilv":
             self.cache = ILVCache(self.ctx, self.sample_settings, self.ilv_settings)
@@ -229,16 +231,8 @@ class ViewportSession:
         self._edits = (self._edits + [(edit.new_boxes, self.view_id + 1)])[-8:]
         self.view_id += 1  # points from now on are "after the edit"
         self.last_frame = self.last_priority = None
+        self._gbuffer = None  # (the geometry changed)
         return edit
-
-    def _suspect(self, camera):
-        """(region, before) for ``reproject``: where the recent edits' boxes are on screen."""
-        if not self._edits or self.points is None:
-            return None
-        alive = self.points.alive
-        oldest = int(self.points.view[alive].min()) if alive.any() else self.view_id
-        self._edits = [e for e in self._edits if oldest < e[1]]  # no point from before it is left
-        return edit_region(self._edits, camera)
 
     def close(self):
         """Stop the shading threads (the session cannot step afterwards). An error of the records
@@ -343,8 +337,11 @@ class ViewportSession:
         if self.cache is not None:
             self.cache.set_camera(camera)
             self.cache.frame += 1  # the records' ``created`` counts viewport frames
-        frame = reproject(self.points, camera, view=self.view_id, occluded=self._occluded,
-                          suspect=self._suspect(camera), threads=self._threads)
+        frame = reproject(self.points, camera, view=self.view_id, threads=self._threads)
+        # the surface each pixel shows: points elsewhere are not shown (their pixels become holes)
+        surface = self._primary(camera, still)
+        self._hidden = keep_visible(frame, surface, self.points)
+        self._prune_edits()
         # few points (a wide disocclusion, a scene edit, the first picture): the holes are filled
         # after this frame's samples are in, from them too; else now, from the points alone
         sparse = frame.empty.mean() > SPARSE_FRAME
@@ -364,7 +361,7 @@ class ViewportSession:
 
             prio = self._pool.submit(prioritize)
         if not sparse:
-            frame = self._fill(frame, camera, frame.empty, first)
+            frame = self._fill(frame, surface)
         if first and not self.progressive:
             idx = np.arange(npx)  # the first picture: every pixel
             priority = np.ones((H, W), np.float32)
@@ -414,19 +411,32 @@ class ViewportSession:
             point = frame.point.ravel().copy()
             point[idx] = where  # (the fill reads the points' surfaces)
             both = dataclasses.replace(frame, color=flat.reshape(H, W, 3), point=point.reshape(H, W))
-            return self._display(self._fill(both, camera, both.empty, first, blind=True).color, frame.offset), len(idx)
+            return self._display(self._fill(both, surface).color, frame.offset), len(idx)
         return self._display(flat.reshape(H, W, 3), frame.offset), len(idx)
 
-    def _fill(self, frame, camera, holes, first, blind=False):
-        """``holes.fill_holes`` of ``frame``, each hole only from its own surface (``gbuffer.hole_surfaces``:
-        a ray through each of the ``holes`` whose window spans surfaces or holds no point,
-        ``holes.ambiguous_holes``), except in a first picture (no point to fill from) or ``blind``
-        (a sparse frame: the progressive start's coarse picture, as Cycles' first one is coarse)."""
-        if first or blind or not holes.any():
+    def _fill(self, frame, surface):
+        """``holes.fill_holes`` of ``frame``, each hole only from its own surface (``surface``: the frame's
+        ``gbuffer.primary_gbuffer``)."""
+        holes = frame.empty
+        if not holes.any():
             return fill_holes(frame)
-        mask = holes & ambiguous_holes(frame, self.points)
-        surface = hole_surfaces(self.ctx, camera, mask, self.scene.object_index)
-        return fill_holes(frame, surface, self.points)
+        return fill_holes(frame, dataclasses.replace(surface, mask=holes), self.points)
+
+    def _primary(self, camera, still):
+        """``gbuffer.primary_gbuffer`` of ``camera``, traced once for a still view."""
+        if still and self._gbuffer is not None and _same_camera(self._gbuffer[0], camera):
+            return self._gbuffer[1]
+        surface = primary_gbuffer(self.ctx, camera, self.scene.object_index, self._threads)
+        self._gbuffer = (camera, surface)
+        return surface
+
+    def _prune_edits(self):
+        """Forget the recent edits no live point predates (``store_samples`` reads the newest)."""
+        if not self._edits or self.points is None:
+            return
+        alive = self.points.alive
+        oldest = int(self.points.view[alive].min()) if alive.any() else self.view_id
+        self._edits = [e for e in self._edits if oldest < e[1]]
 
     def _refresh_records(self, still, budget_ms):
         """The records this still view used gathered again (``ilv/refresh``): on the records thread
@@ -448,7 +458,7 @@ class ViewportSession:
         return pixel_filter(image, self.settings.filter_width, self.settings.filter_type, offset)
 
     def _occluded(self, camera, position, normal):
-        """See ``render_cache.samples.occluded`` (reproject's ray test of points an edit may hide)."""
+        """``render_cache.samples.occluded`` with this session's tracer (``reproject``'s ray test)."""
         return occluded(self.ctx, camera, position, normal)
 
     def _sample_count(self, npx, fraction, budget_ms):

@@ -1,4 +1,4 @@
-"""The surfaces behind the render cache's holes: a G-buffer of the empty pixels (issue 14).
+"""The surface each pixel shows: a G-buffer of primary hits (issue 14).
 
 After reprojection the pixels without a point (a disocclusion, the side of an object that just
 came into view) are filled from their neighbours (``holes.fill_holes``). Blind, that fill spreads
@@ -7,6 +7,15 @@ one primary ray through the pixel centre (``camera.generate_rays``), traced only
 (``Tracer.intersect``, batched), gives its depth, geometric normal and object, what a deferred
 renderer's G-buffer holds (Saito & Takahashi 1990), and the fill takes colour only from
 neighbours on the same surface.
+
+The viewport traces every pixel's primary ray each frame (:func:`primary_gbuffer`: one coherent
+ray a pixel, 4-20 ms at 256 x 256 to 512 x 512 on two cores, a G-buffer as a hybrid renderer
+rasterizes it) and keeps a reprojected point only where it lies on the surface its pixel's ray met
+(:func:`keep_visible`). Depth culling alone cannot see a surface that has no points yet: the far side
+of a wall the camera swings round, a face that turns into view. Points behind it (the room it
+hides) reprojected onto it and showed there until sampled. With the G-buffer such pixels are holes
+of a known surface, filled only from that surface and sampled first; geometric edges are where
+the pixels' rays put them.
 
 :func:`trace_pixels` is the primary-ray tracing shared with ``flicker.first_hits``.
 """
@@ -17,9 +26,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import generate_rays, project
+from .. import jit
+from ..camera import generate_rays, inverse4, project
 
 log = logging.getLogger("ilv_preview")
+
+SAME_PLANE = 0.01   # a point within this share of the pixel's hit depth of the hit's plane lies on its surface
+BANDS_PER_THREAD = 4  # pieces of a picture's primary rays a thread takes in turns
 
 
 @dataclass
@@ -91,3 +104,141 @@ def hole_surfaces(ctx, camera, mask, object_index):
     surface.object.ravel()[flat] = obj
     surface.position.reshape(-1, 3)[flat] = position
     return surface
+
+
+def primary_gbuffer(ctx, camera, object_index, threads=1):
+    """:class:`HoleSurface` of every pixel of ``camera`` (``mask`` all True): the ray through each
+    pixel centre (as ``camera.generate_rays``), traced in bands on ``threads`` threads
+    (``Tracer.intersect`` releases the GIL; its alpha test applies). ``object_index`` as in
+    :func:`hole_surfaces`."""
+    H, W = int(camera.height), int(camera.width)
+    n = H * W
+    surface = HoleSurface.empty((H, W))
+    surface.mask[:] = True
+    if n == 0:
+        return surface
+    inv = inverse4(camera.projection_matrix @ camera.view_matrix).astype(np.float64)
+    o = np.empty((n, 3), np.float32)
+    d = np.empty((n, 3), np.float32)
+    t = np.empty(n, np.float32)
+    prim = np.empty(n, np.int32)
+    bands = max(1, min(BANDS_PER_THREAD * max(int(threads), 1), H))
+
+    def band(k, _worker):
+        a, b = k * H // bands * W, (k + 1) * H // bands * W
+        _pixel_rays_kernel(inv, W, H, a, b, o, d)
+        hits = ctx.tracer.intersect(o[a:b], d[a:b])
+        t[a:b], prim[a:b] = hits.t, hits.prim
+
+    jit.in_turns(band, bands, threads)
+    object_index = np.asarray(object_index)
+    if len(object_index) != int(ctx.tracer.triangle_count):
+        object_index = np.full(max(int(ctx.tracer.triangle_count), 1), -1, np.int32)
+    vz = camera.view_matrix[2].astype(np.float32)
+    _gbuffer_kernel(o, d, t, prim, np.ascontiguousarray(ctx.tri_ng, np.float32),
+                    np.ascontiguousarray(object_index, np.int32), vz, surface.depth.ravel(),
+                    surface.normal.reshape(-1, 3), surface.object.ravel(), surface.position.reshape(-1, 3))
+    return surface
+
+
+def keep_visible(frame, surface, points, same_plane=SAME_PLANE):
+    """Empty the pixels of ``frame`` (a ``reproject.Frame``) whose point does not lie on the surface
+    ``surface`` (:func:`primary_gbuffer`) says the pixel shows: another object, the other side, off
+    the hit's tangent plane by more than ``same_plane`` of its depth, a surface point where the ray
+    met the background or a background point where it met a surface. The points stay cached (another
+    view may see them). Returns the count of pixels emptied; a ``surface`` of another shape changes
+    nothing (logged)."""
+    H, W = frame.point.shape
+    if surface.depth.shape != (H, W):
+        log.warning("keep_visible: G-buffer %s for a %d x %d frame; nothing checked", surface.depth.shape, W, H)
+        return 0
+    if frame.change is None:  # (a frame made without them: their defaults for pixels without a point)
+        frame.change = np.zeros((H, W), np.float32)
+    if frame.offset is None:
+        frame.offset = np.full((H, W, 2), 0.5, np.float32)
+    if frame.variance is None:
+        frame.variance = np.full((H, W), -1.0, np.float32)  # (unknown)
+    return int(_keep_visible_kernel(frame.point, frame.depth, frame.color, frame.age, frame.weight, frame.change,
+                                    frame.offset, frame.variance, points.object, points.normal, points.position,
+                                    surface.depth, surface.normal, surface.object, surface.position,
+                                    np.float32(same_plane), np.uint8(255)))
+
+
+@jit.kernel
+def _pixel_rays_kernel(inv, W, H, a, b, o, d):
+    """Rays ``a`` to ``b`` (row-major pixel indices) through the pixel centres, as ``camera.generate_rays``
+    makes them: from the near plane's unprojection toward the far plane's (``inv``: the inverse of
+    projection x view, float64)."""
+    for i in range(a, b):
+        x = 2.0 * ((i % W) + 0.5) / W - 1.0
+        y = 1.0 - 2.0 * ((i // W) + 0.5) / H
+        hn = np.empty(4)
+        hf = np.empty(4)
+        for r in range(4):
+            base = x * inv[r, 0] + y * inv[r, 1] + inv[r, 3]
+            hn[r] = base - inv[r, 2]
+            hf[r] = base + inv[r, 2]
+        ln = 0.0
+        for c in range(3):
+            pn = hn[c] / hn[3]
+            o[i, c] = pn
+            d[i, c] = hf[c] / hf[3] - pn
+            ln += (hf[c] / hf[3] - pn) ** 2
+        ln = np.sqrt(ln)
+        for c in range(3):
+            d[i, c] = d[i, c] / ln if ln > 0 else 0.0
+
+
+@jit.kernel
+def _gbuffer_kernel(o, d, t, prim, tri_ng, object_index, vz, depth, normal, obj, position):
+    """Each ray's hit: position, view depth (along -Z), the geometric normal facing the ray, object id."""
+    for i in range(len(prim)):
+        p = prim[i]
+        if p < 0 or not t[i] < np.inf:
+            continue
+        x = o[i, 0] + d[i, 0] * t[i]
+        y = o[i, 1] + d[i, 1] * t[i]
+        z = o[i, 2] + d[i, 2] * t[i]
+        position[i, 0], position[i, 1], position[i, 2] = x, y, z
+        depth[i] = -(x * vz[0] + y * vz[1] + z * vz[2] + vz[3])
+        nx, ny, nz = tri_ng[p, 0], tri_ng[p, 1], tri_ng[p, 2]
+        if nx * d[i, 0] + ny * d[i, 1] + nz * d[i, 2] > 0:
+            nx, ny, nz = -nx, -ny, -nz
+        normal[i, 0], normal[i, 1], normal[i, 2] = nx, ny, nz
+        obj[i] = object_index[p]
+
+
+@jit.kernel
+def _keep_visible_kernel(point, fdepth, color, age, weight, change, offset, variance, p_obj, p_nrm, p_pos,
+                         s_depth, s_nrm, s_obj, s_pos, same_plane, max_age):
+    """``keep_visible``: the pixels emptied as ``reproject`` empties culled ones; returns their count."""
+    H, W = point.shape
+    zero = np.float32(0.0)
+    emptied = 0
+    for y in range(H):
+        for x in range(W):
+            s = point[y, x]
+            if s < 0:
+                continue
+            background = not s_depth[y, x] < np.inf
+            p_background = p_nrm[s, 0] == 0 and p_nrm[s, 1] == 0 and p_nrm[s, 2] == 0
+            if background:
+                ok = p_background
+            elif p_background or p_obj[s] != s_obj[y, x]:
+                ok = False
+            else:
+                mx, my, mz = s_nrm[y, x, 0], s_nrm[y, x, 1], s_nrm[y, x, 2]
+                facing = mx * p_nrm[s, 0] + my * p_nrm[s, 1] + mz * p_nrm[s, 2]
+                plane = (mx * (p_pos[s, 0] - s_pos[y, x, 0]) + my * (p_pos[s, 1] - s_pos[y, x, 1])
+                         + mz * (p_pos[s, 2] - s_pos[y, x, 2]))
+                ok = facing > 0 and abs(plane) <= same_plane * s_depth[y, x]
+            if not ok:
+                point[y, x] = -1
+                fdepth[y, x] = np.inf
+                color[y, x, 0], color[y, x, 1], color[y, x, 2] = zero, zero, zero
+                age[y, x] = max_age
+                weight[y, x], change[y, x] = zero, zero
+                offset[y, x, 0], offset[y, x, 1] = np.float32(0.5), np.float32(0.5)
+                variance[y, x] = np.float32(-1.0)
+                emptied += 1
+    return emptied

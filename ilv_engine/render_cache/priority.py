@@ -273,6 +273,11 @@ def choose_samples(priority, count, rng=None):
 
 
 _SCRATCH = threading.local()
+# rounds of batched draws ``_draw_without_replacement`` makes before it draws the rest at once: where
+# the pixels left weigh a sliver of the total (a still view's few unsampled pixels of priority 0
+# beside the chosen ones) nearly every batched draw lands on a pixel already taken, and the loop
+# without this limit ran for minutes (Cornell Box 1, 256 x 256, 250 ms budget)
+DRAW_ROUNDS = 16
 
 
 def _scratch(n):
@@ -388,7 +393,9 @@ def _draw_without_replacement(cdf, last, k, rng):
     taken = np.zeros(len(cdf), bool)
     out = []
     need = k
-    while need > 0:
+    for _ in range(DRAW_ROUNDS):
+        if need <= 0:
+            break
         j = np.minimum(np.searchsorted(cdf, rng.random(2 * need + 8) * cdf[-1], side="right"), last)
         j = j[~taken[j]]
         _, first = np.unique(j, return_index=True)
@@ -396,4 +403,10 @@ def _draw_without_replacement(cdf, last, k, rng):
         taken[j] = True
         out.append(j)
         need -= len(j)
-    return np.concatenate(out)
+    if need > 0:  # the weight left is a sliver of the total (more draws than pixels of any priority):
+        w = np.diff(cdf, prepend=0.0)  # the rest in proportion to their own weights
+        rest = np.flatnonzero(~taken & (w > 0))
+        need = min(need, len(rest))
+        if need:
+            out.append(rng.choice(rest, need, replace=False, p=w[rest] / w[rest].sum()))
+    return np.concatenate(out) if out else np.zeros(0, np.int64)

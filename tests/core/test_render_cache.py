@@ -49,6 +49,27 @@ def test_choose_samples_gives_the_count_and_the_density(rng):
     assert not (img[:, 1:] & img[:, :-1]).any()
 
 
+def test_drawing_the_rest_ends_where_the_pixels_left_weigh_a_sliver():
+    """``choose_samples``' top-up: more draws than pixels of any weight left (5 of weight 1 among
+    4,000 of weight 1e-12). Batched draws land on the 5 again and again; the draw must end (it ran
+    for minutes in a viewport orbit) with distinct pixels, the heavy ones among them."""
+    import threading
+
+    from ilv_engine.render_cache.priority import _draw_without_replacement
+
+    w = np.full(4005, 1e-12)
+    w[[3, 700, 1800, 2500, 4000]] = 1.0
+    cdf = np.cumsum(w)
+    out = []
+    t = threading.Thread(target=lambda: out.append(_draw_without_replacement(cdf, 4004, 100,
+                                                                             np.random.default_rng(1))), daemon=True)
+    t.start()
+    t.join(timeout=30)
+    assert out, "the draw did not end"
+    idx = out[0]
+    assert len(idx) == 100 == len(np.unique(idx)) and {3, 700, 1800, 2500, 4000} <= set(idx.tolist())
+
+
 def plane_points(camera, z=0.0):
     """Points of the plane z = z seen through every pixel centre of ``camera``; (H*W, 3) and pixel ids."""
     H, W = camera.height, camera.width

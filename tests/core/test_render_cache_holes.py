@@ -1,6 +1,7 @@
-"""Issue 14, part B: the edge-aware hole fill (``gbuffer.hole_surfaces`` + ``fill_holes(frame, surface,
-points)``) and the subpixel pixel filter (``pixel_filter(..., offset)``), each against its numpy oracle
-(tests/core/oracles/render_cache.py) and against what it is for: never crossing surfaces."""
+"""Issue 14, part B: the G-buffer (``gbuffer.primary_gbuffer``, ``keep_visible``), the edge-aware hole
+fill (``gbuffer.hole_surfaces`` + ``fill_holes(frame, surface, points)``) and the subpixel pixel filter
+(``pixel_filter(..., offset)``), each against its numpy oracle (tests/core/oracles/render_cache.py) or
+the plain ray tracing, and against what it is for: never crossing surfaces."""
 import copy
 import types
 
@@ -9,7 +10,7 @@ import pytest
 
 from ilv_engine.camera import project
 from ilv_engine.flicker import first_hits
-from ilv_engine.render_cache.gbuffer import HoleSurface, hole_surfaces
+from ilv_engine.render_cache.gbuffer import HoleSurface, hole_surfaces, keep_visible, primary_gbuffer
 from ilv_engine.render_cache.holes import fill_holes
 from ilv_engine.render_cache.points import PointCache
 from ilv_engine.render_cache.reconstruction import pixel_filter
@@ -37,8 +38,11 @@ def view():
     base = np.array([[0.7, 0.7, 0.7], [0.8, 0.2, 0.2]], np.float32)
     color = (base[np.maximum(obj, 0)] * (0.3 + np.abs(h.normal @ np.float32([0.3, 0.5, 0.8]))[..., None]))
     color = np.where(obj[..., None] >= 0, color, np.float32(0.05)).astype(np.float32)
-    return types.SimpleNamespace(scene=sc, ctx=types.SimpleNamespace(tracer=tr), camera=cam, hits=h, obj=obj,
-                                 depth=depth, color=color)
+    t = sc.triangles.astype(np.float64)
+    ng = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    ng = (ng / np.linalg.norm(ng, axis=1, keepdims=True)).astype(np.float32)
+    return types.SimpleNamespace(scene=sc, ctx=types.SimpleNamespace(tracer=tr, tri_ng=ng), camera=cam, hits=h,
+                                 obj=obj, depth=depth, color=color)
 
 
 def frame_of(v, has):
@@ -77,6 +81,72 @@ def test_hole_surfaces_are_the_first_hits(view):
     # a mask of the wrong shape traces nothing, without an error
     bad = hole_surfaces(view.ctx, view.camera, np.ones((3, 3), bool), view.scene.object_index)
     assert not bad.mask.any() and bad.depth.shape == (N, N)
+
+
+@pytest.mark.parametrize("threads", [1, 3])
+@pytest.mark.parametrize("ortho", [False, True])
+def test_the_primary_gbuffer_is_every_pixels_first_hit(view, threads, ortho):
+    cam = view.camera
+    if ortho:
+        cam = Camera.look_at((0.0, -0.95, 1.0), (0.0, 1.0, 0.7), width=N, height=N - 7, ortho_scale=1.6)
+    full = np.ones((cam.height, cam.width), bool)
+    a = hole_surfaces(view.ctx, cam, full, view.scene.object_index)
+    b = primary_gbuffer(view.ctx, cam, view.scene.object_index, threads)
+    assert b.mask.all() and b.depth.shape == (cam.height, cam.width)
+    np.testing.assert_array_equal(b.object, a.object)
+    hit = np.isfinite(a.depth)
+    assert hit.mean() > 0.5 and set(np.unique(b.object[hit])) == {0, 1}
+    np.testing.assert_array_equal(np.isfinite(b.depth), hit)
+    np.testing.assert_allclose(b.depth[hit], a.depth[hit], rtol=1e-5)
+    np.testing.assert_allclose(b.position[hit], a.position[hit], atol=1e-5)
+    np.testing.assert_allclose(b.normal[hit], a.normal[hit], atol=1e-5)
+    assert (b.normal[~hit] == 0).all() and (b.object[~hit] == -1).all()
+    # an object index that does not match the triangles: every hit of object -1
+    c = primary_gbuffer(view.ctx, cam, np.zeros(3, np.int32), threads)
+    assert (c.object == -1).all() and np.array_equal(np.isfinite(c.depth), hit)
+
+
+def test_keep_visible_empties_the_pixels_whose_point_lies_elsewhere(view):
+    """A point is shown only on the surface its pixel's ray met: a point of another object, of the
+    background, or of the same wall but another place along the ray (off its plane) leaves a hole;
+    each pixel's own first hit, and a neighbour's hit on the same flat wall, stay."""
+    f, pc = frame_of(view, np.ones((N, N), bool))
+    gb = primary_gbuffer(view.ctx, view.camera, view.scene.object_index)
+    g = copy.deepcopy(f)
+    assert keep_visible(g, gb, pc) == 0 and np.array_equal(g.point, f.point)
+    obj, hit = view.obj, view.hits.hit
+    ys, xs = np.nonzero(hit & (obj == 0))
+    room_px = list(zip(ys.tolist(), xs.tolist()))
+    block = f.point[obj == 1][0]
+    background = f.point[~hit][0] if (~hit).any() else None
+    far = f.point[N - 1, N // 2]  # the floor near the camera: off the plane of the far wall's pixels
+    y, x = room_px[len(room_px) // 2]
+    cases = {(y, x): block}
+    wall = [(yy, xx) for yy, xx in room_px if abs(view.hits.normal[yy, xx, 1]) > 0.99]  # the back wall
+    (wy, wx) = wall[len(wall) // 3]
+    cases[(wy, wx)] = far
+    neighbour = (wy, wx + 1) if (wy, wx + 1) in set(wall) else (wy, wx - 1)
+    cases[neighbour] = f.point[wy, wx]  # the same wall, one pixel over: kept
+    if background is not None:
+        cases[room_px[-1]] = background
+    g = copy.deepcopy(f)
+    for (yy, xx), slot in cases.items():
+        g.point[yy, xx] = slot
+    emptied = keep_visible(g, gb, pc)
+    assert emptied == len(cases) - 1
+    for (yy, xx), slot in cases.items():
+        if (yy, xx) == neighbour:
+            assert g.point[yy, xx] == slot
+        else:
+            assert g.point[yy, xx] == -1 and np.isinf(g.depth[yy, xx]) and g.variance[yy, xx] == -1
+    untouched = np.ones((N, N), bool)
+    for k in cases:
+        untouched[k] = False
+    np.testing.assert_array_equal(g.point[untouched], f.point[untouched])
+    # a G-buffer of another size changes nothing
+    h = copy.deepcopy(f)
+    h.point[y, x] = block
+    assert keep_visible(h, HoleSurface.empty((3, 3)), pc) == 0 and h.point[y, x] == block
 
 
 @pytest.mark.parametrize("share", [0.05, 0.3, 0.9])

@@ -142,9 +142,12 @@ def test_a_thin_wall_seen_from_its_other_side_shows_that_side():
     assert dark.mean() < 0.02 * lit.mean()
 
 
-def test_points_hidden_behind_a_wall_edge_are_found_by_the_ray_test():
+def test_points_hidden_behind_a_wall_edge_are_not_shown():
     # a room corner seen from outside the room after an orbit: older points on the back wall just
-    # behind the side wall's edge lie at nearly the side wall's depth; only a ray can tell
+    # behind the side wall's edge lie at nearly the side wall's depth; depth culling cannot tell,
+    # the pixels' primary rays (gbuffer.keep_visible) do
+    from ilv_engine.render_cache.reproject import reproject
+
     sc = SceneModel()
     w = sc.materials.add("wall", base_color=(0.7, 0.7, 0.7), specular=0.0)
     faces = box((-1, -1, 0), (1, 1, 2))
@@ -154,27 +157,16 @@ def test_points_hidden_behind_a_wall_edge_are_found_by_the_ray_test():
     inside = Camera.look_at((0.0, -0.9, 1.0), (0.0, 1.0, 0.9), fov_deg=80, width=32, height=32)
     s.step(inside)
     s.points.grow_older()  # points of an earlier frame (those of the last frame are exempt from culling)
-    asked, found = [], []
-    original = s._occluded
-
-    def spy(camera, position, normal):
-        hidden = original(camera, position, normal)
-        asked.append((len(position), int(hidden.sum())))
-        found.append(position[hidden])
-        return hidden
-
-    s._occluded = spy
     outside = Camera.look_at((1.6, -2.5, 1.6), (0.0, 0.0, 1.0), fov_deg=60, width=32, height=32)
+    bare = reproject(s.points, outside, view=s.view_id + 1)  # depth culling alone
+    slots = bare.point[bare.point >= 0]
+    hidden = s._occluded(outside, s.points.position[slots], s.points.normal[slots])
+    assert hidden.sum() >= 3  # it would show points the side wall hides
     s.step(outside)
-    assert asked and sum(a for a, _ in asked) < 32 * 32  # only points at edges and corners are asked
-    assert sum(h for _, h in asked) > 0
-    from ilv_engine.render_cache.reproject import reproject
-
-    # the points the ray test found hidden are not shown in the next frame
-    frame = reproject(s.points, outside, view=s.view_id, occluded=original)
-    shown = {tuple(p) for p in s.points.position[frame.point[frame.point >= 0]].tolist()}
-    hidden = {tuple(p) for p in np.concatenate(found).tolist()}
-    assert hidden and not hidden & shown
+    shown = set(s.last_frame.point[s.last_frame.point >= 0].tolist())
+    # (one may stay: its pixel's centre sees the ceiling it lies on, the point itself just behind the edge)
+    assert shown and len(set(slots[hidden].tolist()) & shown) <= 0.1 * hidden.sum()
+    assert s._hidden >= hidden.sum()  # those pixels were emptied (and filled from the wall they show)
 
 
 def test_progressive_start_shows_a_first_picture_at_once_then_converges():
@@ -533,18 +525,19 @@ def test_an_orbit_keeps_accumulating_into_the_points_that_stay_in_view():
 
 
 def test_holes_get_their_surface_and_the_unfilled_ones_the_samples_first(monkeypatch):
-    """Moving frames trace the surface behind their holes for the fill (``gbuffer.hole_surfaces``, the
-    holes ``holes.ambiguous_holes`` picks); holes no point of their own surface reaches (``frame.unfilled``) get priority 1 and samples."""
+    """Every frame traces the surface each pixel shows (``gbuffer.primary_gbuffer``; a still view
+    reuses its own), and the fill takes colour from it; holes no point of their own surface reaches
+    (``frame.unfilled``) get priority 1 and samples."""
     import ilv_engine.session as session_module
 
     traced = []
-    real = session_module.hole_surfaces
+    real = session_module.primary_gbuffer
 
-    def spy(ctx, camera, mask, object_index):
-        traced.append(mask.copy())
-        return real(ctx, camera, mask, object_index)
+    def spy(ctx, camera, object_index, threads=1):
+        traced.append(camera)
+        return real(ctx, camera, object_index, threads)
 
-    monkeypatch.setattr(session_module, "hole_surfaces", spy)
+    monkeypatch.setattr(session_module, "primary_gbuffer", spy)
     from ilv_engine.camera import project
 
     c = cam(40, 32)
@@ -553,21 +546,19 @@ def test_holes_get_their_surface_and_the_unfilled_ones_the_samples_first(monkeyp
     shade = s._shade
     monkeypatch.setattr(s, "_shade", lambda camera, idx, *a, **k: chosen.append(idx) or shade(camera, idx, *a, **k))
     s.step(c)
-    assert traced == []  # a first picture has no point to fill from
     s.step(c)
+    assert len(traced) == 1  # the still view's second frame reuses the first one's
     # a region of 12 x 12 pixels loses its points (as a disocclusion does): its inner pixels are
     # farther than the 7x7 filter reaches from every point
     px, py, _ = project(c, s.points.position)
     s.points.alive &= ~((px >= 10) & (px < 22) & (py >= 10) & (py < 22))
     moved = orbit_cameras(c, s.scene, 2, 0.5)[1]
     s.step(moved, fraction=0.02)
+    assert len(traced) == 2 and traced[-1] is moved
     frame, idx = s.last_frame, chosen[-1]
     assert frame.empty.mean() < session_module.SPARSE_FRAME
-    traced_mask = traced[-1]  # holes only, those whose window spans surfaces or holds no point
-    assert traced_mask.any() and not (traced_mask & ~frame.empty).any()
     unfilled = frame.unfilled
     assert unfilled.sum() >= 16 and not (unfilled & ~frame.empty).any()
-    assert traced_mask[unfilled].all()  # (an untraced hole is filled from any neighbour: never unfilled)
     assert (s.last_priority[unfilled] == 1).all()
     holes = np.flatnonzero(unfilled)
     assert len(idx) == round(0.02 * 40 * 32) < len(holes) and np.isin(idx, holes).all()
