@@ -39,7 +39,7 @@ from .render_cache.gbuffer import keep_visible, primary_gbuffer
 from .render_cache.holes import fill_holes
 from .render_cache.points import PointCache, relative_change
 from .render_cache.priority import choose_samples, priority_image, specular_priority
-from .render_cache.reconstruction import pixel_filter
+from .render_cache.reconstruction import pixel_filter, surface_filter
 from .render_cache.reproject import reproject
 from .render_cache.samples import SHADE_CHUNK, occluded, sample_count, shade_samples, store_samples, unfilled_first
 from .settings import RenderSettings
@@ -102,6 +102,7 @@ class ViewportSession:
         self.points = None
         self._edits = []  # (new boxes, first view after the edit) of recent object edits (update_scene)
         self.display_filter = True  # filter the shown image with the pixel filter (reconstruction.py)
+        self.surface_filter = True  # spread the pixels of few samples over their surface (reconstruction.py)
         self._pool = ThreadPoolExecutor(max_workers=self._threads, thread_name_prefix="ilv-shade")
         # the ILV records a moving frame leaves to later are made here while the next frame is
         # prepared and shaded (``_render_cache_step``)
@@ -407,12 +408,15 @@ class ViewportSession:
                                                         frame.offset, self._edits[-1][1] if self._edits else None)
         flat = image.reshape(-1, 3)
         flat[idx] = shown
+        point = frame.point.ravel().copy()
+        point[idx] = where  # the point each pixel shows now (the fill reads their surfaces)
+        point = point.reshape(H, W)
         if sparse and len(idx) < npx:  # fill the holes from the points and this frame's samples
-            point = frame.point.ravel().copy()
-            point[idx] = where  # (the fill reads the points' surfaces)
-            both = dataclasses.replace(frame, color=flat.reshape(H, W, 3), point=point.reshape(H, W))
-            return self._display(self._fill(both, surface).color, frame.offset), len(idx)
-        return self._display(flat.reshape(H, W, 3), frame.offset), len(idx)
+            both = dataclasses.replace(frame, color=flat.reshape(H, W, 3), point=point)
+            image = self._fill(both, surface).color
+        else:
+            image = flat.reshape(H, W, 3)
+        return self._display(image, frame.offset, surface, point), len(idx)
 
     def _fill(self, frame, surface):
         """``holes.fill_holes`` of ``frame``, each hole only from its own surface (``surface``: the frame's
@@ -450,9 +454,16 @@ class ViewportSession:
             self._refresh.after_frame(self.cache, self.view_id, still, self.rng, pool, left)
         self._refresh_s = time.perf_counter() - t
 
-    def _display(self, image, offset=None):
-        """The image shown: the pixels filtered with the scene's pixel filter (``reconstruction``), each
-        pixel's value taken where in it its point lies (``offset``, (H, W, 2))."""
+    def _display(self, image, offset=None, surface=None, point=None):
+        """The image shown (``reconstruction``): the pixels of few samples spread over their own surface
+        (``surface_filter``, with the G-buffer ``surface`` and the samples of the points ``point`` shows;
+        mirror and glass pixels kept), then the scene's pixel filter, each pixel's value taken where in
+        it its point lies (``offset``, (H, W, 2))."""
+        if self.surface_filter and surface is not None and point is not None:
+            P = self.points
+            slot = np.maximum(point, 0)
+            count = np.where(point >= 0, P.samples[slot], 0)
+            image = surface_filter(image, count, surface, (point >= 0) & P.delta[slot], self._threads)
         if not self.display_filter:
             return image
         return pixel_filter(image, self.settings.filter_width, self.settings.filter_type, offset)

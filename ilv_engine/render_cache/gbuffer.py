@@ -172,21 +172,18 @@ def _pixel_rays_kernel(inv, W, H, a, b, o, d):
     for i in range(a, b):
         x = 2.0 * ((i % W) + 0.5) / W - 1.0
         y = 1.0 - 2.0 * ((i // W) + 0.5) / H
-        hn = np.empty(4)
-        hf = np.empty(4)
-        for r in range(4):
-            base = x * inv[r, 0] + y * inv[r, 1] + inv[r, 3]
-            hn[r] = base - inv[r, 2]
-            hf[r] = base + inv[r, 2]
-        ln = 0.0
-        for c in range(3):
-            pn = hn[c] / hn[3]
-            o[i, c] = pn
-            d[i, c] = hf[c] / hf[3] - pn
-            ln += (hf[c] / hf[3] - pn) ** 2
-        ln = np.sqrt(ln)
-        for c in range(3):
-            d[i, c] = d[i, c] / ln if ln > 0 else 0.0
+        b0 = x * inv[0, 0] + y * inv[0, 1] + inv[0, 3]
+        b1 = x * inv[1, 0] + y * inv[1, 1] + inv[1, 3]
+        b2 = x * inv[2, 0] + y * inv[2, 1] + inv[2, 3]
+        b3 = x * inv[3, 0] + y * inv[3, 1] + inv[3, 3]
+        wn, wf = b3 - inv[3, 2], b3 + inv[3, 2]  # the near (z = -1) and far (z = 1) points' w
+        nx, ny, nz = (b0 - inv[0, 2]) / wn, (b1 - inv[1, 2]) / wn, (b2 - inv[2, 2]) / wn
+        dx, dy, dz = (b0 + inv[0, 2]) / wf - nx, (b1 + inv[1, 2]) / wf - ny, (b2 + inv[2, 2]) / wf - nz
+        ln = np.sqrt(dx * dx + dy * dy + dz * dz)
+        if not ln > 0:
+            ln = 1.0
+        o[i, 0], o[i, 1], o[i, 2] = nx, ny, nz
+        d[i, 0], d[i, 1], d[i, 2] = dx / ln, dy / ln, dz / ln
 
 
 @jit.kernel

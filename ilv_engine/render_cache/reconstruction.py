@@ -15,6 +15,17 @@ filter is F12's own: each pixel's value is a sample at (x + ox, y + oy), and the
 So a point a quarter pixel from the edge counts more in the pixel it is near; on a still camera the
 averaged samples sit near their pixel centres and the result is close to the tap filter's.
 
+Before that, :func:`surface_filter` spreads the pixels that hold few samples over their own surface.
+A moving view's points hold one to a few samples (the first picture's and the disoccluded regions'
+one each, with an 8-ray gather where no record is made yet): shown as they are, and copied into the
+holes beside them by the fill, they are speckles and blotches. Each pixel of fewer than ``TARGET``
+samples takes the sample-count-weighted mean of the pixels within ``RADIUS`` that lie on its surface
+(the G-buffer's object, normal and tangent plane, as the hole fill's test: never across a silhouette,
+a crease or another object), with a Gaussian whose width falls from ``SIGMA`` pixels for one sample
+to 0 at ``TARGET``: the cross-bilateral filter of a G-buffer (Eisemann & Durand 2004; SVGF's edge
+stopping, Schied et al. 2017, with the count in place of the variance), so what is well sampled is
+shown as it is and a still view converges to the F12 image as before.
+
 Kernels (``jit``); their numpy definitions (shifted sums) are the test oracles
 ``tests/core/oracles/render_cache.py``.
 """
@@ -30,6 +41,15 @@ from ..sampling import filter_support, filter_weight, pixel_taps
 
 log = logging.getLogger("ilv_preview")
 PROFILE_STEPS = 4097  # samples of the 1D filter over [0, its half support] (linear interpolation: error ~1e-7)
+# surface_filter: pixels of fewer than TARGET samples are spread over their surface, within RADIUS pixels,
+# by a Gaussian of SIGMA pixels at one sample (narrowing to 0 at TARGET); a hole (no sample: a value the
+# fill guessed) weighs HOLE_WEIGHT samples
+TARGET = 16
+RADIUS = 3
+SIGMA = 2.0
+HOLE_WEIGHT = 0.25
+SAME_NORMAL = 0.9   # as holes.SAME_NORMAL
+SAME_PLANE = 0.01   # as gbuffer.SAME_PLANE
 
 
 def pixel_filter(image, filter_width=1.5, filter_type="BLACKMAN_HARRIS", offset=None):
@@ -211,3 +231,84 @@ def _border_norm(taps, n):
                 v += taps[r + k]
         out[i] = v
     return out
+
+
+def surface_filter(image, count, surface, keep=None, threads=1, target=TARGET, radius=RADIUS, sigma=SIGMA):
+    """``image`` (H, W, 3) with each pixel of fewer than ``target`` samples (``count``, (H, W); 0: a
+    filled hole) replaced by the count-weighted Gaussian mean of the pixels within ``radius`` on its
+    surface (``surface``: the frame's ``gbuffer.primary_gbuffer``; module docstring). ``keep`` ((H, W)
+    bool, optional): pixels shown as they are and left out of the others' means (mirrors and glass,
+    whose neighbours show other things). Background pixels are kept. A ``count`` or ``surface`` of
+    another shape: ``image`` unchanged (logged)."""
+    img = np.ascontiguousarray(image, np.float32)
+    H, W = img.shape[:2]
+    if np.shape(count) != (H, W) or surface.depth.shape != (H, W):
+        log.warning("surface_filter: count %s / G-buffer %s for a %d x %d image; not filtered",
+                    np.shape(count), surface.depth.shape, W, H)
+        return image
+    keep = np.zeros((H, W), np.bool_) if keep is None else np.ascontiguousarray(keep, np.bool_)
+    out = np.empty_like(img)
+    args = (img, np.ascontiguousarray(count, np.int32), keep, surface.depth, surface.normal, surface.object,
+            surface.position, _gaussians(int(target), int(radius), float(sigma)), np.float32(HOLE_WEIGHT),
+            np.float32(SAME_NORMAL), np.float32(SAME_PLANE), out)
+    bands = max(1, min(4 * max(int(threads), 1), H))
+    jit.in_turns(lambda k, t: _surface_filter_kernel(*args, k * H // bands, (k + 1) * H // bands), bands, threads)
+    return out
+
+
+@lru_cache(maxsize=8)
+def _gaussians(target, radius, sigma):
+    """(target, 2 radius + 1, 2 radius + 1) float32: the filter's Gaussian for a pixel of n samples
+    (n = 0 as 1), of width sigma sqrt((target / n - 1) / (target - 1)) pixels (0 at ``target``)."""
+    d = np.arange(-radius, radius + 1, dtype=np.float64)
+    r2 = d[:, None] ** 2 + d[None, :] ** 2
+    n = np.maximum(np.arange(target, dtype=np.float64), 1.0)
+    s2 = sigma ** 2 * np.maximum(target / n - 1.0, 0.0) / max(target - 1.0, 1.0)
+    with np.errstate(divide="ignore"):
+        g = np.exp(-0.5 * r2[None] / np.maximum(s2, 1e-30)[:, None, None])
+    g = g.astype(np.float32)
+    g.flags.writeable = False
+    return g
+
+
+@jit.kernel
+def _surface_filter_kernel(img, count, keep, depth, normal, obj, position, gauss, hole_weight, same_normal,
+                           same_plane, out, y0, y1):
+    """Rows ``y0`` to ``y1`` of ``surface_filter`` (``gauss``: ``_gaussians``)."""
+    H, W = count.shape
+    target = gauss.shape[0]
+    radius = gauss.shape[1] // 2
+    for y in range(y0, y1):
+        for x in range(W):
+            n = count[y, x]
+            d = depth[y, x]
+            if n >= target or keep[y, x] or not d < np.inf:
+                out[y, x, 0], out[y, x, 1], out[y, x, 2] = img[y, x, 0], img[y, x, 1], img[y, x, 2]
+                continue
+            mx, my, mz = normal[y, x, 0], normal[y, x, 1], normal[y, x, 2]
+            px, py, pz = position[y, x, 0], position[y, x, 1], position[y, x, 2]
+            o = obj[y, x]
+            limit = same_plane * d
+            r = g = b = den = np.float32(0.0)
+            for yy in range(max(y - radius, 0), min(y + radius + 1, H)):
+                gy = yy - y + radius
+                for xx in range(max(x - radius, 0), min(x + radius + 1, W)):
+                    w = gauss[n, gy, xx - x + radius]
+                    if w < np.float32(1e-4) or keep[yy, xx] or obj[yy, xx] != o or not depth[yy, xx] < np.inf:
+                        continue
+                    if mx * normal[yy, xx, 0] + my * normal[yy, xx, 1] + mz * normal[yy, xx, 2] < same_normal:
+                        continue
+                    plane = (mx * (position[yy, xx, 0] - px) + my * (position[yy, xx, 1] - py)
+                             + mz * (position[yy, xx, 2] - pz))
+                    if abs(plane) > limit:
+                        continue
+                    c = count[yy, xx]
+                    w *= np.float32(c) if c > 0 else hole_weight
+                    r += w * img[yy, xx, 0]
+                    g += w * img[yy, xx, 1]
+                    b += w * img[yy, xx, 2]
+                    den += w
+            if den > 0:
+                out[y, x, 0], out[y, x, 1], out[y, x, 2] = r / den, g / den, b / den
+            else:
+                out[y, x, 0], out[y, x, 1], out[y, x, 2] = img[y, x, 0], img[y, x, 1], img[y, x, 2]

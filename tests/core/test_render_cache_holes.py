@@ -309,3 +309,71 @@ def test_ambiguous_holes_are_those_beside_other_surfaces_or_far_from_every_point
     frame.depth[2:18, 2:18] = np.inf
     amb = ambiguous_holes(frame, pc)
     assert amb[10, 10] and amb[6:14, 6:14].all() and not amb[2, 2] and not (amb & ~frame.empty).any()
+
+
+# -- the surface filter (reconstruction.surface_filter) --------------------------------------------
+def noisy_view(view, rng, count_max=20):
+    """The view's colours times noise (exponential: heavy-tailed, as few-sample radiance is), the
+    background at 0.05, with random sample counts (0: a hole)."""
+    noise = rng.exponential(1.0, (N, N, 1)).astype(np.float32)
+    img = (view.color * noise).astype(np.float32)
+    return img, rng.integers(0, count_max, (N, N)).astype(np.int32)
+
+
+@pytest.mark.parametrize("threads", [1, 3])
+def test_surface_filter_matches_its_oracle(view, threads):
+    from ilv_engine.render_cache.reconstruction import surface_filter
+
+    rng = np.random.default_rng(11)
+    img, count = noisy_view(view, rng)
+    gb = primary_gbuffer(view.ctx, view.camera, view.scene.object_index)
+    keep = rng.random((N, N)) < 0.05
+    got = surface_filter(img, count, gb, keep, threads)
+    want = oracle.surface_filter(img, count, gb, keep)
+    np.testing.assert_allclose(got, want, rtol=2e-5, atol=1e-6)
+    stay = (count >= 16) | keep | ~np.isfinite(gb.depth)
+    np.testing.assert_array_equal(got[stay], img[stay])  # well-sampled, kept and background pixels
+    assert (got[~stay] != img[~stay]).mean() > 0.7  # (the rest: a few samples short of 16, or alone on their surface)
+
+
+def test_surface_filter_spreads_noise_only_over_its_own_surface(view):
+    """One sample a pixel: the noise on each surface falls by more than 4x in variance, and no
+    pixel takes colour from another object or facet (each facet's noiseless colour is constant, so
+    a filtered pixel's chromaticity stays its facet's)."""
+    from ilv_engine.render_cache.reconstruction import surface_filter
+
+    rng = np.random.default_rng(5)
+    img, _ = noisy_view(view, rng)
+    count = np.ones((N, N), np.int32)
+    gb = primary_gbuffer(view.ctx, view.camera, view.scene.object_index)
+    out = surface_filter(img, count, gb)
+    surf = np.isfinite(gb.depth)
+    rel_in = img[surf] / view.color[surf] - 1
+    rel_out = out[surf] / view.color[surf] - 1
+    assert rel_out.var() < 0.25 * rel_in.var()
+    chroma = lambda c: c / c.sum(-1, keepdims=True)  # noqa: E731
+    np.testing.assert_allclose(chroma(out[surf]), chroma(view.color[surf]), atol=1e-5)
+    # facets: the block's faces differ in shading (their normals); the filter keeps them apart
+    lum_true = view.color[surf].sum(-1)
+    ratio = out[surf].sum(-1) / lum_true
+    assert np.percentile(ratio, 1) > 0.3 and np.percentile(ratio, 99) < 3.0
+    # without the surface test (every pixel one surface) the block's colour bleeds into the room
+    blind = type(gb)(gb.mask, np.where(surf, 1.0, np.inf).astype(np.float32),
+                     np.where(surf[..., None], np.float32([0, 0, 1]), 0).astype(np.float32),
+                     np.where(surf, 0, -1).astype(np.int32), np.zeros_like(gb.position))
+    mixed = surface_filter(img, count, blind)
+    assert np.abs(chroma(mixed[surf]) - chroma(view.color[surf])).max() > 0.05
+
+
+def test_surface_filter_edge_cases(view):
+    from ilv_engine.render_cache.reconstruction import surface_filter
+
+    img = np.ones((N, N, 3), np.float32)
+    gb = primary_gbuffer(view.ctx, view.camera, view.scene.object_index)
+    assert surface_filter(img, np.ones((3, 3), np.int32), gb) is img  # shapes that do not match
+    assert surface_filter(img, np.ones((N, N), np.int32), HoleSurface.empty((4, 4))) is img
+    np.testing.assert_array_equal(surface_filter(img, np.zeros((N, N), np.int32), gb), img)  # constant stays
+    tiny = Camera.look_at((0.0, -0.95, 1.0), (0.0, 1.0, 0.7), fov_deg=70, width=1, height=1)
+    one = surface_filter(np.full((1, 1, 3), 2.0, np.float32), np.ones((1, 1), np.int32),
+                         primary_gbuffer(view.ctx, tiny, view.scene.object_index))
+    np.testing.assert_array_equal(one, np.full((1, 1, 3), 2.0, np.float32))

@@ -603,3 +603,41 @@ def grow_older(points, slots=None, amount=1):
     a = points.age[idx].astype(np.int16) + int(amount)
     points.age[idx] = np.minimum(a, MAX_AGE).astype(np.uint8)
     points.alive[idx[a >= MAX_AGE]] = False
+
+
+def surface_filter(image, count, surface, keep=None, target=16, radius=3, sigma=2.0, hole_weight=0.25,
+                   same_normal=0.9, same_plane=0.01):
+    """``reconstruction.surface_filter`` as sums over shifted images (float64)."""
+    img = np.asarray(image, np.float64)
+    H, W = count.shape
+    keep = np.zeros((H, W), bool) if keep is None else np.asarray(keep, bool)
+    n = np.asarray(count)
+    d = surface.depth.astype(np.float64)
+    nrm = surface.normal.astype(np.float64)
+    pos = surface.position.astype(np.float64)
+    m = np.maximum(n, 1).astype(np.float64)
+    s2 = sigma ** 2 * np.maximum(target / m - 1.0, 0.0) / (target - 1.0)
+    num = np.zeros((H, W, 3))
+    den = np.zeros((H, W))
+    sample_weight = np.where(n > 0, n, hole_weight).astype(np.float64)
+    for dy in range(-radius, radius + 1):
+        for dx in range(-radius, radius + 1):
+            q_keep = _shifted(keep, dy, dx, True)
+            q_obj = _shifted(surface.object, dy, dx, -2)
+            q_d = _shifted(d, dy, dx, np.inf)
+            q_n = _shifted(nrm, dy, dx, 0.0)
+            q_p = _shifted(pos, dy, dx, 0.0)
+            q_c = _shifted(img, dy, dx, 0.0)
+            q_w = _shifted(sample_weight, dy, dx, 0.0)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                g = np.exp(-0.5 * (dy * dy + dx * dx) / np.maximum(s2, 1e-30))
+            plane = np.abs(np.einsum("ijk,ijk->ij", nrm, q_p - pos))
+            ok = (~q_keep & (q_obj == surface.object) & np.isfinite(q_d) & (g >= 1e-4)
+                  & (np.einsum("ijk,ijk->ij", nrm, q_n) >= same_normal) & (plane <= same_plane * d))
+            w = np.where(ok, g * q_w, 0.0)
+            num += w[..., None] * q_c
+            den += w
+    out = img.copy()
+    filt = (n < target) & ~keep & np.isfinite(d) & (den > 0)
+    out[filt] = num[filt] / den[filt, None]
+    return out
