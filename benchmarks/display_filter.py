@@ -1,12 +1,15 @@
-"""The render cache's display filter on and off: the last frame of an orbit against Cycles.
+"""The render cache's display filter (or its surface filter) on and off: the last frame of an orbit against Cycles.
 
     .venv/bin/python benchmarks/display_filter.py [--scene cornell_box_1] [--resolution 512]
         [--frames 40] [--degrees 20] [--method ilv] [--reference-samples 1024]
+        [--switch display_filter | surface_filter] [--budget-ms MS --progressive]
 
 Runs the same orbit (``orbit_cameras``, the ``orbit`` command's session code, the same seed) once
-with ``ViewportSession.display_filter`` off and once on, and prints each last frame's relMSE
-(eps 0.01) against a Cycles render of that view, the error of the top 1 % of pixels and the mean
-ratio. The reference is cached in out/display_filter/.
+with ``ViewportSession.display_filter`` (or ``--switch surface_filter``: ``surface_filter``) off and
+once on, and prints each last frame's relMSE (eps 0.01) against a Cycles render of that view, the
+error of the top 1 % of pixels and the mean ratio. ``--budget-ms`` and ``--progressive`` make the
+session as the viewport makes it (a frame budget, the progressive start and its records a frame).
+The reference is cached in out/display_filter/.
 """
 import argparse
 import os
@@ -28,6 +31,9 @@ def main():
     p.add_argument("--method", default="ilv", choices=("rc", "ilv"))
     p.add_argument("--reference-samples", type=int, default=1024)
     p.add_argument("--out", default=os.path.join(ROOT, "out", "display_filter"))
+    p.add_argument("--switch", default="display_filter", choices=("display_filter", "surface_filter"))
+    p.add_argument("--budget-ms", type=float, default=None)
+    p.add_argument("--progressive", action="store_true")
     args = p.parse_args()
     import bpy  # noqa: PLC0415
 
@@ -38,6 +44,7 @@ def main():
     from ilv_engine.camera import orbit_cameras  # noqa: PLC0415
     from ilv_engine.session import ViewportSession  # noqa: PLC0415
     from orbit_table import cycles_view  # noqa: PLC0415
+    from ilv_engine.blender.viewport import VIEWPORT_RECORDS_PER_FRAME  # noqa: PLC0415
 
     os.makedirs(args.out, exist_ok=True)
     res = (args.resolution, args.resolution)
@@ -51,8 +58,10 @@ def main():
         cycles_view(args.scene, res, cams[-1], args.reference_samples, ref_path)
     ref = read_rgb(ref_path)
     for on in (False, True):
-        s = ViewportSession(model, st, args.method, ilv, fraction=0.08, seed=0)
-        s.display_filter = on
+        s = ViewportSession(model, st, args.method, ilv, fraction=0.08, seed=0, budget_ms=args.budget_ms,
+                            progressive=args.progressive,
+                            records_per_frame=VIEWPORT_RECORDS_PER_FRAME if args.progressive else None)
+        setattr(s, args.switch, on)
         ms = []
         for cam in cams:
             r = s.step(cam)
@@ -60,7 +69,8 @@ def main():
         s.close()
         e = ((r.image - ref) ** 2 / (ref ** 2 + 0.01)).mean(axis=2).ravel()
         top = np.sort(e)[::-1][: len(e) // 100].sum() / e.sum()
-        print(f"{args.scene} {args.method} {args.resolution}^2, display filter {'on ' if on else 'off'}: last frame "
+        print(f"{args.scene} {args.method} {args.resolution}^2, {args.switch.replace('_', ' ')} "
+              f"{'on ' if on else 'off'}: last frame "
               f"relMSE {e.mean():.4f} (top 1 % of pixels: {100 * top:.0f} % of it), mean ratio "
               f"{r.image.mean() / ref.mean():.4f}, next frames median {np.median(ms[1:]):.0f} ms", flush=True)
 

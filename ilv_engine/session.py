@@ -39,7 +39,7 @@ from .render_cache.gbuffer import keep_visible, primary_gbuffer
 from .render_cache.holes import fill_holes
 from .render_cache.points import PointCache, relative_change
 from .render_cache.priority import choose_samples, priority_image, specular_priority
-from .render_cache.reconstruction import pixel_filter, surface_filter
+from .render_cache.reconstruction import pixel_filter, sparse_reach, surface_filter
 from .render_cache.reproject import reproject
 from .render_cache.samples import SHADE_CHUNK, occluded, sample_count, shade_samples, store_samples, unfilled_first
 from .settings import RenderSettings
@@ -463,7 +463,9 @@ class ViewportSession:
             P = self.points
             slot = np.maximum(point, 0)
             count = np.where(point >= 0, P.samples[slot], 0)
-            image = surface_filter(image, count, surface, (point >= 0) & P.delta[slot], self._threads)
+            radius, sigma = sparse_reach((point >= 0).mean())
+            image = surface_filter(image, count, surface, (point >= 0) & P.delta[slot], self._threads,
+                                   radius=radius, sigma=sigma)
         if not self.display_filter:
             return image
         return pixel_filter(image, self.settings.filter_width, self.settings.filter_type, offset)

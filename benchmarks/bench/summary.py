@@ -188,6 +188,18 @@ def stability_markdown(data):
     return "\n".join(lines) + "\n"
 
 
+def _at_ilv_ms(v):
+    """The "at the ILV's ms" cells of a budget's row: the better Cycles at the ILV's frame time, the ratios."""
+    a = v.get("at_ilv_ms")
+    if not a or not a.get("cycles_best"):
+        return "- | -"
+    c, r = a[a["cycles_best"]], a.get("ratios", {})
+    name = "+ OIDN" if a["cycles_best"] == "cycles_oidn" else "plain"
+    return (f"{name} /{c['divider']} at {a['budget_ms']:.0f} ms: {_f(c.get('relmse_mean'), '{:.4f}')} / "
+            f"{_f(c.get('flip_mean'), '{:.3f}')} | {_f(r.get('relmse_mean'), '{:.2f}')} / "
+            f"{_f(r.get('flip_mean'), '{:.2f}')}")
+
+
 def viewport_markdown(data):
     """The viewport part's tables ("" when it did not run): per scene, resolution and budget the orbit's mean
     errors beside Cycles at that budget, then the time to relMSE 0.01 / 0.003 after the stop, then memory."""
@@ -211,10 +223,12 @@ def viewport_markdown(data):
              f"{s['reference_every']} frames and at the last against Cycles {s['reference_samples']} spp of each view. "
              "Cycles: 1 sample at the resolution divider whose render (less a bpy call's fixed cost) fits the "
              "budget, upscaled bilinearly; + OIDN where the denoised render fits. Ratio = ILV / the better Cycles "
-             "(targets: relMSE <= 0.5, FLIP < 1).", "",
+             "(targets: relMSE <= 0.5, FLIP < 1). Where the ILV's frames (median after the first) took longer than "
+             "the budget, the last columns give the better Cycles at that time and the ratio to it.", "",
              "| scene | size | budget | ILV ms (median) | ILV relMSE / FLIP | Cycles /div (render ms) | "
-             "Cycles relMSE / FLIP | + OIDN /div | + OIDN relMSE / FLIP | ratio relMSE / FLIP |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "Cycles relMSE / FLIP | + OIDN /div | + OIDN relMSE / FLIP | ratio relMSE / FLIP | "
+             "at the ILV's ms: Cycles relMSE / FLIP | ratio |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, e in vp["scenes"].items():
         for key, run in e["runs"].items():
             for b, v in run["budgets"].items():
@@ -227,7 +241,8 @@ def viewport_markdown(data):
                     + (f"/{d['divider']} ({_f(d['render_ms'], '{:.0f}')})" if d else "-") + " | "
                     + (f"{cyc(v, 'cycles_oidn', 'relmse_mean', f4)} / {cyc(v, 'cycles_oidn', 'flip_mean', f3)}"
                        if d and d.get("frames") else cyc(v, "cycles_oidn", "relmse_mean", f4)) + " | "
-                    f"{_f(r.get('relmse_mean'), '{:.2f}')} / {_f(r.get('flip_mean'), '{:.2f}')} |")
+                    f"{_f(r.get('relmse_mean'), '{:.2f}')} / {_f(r.get('flip_mean'), '{:.2f}')} | "
+                    + _at_ilv_ms(v) + " |")
     lines += ["", f"After the camera stops ({s['still_s']:g} s; the ILV refining the last view at each budget, "
               "denoised as the viewport does it, its clock counting steps and denoising; Cycles' progressive render "
               "at 1, 2, 4 ... samples, each a whole timed render): time to relMSE 0.01 / 0.003 (- : not within the "

@@ -269,10 +269,11 @@ def _ratio(a, b):
 
 def _budget_run(ctx, budget_ms, cycles_runs):
     """The figures of one frame budget: the ILV orbit and still view, Cycles' two configurations (frames
-    memoised in ``cycles_runs`` by divider and denoise: budgets that choose the same render share them)."""
+    memoised in ``cycles_runs`` by divider and denoise: budgets that choose the same render share them) at
+    the budget and, where the ILV's frames took longer (its median after the first), at that time
+    (``at_ilv_ms``)."""
     (scene, model, cams, refs, ref_frames, tmp, st, ilv, timing, oidn, still_s, denoise_api, log,
      label) = ctx
-    w, h = cams[0].width, cams[0].height
     session = _session(model, st, ilv, budget_ms)
     try:
         pts, shots = _ilv_orbit(session, cams, set(ref_frames))
@@ -285,6 +286,31 @@ def _budget_run(ctx, budget_ms, cycles_runs):
     ilv = {"frames": pts, **_curve_figures(pts, ref_frames), "ms_median_next": median([p["ms"] for p in pts[1:]]),
            "records": pts[-1]["records"]}
     out = {"budget_ms": budget_ms, "ilv": ilv}
+    out.update(_cycles_at(ctx, budget_ms, ilv, cycles_runs))
+    # the same at the ILV's own frame time where its frames overran the budget: Cycles given as long a frame
+    spent = ilv["ms_median_next"]
+    if spent is not None and spent > budget_ms:
+        out["at_ilv_ms"] = {"budget_ms": spent, **_cycles_at(ctx, spent, ilv, cycles_runs)}
+    still = {"steps": steps, "messages": messages,
+             "ilv": [{"seconds": t, "step": k, **errors(img, ref_last)} for t, k, img in shots_still],
+             "ilv_oidn": [{"seconds": t, "step": k, **errors(img, ref_last)} for t, k, img in den_still]}
+    if denoise_api[0] is None:
+        still["denoise_note"] = denoise_api[2]
+    still["time_to"] = {m: {str(thr): time_to(still[m], thr) for thr in THRESHOLDS} for m in ("ilv", "ilv_oidn")}
+    out["still"] = still
+    log(f"{label} {budget_ms} ms: ilv median {ilv['ms_median']:.0f} ms relMSE {ilv['relmse_mean']:.4f}"
+        + "".join(f", {k} /{out[k]['divider']} relMSE {out[k]['relmse_mean']:.4f}" for k in ("cycles", "cycles_oidn")
+                  if out.get(k, {}).get("frames"))
+        + f"; still {steps} steps, {len(den_still)} denoised, to 0.01: {still['time_to']['ilv']['0.01']}")
+    return out
+
+
+def _cycles_at(ctx, budget_ms, ilv, cycles_runs):
+    """Cycles' two configurations at ``budget_ms`` (frames memoised in ``cycles_runs`` by divider and
+    denoise), the better one that fits and the ILV's ratios to it."""
+    (scene, _model, cams, refs, ref_frames, tmp, _st, _ilv, timing, oidn, *_rest) = ctx
+    w, h = cams[0].width, cams[0].height
+    out = {}
     for key, denoise in (("cycles", False), ("cycles_oidn", True)):
         if denoise and not oidn:
             continue
@@ -305,16 +331,6 @@ def _budget_run(ctx, budget_ms, cycles_runs):
     if best:
         out["ratios"] = {"relmse_mean": _ratio(ilv["relmse_mean"], out[best]["relmse_mean"]),
                          "flip_mean": _ratio(ilv["flip_mean"], out[best]["flip_mean"])}
-    still = {"steps": steps, "messages": messages,
-             "ilv": [{"seconds": t, "step": k, **errors(img, ref_last)} for t, k, img in shots_still],
-             "ilv_oidn": [{"seconds": t, "step": k, **errors(img, ref_last)} for t, k, img in den_still]}
-    if denoise_api[0] is None:
-        still["denoise_note"] = denoise_api[2]
-    still["time_to"] = {m: {str(thr): time_to(still[m], thr) for thr in THRESHOLDS} for m in ("ilv", "ilv_oidn")}
-    out["still"] = still
-    log(f"{label} {budget_ms} ms: ilv median {ilv['ms_median']:.0f} ms relMSE {ilv['relmse_mean']:.4f}"
-        + "".join(f", {k} /{out[k]['divider']} relMSE {out[k]['relmse_mean']:.4f}" for k in run)
-        + f"; still {steps} steps, {len(den_still)} denoised, to 0.01: {still['time_to']['ilv']['0.01']}")
     return out
 
 

@@ -24,7 +24,8 @@ samples takes the sample-count-weighted mean of the pixels within ``RADIUS`` tha
 a crease or another object), with a Gaussian whose width falls from ``SIGMA`` pixels for one sample
 to 0 at ``TARGET``: the cross-bilateral filter of a G-buffer (Eisemann & Durand 2004; SVGF's edge
 stopping, Schied et al. 2017, with the count in place of the variance), so what is well sampled is
-shown as it is and a still view converges to the F12 image as before.
+shown as it is and a still view converges to the F12 image as before. A sparse frame (the progressive
+first picture: 8 % of the pixels) spreads its samples as far as they lie apart (``sparse_reach``).
 
 Kernels (``jit``); their numpy definitions (shifted sums) are the test oracles
 ``tests/core/oracles/render_cache.py``.
@@ -48,6 +49,7 @@ TARGET = 16
 RADIUS = 3
 SIGMA = 2.0
 HOLE_WEIGHT = 0.25
+SPARSE_SIGMA = 5.0  # the widest Gaussian ``sparse_reach`` gives a sparse frame's pixels (radius 8)
 SAME_NORMAL = 0.9   # as holes.SAME_NORMAL
 SAME_PLANE = 0.01   # as gbuffer.SAME_PLANE
 
@@ -231,6 +233,16 @@ def _border_norm(taps, n):
                 v += taps[r + k]
         out[i] = v
     return out
+
+
+def sparse_reach(density):
+    """(radius, sigma) of ``surface_filter`` for a frame whose pixels hold a point at ``density`` (the
+    share of them): the Gaussian at one sample at least as wide as the points' spacing, 1 / sqrt(density)
+    pixels (a sparse frame: the progressive first picture holds 8 % of its pixels, 3.5 px apart), at most
+    ``SPARSE_SIGMA``; the radius 1.5 of it (``RADIUS`` and ``SIGMA`` for a frame of points everywhere)."""
+    density = float(density) if density == density else 1.0  # (nan: no pixel)
+    sigma = min(max(SIGMA, 1.0 / np.sqrt(max(density, 1e-6))), SPARSE_SIGMA)
+    return max(RADIUS, int(np.ceil(1.5 * sigma))), float(sigma)
 
 
 def surface_filter(image, count, surface, keep=None, threads=1, target=TARGET, radius=RADIUS, sigma=SIGMA):

@@ -377,3 +377,28 @@ def test_surface_filter_edge_cases(view):
     one = surface_filter(np.full((1, 1, 3), 2.0, np.float32), np.ones((1, 1), np.int32),
                          primary_gbuffer(view.ctx, tiny, view.scene.object_index))
     np.testing.assert_array_equal(one, np.full((1, 1, 3), 2.0, np.float32))
+
+
+def test_a_sparse_frame_spreads_its_samples_as_far_as_they_lie_apart(view):
+    """``sparse_reach``: the progressive first picture's points are 8 % of the pixels, 3.5 px apart; the
+    default reach (2 px at one sample) leaves most holes to one neighbour's noise, the sparse reach
+    averages several."""
+    from ilv_engine.render_cache.reconstruction import RADIUS, SIGMA, sparse_reach, surface_filter
+
+    assert sparse_reach(1.0) == (RADIUS, SIGMA) and sparse_reach(0.9) == (RADIUS, SIGMA)
+    r, s = sparse_reach(0.08)
+    assert s == pytest.approx(1 / np.sqrt(0.08)) and r == 6
+    assert sparse_reach(0.0) == (8, 5.0) and sparse_reach(float("nan")) == (RADIUS, SIGMA)
+    rng = np.random.default_rng(8)
+    img, _ = noisy_view(view, rng)
+    count = (rng.random((N, N)) < 0.08).astype(np.int32)  # the sampled pixels; the rest holes (weight 0.25)
+    gb = primary_gbuffer(view.ctx, view.camera, view.scene.object_index)
+    surf = np.isfinite(gb.depth)
+
+    def error(out):
+        return float(np.mean((out[surf] / view.color[surf] - 1) ** 2))
+
+    near = error(surface_filter(img, count, gb))
+    r, s = sparse_reach((count > 0).mean())
+    far = error(surface_filter(img, count, gb, radius=r, sigma=s))
+    assert far < 0.6 * near, (far, near)
