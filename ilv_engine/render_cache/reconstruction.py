@@ -23,8 +23,9 @@ samples takes the sample-count-weighted mean of the pixels within ``RADIUS`` tha
 (the G-buffer's object, normal and tangent plane, as the hole fill's test: never across a silhouette,
 a crease or another object), with a Gaussian whose width falls from ``SIGMA`` pixels for one sample
 to 0 at ``TARGET``: the cross-bilateral filter of a G-buffer (Eisemann & Durand 2004; SVGF's edge
-stopping, Schied et al. 2017, with the count in place of the variance), so what is well sampled is
-shown as it is and a still view converges to the F12 image as before. A sparse frame (the progressive
+stopping, Schied et al. 2017, with the count in place of the variance), separable (rows, then
+columns, as Pham & van Vliet 2005 separate the bilateral filter: the square window cost 145 ms a
+moving frame at 512 x 512), so what is well sampled is shown as it is and a still view converges to the F12 image as before. A sparse frame (the progressive
 first picture: 8 % of the pixels) spreads its samples as far as they lie apart (``sparse_reach``).
 
 Kernels (``jit``); their numpy definitions (shifted sums) are the test oracles
@@ -248,10 +249,13 @@ def sparse_reach(density):
 def surface_filter(image, count, surface, keep=None, threads=1, target=TARGET, radius=RADIUS, sigma=SIGMA):
     """``image`` (H, W, 3) with each pixel of fewer than ``target`` samples (``count``, (H, W); 0: a
     filled hole) replaced by the count-weighted Gaussian mean of the pixels within ``radius`` on its
-    surface (``surface``: the frame's ``gbuffer.primary_gbuffer``; module docstring). ``keep`` ((H, W)
-    bool, optional): pixels shown as they are and left out of the others' means (mirrors and glass,
-    whose neighbours show other things). Background pixels are kept. A ``count`` or ``surface`` of
-    another shape: ``image`` unchanged (logged)."""
+    surface (``surface``: the frame's ``gbuffer.primary_gbuffer``; module docstring), in two passes
+    (rows, then columns: each pixel's row sum over its own surface with its own width, then the
+    column sum of those; a separable cross-bilateral filter, 2 (2 radius + 1) taps a pixel where the
+    square window takes (2 radius + 1)^2). ``keep`` ((H, W) bool, optional): pixels shown as they
+    are and left out of the others' means (mirrors and glass, whose neighbours show other things).
+    Background pixels are kept. A ``count`` or ``surface`` of another shape: ``image`` unchanged
+    (logged)."""
     img = np.ascontiguousarray(image, np.float32)
     H, W = img.shape[:2]
     if np.shape(count) != (H, W) or surface.depth.shape != (H, W):
@@ -259,34 +263,87 @@ def surface_filter(image, count, surface, keep=None, threads=1, target=TARGET, r
                     np.shape(count), surface.depth.shape, W, H)
         return image
     keep = np.zeros((H, W), np.bool_) if keep is None else np.ascontiguousarray(keep, np.bool_)
+    count = np.ascontiguousarray(count, np.int32)
+    gauss = _gaussians(int(target), int(radius), float(sigma))
+    rows = np.empty((H, W, 4), np.float32)  # the row pass: colour sum and weight
     out = np.empty_like(img)
-    args = (img, np.ascontiguousarray(count, np.int32), keep, surface.depth, surface.normal, surface.object,
-            surface.position, _gaussians(int(target), int(radius), float(sigma)), np.float32(HOLE_WEIGHT),
-            np.float32(SAME_NORMAL), np.float32(SAME_PLANE), out)
+    geo = (surface.depth, surface.normal, surface.object, surface.position, np.float32(SAME_NORMAL),
+           np.float32(SAME_PLANE))
     bands = max(1, min(4 * max(int(threads), 1), H))
-    jit.in_turns(lambda k, t: _surface_filter_kernel(*args, k * H // bands, (k + 1) * H // bands), bands, threads)
+    jit.in_turns(lambda k, t: _surface_rows_kernel(img, count, keep, *geo, gauss, np.float32(HOLE_WEIGHT), rows,
+                                                   k * H // bands, (k + 1) * H // bands), bands, threads)
+    jit.in_turns(lambda k, t: _surface_columns_kernel(img, count, keep, *geo, gauss, rows, out,
+                                                      k * H // bands, (k + 1) * H // bands), bands, threads)
     return out
 
 
-@lru_cache(maxsize=8)
+@lru_cache(maxsize=64)
 def _gaussians(target, radius, sigma):
-    """(target, 2 radius + 1, 2 radius + 1) float32: the filter's Gaussian for a pixel of n samples
-    (n = 0 as 1), of width sigma sqrt((target / n - 1) / (target - 1)) pixels (0 at ``target``)."""
+    """(target, 2 radius + 1) float32: the filter's 1D Gaussian for a pixel of n samples (n = 0 as 1),
+    of width sigma sqrt((target / n - 1) / (target - 1)) pixels (0 at ``target``); below 1e-4: 0."""
     d = np.arange(-radius, radius + 1, dtype=np.float64)
-    r2 = d[:, None] ** 2 + d[None, :] ** 2
     n = np.maximum(np.arange(target, dtype=np.float64), 1.0)
     s2 = sigma ** 2 * np.maximum(target / n - 1.0, 0.0) / max(target - 1.0, 1.0)
-    with np.errstate(divide="ignore"):
-        g = np.exp(-0.5 * r2[None] / np.maximum(s2, 1e-30)[:, None, None])
+    g = np.exp(-0.5 * d[None] ** 2 / np.maximum(s2, 1e-30)[:, None])
+    g[g < 1e-4] = 0.0
     g = g.astype(np.float32)
     g.flags.writeable = False
     return g
 
 
 @jit.kernel
-def _surface_filter_kernel(img, count, keep, depth, normal, obj, position, gauss, hole_weight, same_normal,
-                           same_plane, out, y0, y1):
-    """Rows ``y0`` to ``y1`` of ``surface_filter`` (``gauss``: ``_gaussians``)."""
+def _surface_rows_kernel(img, count, keep, depth, normal, obj, position, same_normal, same_plane, gauss, hole_weight,
+                         rows, y0, y1):
+    """Rows ``y0`` to ``y1`` of ``surface_filter``'s row pass: each surface pixel's count-weighted sum over
+    the pixels of its row on its surface, with its own width (``gauss``: ``_gaussians``). A pixel q is
+    on p's surface where it shows p's object, its normal is within acos(same_normal) of p's and its hit
+    within same_plane x p's depth of p's tangent plane (written out here and in the column pass: a
+    helper taking the arrays cost numba's reference counting at every call, 3x the pass)."""
+    W = count.shape[1]
+    target = gauss.shape[0]
+    radius = gauss.shape[1] // 2
+    for y in range(y0, y1):
+        for x in range(W):
+            rows[y, x, 0] = rows[y, x, 1] = rows[y, x, 2] = rows[y, x, 3] = np.float32(0.0)
+            d = depth[y, x]
+            if keep[y, x] or not d < np.inf:
+                continue
+            c0 = count[y, x]
+            if c0 >= target:  # (its own value: the column pass of its neighbours reads it)
+                w = np.float32(c0)
+                rows[y, x, 0], rows[y, x, 1], rows[y, x, 2], rows[y, x, 3] = (w * img[y, x, 0], w * img[y, x, 1],
+                                                                              w * img[y, x, 2], w)
+                continue
+            o = obj[y, x]
+            mx, my, mz = normal[y, x, 0], normal[y, x, 1], normal[y, x, 2]
+            h = mx * position[y, x, 0] + my * position[y, x, 1] + mz * position[y, x, 2]
+            limit = same_plane * d
+            r = g = b = den = np.float32(0.0)
+            for xx in range(max(x - radius, 0), min(x + radius + 1, W)):
+                w = gauss[c0, xx - x + radius]
+                if w == 0 or keep[y, xx]:
+                    continue
+                if xx != x:
+                    if obj[y, xx] != o or not depth[y, xx] < np.inf:
+                        continue
+                    if mx * normal[y, xx, 0] + my * normal[y, xx, 1] + mz * normal[y, xx, 2] < same_normal:
+                        continue
+                    if abs(mx * position[y, xx, 0] + my * position[y, xx, 1] + mz * position[y, xx, 2] - h) > limit:
+                        continue
+                c = count[y, xx]
+                w *= np.float32(c) if c > 0 else hole_weight
+                r += w * img[y, xx, 0]
+                g += w * img[y, xx, 1]
+                b += w * img[y, xx, 2]
+                den += w
+            rows[y, x, 0], rows[y, x, 1], rows[y, x, 2], rows[y, x, 3] = r, g, b, den
+
+
+@jit.kernel
+def _surface_columns_kernel(img, count, keep, depth, normal, obj, position, same_normal, same_plane, gauss, rows,
+                            out, y0, y1):
+    """Rows ``y0`` to ``y1`` of ``surface_filter``'s column pass: each pixel of fewer than the target's
+    samples, the sum of the row pass over the pixels of its column on its surface, with its width."""
     H, W = count.shape
     target = gauss.shape[0]
     radius = gauss.shape[1] // 2
@@ -297,29 +354,26 @@ def _surface_filter_kernel(img, count, keep, depth, normal, obj, position, gauss
             if n >= target or keep[y, x] or not d < np.inf:
                 out[y, x, 0], out[y, x, 1], out[y, x, 2] = img[y, x, 0], img[y, x, 1], img[y, x, 2]
                 continue
-            mx, my, mz = normal[y, x, 0], normal[y, x, 1], normal[y, x, 2]
-            px, py, pz = position[y, x, 0], position[y, x, 1], position[y, x, 2]
             o = obj[y, x]
+            mx, my, mz = normal[y, x, 0], normal[y, x, 1], normal[y, x, 2]
+            h = mx * position[y, x, 0] + my * position[y, x, 1] + mz * position[y, x, 2]
             limit = same_plane * d
             r = g = b = den = np.float32(0.0)
             for yy in range(max(y - radius, 0), min(y + radius + 1, H)):
-                gy = yy - y + radius
-                for xx in range(max(x - radius, 0), min(x + radius + 1, W)):
-                    w = gauss[n, gy, xx - x + radius]
-                    if w < np.float32(1e-4) or keep[yy, xx] or obj[yy, xx] != o or not depth[yy, xx] < np.inf:
+                w = gauss[n, yy - y + radius]
+                if w == 0 or keep[yy, x]:
+                    continue
+                if yy != y:
+                    if obj[yy, x] != o or not depth[yy, x] < np.inf:
                         continue
-                    if mx * normal[yy, xx, 0] + my * normal[yy, xx, 1] + mz * normal[yy, xx, 2] < same_normal:
+                    if mx * normal[yy, x, 0] + my * normal[yy, x, 1] + mz * normal[yy, x, 2] < same_normal:
                         continue
-                    plane = (mx * (position[yy, xx, 0] - px) + my * (position[yy, xx, 1] - py)
-                             + mz * (position[yy, xx, 2] - pz))
-                    if abs(plane) > limit:
+                    if abs(mx * position[yy, x, 0] + my * position[yy, x, 1] + mz * position[yy, x, 2] - h) > limit:
                         continue
-                    c = count[yy, xx]
-                    w *= np.float32(c) if c > 0 else hole_weight
-                    r += w * img[yy, xx, 0]
-                    g += w * img[yy, xx, 1]
-                    b += w * img[yy, xx, 2]
-                    den += w
+                r += w * rows[yy, x, 0]
+                g += w * rows[yy, x, 1]
+                b += w * rows[yy, x, 2]
+                den += w * rows[yy, x, 3]
             if den > 0:
                 out[y, x, 0], out[y, x, 1], out[y, x, 2] = r / den, g / den, b / den
             else:

@@ -607,7 +607,8 @@ def grow_older(points, slots=None, amount=1):
 
 def surface_filter(image, count, surface, keep=None, target=16, radius=3, sigma=2.0, hole_weight=0.25,
                    same_normal=0.9, same_plane=0.01):
-    """``reconstruction.surface_filter`` as sums over shifted images (float64)."""
+    """``reconstruction.surface_filter`` as sums over shifted images (float64): the row pass, then the
+    column pass, each with the width of the pixel its sum is centred on."""
     img = np.asarray(image, np.float64)
     H, W = count.shape
     keep = np.zeros((H, W), bool) if keep is None else np.asarray(keep, bool)
@@ -617,27 +618,37 @@ def surface_filter(image, count, surface, keep=None, target=16, radius=3, sigma=
     pos = surface.position.astype(np.float64)
     m = np.maximum(n, 1).astype(np.float64)
     s2 = sigma ** 2 * np.maximum(target / m - 1.0, 0.0) / (target - 1.0)
-    num = np.zeros((H, W, 3))
-    den = np.zeros((H, W))
+    low = n < target
     sample_weight = np.where(n > 0, n, hole_weight).astype(np.float64)
+
+    def weight(k):  # the 1D Gaussian at offset k of each pixel (1 at 0 for a pixel of target samples or more)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            g = np.exp(-0.5 * k * k / np.maximum(s2, 1e-30))
+        g = np.where(g < 1e-4, 0.0, g).astype(np.float32).astype(np.float64)
+        return np.where(low, g, 1.0 if k == 0 else 0.0)
+
+    def on_surface(dy, dx):
+        q_obj = _shifted(surface.object, dy, dx, -2)
+        q_d = _shifted(d, dy, dx, np.inf)
+        q_n = _shifted(nrm, dy, dx, 0.0)
+        q_p = _shifted(pos, dy, dx, 0.0)
+        plane = np.abs(np.einsum("ijk,ijk->ij", nrm, q_p - pos))
+        same = ((q_obj == surface.object) & np.isfinite(q_d) & (np.einsum("ijk,ijk->ij", nrm, q_n) >= same_normal)
+                & (plane <= same_plane * d))
+        return same | ((dy == 0) & (dx == 0))
+
+    surf = ~keep & np.isfinite(d)
+    rows = np.zeros((H, W, 4))
+    for dx in range(-radius, radius + 1):
+        w = weight(dx) * on_surface(0, dx) * ~_shifted(keep, 0, dx, True) * _shifted(sample_weight, 0, dx, 0.0)
+        w = np.where(surf, w, 0.0)
+        rows[..., :3] += w[..., None] * _shifted(img, 0, dx, 0.0)
+        rows[..., 3] += w
+    num = np.zeros((H, W, 4))
     for dy in range(-radius, radius + 1):
-        for dx in range(-radius, radius + 1):
-            q_keep = _shifted(keep, dy, dx, True)
-            q_obj = _shifted(surface.object, dy, dx, -2)
-            q_d = _shifted(d, dy, dx, np.inf)
-            q_n = _shifted(nrm, dy, dx, 0.0)
-            q_p = _shifted(pos, dy, dx, 0.0)
-            q_c = _shifted(img, dy, dx, 0.0)
-            q_w = _shifted(sample_weight, dy, dx, 0.0)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                g = np.exp(-0.5 * (dy * dy + dx * dx) / np.maximum(s2, 1e-30))
-            plane = np.abs(np.einsum("ijk,ijk->ij", nrm, q_p - pos))
-            ok = (~q_keep & (q_obj == surface.object) & np.isfinite(q_d) & (g >= 1e-4)
-                  & (np.einsum("ijk,ijk->ij", nrm, q_n) >= same_normal) & (plane <= same_plane * d))
-            w = np.where(ok, g * q_w, 0.0)
-            num += w[..., None] * q_c
-            den += w
+        w = weight(dy) * on_surface(dy, 0) * ~_shifted(keep, dy, 0, True)
+        num += w[..., None] * _shifted(rows, dy, 0, 0.0)
     out = img.copy()
-    filt = (n < target) & ~keep & np.isfinite(d) & (den > 0)
-    out[filt] = num[filt] / den[filt, None]
+    filt = low & surf & (num[..., 3] > 0)
+    out[filt] = num[filt, :3] / num[filt, 3:4]
     return out
