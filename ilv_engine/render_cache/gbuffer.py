@@ -28,6 +28,8 @@ import numpy as np
 
 from .. import jit
 from ..camera import generate_rays, inverse4, project
+from .points import MAX_AGE
+from .reproject import _empty_culled_kernel
 
 log = logging.getLogger("ilv_preview")
 
@@ -158,10 +160,13 @@ def keep_visible(frame, surface, points, same_plane=SAME_PLANE):
         frame.offset = np.full((H, W, 2), 0.5, np.float32)
     if frame.variance is None:
         frame.variance = np.full((H, W), -1.0, np.float32)  # (unknown)
-    return int(_keep_visible_kernel(frame.point, frame.depth, frame.color, frame.age, frame.weight, frame.change,
-                                    frame.offset, frame.variance, points.object, points.normal, points.position,
-                                    surface.depth, surface.normal, surface.object, surface.position,
-                                    np.float32(same_plane), np.uint8(255)))
+    off = np.zeros((H, W), np.bool_)
+    emptied = int(_off_surface_kernel(frame.point, points.object, points.normal, points.position, surface.depth,
+                                      surface.normal, surface.object, surface.position, np.float32(same_plane), off))
+    if emptied:  # (emptied as reproject empties culled pixels)
+        _empty_culled_kernel(frame.point, frame.depth, off, frame.color, frame.age, frame.weight, frame.change,
+                             frame.offset, frame.variance, np.uint8(MAX_AGE), 0, H)
+    return emptied
 
 
 @jit.kernel
@@ -206,12 +211,11 @@ def _gbuffer_kernel(o, d, t, prim, tri_ng, object_index, vz, depth, normal, obj,
 
 
 @jit.kernel
-def _keep_visible_kernel(point, fdepth, color, age, weight, change, offset, variance, p_obj, p_nrm, p_pos,
-                         s_depth, s_nrm, s_obj, s_pos, same_plane, max_age):
-    """``keep_visible``: the pixels emptied as ``reproject`` empties culled ones; returns their count."""
+def _off_surface_kernel(point, p_obj, p_nrm, p_pos, s_depth, s_nrm, s_obj, s_pos, same_plane, off):
+    """``keep_visible``'s test: ``off`` set where the pixel's point does not lie on its surface; returns
+    their count."""
     H, W = point.shape
-    zero = np.float32(0.0)
-    emptied = 0
+    count = 0
     for y in range(H):
         for x in range(W):
             s = point[y, x]
@@ -230,12 +234,6 @@ def _keep_visible_kernel(point, fdepth, color, age, weight, change, offset, vari
                          + mz * (p_pos[s, 2] - s_pos[y, x, 2]))
                 ok = facing > 0 and abs(plane) <= same_plane * s_depth[y, x]
             if not ok:
-                point[y, x] = -1
-                fdepth[y, x] = np.inf
-                color[y, x, 0], color[y, x, 1], color[y, x, 2] = zero, zero, zero
-                age[y, x] = max_age
-                weight[y, x], change[y, x] = zero, zero
-                offset[y, x, 0], offset[y, x, 1] = np.float32(0.5), np.float32(0.5)
-                variance[y, x] = np.float32(-1.0)
-                emptied += 1
-    return emptied
+                off[y, x] = True
+                count += 1
+    return count
