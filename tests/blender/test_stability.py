@@ -42,6 +42,17 @@ orbit relMSE means, emissive_mesh's fell (rc 1.79 -> 0.91, ilv 1.95 -> 1.42), sm
 1.05: one ILV lookup of frame 2 returned 12.2 where Cycles shows 0.3, W 0.25, and that point stayed in view
 for frame 3); before, the same kind of outlier fell on the rc orbit instead. Its relMSE bound would no longer catch
 the break above there (not re-run); its HDR-FLIP and flicker bounds are as tight as before.
+
+Re-measured for issue 14's G-buffer (points shown only on their pixel's primary hit) and surface filter
+(few-sample pixels spread over their own surface): the orbits' flicker ratio fell on most cases (rc:
+thin_wall 1.39 -> 0.64, glossy_floor 3.14 -> 1.27, zoom 2.41 -> 1.08, sun_window 3.23 -> 1.56), zoom's ilv
+relMSE 0.94 -> 0.041 and emissive_mesh's rc 0.91 -> 0.28; three cases rose, where the filter spreads light
+across a sharp shading edge on one surface (it has no range term): sun_window (rc 0.33 -> 1.46, ilv
+0.46 -> 1.51: the sunlit patch's edge on the floor), small_source (rc 0.79 -> 2.41, ilv 0.39 -> 1.66) and
+crevice (rc 0.019 -> 0.035, ilv 0.020 -> 0.043). With the filter off sun_window's were rc 0.25 and ilv
+0.18; a luminance edge stop (a 3:1 ratio) brought them to 0.69 and 0.62 but took the filter's gain on
+Cornell Box 1 (an orbit at 33 ms, 256 x 256, relMSE 0.029 -> 0.066): not kept. A range term fitted to the
+samples' variance is the open fix.
 """
 from __future__ import annotations
 
@@ -95,12 +106,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.151,  # measured 0.1205
         'orbit_rt_flip_mean': 0.312,  # measured 0.24781
         'orbit_rt_flicker_ratio': 5.45,  # measured 4.3138
-        'orbit_rc_relmse_mean': 0.0671,  # measured 0.053466
-        'orbit_rc_flip_mean': 0.276,  # measured 0.21857
-        'orbit_rc_flicker_ratio': 1.79,  # measured 1.386
-        'orbit_ilv_relmse_mean': 0.055,  # measured 0.043764
-        'orbit_ilv_flip_mean': 0.261,  # measured 0.20651
-        'orbit_ilv_flicker_ratio': 0.666,  # measured 0.49246
+        'orbit_rc_relmse_mean': 0.0595,  # measured 0.047383
+        'orbit_rc_flip_mean': 0.293,  # measured 0.23228
+        'orbit_rc_flicker_ratio': 0.855,  # measured 0.64331
+        'orbit_ilv_relmse_mean': 0.0587,  # measured 0.046742
+        'orbit_ilv_flip_mean': 0.265,  # measured 0.21007
+        'orbit_ilv_flicker_ratio': 0.705,  # measured 0.52365
     },
     'stress_crevice': {
         'f12_rt_relmse': 0.0335,  # measured 0.026621
@@ -114,12 +125,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.0446,  # measured 0.035493
         'orbit_rt_flip_mean': 0.0798,  # measured 0.062226
         'orbit_rt_flicker_ratio': 5.36,  # measured 4.2475
-        'orbit_rc_relmse_mean': 0.0245,  # measured 0.019412
-        'orbit_rc_flip_mean': 0.0755,  # measured 0.058722
-        'orbit_rc_flicker_ratio': 2.15,  # measured 1.6769
-        'orbit_ilv_relmse_mean': 0.0251,  # measured 0.019886
-        'orbit_ilv_flip_mean': 0.0808,  # measured 0.063038
-        'orbit_ilv_flicker_ratio': 1.48,  # measured 1.1436
+        'orbit_rc_relmse_mean': 0.0434,  # measured 0.034536
+        'orbit_rc_flip_mean': 0.113,  # measured 0.088387
+        'orbit_rc_flicker_ratio': 1.38,  # measured 1.0611
+        'orbit_ilv_relmse_mean': 0.0536,  # measured 0.0427
+        'orbit_ilv_flip_mean': 0.128,  # measured 0.10035
+        'orbit_ilv_flicker_ratio': 1.28,  # measured 0.97761
     },
     'stress_curvature': {
         'f12_rt_relmse': 0.0815,  # measured 0.064981
@@ -133,12 +144,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.116,  # measured 0.091844
         'orbit_rt_flip_mean': 0.135,  # measured 0.1057
         'orbit_rt_flicker_ratio': 3.78,  # measured 2.9816
-        'orbit_rc_relmse_mean': 0.0558,  # measured 0.044427
-        'orbit_rc_flip_mean': 0.116,  # measured 0.090895
-        'orbit_rc_flicker_ratio': 1.46,  # measured 1.1258
-        'orbit_ilv_relmse_mean': 0.0472,  # measured 0.037547
-        'orbit_ilv_flip_mean': 0.111,  # measured 0.087024
-        'orbit_ilv_flicker_ratio': 0.328,  # measured 0.22175
+        'orbit_rc_relmse_mean': 0.0466,  # measured 0.037092
+        'orbit_rc_flip_mean': 0.11,  # measured 0.086152
+        'orbit_rc_flicker_ratio': 0.591,  # measured 0.43226
+        'orbit_ilv_relmse_mean': 0.0502,  # measured 0.039948
+        'orbit_ilv_flip_mean': 0.121,  # measured 0.095151
+        'orbit_ilv_flicker_ratio': 0.263,  # measured 0.17028
     },
     'stress_glossy_floor': {
         'f12_rt_relmse': 0.0511,  # measured 0.040708
@@ -152,12 +163,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.0647,  # measured 0.051531
         'orbit_rt_flip_mean': 0.167,  # measured 0.13137
         'orbit_rt_flicker_ratio': 10.5,  # measured 8.3155
-        'orbit_rc_relmse_mean': 0.0287,  # measured 0.022739
-        'orbit_rc_flip_mean': 0.143,  # measured 0.11223
-        'orbit_rc_flicker_ratio': 3.98,  # measured 3.1437
-        'orbit_ilv_relmse_mean': 0.0259,  # measured 0.020544
-        'orbit_ilv_flip_mean': 0.145,  # measured 0.11388
-        'orbit_ilv_flicker_ratio': 3.63,  # measured 2.8587
+        'orbit_rc_relmse_mean': 0.0196,  # measured 0.015474
+        'orbit_rc_flip_mean': 0.156,  # measured 0.1229
+        'orbit_rc_flicker_ratio': 1.65,  # measured 1.2731
+        'orbit_ilv_relmse_mean': 0.0222,  # measured 0.017523
+        'orbit_ilv_flip_mean': 0.165,  # measured 0.12977
+        'orbit_ilv_flicker_ratio': 1.44,  # measured 1.1063
     },
     'stress_disocclusion': {
         'f12_rt_relmse': 0.0748,  # measured 0.059638
@@ -171,12 +182,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.0883,  # measured 0.070415
         'orbit_rt_flip_mean': 0.132,  # measured 0.10358
         'orbit_rt_flicker_ratio': 4.93,  # measured 3.9019
-        'orbit_rc_relmse_mean': 0.0375,  # measured 0.029826
-        'orbit_rc_flip_mean': 0.129,  # measured 0.10113
-        'orbit_rc_flicker_ratio': 2.1,  # measured 1.6359
-        'orbit_ilv_relmse_mean': 0.0347,  # measured 0.027537
-        'orbit_ilv_flip_mean': 0.137,  # measured 0.10759
-        'orbit_ilv_flicker_ratio': 1.74,  # measured 1.3492
+        'orbit_rc_relmse_mean': 0.0289,  # measured 0.022905
+        'orbit_rc_flip_mean': 0.123,  # measured 0.096133
+        'orbit_rc_flicker_ratio': 1.25,  # measured 0.95373
+        'orbit_ilv_relmse_mean': 0.0353,  # measured 0.028058
+        'orbit_ilv_flip_mean': 0.135,  # measured 0.10625
+        'orbit_ilv_flicker_ratio': 1.21,  # measured 0.92753
     },
     'stress_fast_orbit': {
         'f12_rt_relmse': 0.111,  # measured 0.088044
@@ -190,12 +201,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.111,  # measured 0.08825
         'orbit_rt_flip_mean': 0.191,  # measured 0.15114
         'orbit_rt_flicker_ratio': 6.03,  # measured 4.7823
-        'orbit_rc_relmse_mean': 0.0635,  # measured 0.050567
-        'orbit_rc_flip_mean': 0.18,  # measured 0.14204
-        'orbit_rc_flicker_ratio': 2.57,  # measured 2.0118
-        'orbit_ilv_relmse_mean': 0.0805,  # measured 0.064229
-        'orbit_ilv_flip_mean': 0.195,  # measured 0.15382
-        'orbit_ilv_flicker_ratio': 2.37,  # measured 1.8499
+        'orbit_rc_relmse_mean': 0.0708,  # measured 0.056434
+        'orbit_rc_flip_mean': 0.185,  # measured 0.14637
+        'orbit_rc_flicker_ratio': 1.28,  # measured 0.97935
+        'orbit_ilv_relmse_mean': 0.0803,  # measured 0.064026
+        'orbit_ilv_flip_mean': 0.197,  # measured 0.15531
+        'orbit_ilv_flicker_ratio': 1.31,  # measured 1.0074
     },
     'stress_zoom': {
         'f12_rt_relmse': 0.188,  # measured 0.15007
@@ -209,12 +220,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.296,  # measured 0.23592
         'orbit_rt_flip_mean': 0.259,  # measured 0.20536
         'orbit_rt_flicker_ratio': 7.44,  # measured 5.9077
-        'orbit_rc_relmse_mean': 0.0908,  # measured 0.072408
-        'orbit_rc_flip_mean': 0.22,  # measured 0.17434
-        'orbit_rc_flicker_ratio': 3.06,  # measured 2.4078
-        'orbit_ilv_relmse_mean': 1.18,  # measured 0.939
-        'orbit_ilv_flip_mean': 0.224,  # measured 0.17754
-        'orbit_ilv_flicker_ratio': 3.53,  # measured 2.7776
+        'orbit_rc_relmse_mean': 0.0489,  # measured 0.038944
+        'orbit_rc_flip_mean': 0.199,  # measured 0.15727
+        'orbit_rc_flicker_ratio': 1.4,  # measured 1.0753
+        'orbit_ilv_relmse_mean': 0.0517,  # measured 0.041174
+        'orbit_ilv_flip_mean': 0.213,  # measured 0.16822
+        'orbit_ilv_flicker_ratio': 1.31,  # measured 1.0014
     },
     'stress_small_source': {
         'f12_rt_relmse': 1.88,  # measured 1.4999
@@ -228,12 +239,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 2.16,  # measured 1.7264
         'orbit_rt_flip_mean': 0.696,  # measured 0.55498
         'orbit_rt_flicker_ratio': 4.8,  # measured 3.7934
-        'orbit_rc_relmse_mean': 0.986,  # measured 0.78827
-        'orbit_rc_flip_mean': 1.06,  # measured 0.84463
-        'orbit_rc_flicker_ratio': 2.42,  # measured 1.8894
-        'orbit_ilv_relmse_mean': 0.491,  # measured 0.39216
-        'orbit_ilv_flip_mean': 1.1,  # measured 0.8714
-        'orbit_ilv_flicker_ratio': 1.89,  # measured 1.4675
+        'orbit_rc_relmse_mean': 3.02,  # measured 2.4087
+        'orbit_rc_flip_mean': 1.1,  # measured 0.87244
+        'orbit_rc_flicker_ratio': 3.04,  # measured 2.388
+        'orbit_ilv_relmse_mean': 2.08,  # measured 1.6598
+        'orbit_ilv_flip_mean': 1.1,  # measured 0.87732
+        'orbit_ilv_flicker_ratio': 2.44,  # measured 1.9066
     },
     'stress_emissive_mesh': {
         'f12_rt_relmse': 0.167,  # measured 0.13289
@@ -247,12 +258,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.292,  # measured 0.23288
         'orbit_rt_flip_mean': 0.325,  # measured 0.25764
         'orbit_rt_flicker_ratio': 11.9,  # measured 9.4302
-        'orbit_rc_relmse_mean': 1.15,  # measured 0.91207
-        'orbit_rc_flip_mean': 0.282,  # measured 0.2235
-        'orbit_rc_flicker_ratio': 3.42,  # measured 2.6939
-        'orbit_ilv_relmse_mean': 1.79,  # measured 1.4244
-        'orbit_ilv_flip_mean': 0.298,  # measured 0.23625
-        'orbit_ilv_flicker_ratio': 2.21,  # measured 1.7243
+        'orbit_rc_relmse_mean': 0.347,  # measured 0.27681
+        'orbit_rc_flip_mean': 0.282,  # measured 0.2236
+        'orbit_rc_flicker_ratio': 2.0,  # measured 1.5555
+        'orbit_ilv_relmse_mean': 1.39,  # measured 1.1044
+        'orbit_ilv_flip_mean': 0.317,  # measured 0.25122
+        'orbit_ilv_flicker_ratio': 2.38,  # measured 1.8616
     },
     'stress_sun_window': {
         'f12_rt_relmse': 0.331,  # measured 0.26447
@@ -266,12 +277,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.752,  # measured 0.60103
         'orbit_rt_flip_mean': 0.47,  # measured 0.37436
         'orbit_rt_flicker_ratio': 7.47,  # measured 5.93
-        'orbit_rc_relmse_mean': 0.415,  # measured 0.33165
-        'orbit_rc_flip_mean': 0.408,  # measured 0.32447
-        'orbit_rc_flicker_ratio': 4.09,  # measured 3.2265
-        'orbit_ilv_relmse_mean': 0.573,  # measured 0.45768
-        'orbit_ilv_flip_mean': 0.42,  # measured 0.33395
-        'orbit_ilv_flicker_ratio': 3.55,  # measured 2.7987
+        'orbit_rc_relmse_mean': 1.83,  # measured 1.4635
+        'orbit_rc_flip_mean': 0.562,  # measured 0.44789
+        'orbit_rc_flicker_ratio': 2.01,  # measured 1.5649
+        'orbit_ilv_relmse_mean': 1.89,  # measured 1.5092
+        'orbit_ilv_flip_mean': 0.552,  # measured 0.43933
+        'orbit_ilv_flicker_ratio': 1.89,  # measured 1.4712
     },
 }
 
