@@ -268,26 +268,3 @@ def hidden_from(camera_eye, positions, boxes, is_ortho=False, view_dir=None):
     # the segment starts just off the point, so a point on the box's surface is not hidden by itself
     start = p + 1e-4 * (targets - p)
     return _segments_cross(start, targets, boxes, 0.0)
-
-
-def edit_region(edits, camera):
-    """(region, before) for ``reproject``'s ``suspect``: the screen rectangles (H, W) bool of the
-    boxes of recent ``edits`` ((new boxes, first view after the edit) pairs), and the first view
-    after the newest edit (older points there get a ray test); None without edits."""
-    from .camera import project  # noqa: PLC0415
-
-    if not edits:
-        return None
-    H, W = camera.height, camera.width
-    region = np.zeros((H, W), bool)
-    for boxes, _ in edits:
-        for lo, hi in boxes:
-            corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-            px, py, depth = project(camera, corners)
-            if (depth <= 0).any() or not np.isfinite(px).all():
-                region[:] = True  # the box reaches behind the camera: anywhere
-                continue
-            x0, x1 = int(np.clip(np.floor(px.min()) - 1, 0, W)), int(np.clip(np.ceil(px.max()) + 1, 0, W))
-            y0, y1 = int(np.clip(np.floor(py.min()) - 1, 0, H)), int(np.clip(np.ceil(py.max()) + 1, 0, H))
-            region[y0:y1, x0:x1] = True
-    return region, max(e[1] for e in edits)

@@ -7,7 +7,7 @@ from every point (a sparse first picture, a wide disocclusion) are filled by gro
 filled region: 7x7 box passes, each from the colours of the pass before, until every pixel
 has a colour (at most 16 passes).
 
-With the surface each hole shows (``gbuffer.hole_surfaces``: one primary ray per hole) the fill
+With the surface each hole shows (the frame's ``gbuffer.primary_gbuffer``) the fill
 never crosses surfaces (issue 14): a hole takes colour only from neighbours on its own surface,
 ``_same_surface`` (the same object, normals within acos(0.9) = 26 degrees, the depth within 5 %
 or the neighbour on the hole's tangent plane within 1 % of its depth; a background hole only from
@@ -69,52 +69,6 @@ def fill_holes(frame, surface=None, points=None):
                              np.float32(SAME_NORMAL), np.float32(SAME_DEPTH), np.float32(SAME_PLANE), unfilled)
     frame.color = color
     return frame
-
-
-def ambiguous_holes(frame, points, radius=3):
-    """(H, W) bool: the holes of ``frame`` whose surface the fill needs to know (``gbuffer.hole_surfaces``):
-    those with no point within ``radius`` (the 7x7 filter's reach: a disocclusion the fill would flood
-    from whatever lies around it), or whose window's points lie on more than one surface (objects
-    differ, depths differ by more than SAME_DEPTH of the nearest, or a normal component by more than
-    1 - SAME_NORMAL: a silhouette, a contact, a crease). A hole among points of one surface (most of
-    the scattered holes a small move leaves) is taken to lie on that surface and its ray is not
-    traced (a hole on another surface that left no point within 3 pixels, a thin object whose
-    points were all culled, is then filled from the surface around it and is not marked unfilled): measured at 512 x 512, a progressive first picture leaves 92 % of the pixels
-    empty, and tracing them all took 140-190 ms a frame."""
-    empty = frame.point < 0
-    if not empty.any():
-        return empty
-    has = ~empty
-    slot = np.where(has, frame.point, 0)
-    depth = np.where(has, frame.depth, np.nan).astype(np.float32)
-    obj = np.where(has, points.object[slot], np.iinfo(np.int32).min).astype(np.float64)
-    obj[empty] = np.nan
-    nrm = points.normal[slot].astype(np.float32)
-    nrm[empty] = np.nan
-    fields = [depth, obj] + [nrm[..., c] for c in range(3)]
-    lo = [_window(f, radius, np.fmin) for f in fields]
-    hi = [_window(f, radius, np.fmax) for f in fields]
-    with np.errstate(invalid="ignore"):
-        none = np.isnan(lo[0])
-        mixed = (hi[0] > lo[0] * (1 + SAME_DEPTH)) | (hi[1] != lo[1])
-        for c in range(3):
-            mixed |= (hi[2 + c] - lo[2 + c]) > (1 - SAME_NORMAL)
-    return empty & (none | mixed)
-
-
-def _window(a, radius, reduce):
-    """``reduce`` (np.fmin / np.fmax: NaN where all are NaN) of ``a`` over the (2 radius + 1)^2 window
-    of each pixel (separable: rows, then columns; outside the image: NaN)."""
-    H, W = a.shape
-    pad = np.full((H + 2 * radius, W + 2 * radius), np.nan, a.dtype)
-    pad[radius:radius + H, radius:radius + W] = a
-    rows = pad[:, 0:W].copy()
-    for k in range(1, 2 * radius + 1):
-        reduce(rows, pad[:, k:k + W], out=rows)
-    out = rows[0:H].copy()
-    for k in range(1, 2 * radius + 1):
-        reduce(out, rows[k:k + H], out=out)
-    return out
 
 
 def _fits(surface, points, H, W):

@@ -272,45 +272,6 @@ def test_offset_filter_weights_samples_by_their_true_distance():
     assert np.isfinite(pixel_filter(img, 1.5, "BLACKMAN_HARRIS", bad)).all()
 
 
-def _flat_frame(H=20, W=24, depth=2.0):
-    """A frame of points on one wall (object 0, normal +z, depth ``depth``) and a ``PointCache`` for it."""
-    pc = PointCache(H * W)
-    slots = pc.add(np.zeros((H * W, 3), np.float32), np.ones((H * W, 3), np.float32), obj=np.zeros(H * W, np.int32),
-                   normal=np.tile(np.float32([0, 0, 1]), (H * W, 1)))
-    point = slots.reshape(H, W).astype(np.int64)
-    frame = Frame(np.ones((H, W, 3), np.float32), np.full((H, W), depth, np.float32), point,
-                  np.zeros((H, W), np.uint8), np.ones((H, W), np.float32), np.ones((H, W), np.int32))
-    return frame, pc
-
-
-def test_ambiguous_holes_are_those_beside_other_surfaces_or_far_from_every_point():
-    from ilv_engine.render_cache.holes import ambiguous_holes
-
-    frame, pc = _flat_frame()
-    frame.point[5, 5] = frame.point[12, 17] = -1  # scattered holes among one surface's points
-    frame.depth[5, 5] = frame.depth[12, 17] = np.inf
-    assert not ambiguous_holes(frame, pc).any()
-    # a nearer object's points two pixels from a hole: a silhouette within its 7x7
-    other = pc.add(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32), obj=np.int32([1]),
-                   normal=np.float32([[0, 0, 1]]))
-    frame.point[5, 7], frame.depth[5, 7] = other[0], 1.0
-    amb = ambiguous_holes(frame, pc)
-    assert amb[5, 5] and not amb[12, 17] and amb.sum() == 1
-    frame, pc = _flat_frame()
-    pc.normal[frame.point[12, 14]] = (1, 0, 0)  # a crease: another normal on the same object
-    frame.point[12, 17], frame.depth[12, 17] = -1, np.inf
-    assert ambiguous_holes(frame, pc)[12, 17]
-    frame, pc = _flat_frame()
-    frame.depth[:, 12:] = 2.5  # the same object 25 % deeper: a step
-    frame.point[10, 13], frame.depth[10, 13] = -1, np.inf
-    assert ambiguous_holes(frame, pc)[10, 13]
-    frame, pc = _flat_frame()
-    frame.point[2:18, 2:18] = -1  # a disocclusion: its inner holes see no point within 3 pixels
-    frame.depth[2:18, 2:18] = np.inf
-    amb = ambiguous_holes(frame, pc)
-    assert amb[10, 10] and amb[6:14, 6:14].all() and not amb[2, 2] and not (amb & ~frame.empty).any()
-
-
 # -- the surface filter (reconstruction.surface_filter) --------------------------------------------
 def noisy_view(view, rng, count_max=20):
     """The view's colours times noise (exponential: heavy-tailed, as few-sample radiance is), the
