@@ -35,11 +35,11 @@ from .camera import inverse4, view_problem
 from .ilv import ILVCache, ILVSettings, RecordPolicy
 from .ilv.refresh import ViewRefresh
 from .integrator import RenderContext, render_image, shade_pixels
-from .render_cache.gbuffer import keep_visible, primary_gbuffer
+from .render_cache.gbuffer import background_radiance, keep_visible, primary_gbuffer
 from .render_cache.holes import fill_holes
 from .render_cache.points import PointCache, relative_change
 from .render_cache.priority import choose_samples, priority_image, specular_priority
-from .render_cache.reconstruction import pixel_filter, sparse_reach, surface_filter
+from .render_cache.reconstruction import pixel_filter, sparse_reach, surface_fill, surface_filter
 from .render_cache.reproject import reproject
 from .render_cache.samples import SHADE_CHUNK, occluded, sample_count, shade_samples, store_samples, unfilled_first
 from .settings import RenderSettings
@@ -362,7 +362,7 @@ class ViewportSession:
 
             prio = self._pool.submit(prioritize)
         if not sparse:
-            frame = self._fill(frame, surface)
+            frame = self._fill(frame, surface, camera)
         if first and not self.progressive:
             idx = np.arange(npx)  # the first picture: every pixel
             priority = np.ones((H, W), np.float32)
@@ -411,20 +411,33 @@ class ViewportSession:
         point = frame.point.ravel().copy()
         point[idx] = where  # the point each pixel shows now (the fill reads their surfaces)
         point = point.reshape(H, W)
+        image = flat.reshape(H, W, 3)
         if sparse and len(idx) < npx:  # fill the holes from the points and this frame's samples
-            both = dataclasses.replace(frame, color=flat.reshape(H, W, 3), point=point)
-            image = self._fill(both, surface).color
-        else:
-            image = flat.reshape(H, W, 3)
+            both = dataclasses.replace(frame, color=image, point=point)
+            if self.surface_filter:  # (the surface filter's reach fills them: ``_display``)
+                world = self._world(camera, image, point < 0, surface)
+                return self._display(image, frame.offset, surface, point, both, world), len(idx)
+            image = self._fill(both, surface, camera).color
         return self._display(image, frame.offset, surface, point), len(idx)
 
-    def _fill(self, frame, surface):
+    def _fill(self, frame, surface, camera):
         """``holes.fill_holes`` of ``frame``, each hole only from its own surface (``surface``: the frame's
-        ``gbuffer.primary_gbuffer``)."""
+        ``gbuffer.primary_gbuffer``); a background hole shows the world (``_world``)."""
         holes = frame.empty
         if not holes.any():
             return fill_holes(frame)
-        return fill_holes(frame, dataclasses.replace(surface, mask=holes), self.points)
+        frame.color = np.array(frame.color, np.float32)  # (the points' colours stay as they are)
+        world = self._world(camera, frame.color, holes, surface)
+        return fill_holes(frame, dataclasses.replace(surface, mask=holes), self.points, world)
+
+    def _world(self, camera, image, holes, surface):
+        """The holes of ``holes`` whose pixel's ray met no surface (the G-buffer's background), set in
+        ``image`` (H, W, 3), in place, to what that ray sees (``gbuffer.background_radiance``): exact,
+        where a fill would blur the world between its samples. Returns them ((H, W) bool)."""
+        world = holes & ~(surface.depth < np.inf)
+        if world.any():
+            image[world] = background_radiance(self.ctx, camera, world)
+        return world
 
     def _primary(self, camera, still):
         """``gbuffer.primary_gbuffer`` of ``camera``, traced once for a still view."""
@@ -454,18 +467,30 @@ class ViewportSession:
             self._refresh.after_frame(self.cache, self.view_id, still, self.rng, pool, left)
         self._refresh_s = time.perf_counter() - t
 
-    def _display(self, image, offset=None, surface=None, point=None):
+    def _display(self, image, offset=None, surface=None, point=None, holes=None, world=None):
         """The image shown (``reconstruction``): the pixels of few samples spread over their own surface
         (``surface_filter``, with the G-buffer ``surface`` and the samples of the points ``point`` shows;
         mirror and glass pixels kept), then the scene's pixel filter, each pixel's value taken where in
-        it its point lies (``offset``, (H, W, 2))."""
+        it its point lies (``offset``, (H, W, 2)). ``holes``: the frame (its ``point`` that one) of a sparse
+        frame whose holes are not filled yet: the filter fills them (``surface_fill``), the hole fill
+        only those it does not reach; ``world``: its background holes, set already (``_world``)."""
         if self.surface_filter and surface is not None and point is not None:
             P = self.points
+            has = point >= 0
             slot = np.maximum(point, 0)
-            count = np.where(point >= 0, P.samples[slot], 0)
-            radius, sigma = sparse_reach((point >= 0).mean())
-            image = surface_filter(image, count, surface, (point >= 0) & P.delta[slot], self._threads,
-                                   radius=radius, sigma=sigma)
+            count = np.where(has, P.samples[slot], 0)
+            radius, sigma = sparse_reach(has.mean())
+            keep = has & P.delta[slot]
+            if world is not None:
+                keep |= world
+            if holes is None:
+                image = surface_filter(image, count, surface, keep, self._threads, radius=radius, sigma=sigma)
+            else:
+                image, unreached = surface_fill(image, count, surface, keep, self._threads, radius=radius,
+                                                sigma=sigma)
+                if unreached.any():
+                    rest = dataclasses.replace(holes, color=image)
+                    image = fill_holes(rest, dataclasses.replace(surface, mask=~has), P, ~has & ~unreached).color
         if not self.display_filter:
             return image
         return pixel_filter(image, self.settings.filter_width, self.settings.filter_type, offset)

@@ -143,6 +143,23 @@ def primary_gbuffer(ctx, camera, object_index, threads=1):
     return surface
 
 
+def background_radiance(ctx, camera, mask):
+    """(n, 3) float32: what the primary rays through the centres of the pixels ``mask`` ((H, W) bool, their
+    rays met no surface: the G-buffer's background) see, as ``camera_chain`` counts a camera ray's miss:
+    the world along it and the lights camera rays see. The viewport shows it in a background hole
+    instead of a fill from the background samples around it (a world image stays sharp while moving)."""
+    H, W = mask.shape
+    flat = np.flatnonzero(mask)
+    if len(flat) == 0:
+        return np.zeros((0, 3), np.float32)
+    o, d = generate_rays(camera, (flat % W) + 0.5, (flat // W) + 0.5)
+    out = ctx.lights.intersect(o, d, np.full(len(flat), np.inf, np.float32), camera_ray=True)
+    env = ctx.lights.environment
+    if not env.is_black:
+        out = out + env.radiance(d)
+    return np.asarray(out, np.float32)
+
+
 def keep_visible(frame, surface, points, same_plane=SAME_PLANE):
     """Empty the pixels of ``frame`` (a ``reproject.Frame``) whose point does not lie on the surface
     ``surface`` (:func:`primary_gbuffer`) says the pixel shows: another object, the other side, off

@@ -37,14 +37,18 @@ SAME_PLANE = 0.01   # ... or the neighbour within this share of d_p of the hole'
 UNKNOWN, BACKGROUND, SURFACE = 0, 1, 2  # a pixel's surface kind (UNKNOWN: a hole not traced)
 
 
-def fill_holes(frame, surface=None, points=None):
+def fill_holes(frame, surface=None, points=None, known=None):
     """Fill the pixels of ``frame`` (a ``reproject.Frame``) without a point from their neighbours.
 
     ``surface`` (a ``gbuffer.HoleSurface`` of the holes) and ``points`` (the ``PointCache`` whose
     slots ``frame.point`` holds: its objects, normals and positions): fill each hole only from its
     own surface (module docstring). Without them the fill is blind, as it always was. Sets
-    ``frame.unfilled`` ((H, W) bool, all False for the blind fill)."""
+    ``frame.unfilled`` ((H, W) bool, all False for the blind fill). ``known`` ((H, W) bool, optional,
+    with ``surface``): pixels without a point that hold a colour already (``reconstruction.surface_fill``'s):
+    sources, not holes, their surface ``surface``'s (its mask must cover them)."""
     has = ~frame.empty
+    if known is not None and surface is not None:
+        has = has | known
     H, W = has.shape
     n_holes = int(has.size - has.sum())
     unfilled = np.zeros((H, W), bool)
@@ -59,7 +63,7 @@ def fill_holes(frame, surface=None, points=None):
     if surface is None:
         _fill_kernel(color, has)
     else:
-        _surface_fill_kernel(color, np.ascontiguousarray(frame.point, np.int64),
+        _surface_fill_kernel(color, has, np.ascontiguousarray(frame.point, np.int64),
                              np.ascontiguousarray(frame.depth, np.float32), points.object, points.normal,
                              points.position, np.ascontiguousarray(surface.mask, np.bool_),
                              np.ascontiguousarray(surface.depth, np.float32),
@@ -248,20 +252,21 @@ def _surface_windows(color, mask, ys, xs, radius, tent, blind, at, rec, rec_obj,
 
 
 @jit.kernel
-def _surface_fill_kernel(color, point, fdepth, p_obj, p_nrm, p_pos, s_mask, s_depth, s_nrm, s_obj, s_pos,
+def _surface_fill_kernel(color, known_in, point, fdepth, p_obj, p_nrm, p_pos, s_mask, s_depth, s_nrm, s_obj, s_pos,
                          same_normal, same_depth, same_plane, unfilled):
     """``fill_holes`` with surfaces, in place, on the list of holes (raster order): the 3x3 tent of
     each, then the 7x7 box of those it left (where their 7x7 holds any point: ``_count7``), both
     over the points on the hole's surface (these read points only: the order of the holes does not
     matter); then the flood over compatible pixels, then the blind flood (``_flood``). The surfaces
     of the holes and of their 3x3 (7x7 where that filter runs) are packed first
-    (``_pack_surfaces``). ``unfilled``: the holes the filters left."""
+    (``_pack_surfaces``). ``unfilled``: the holes the filters left. ``known_in``: the pixels with a
+    colour (a point, or a colour already filled: its surface from the hole surfaces)."""
     H, W = point.shape
     has = np.empty((H, W), np.bool_)
     n_holes = 0
     for y in range(H):
         for x in range(W):
-            has[y, x] = point[y, x] >= 0
+            has[y, x] = point[y, x] >= 0 or known_in[y, x]
             n_holes += not has[y, x]
     ys = np.empty(n_holes, np.int32)
     xs = np.empty(n_holes, np.int32)

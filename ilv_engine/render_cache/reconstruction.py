@@ -256,25 +256,50 @@ def surface_filter(image, count, surface, keep=None, threads=1, target=TARGET, r
     are and left out of the others' means (mirrors and glass, whose neighbours show other things).
     Background pixels are kept. A ``count`` or ``surface`` of another shape: ``image`` unchanged
     (logged)."""
+    out = _surface_passes(image, count, surface, keep, threads, target, radius, sigma, False)
+    return image if out is None else out[0]
+
+
+def surface_fill(image, count, surface, keep=None, threads=1, target=TARGET, radius=RADIUS, sigma=SIGMA):
+    """``surface_filter`` of a frame whose holes (``count`` 0) hold no colour yet: the holes weigh
+    nothing, each takes the Gaussian mean of the samples within ``radius`` on its own surface (a
+    background hole: of the background samples), so a sparse frame's filter is its hole fill too.
+    Returns (image, unreached): ``unreached`` ((H, W) bool) the holes no sample of their surface
+    reached (their colour is ``image``'s; ``holes.fill_holes`` with ``known`` fills them). Shapes
+    that do not match: (``image``, every hole), logged."""
+    out = _surface_passes(image, count, surface, keep, threads, target, radius, sigma, True)
+    return (image, np.asarray(count) <= 0) if out is None else out
+
+
+def _surface_passes(image, count, surface, keep, threads, target, radius, sigma, fill):
+    """The two passes of ``surface_filter`` (``fill``: of ``surface_fill``); None for shapes that do not
+    match."""
     img = np.ascontiguousarray(image, np.float32)
     H, W = img.shape[:2]
     if np.shape(count) != (H, W) or surface.depth.shape != (H, W):
         log.warning("surface_filter: count %s / G-buffer %s for a %d x %d image; not filtered",
                     np.shape(count), surface.depth.shape, W, H)
-        return image
+        return None
     keep = np.zeros((H, W), np.bool_) if keep is None else np.ascontiguousarray(keep, np.bool_)
     count = np.ascontiguousarray(count, np.int32)
     gauss = _gaussians(int(target), int(radius), float(sigma))
+    geo = np.empty((H, W, 8), np.float32)  # each pixel's surface in one cache line's half (``_pack_kernel``)
     rows = np.empty((H, W, 4), np.float32)  # the row pass: colour sum and weight
     out = np.empty_like(img)
-    geo = (surface.depth, surface.normal, surface.object, surface.position, np.float32(SAME_NORMAL),
-           np.float32(SAME_PLANE))
+    unreached = np.empty((H, W), np.bool_)
+    hole_weight = np.float32(0.0 if fill else HOLE_WEIGHT)
     bands = max(1, min(4 * max(int(threads), 1), H))
-    jit.in_turns(lambda k, t: _surface_rows_kernel(img, count, keep, *geo, gauss, np.float32(HOLE_WEIGHT), rows,
-                                                   k * H // bands, (k + 1) * H // bands), bands, threads)
-    jit.in_turns(lambda k, t: _surface_columns_kernel(img, count, keep, *geo, gauss, rows, out,
-                                                      k * H // bands, (k + 1) * H // bands), bands, threads)
-    return out
+
+    def band(k):
+        return k * H // bands, (k + 1) * H // bands
+
+    jit.in_turns(lambda k, t: _pack_kernel(surface.depth, surface.normal, surface.object, surface.position, keep,
+                                           geo, *band(k)), bands, threads)
+    jit.in_turns(lambda k, t: _surface_rows_kernel(img, count, geo, np.float32(SAME_NORMAL), np.float32(SAME_PLANE),
+                                                   gauss, hole_weight, fill, rows, *band(k)), bands, threads)
+    jit.in_turns(lambda k, t: _surface_columns_kernel(img, count, geo, np.float32(SAME_NORMAL), np.float32(SAME_PLANE),
+                                                      gauss, fill, rows, out, unreached, *band(k)), bands, threads)
+    return out, unreached
 
 
 @lru_cache(maxsize=64)
@@ -291,22 +316,45 @@ def _gaussians(target, radius, sigma):
     return g
 
 
+KEPT = -3.0  # the object a kept pixel (mirror, glass) has in ``_pack_kernel``'s records: no other pixel's
+
+
 @jit.kernel
-def _surface_rows_kernel(img, count, keep, depth, normal, obj, position, same_normal, same_plane, gauss, hole_weight,
-                         rows, y0, y1):
+def _pack_kernel(depth, normal, obj, position, keep, geo, y0, y1):
+    """Rows ``y0`` to ``y1`` of the surface filter's per-pixel records ``geo`` (H, W, 8): the normal, the
+    hit, the depth and the object (``KEPT`` for a kept pixel), read together by each tap of the passes."""
+    W = depth.shape[1]
+    for y in range(y0, y1):
+        for x in range(W):
+            geo[y, x, 0], geo[y, x, 1], geo[y, x, 2] = normal[y, x, 0], normal[y, x, 1], normal[y, x, 2]
+            geo[y, x, 3], geo[y, x, 4], geo[y, x, 5] = position[y, x, 0], position[y, x, 1], position[y, x, 2]
+            geo[y, x, 6] = depth[y, x]
+            geo[y, x, 7] = KEPT if keep[y, x] else np.float32(obj[y, x])
+
+
+@jit.kernel
+def _surface_rows_kernel(img, count, geo, same_normal, same_plane, gauss, hole_weight, fill, rows, y0, y1):
     """Rows ``y0`` to ``y1`` of ``surface_filter``'s row pass: each surface pixel's count-weighted sum over
     the pixels of its row on its surface, with its own width (``gauss``: ``_gaussians``). A pixel q is
     on p's surface where it shows p's object, its normal is within acos(same_normal) of p's and its hit
-    within same_plane x p's depth of p's tangent plane (written out here and in the column pass: a
-    helper taking the arrays cost numba's reference counting at every call, 3x the pass)."""
+    within same_plane x p's depth of p's tangent plane (``geo``: ``_pack_kernel``'s records; the test is
+    written out here and in the column pass: a helper taking the arrays cost numba's reference counting
+    at every call, 3x the pass). With ``fill`` a background pixel sums the background pixels of its row
+    (else it is kept: its row sum is 0)."""
     W = count.shape[1]
     target = gauss.shape[0]
     radius = gauss.shape[1] // 2
+    nxt = np.empty(W + 1, np.int64)  # the row's next pixel of some weight from x on (all, with a hole weight)
     for y in range(y0, y1):
+        nxt[W] = W
+        for x in range(W - 1, -1, -1):
+            nxt[x] = x if count[y, x] > 0 or hole_weight > 0 else nxt[x + 1]
         for x in range(W):
             rows[y, x, 0] = rows[y, x, 1] = rows[y, x, 2] = rows[y, x, 3] = np.float32(0.0)
-            d = depth[y, x]
-            if keep[y, x] or not d < np.inf:
+            d = geo[y, x, 6]
+            o = geo[y, x, 7]
+            bg = not d < np.inf
+            if o == KEPT or (bg and not fill):
                 continue
             c0 = count[y, x]
             if c0 >= target:  # (its own value: the column pass of its neighbours reads it)
@@ -314,24 +362,30 @@ def _surface_rows_kernel(img, count, keep, depth, normal, obj, position, same_no
                 rows[y, x, 0], rows[y, x, 1], rows[y, x, 2], rows[y, x, 3] = (w * img[y, x, 0], w * img[y, x, 1],
                                                                               w * img[y, x, 2], w)
                 continue
-            o = obj[y, x]
-            mx, my, mz = normal[y, x, 0], normal[y, x, 1], normal[y, x, 2]
-            h = mx * position[y, x, 0] + my * position[y, x, 1] + mz * position[y, x, 2]
+            mx, my, mz = geo[y, x, 0], geo[y, x, 1], geo[y, x, 2]
+            h = mx * geo[y, x, 3] + my * geo[y, x, 4] + mz * geo[y, x, 5]
             limit = same_plane * d
             r = g = b = den = np.float32(0.0)
-            for xx in range(max(x - radius, 0), min(x + radius + 1, W)):
-                w = gauss[c0, xx - x + radius]
-                if w == 0 or keep[y, xx]:
-                    continue
-                if xx != x:
-                    if obj[y, xx] != o or not depth[y, xx] < np.inf:
-                        continue
-                    if mx * normal[y, xx, 0] + my * normal[y, xx, 1] + mz * normal[y, xx, 2] < same_normal:
-                        continue
-                    if abs(mx * position[y, xx, 0] + my * position[y, xx, 1] + mz * position[y, xx, 2] - h) > limit:
-                        continue
+            end = min(x + radius + 1, W)
+            xx = nxt[max(x - radius, 0)] - 1
+            while True:
+                xx = nxt[xx + 1]  # (a sparse frame's taps are mostly holes of no weight: skipped)
+                if xx >= end:
+                    break
                 c = count[y, xx]
-                w *= np.float32(c) if c > 0 else hole_weight
+                w = gauss[c0, xx - x + radius] * (np.float32(c) if c > 0 else hole_weight)
+                if w == 0 or geo[y, xx, 7] == KEPT:
+                    continue
+                if bg:
+                    if geo[y, xx, 6] < np.inf:
+                        continue
+                elif xx != x:
+                    if geo[y, xx, 7] != o or not geo[y, xx, 6] < np.inf:
+                        continue
+                    if mx * geo[y, xx, 0] + my * geo[y, xx, 1] + mz * geo[y, xx, 2] < same_normal:
+                        continue
+                    if abs(mx * geo[y, xx, 3] + my * geo[y, xx, 4] + mz * geo[y, xx, 5] - h) > limit:
+                        continue
                 r += w * img[y, xx, 0]
                 g += w * img[y, xx, 1]
                 b += w * img[y, xx, 2]
@@ -340,35 +394,42 @@ def _surface_rows_kernel(img, count, keep, depth, normal, obj, position, same_no
 
 
 @jit.kernel
-def _surface_columns_kernel(img, count, keep, depth, normal, obj, position, same_normal, same_plane, gauss, rows,
-                            out, y0, y1):
+def _surface_columns_kernel(img, count, geo, same_normal, same_plane, gauss, fill, rows, out, unreached, y0, y1):
     """Rows ``y0`` to ``y1`` of ``surface_filter``'s column pass: each pixel of fewer than the target's
-    samples, the sum of the row pass over the pixels of its column on its surface, with its width."""
+    samples, the sum of the row pass over the pixels of its column on its surface, with its width (with
+    ``fill``, a background hole too, over the background). ``unreached``: the holes (count 0) whose sum
+    is empty."""
     H, W = count.shape
     target = gauss.shape[0]
     radius = gauss.shape[1] // 2
     for y in range(y0, y1):
         for x in range(W):
             n = count[y, x]
-            d = depth[y, x]
-            if n >= target or keep[y, x] or not d < np.inf:
+            d = geo[y, x, 6]
+            o = geo[y, x, 7]
+            bg = not d < np.inf
+            unreached[y, x] = False
+            if n >= target or o == KEPT or (bg and (n > 0 or not fill)):
                 out[y, x, 0], out[y, x, 1], out[y, x, 2] = img[y, x, 0], img[y, x, 1], img[y, x, 2]
+                unreached[y, x] = n <= 0 and o != KEPT
                 continue
-            o = obj[y, x]
-            mx, my, mz = normal[y, x, 0], normal[y, x, 1], normal[y, x, 2]
-            h = mx * position[y, x, 0] + my * position[y, x, 1] + mz * position[y, x, 2]
+            mx, my, mz = geo[y, x, 0], geo[y, x, 1], geo[y, x, 2]
+            h = mx * geo[y, x, 3] + my * geo[y, x, 4] + mz * geo[y, x, 5]
             limit = same_plane * d
             r = g = b = den = np.float32(0.0)
             for yy in range(max(y - radius, 0), min(y + radius + 1, H)):
                 w = gauss[n, yy - y + radius]
-                if w == 0 or keep[yy, x]:
+                if w == 0 or rows[yy, x, 3] == 0:  # (a kept pixel's row sum is 0)
                     continue
-                if yy != y:
-                    if obj[yy, x] != o or not depth[yy, x] < np.inf:
+                if bg:
+                    if geo[yy, x, 6] < np.inf:
                         continue
-                    if mx * normal[yy, x, 0] + my * normal[yy, x, 1] + mz * normal[yy, x, 2] < same_normal:
+                elif yy != y:
+                    if geo[yy, x, 7] != o or not geo[yy, x, 6] < np.inf:
                         continue
-                    if abs(mx * position[yy, x, 0] + my * position[yy, x, 1] + mz * position[yy, x, 2] - h) > limit:
+                    if mx * geo[yy, x, 0] + my * geo[yy, x, 1] + mz * geo[yy, x, 2] < same_normal:
+                        continue
+                    if abs(mx * geo[yy, x, 3] + my * geo[yy, x, 4] + mz * geo[yy, x, 5] - h) > limit:
                         continue
                 r += w * rows[yy, x, 0]
                 g += w * rows[yy, x, 1]
@@ -378,3 +439,4 @@ def _surface_columns_kernel(img, count, keep, depth, normal, obj, position, same
                 out[y, x, 0], out[y, x, 1], out[y, x, 2] = r / den, g / den, b / den
             else:
                 out[y, x, 0], out[y, x, 1], out[y, x, 2] = img[y, x, 0], img[y, x, 1], img[y, x, 2]
+                unreached[y, x] = n <= 0

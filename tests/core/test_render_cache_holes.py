@@ -363,3 +363,134 @@ def test_a_sparse_frame_spreads_its_samples_as_far_as_they_lie_apart(view):
     r, s = sparse_reach((count > 0).mean())
     far = error(surface_filter(img, count, gb, radius=r, sigma=s))
     assert far < 0.6 * near, (far, near)
+
+
+# -- the sparse frame's fill (reconstruction.surface_fill) -----------------------------------------
+@pytest.mark.parametrize("threads", [1, 3])
+def test_surface_fill_matches_its_oracle(view, threads):
+    """A sparse frame: 8 % of the pixels sampled (background ones too), the rest holes of no colour."""
+    from ilv_engine.render_cache.reconstruction import sparse_reach, surface_fill
+
+    rng = np.random.default_rng(12)
+    img, count = noisy_view(view, rng)
+    count = np.where(rng.random((N, N)) < 0.08, count + 1, 0).astype(np.int32)
+    img[count == 0] = np.float32(7.0)  # (a hole's colour is none: it must not count)
+    gb = primary_gbuffer(view.ctx, view.camera, view.scene.object_index)
+    keep = (rng.random((N, N)) < 0.05) & (count > 0)
+    r, s = sparse_reach((count > 0).mean())
+    got, unreached = surface_fill(img, count, gb, keep, threads, radius=r, sigma=s)
+    want, want_unreached = oracle.surface_filter(img, count, gb, keep, radius=r, sigma=s, fill=True)
+    np.testing.assert_allclose(got, want, rtol=2e-5, atol=1e-6)
+    np.testing.assert_array_equal(unreached, want_unreached)
+    holes = count == 0
+    reached = holes & ~unreached
+    assert reached.mean() > 0.5 * holes.mean()  # (most holes lie within reach of a sample)
+    assert (got[reached] != 7.0).all() and (got[unreached] == 7.0).all()
+    np.testing.assert_array_equal(got[keep], img[keep])
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_surface_fill_fills_background_holes_from_the_background(threads):
+    """A wall (right) beside the background (left), one sample in 9 on each: the background's holes
+    take the background samples' mean, the wall's the wall's; against the oracle."""
+    from ilv_engine.render_cache.reconstruction import surface_fill
+
+    H = W = 24
+    rng = np.random.default_rng(4)
+    wall = np.zeros((H, W), bool)
+    wall[:, W // 2:] = True
+    ys, xs = np.mgrid[0:H, 0:W].astype(np.float32)
+    gb = HoleSurface(np.ones((H, W), bool), np.where(wall, 2.0, np.inf).astype(np.float32),
+                     np.where(wall[..., None], np.float32([0, 0, 1]), 0).astype(np.float32),
+                     np.where(wall, 3, -1).astype(np.int32),
+                     np.where(wall[..., None], np.stack([xs * 0.01, ys * 0.01, np.full_like(xs, -2.0)], -1), 0)
+                     .astype(np.float32))
+    count = ((ys % 3 == 1) & (xs % 3 == 1)).astype(np.int32)
+    img = np.where(wall[..., None], np.float32([1.0, 0.5, 0.25]), np.float32([0.1, 0.2, 0.4])).astype(np.float32)
+    img = (img * rng.uniform(0.5, 1.5, (H, W, 1))).astype(np.float32)
+    img[count == 0] = 9.0
+    got, unreached = surface_fill(img, count, gb, None, threads, radius=4, sigma=3.0)
+    want, want_unreached = oracle.surface_filter(img, count, gb, radius=4, sigma=3.0, fill=True)
+    np.testing.assert_allclose(got, want, rtol=2e-5, atol=1e-6)
+    np.testing.assert_array_equal(unreached, want_unreached)
+    assert not unreached.any()
+    chroma = got / got.sum(-1, keepdims=True)
+    np.testing.assert_allclose(chroma[~wall], np.broadcast_to(np.float32([1, 2, 4]) / 7, chroma[~wall].shape),
+                               atol=1e-5)
+    np.testing.assert_allclose(chroma[wall], np.broadcast_to(np.float32([4, 2, 1]) / 7, chroma[wall].shape),
+                               atol=1e-5)
+    np.testing.assert_array_equal(got[~wall & (count > 0)], img[~wall & (count > 0)])  # (background samples kept)
+
+
+def test_surface_fill_never_reaches_across_surfaces(view):
+    """One sample on the block alone: the holes of the block take its colour, the room's holes around
+    it stay unreached (the hole fill's to fill), whatever the reach."""
+    from ilv_engine.render_cache.reconstruction import surface_fill
+
+    gb = primary_gbuffer(view.ctx, view.camera, view.scene.object_index)
+    block = view.obj == 1
+    ys, xs = np.nonzero(block)
+    k = len(ys) // 2
+    count = np.zeros((N, N), np.int32)
+    count[ys[k], xs[k]] = 1
+    img = np.zeros((N, N, 3), np.float32)
+    img[ys[k], xs[k]] = (3.0, 2.0, 1.0)
+    out, unreached = surface_fill(img, count, gb, None, 1, radius=8, sigma=5.0)
+    got = ~unreached & (count == 0)
+    assert got.sum() > 10 and block[got].all()
+    np.testing.assert_allclose(out[got], np.broadcast_to((3.0, 2.0, 1.0), out[got].shape), rtol=1e-6)
+    assert unreached[~block].all()
+    # shapes that do not match: nothing filled, every hole unreached
+    same, left = surface_fill(img, np.zeros((3, 3), np.int32), gb)
+    assert same is img and left.shape == (3, 3)
+
+
+def test_the_hole_fill_takes_colours_already_filled_as_sources(view):
+    """``fill_holes(..., known=)``: pixels without a point that hold a colour (the surface fill's) fill
+    the holes beside them on their surface and keep their own colour."""
+    has = np.zeros((N, N), bool)
+    f, pc = frame_of(view, has)  # (no point at all)
+    gb = primary_gbuffer(view.ctx, view.camera, view.scene.object_index)
+    known = np.zeros((N, N), bool)
+    known[:, : N // 2] = True
+    f.color[known] = view.color[known]
+    out = fill_holes(copy.copy(f), dataclasses_replace(gb, mask=np.ones((N, N), bool)), pc, known).color
+    np.testing.assert_array_equal(out[known], view.color[known])
+    edge = np.zeros((N, N), bool)
+    edge[:, N // 2] = True  # the first column of holes: from its known neighbours on its surface
+    same = edge & (view.obj == np.roll(view.obj, 1, axis=1)) & (view.obj == 0)
+    assert same.any() and np.isfinite(out[same]).all() and (out[same] > 0).all()
+    # without them: nothing to fill from, the frame stays as it was
+    assert (fill_holes(copy.copy(f), dataclasses_replace(gb, mask=np.ones((N, N), bool)), pc).color == f.color).all()
+
+
+def dataclasses_replace(obj, **changes):
+    import dataclasses
+
+    return dataclasses.replace(obj, **changes)
+
+
+def test_background_holes_show_the_world_itself():
+    """``gbuffer.background_radiance``: what a camera ray through a pixel centre that meets nothing sees,
+    as the renderer counts it: the world, and the lights camera rays see."""
+    from ilv_engine.render_cache.gbuffer import background_radiance
+
+    sky = np.float32([0.2, 0.3, 0.5])
+    seen = []
+
+    class Lights:
+        environment = types.SimpleNamespace(is_black=False, radiance=lambda d: np.tile(sky, (len(d), 1)))
+
+        def intersect(self, o, d, tmax, camera_ray=False):
+            seen.append(camera_ray)
+            assert np.isinf(tmax).all()
+            return np.where((d[:, 0] > 0)[:, None], np.float32(1.0), np.float32(0.0)) * np.ones(3, np.float32)
+
+    cam = Camera.look_at((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), fov_deg=60, width=8, height=4)
+    mask = np.zeros((4, 8), bool)
+    mask[1, 1] = mask[2, 6] = True
+    got = background_radiance(types.SimpleNamespace(lights=Lights()), cam, mask)
+    np.testing.assert_allclose(got[0], sky)  # (left of the centre: no light)
+    np.testing.assert_allclose(got[1], sky + 1.0)  # (right of it: the stand-in light)
+    assert seen == [True]
+    assert background_radiance(types.SimpleNamespace(lights=Lights()), cam, np.zeros((4, 8), bool)).shape == (0, 3)

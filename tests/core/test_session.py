@@ -593,3 +593,46 @@ def test_a_frames_samples_set_where_in_their_pixels_the_shown_values_lie():
     np.testing.assert_allclose(off[plain], np.stack([px - xs, py - ys], axis=1), atol=1e-3)
     assert np.abs(off[plain] - 0.5).mean() < 0.1  # the mean of 30 hits all over the pixel
     s.close()
+
+
+@pytest.mark.parametrize("surface_filter", [True, False])
+def test_background_holes_show_the_world_itself(surface_filter):
+    """A sparse first picture of a block under an image world (a checker of 2 x 2 texels a pixel):
+    the background pixels left without a sample show what their ray sees, not a blur of the samples
+    around them, through the surface fill (``surface_filter``) and through the hole fill alike."""
+    from ilv_engine.environment import Environment
+    from ilv_engine.render_cache.gbuffer import background_radiance
+    from ilv_engine.textures.images import ImageTexture
+
+    sc = SceneModel()
+    sc.add_mesh(box((-0.3, -0.3, 0.0), (0.3, 0.3, 0.6)), sc.materials.add("grey", base_color=(0.5,) * 3), name="Block")
+    ys, xs = np.mgrid[0:64, 0:128]
+    px = np.where(((ys // 2 + xs // 2) % 2)[..., None] == 1, np.float32([2.0, 1.0, 0.5]), np.float32([0.1, 0.2, 0.4]))
+    px = np.concatenate([px, np.ones((64, 128, 1))], axis=2).astype(np.float32)
+    sc.environment = Environment.equirect(ImageTexture.from_pixels("sky", px.ravel(), 128, 64, is_float=True,
+                                                                   srgb=False), 1.0)
+    c = Camera.look_at((0.0, -2.0, 0.5), (0.0, 0.0, 0.3), fov_deg=60, width=32, height=24)
+    s = ViewportSession(sc, SETTINGS, "ilv", ILV, fraction=0.1, seed=1, progressive=True, records_per_frame=4)
+    s.display_filter = False  # (the pixel filter would blend each pixel with its neighbours)
+    s.surface_filter = surface_filter
+    try:
+        image = s.step(c).image
+        bg = ~(s._gbuffer[1].depth < np.inf) & ~_sampled(s, c)  # (a first picture: every other pixel a hole)
+        assert bg.sum() > 100
+        np.testing.assert_allclose(image[bg], background_radiance(s.ctx, c, bg), rtol=1e-6)
+        assert image[bg].max() > 1.5 and image[bg].min() < 0.5  # (the checker: a blur would be in between)
+    finally:
+        s.close()
+
+
+def _sampled(session, camera):
+    """(H, W) bool: the pixels whose point this session's last frame stored (age 0, of its view)."""
+    from ilv_engine.camera import project
+
+    P = session.points
+    new = P.alive & (P.age == 0)
+    out = np.zeros((camera.height, camera.width), bool)
+    x, y, _ = project(camera, P.position[new])
+    ok = (x >= 0) & (x < camera.width) & (y >= 0) & (y < camera.height)
+    out[y[ok].astype(int), x[ok].astype(int)] = True
+    return out

@@ -606,9 +606,12 @@ def grow_older(points, slots=None, amount=1):
 
 
 def surface_filter(image, count, surface, keep=None, target=16, radius=3, sigma=2.0, hole_weight=0.25,
-                   same_normal=0.9, same_plane=0.01):
+                   same_normal=0.9, same_plane=0.01, fill=False):
     """``reconstruction.surface_filter`` as sums over shifted images (float64): the row pass, then the
-    column pass, each with the width of the pixel its sum is centred on."""
+    column pass, each with the width of the pixel its sum is centred on. ``fill``: ``surface_fill``
+    (the holes weigh 0, a background hole takes the background's mean), returning (image, unreached)."""
+    if fill:
+        hole_weight = 0.0
     img = np.asarray(image, np.float64)
     H, W = count.shape
     keep = np.zeros((H, W), bool) if keep is None else np.asarray(keep, bool)
@@ -635,13 +638,16 @@ def surface_filter(image, count, surface, keep=None, target=16, radius=3, sigma=
         plane = np.abs(np.einsum("ijk,ijk->ij", nrm, q_p - pos))
         same = ((q_obj == surface.object) & np.isfinite(q_d) & (np.einsum("ijk,ijk->ij", nrm, q_n) >= same_normal)
                 & (plane <= same_plane * d))
+        if fill:  # a background pixel: the background's pixels
+            same = np.where(np.isfinite(d), same, ~np.isfinite(q_d))
         return same | ((dy == 0) & (dx == 0))
 
-    surf = ~keep & np.isfinite(d)
+    summed = ~keep & (np.isfinite(d) | fill)  # the pixels whose row sums the column pass reads
+    surf = ~keep & (np.isfinite(d) | (fill & (n <= 0)))  # ... and those it replaces (background holes too)
     rows = np.zeros((H, W, 4))
     for dx in range(-radius, radius + 1):
         w = weight(dx) * on_surface(0, dx) * ~_shifted(keep, 0, dx, True) * _shifted(sample_weight, 0, dx, 0.0)
-        w = np.where(surf, w, 0.0)
+        w = np.where(summed, w, 0.0)
         rows[..., :3] += w[..., None] * _shifted(img, 0, dx, 0.0)
         rows[..., 3] += w
     num = np.zeros((H, W, 4))
@@ -651,4 +657,6 @@ def surface_filter(image, count, surface, keep=None, target=16, radius=3, sigma=
     out = img.copy()
     filt = low & surf & (num[..., 3] > 0)
     out[filt] = num[filt, :3] / num[filt, 3:4]
+    if fill:
+        return out, (n <= 0) & ~keep & ~filt
     return out
