@@ -367,7 +367,7 @@ def test_a_sparse_frame_spreads_its_samples_as_far_as_they_lie_apart(view):
 
 # -- the sparse frame's fill (reconstruction.surface_fill) -----------------------------------------
 @pytest.mark.parametrize("threads", [1, 3])
-def test_surface_fill_matches_its_oracle(view, threads):
+def test_the_sparse_frames_surface_fill_matches_its_oracle(view, threads):
     """A sparse frame: 8 % of the pixels sampled (background ones too), the rest holes of no colour."""
     from ilv_engine.render_cache.reconstruction import sparse_reach, surface_fill
 
