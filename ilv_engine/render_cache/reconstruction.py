@@ -50,7 +50,7 @@ TARGET = 16
 RADIUS = 3
 SIGMA = 2.0
 HOLE_WEIGHT = 0.25
-SPARSE_SIGMA = 5.0  # the widest Gaussian ``sparse_reach`` gives a sparse frame's pixels (radius 8)
+SPARSE_SIGMA = 8.0  # the widest Gaussian ``sparse_reach`` gives a sparse frame's pixels (radius 12; a frame of 1.6 % of its pixels)
 SAME_NORMAL = 0.9   # as holes.SAME_NORMAL
 SAME_PLANE = 0.01   # as gbuffer.SAME_PLANE
 
@@ -264,6 +264,8 @@ def surface_fill(image, count, surface, keep=None, threads=1, target=TARGET, rad
     """``surface_filter`` of a frame whose holes (``count`` 0) hold no colour yet: the holes weigh
     nothing, each takes the Gaussian mean of the samples within ``radius`` on its own surface (a
     background hole: of the background samples), so a sparse frame's filter is its hole fill too.
+    The ``keep`` pixels are shown as they are but fill the holes of their surface (a hole on a mirror
+    or glass has nothing else to take; the hole fill would take them too).
     Returns (image, unreached): ``unreached`` ((H, W) bool) the holes no sample of their surface
     reached (their colour is ``image``'s; ``holes.fill_holes`` with ``known`` fills them). Shapes
     that do not match: (``image``, every hole), logged."""
@@ -293,12 +295,15 @@ def _surface_passes(image, count, surface, keep, threads, target, radius, sigma,
     def band(k):
         return k * H // bands, (k + 1) * H // bands
 
+    # (a sparse frame's kept pixels fill the holes of their surface: a hole on a mirror has nothing else)
     jit.in_turns(lambda k, t: _pack_kernel(surface.depth, surface.normal, surface.object, surface.position, keep,
-                                           geo, *band(k)), bands, threads)
-    jit.in_turns(lambda k, t: _surface_rows_kernel(img, count, geo, np.float32(SAME_NORMAL), np.float32(SAME_PLANE),
-                                                   gauss, hole_weight, fill, rows, *band(k)), bands, threads)
-    jit.in_turns(lambda k, t: _surface_columns_kernel(img, count, geo, np.float32(SAME_NORMAL), np.float32(SAME_PLANE),
-                                                      gauss, fill, rows, out, unreached, *band(k)), bands, threads)
+                                           not fill, geo, *band(k)), bands, threads)
+    jit.in_turns(lambda k, t: _surface_rows_kernel(img, count, keep, geo, np.float32(SAME_NORMAL),
+                                                   np.float32(SAME_PLANE), gauss, hole_weight, fill, rows, *band(k)),
+                 bands, threads)
+    jit.in_turns(lambda k, t: _surface_columns_kernel(img, count, keep, geo, np.float32(SAME_NORMAL),
+                                                      np.float32(SAME_PLANE), gauss, fill, rows, out, unreached,
+                                                      *band(k)), bands, threads)
     return out, unreached
 
 
@@ -320,20 +325,21 @@ KEPT = -3.0  # the object a kept pixel (mirror, glass) has in ``_pack_kernel``'s
 
 
 @jit.kernel
-def _pack_kernel(depth, normal, obj, position, keep, geo, y0, y1):
+def _pack_kernel(depth, normal, obj, position, keep, exclude, geo, y0, y1):
     """Rows ``y0`` to ``y1`` of the surface filter's per-pixel records ``geo`` (H, W, 8): the normal, the
-    hit, the depth and the object (``KEPT`` for a kept pixel), read together by each tap of the passes."""
+    hit, the depth and the object (``KEPT`` for a kept pixel with ``exclude``: on no other pixel's
+    surface), read together by each tap of the passes."""
     W = depth.shape[1]
     for y in range(y0, y1):
         for x in range(W):
             geo[y, x, 0], geo[y, x, 1], geo[y, x, 2] = normal[y, x, 0], normal[y, x, 1], normal[y, x, 2]
             geo[y, x, 3], geo[y, x, 4], geo[y, x, 5] = position[y, x, 0], position[y, x, 1], position[y, x, 2]
             geo[y, x, 6] = depth[y, x]
-            geo[y, x, 7] = KEPT if keep[y, x] else np.float32(obj[y, x])
+            geo[y, x, 7] = KEPT if keep[y, x] and exclude else np.float32(obj[y, x])
 
 
 @jit.kernel
-def _surface_rows_kernel(img, count, geo, same_normal, same_plane, gauss, hole_weight, fill, rows, y0, y1):
+def _surface_rows_kernel(img, count, keep, geo, same_normal, same_plane, gauss, hole_weight, fill, rows, y0, y1):
     """Rows ``y0`` to ``y1`` of ``surface_filter``'s row pass: each surface pixel's count-weighted sum over
     the pixels of its row on its surface, with its own width (``gauss``: ``_gaussians``). A pixel q is
     on p's surface where it shows p's object, its normal is within acos(same_normal) of p's and its hit
@@ -354,7 +360,7 @@ def _surface_rows_kernel(img, count, geo, same_normal, same_plane, gauss, hole_w
             d = geo[y, x, 6]
             o = geo[y, x, 7]
             bg = not d < np.inf
-            if o == KEPT or (bg and not fill):
+            if (keep[y, x] or bg) and not fill:  # (with ``fill`` a kept pixel's row sum serves its column's holes)
                 continue
             c0 = count[y, x]
             if c0 >= target:  # (its own value: the column pass of its neighbours reads it)
@@ -394,7 +400,8 @@ def _surface_rows_kernel(img, count, geo, same_normal, same_plane, gauss, hole_w
 
 
 @jit.kernel
-def _surface_columns_kernel(img, count, geo, same_normal, same_plane, gauss, fill, rows, out, unreached, y0, y1):
+def _surface_columns_kernel(img, count, keep, geo, same_normal, same_plane, gauss, fill, rows, out, unreached, y0,
+                            y1):
     """Rows ``y0`` to ``y1`` of ``surface_filter``'s column pass: each pixel of fewer than the target's
     samples, the sum of the row pass over the pixels of its column on its surface, with its width (with
     ``fill``, a background hole too, over the background). ``unreached``: the holes (count 0) whose sum
@@ -409,9 +416,9 @@ def _surface_columns_kernel(img, count, geo, same_normal, same_plane, gauss, fil
             o = geo[y, x, 7]
             bg = not d < np.inf
             unreached[y, x] = False
-            if n >= target or o == KEPT or (bg and (n > 0 or not fill)):
+            if n >= target or keep[y, x] or (bg and (n > 0 or not fill)):
                 out[y, x, 0], out[y, x, 1], out[y, x, 2] = img[y, x, 0], img[y, x, 1], img[y, x, 2]
-                unreached[y, x] = n <= 0 and o != KEPT
+                unreached[y, x] = n <= 0 and not keep[y, x]
                 continue
             mx, my, mz = geo[y, x, 0], geo[y, x, 1], geo[y, x, 2]
             h = mx * geo[y, x, 3] + my * geo[y, x, 4] + mz * geo[y, x, 5]

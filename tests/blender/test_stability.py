@@ -53,6 +53,14 @@ crevice (rc 0.019 -> 0.035, ilv 0.020 -> 0.043). With the filter off sun_window'
 0.18; a luminance edge stop (a 3:1 ratio) brought them to 0.69 and 0.62 but took the filter's gain on
 Cornell Box 1 (an orbit at 33 ms, 256 x 256, relMSE 0.029 -> 0.066): not kept. A range term fitted to the
 samples' variance is the open fix.
+
+Re-measured for the sparse fill (a frame of over 30 % holes filled by the surface filter's reach,
+``reconstruction.surface_fill``; background holes shown from the world): within 15 % everywhere but
+emissive_mesh's orbit, rc relMSE 0.28 -> 0.32 and ilv 1.10 -> 2.38 (HDR-FLIP 0.251 -> 0.253). Its ilv
+figure is one frame's outlier, there before (frame 4: 4.39 -> 11.3; the other frames within 0.01-0.4):
+a few ceiling pixels beside the glowing strip where Cycles shows 0.05-0.1, at 2-3 before and 3-6.7 now
+(a sparse frame's holes now take the Gaussian mean of the few bright samples on their surface, where
+the old fill copied the nearest and the filter blurred the copies).
 """
 from __future__ import annotations
 
@@ -106,12 +114,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.151,  # measured 0.1205
         'orbit_rt_flip_mean': 0.312,  # measured 0.24781
         'orbit_rt_flicker_ratio': 5.45,  # measured 4.3138
-        'orbit_rc_relmse_mean': 0.0595,  # measured 0.047383
-        'orbit_rc_flip_mean': 0.293,  # measured 0.23228
-        'orbit_rc_flicker_ratio': 0.855,  # measured 0.64331
-        'orbit_ilv_relmse_mean': 0.0587,  # measured 0.046742
-        'orbit_ilv_flip_mean': 0.265,  # measured 0.21007
-        'orbit_ilv_flicker_ratio': 0.705,  # measured 0.52365
+        'orbit_rc_relmse_mean': 0.0593,  # measured 0.047229
+        'orbit_rc_flip_mean': 0.293,  # measured 0.23216
+        'orbit_rc_flicker_ratio': 0.88,  # measured 0.66348
+        'orbit_ilv_relmse_mean': 0.0589,  # measured 0.046912
+        'orbit_ilv_flip_mean': 0.265,  # measured 0.21037
+        'orbit_ilv_flicker_ratio': 0.758,  # measured 0.56632
     },
     'stress_crevice': {
         'f12_rt_relmse': 0.0335,  # measured 0.026621
@@ -125,12 +133,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.0446,  # measured 0.035493
         'orbit_rt_flip_mean': 0.0798,  # measured 0.062226
         'orbit_rt_flicker_ratio': 5.36,  # measured 4.2475
-        'orbit_rc_relmse_mean': 0.0434,  # measured 0.034536
-        'orbit_rc_flip_mean': 0.113,  # measured 0.088387
-        'orbit_rc_flicker_ratio': 1.38,  # measured 1.0611
-        'orbit_ilv_relmse_mean': 0.0536,  # measured 0.0427
-        'orbit_ilv_flip_mean': 0.128,  # measured 0.10035
-        'orbit_ilv_flicker_ratio': 1.28,  # measured 0.97761
+        'orbit_rc_relmse_mean': 0.0444,  # measured 0.03533
+        'orbit_rc_flip_mean': 0.114,  # measured 0.089244
+        'orbit_rc_flicker_ratio': 1.48,  # measured 1.137
+        'orbit_ilv_relmse_mean': 0.0563,  # measured 0.04481
+        'orbit_ilv_flip_mean': 0.13,  # measured 0.10178
+        'orbit_ilv_flicker_ratio': 1.4,  # measured 1.0795
     },
     'stress_curvature': {
         'f12_rt_relmse': 0.0815,  # measured 0.064981
@@ -144,12 +152,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.116,  # measured 0.091844
         'orbit_rt_flip_mean': 0.135,  # measured 0.1057
         'orbit_rt_flicker_ratio': 3.78,  # measured 2.9816
-        'orbit_rc_relmse_mean': 0.0466,  # measured 0.037092
-        'orbit_rc_flip_mean': 0.11,  # measured 0.086152
-        'orbit_rc_flicker_ratio': 0.591,  # measured 0.43226
-        'orbit_ilv_relmse_mean': 0.0502,  # measured 0.039948
-        'orbit_ilv_flip_mean': 0.121,  # measured 0.095151
-        'orbit_ilv_flicker_ratio': 0.263,  # measured 0.17028
+        'orbit_rc_relmse_mean': 0.0479,  # measured 0.038148
+        'orbit_rc_flip_mean': 0.112,  # measured 0.087953
+        'orbit_rc_flicker_ratio': 0.594,  # measured 0.43509
+        'orbit_ilv_relmse_mean': 0.0516,  # measured 0.041097
+        'orbit_ilv_flip_mean': 0.124,  # measured 0.097288
+        'orbit_ilv_flicker_ratio': 0.272,  # measured 0.17754
     },
     'stress_glossy_floor': {
         'f12_rt_relmse': 0.0511,  # measured 0.040708
@@ -163,12 +171,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.0647,  # measured 0.051531
         'orbit_rt_flip_mean': 0.167,  # measured 0.13137
         'orbit_rt_flicker_ratio': 10.5,  # measured 8.3155
-        'orbit_rc_relmse_mean': 0.0196,  # measured 0.015474
-        'orbit_rc_flip_mean': 0.156,  # measured 0.1229
-        'orbit_rc_flicker_ratio': 1.65,  # measured 1.2731
-        'orbit_ilv_relmse_mean': 0.0222,  # measured 0.017523
-        'orbit_ilv_flip_mean': 0.165,  # measured 0.12977
-        'orbit_ilv_flicker_ratio': 1.44,  # measured 1.1063
+        'orbit_rc_relmse_mean': 0.0196,  # measured 0.01551
+        'orbit_rc_flip_mean': 0.156,  # measured 0.12306
+        'orbit_rc_flicker_ratio': 1.66,  # measured 1.2849
+        'orbit_ilv_relmse_mean': 0.0224,  # measured 0.017698
+        'orbit_ilv_flip_mean': 0.166,  # measured 0.13056
+        'orbit_ilv_flicker_ratio': 1.46,  # measured 1.1209
     },
     'stress_disocclusion': {
         'f12_rt_relmse': 0.0748,  # measured 0.059638
@@ -182,12 +190,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.0883,  # measured 0.070415
         'orbit_rt_flip_mean': 0.132,  # measured 0.10358
         'orbit_rt_flicker_ratio': 4.93,  # measured 3.9019
-        'orbit_rc_relmse_mean': 0.0289,  # measured 0.022905
-        'orbit_rc_flip_mean': 0.123,  # measured 0.096133
-        'orbit_rc_flicker_ratio': 1.25,  # measured 0.95373
-        'orbit_ilv_relmse_mean': 0.0353,  # measured 0.028058
-        'orbit_ilv_flip_mean': 0.135,  # measured 0.10625
-        'orbit_ilv_flicker_ratio': 1.21,  # measured 0.92753
+        'orbit_rc_relmse_mean': 0.0323,  # measured 0.025645
+        'orbit_rc_flip_mean': 0.126,  # measured 0.098653
+        'orbit_rc_flicker_ratio': 1.38,  # measured 1.0616
+        'orbit_ilv_relmse_mean': 0.0396,  # measured 0.031448
+        'orbit_ilv_flip_mean': 0.138,  # measured 0.10864
+        'orbit_ilv_flicker_ratio': 1.24,  # measured 0.95179
     },
     'stress_fast_orbit': {
         'f12_rt_relmse': 0.111,  # measured 0.088044
@@ -201,12 +209,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.111,  # measured 0.08825
         'orbit_rt_flip_mean': 0.191,  # measured 0.15114
         'orbit_rt_flicker_ratio': 6.03,  # measured 4.7823
-        'orbit_rc_relmse_mean': 0.0708,  # measured 0.056434
-        'orbit_rc_flip_mean': 0.185,  # measured 0.14637
-        'orbit_rc_flicker_ratio': 1.28,  # measured 0.97935
-        'orbit_ilv_relmse_mean': 0.0803,  # measured 0.064026
-        'orbit_ilv_flip_mean': 0.197,  # measured 0.15531
-        'orbit_ilv_flicker_ratio': 1.31,  # measured 1.0074
+        'orbit_rc_relmse_mean': 0.0753,  # measured 0.060063
+        'orbit_rc_flip_mean': 0.191,  # measured 0.15091
+        'orbit_rc_flicker_ratio': 1.31,  # measured 1.0036
+        'orbit_ilv_relmse_mean': 0.0921,  # measured 0.073472
+        'orbit_ilv_flip_mean': 0.209,  # measured 0.16495
+        'orbit_ilv_flicker_ratio': 1.36,  # measured 1.0476
     },
     'stress_zoom': {
         'f12_rt_relmse': 0.188,  # measured 0.15007
@@ -220,12 +228,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.296,  # measured 0.23592
         'orbit_rt_flip_mean': 0.259,  # measured 0.20536
         'orbit_rt_flicker_ratio': 7.44,  # measured 5.9077
-        'orbit_rc_relmse_mean': 0.0489,  # measured 0.038944
-        'orbit_rc_flip_mean': 0.199,  # measured 0.15727
-        'orbit_rc_flicker_ratio': 1.4,  # measured 1.0753
-        'orbit_ilv_relmse_mean': 0.0517,  # measured 0.041174
-        'orbit_ilv_flip_mean': 0.213,  # measured 0.16822
-        'orbit_ilv_flicker_ratio': 1.31,  # measured 1.0014
+        'orbit_rc_relmse_mean': 0.0473,  # measured 0.037619
+        'orbit_rc_flip_mean': 0.2,  # measured 0.1578
+        'orbit_rc_flicker_ratio': 1.39,  # measured 1.0689
+        'orbit_ilv_relmse_mean': 0.0529,  # measured 0.042127
+        'orbit_ilv_flip_mean': 0.214,  # measured 0.16936
+        'orbit_ilv_flicker_ratio': 1.3,  # measured 0.99533
     },
     'stress_small_source': {
         'f12_rt_relmse': 1.88,  # measured 1.4999
@@ -239,12 +247,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 2.16,  # measured 1.7264
         'orbit_rt_flip_mean': 0.696,  # measured 0.55498
         'orbit_rt_flicker_ratio': 4.8,  # measured 3.7934
-        'orbit_rc_relmse_mean': 3.02,  # measured 2.4087
-        'orbit_rc_flip_mean': 1.1,  # measured 0.87244
-        'orbit_rc_flicker_ratio': 3.04,  # measured 2.388
-        'orbit_ilv_relmse_mean': 2.08,  # measured 1.6598
-        'orbit_ilv_flip_mean': 1.1,  # measured 0.87732
-        'orbit_ilv_flicker_ratio': 2.44,  # measured 1.9066
+        'orbit_rc_relmse_mean': 2.99,  # measured 2.3854
+        'orbit_rc_flip_mean': 1.1,  # measured 0.8724
+        'orbit_rc_flicker_ratio': 3.02,  # measured 2.3722
+        'orbit_ilv_relmse_mean': 2.06,  # measured 1.6423
+        'orbit_ilv_flip_mean': 1.1,  # measured 0.8773
+        'orbit_ilv_flicker_ratio': 2.45,  # measured 1.9121
     },
     'stress_emissive_mesh': {
         'f12_rt_relmse': 0.167,  # measured 0.13289
@@ -258,12 +266,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.292,  # measured 0.23288
         'orbit_rt_flip_mean': 0.325,  # measured 0.25764
         'orbit_rt_flicker_ratio': 11.9,  # measured 9.4302
-        'orbit_rc_relmse_mean': 0.347,  # measured 0.27681
-        'orbit_rc_flip_mean': 0.282,  # measured 0.2236
-        'orbit_rc_flicker_ratio': 2.0,  # measured 1.5555
-        'orbit_ilv_relmse_mean': 1.39,  # measured 1.1044
-        'orbit_ilv_flip_mean': 0.317,  # measured 0.25122
-        'orbit_ilv_flicker_ratio': 2.38,  # measured 1.8616
+        'orbit_rc_relmse_mean': 0.404,  # measured 0.32242
+        'orbit_rc_flip_mean': 0.284,  # measured 0.22502
+        'orbit_rc_flicker_ratio': 2.12,  # measured 1.6557
+        'orbit_ilv_relmse_mean': 2.98,  # measured 2.3826
+        'orbit_ilv_flip_mean': 0.319,  # measured 0.25297
+        'orbit_ilv_flicker_ratio': 2.56,  # measured 2.004
     },
     'stress_sun_window': {
         'f12_rt_relmse': 0.331,  # measured 0.26447
@@ -277,12 +285,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.752,  # measured 0.60103
         'orbit_rt_flip_mean': 0.47,  # measured 0.37436
         'orbit_rt_flicker_ratio': 7.47,  # measured 5.93
-        'orbit_rc_relmse_mean': 1.83,  # measured 1.4635
-        'orbit_rc_flip_mean': 0.562,  # measured 0.44789
-        'orbit_rc_flicker_ratio': 2.01,  # measured 1.5649
-        'orbit_ilv_relmse_mean': 1.89,  # measured 1.5092
-        'orbit_ilv_flip_mean': 0.552,  # measured 0.43933
-        'orbit_ilv_flicker_ratio': 1.89,  # measured 1.4712
+        'orbit_rc_relmse_mean': 1.85,  # measured 1.4759
+        'orbit_rc_flip_mean': 0.561,  # measured 0.44697
+        'orbit_rc_flicker_ratio': 2.17,  # measured 1.6922
+        'orbit_ilv_relmse_mean': 1.96,  # measured 1.561
+        'orbit_ilv_flip_mean': 0.551,  # measured 0.43919
+        'orbit_ilv_flicker_ratio': 2.03,  # measured 1.5829
     },
 }
 

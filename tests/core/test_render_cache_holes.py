@@ -349,7 +349,7 @@ def test_a_sparse_frame_spreads_its_samples_as_far_as_they_lie_apart(view):
     assert sparse_reach(1.0) == (RADIUS, SIGMA) and sparse_reach(0.9) == (RADIUS, SIGMA)
     r, s = sparse_reach(0.08)
     assert s == pytest.approx(1 / np.sqrt(0.08)) and r == 6
-    assert sparse_reach(0.0) == (8, 5.0) and sparse_reach(float("nan")) == (RADIUS, SIGMA)
+    assert sparse_reach(0.0) == (12, 8.0) and sparse_reach(float("nan")) == (RADIUS, SIGMA)
     rng = np.random.default_rng(8)
     img, _ = noisy_view(view, rng)
     count = (rng.random((N, N)) < 0.08).astype(np.int32)  # the sampled pixels; the rest holes (weight 0.25)
@@ -440,6 +440,11 @@ def test_surface_fill_never_reaches_across_surfaces(view):
     assert got.sum() > 10 and block[got].all()
     np.testing.assert_allclose(out[got], np.broadcast_to((3.0, 2.0, 1.0), out[got].shape), rtol=1e-6)
     assert unreached[~block].all()
+    # a kept sample (a mirror's, glass') is shown as it is and fills the holes of its surface the same way
+    keep = count > 0
+    kept, kept_unreached = surface_fill(img, count, gb, keep, 2, radius=8, sigma=5.0)
+    np.testing.assert_array_equal(kept, out)
+    np.testing.assert_array_equal(kept_unreached, unreached)
     # shapes that do not match: nothing filled, every hole unreached
     same, left = surface_fill(img, np.zeros((3, 3), np.int32), gb)
     assert same is img and left.shape == (3, 3)

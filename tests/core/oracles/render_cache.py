@@ -642,17 +642,20 @@ def surface_filter(image, count, surface, keep=None, target=16, radius=3, sigma=
             same = np.where(np.isfinite(d), same, ~np.isfinite(q_d))
         return same | ((dy == 0) & (dx == 0))
 
-    summed = ~keep & (np.isfinite(d) | fill)  # the pixels whose row sums the column pass reads
-    surf = ~keep & (np.isfinite(d) | (fill & (n <= 0)))  # ... and those it replaces (background holes too)
+    # the pixels whose row sums the column pass reads, and those it replaces (with ``fill`` background holes
+    # too, and the kept pixels are the others' neighbours: only their own value stays)
+    summed = np.ones((H, W), bool) if fill else ~keep & np.isfinite(d)
+    surf = ~keep & (np.isfinite(d) | (fill & (n <= 0)))
+    excluded = np.zeros((H, W), bool) if fill else keep
     rows = np.zeros((H, W, 4))
     for dx in range(-radius, radius + 1):
-        w = weight(dx) * on_surface(0, dx) * ~_shifted(keep, 0, dx, True) * _shifted(sample_weight, 0, dx, 0.0)
+        w = weight(dx) * on_surface(0, dx) * ~_shifted(excluded, 0, dx, True) * _shifted(sample_weight, 0, dx, 0.0)
         w = np.where(summed, w, 0.0)
         rows[..., :3] += w[..., None] * _shifted(img, 0, dx, 0.0)
         rows[..., 3] += w
     num = np.zeros((H, W, 4))
     for dy in range(-radius, radius + 1):
-        w = weight(dy) * on_surface(dy, 0) * ~_shifted(keep, dy, 0, True)
+        w = weight(dy) * on_surface(dy, 0) * ~_shifted(excluded, dy, 0, True)
         num += w[..., None] * _shifted(rows, dy, 0, 0.0)
     out = img.copy()
     filt = low & surf & (num[..., 3] > 0)
