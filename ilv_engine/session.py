@@ -39,7 +39,7 @@ from .render_cache.gbuffer import background_radiance, keep_visible, primary_gbu
 from .render_cache.holes import fill_holes
 from .render_cache.points import PointCache, relative_change
 from .render_cache.priority import choose_samples, priority_image, specular_priority
-from .render_cache.reconstruction import pixel_filter, sparse_reach, surface_fill, surface_filter
+from .render_cache.reconstruction import pixel_filter, range_guide, sparse_reach, surface_fill, surface_filter
 from .render_cache.reproject import reproject
 from .render_cache.samples import SHADE_CHUNK, occluded, sample_count, shade_samples, store_samples, unfilled_first
 from .settings import RenderSettings
@@ -103,6 +103,7 @@ class ViewportSession:
         self._edits = []  # (new boxes, first view after the edit) of recent object edits (update_scene)
         self.display_filter = True  # filter the shown image with the pixel filter (reconstruction.py)
         self.surface_filter = True  # spread the pixels of few samples over their surface (reconstruction.py)
+        self.range_term = True  # ... less across a luminance step beyond the samples' noise (range_guide)
         self._pool = ThreadPoolExecutor(max_workers=self._threads, thread_name_prefix="ilv-shade")
         # the ILV records a moving frame leaves to later are made here while the next frame is
         # prepared and shaded (``_render_cache_step``)
@@ -483,11 +484,13 @@ class ViewportSession:
             keep = has & P.delta[slot]
             if world is not None:
                 keep |= world
+            tone = range_guide(image, count, np.where(has, P.m2[slot], 0.0), surface.object) if self.range_term else None
             if holes is None:
-                image = surface_filter(image, count, surface, keep, self._threads, radius=radius, sigma=sigma)
+                image = surface_filter(image, count, surface, keep, self._threads, radius=radius, sigma=sigma,
+                                       tone=tone)
             else:
                 image, unreached = surface_fill(image, count, surface, keep, self._threads, radius=radius,
-                                                sigma=sigma)
+                                                sigma=sigma, tone=tone)
                 if unreached.any():
                     rest = dataclasses.replace(holes, color=image)
                     image = fill_holes(rest, dataclasses.replace(surface, mask=~has), P, ~has & ~unreached).color

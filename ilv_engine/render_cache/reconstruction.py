@@ -27,6 +27,10 @@ stopping, Schied et al. 2017, with the count in place of the variance), separabl
 columns, as Pham & van Vliet 2005 separate the bilateral filter: the square window cost 145 ms a
 moving frame at 512 x 512), so what is well sampled is shown as it is and a still view converges to the F12 image as before. A sparse frame (the progressive
 first picture: 8 % of the pixels) spreads its samples as far as they lie apart (``sparse_reach``).
+The range term (``range_guide``, as the bilateral filter's range kernel, Tomasi & Manduchi 1998)
+lowers a neighbour's weight by how far its log-luminance lies from the pixel's for the two pixels'
+noise (their own samples' variance, or the frame's one-sample variance from the steps between
+neighbouring samples): without it a sunlit patch spread into its shadow on the same floor.
 
 Kernels (``jit``); their numpy definitions (shifted sums) are the test oracles
 ``tests/core/oracles/render_cache.py``.
@@ -39,7 +43,7 @@ import logging
 from functools import lru_cache
 
 from .. import jit
-from ..sampling import filter_support, filter_weight, pixel_taps
+from ..sampling import filter_support, filter_weight, luminance, pixel_taps
 
 log = logging.getLogger("ilv_preview")
 PROFILE_STEPS = 4097  # samples of the 1D filter over [0, its half support] (linear interpolation: error ~1e-7)
@@ -51,6 +55,11 @@ RADIUS = 3
 SIGMA = 2.0
 HOLE_WEIGHT = 0.25
 SPARSE_SIGMA = 8.0  # the widest Gaussian ``sparse_reach`` gives a sparse frame's pixels (radius 12; a frame of 1.6 % of its pixels)
+RANGE_SIGMA = 2.0   # the range term halves a neighbour's weight RANGE_SIGMA noise deviations away (``range_guide``)
+RANGE_FLOOR = 0.01  # the luminance added before the logarithm (dark pixels), as points.CHANGE_FLOOR
+RANGE_MIN_SAMPLES = 8  # a pixel's own variance from this many samples on (as reproject.VARIANCE_MIN_SAMPLES) ...
+RANGE_PRIOR_MIN = 64   # ... else the frame's one-sample variance, from this many neighbour steps (else no range term)
+CHI2_MEDIAN = 0.455    # the median of chi-squared with one degree of freedom (a squared step's median over its variance)
 SAME_NORMAL = 0.9   # as holes.SAME_NORMAL
 SAME_PLANE = 0.01   # as gbuffer.SAME_PLANE
 
@@ -246,7 +255,76 @@ def sparse_reach(density):
     return max(RADIUS, int(np.ceil(1.5 * sigma))), float(sigma)
 
 
-def surface_filter(image, count, surface, keep=None, threads=1, target=TARGET, radius=RADIUS, sigma=SIGMA):
+def range_guide(image, count, m2, obj):
+    """(H, W, 2) float32, the surface filter's range term (``tone``): each pixel's log-luminance
+    ln(lum + RANGE_FLOOR) and the variance of that, the relative variance of its mean: its own from
+    RANGE_MIN_SAMPLES samples on (Welford's ``m2`` of its ``count`` samples' luminance over
+    (n - 1) n (lum + RANGE_FLOOR)^2), else one sample's over n, one sample's taken from the frame
+    itself: half the median squared log-luminance step between neighbouring sampled pixels (right and
+    below) of one object (``obj``, the G-buffer's), over the median of chi-squared with one degree
+    (0.455), those steps' counts folded in (robust: the steps at edges are few). Infinite (no range
+    term) for holes, and where fewer than RANGE_PRIOR_MIN such steps exist. Two pixels p, q then weigh
+    1 / (1 + dl^2 / (RANGE_SIGMA^2 (v_p + v_q))) of their spatial weight (a Lorentzian in the noise's
+    deviations, Black et al. 1998): a sunlit patch's edge beside its shadow is kept where the samples'
+    noise is far below the step, and noise that crosses the step is still averaged."""
+    img = np.ascontiguousarray(image, np.float32)
+    H, W = img.shape[:2]
+    out = np.empty((H, W, 2), np.float32)
+    n = np.ascontiguousarray(count, np.int32)
+    steps = np.empty(2 * H * W, np.float32)
+    k = _log_luminance_steps(img, n, np.ascontiguousarray(obj, np.int32), np.float32(RANGE_FLOOR), out, steps)
+    # (the median of at most 65,536 of them, evenly taken: a 512 x 512 frame gives half a million)
+    one = float(np.median(steps[:k:max(1, k // 65536)])) / CHI2_MEDIAN if k >= RANGE_PRIOR_MIN else np.inf
+    _range_variance_kernel(n, np.ascontiguousarray(m2, np.float32), out, np.float32(one), RANGE_MIN_SAMPLES,
+                           np.float32(RANGE_FLOOR))
+    return out
+
+
+@jit.kernel
+def _log_luminance_steps(img, n, obj, floor, out, steps):
+    """``range_guide``'s first pass: each pixel's ln(lum + floor) into ``out[..., 0]``, and the squared
+    steps between it and its right and lower neighbours, both sampled and of one object, each over its
+    variance in one sample's (1 / n_p + 1 / n_q), into ``steps``; returns how many."""
+    H, W = n.shape
+    for y in range(H):
+        for x in range(W):
+            lum = max(np.float32(0.2126) * img[y, x, 0] + np.float32(0.7152) * img[y, x, 1]
+                      + np.float32(0.0722) * img[y, x, 2], np.float32(0.0)) + floor
+            out[y, x, 0] = np.log(lum)
+    k = 0
+    for y in range(H):
+        for x in range(W):
+            if n[y, x] <= 0 or obj[y, x] < 0:
+                continue
+            if x + 1 < W and n[y, x + 1] > 0 and obj[y, x + 1] == obj[y, x]:
+                d = out[y, x, 0] - out[y, x + 1, 0]
+                steps[k] = d * d / (np.float32(1.0) / n[y, x] + np.float32(1.0) / n[y, x + 1])
+                k += 1
+            if y + 1 < H and n[y + 1, x] > 0 and obj[y + 1, x] == obj[y, x]:
+                d = out[y, x, 0] - out[y + 1, x, 0]
+                steps[k] = d * d / (np.float32(1.0) / n[y, x] + np.float32(1.0) / n[y + 1, x])
+                k += 1
+    return k
+
+
+@jit.kernel
+def _range_variance_kernel(n, m2, out, one, min_samples, floor):
+    """``range_guide``'s second pass: ``out[..., 1]``, each sampled pixel's variance of its log-luminance
+    (its own from ``min_samples`` samples on, else ``one`` / n), infinite for holes."""
+    H, W = n.shape
+    for y in range(H):
+        for x in range(W):
+            c = n[y, x]
+            if c <= 0:
+                out[y, x, 1] = np.inf
+            elif c >= min_samples:
+                lum = np.exp(out[y, x, 0])  # (lum + floor)
+                out[y, x, 1] = m2[y, x] / ((c - 1.0) * c * lum * lum)
+            else:
+                out[y, x, 1] = one / c
+
+
+def surface_filter(image, count, surface, keep=None, threads=1, target=TARGET, radius=RADIUS, sigma=SIGMA, tone=None):
     """``image`` (H, W, 3) with each pixel of fewer than ``target`` samples (``count``, (H, W); 0: a
     filled hole) replaced by the count-weighted Gaussian mean of the pixels within ``radius`` on its
     surface (``surface``: the frame's ``gbuffer.primary_gbuffer``; module docstring), in two passes
@@ -254,13 +332,14 @@ def surface_filter(image, count, surface, keep=None, threads=1, target=TARGET, r
     column sum of those; a separable cross-bilateral filter, 2 (2 radius + 1) taps a pixel where the
     square window takes (2 radius + 1)^2). ``keep`` ((H, W) bool, optional): pixels shown as they
     are and left out of the others' means (mirrors and glass, whose neighbours show other things).
-    Background pixels are kept. A ``count`` or ``surface`` of another shape: ``image`` unchanged
-    (logged)."""
-    out = _surface_passes(image, count, surface, keep, threads, target, radius, sigma, False)
+    Background pixels are kept. ``tone`` (``range_guide``, optional): the range term, two pixels'
+    weight lowered by how far apart their luminances lie for their noise (module docstring). A
+    ``count`` or ``surface`` of another shape: ``image`` unchanged (logged)."""
+    out = _surface_passes(image, count, surface, keep, threads, target, radius, sigma, False, tone)
     return image if out is None else out[0]
 
 
-def surface_fill(image, count, surface, keep=None, threads=1, target=TARGET, radius=RADIUS, sigma=SIGMA):
+def surface_fill(image, count, surface, keep=None, threads=1, target=TARGET, radius=RADIUS, sigma=SIGMA, tone=None):
     """``surface_filter`` of a frame whose holes (``count`` 0) hold no colour yet: the holes weigh
     nothing, each takes the Gaussian mean of the samples within ``radius`` on its own surface (a
     background hole: of the background samples), so a sparse frame's filter is its hole fill too.
@@ -269,11 +348,11 @@ def surface_fill(image, count, surface, keep=None, threads=1, target=TARGET, rad
     Returns (image, unreached): ``unreached`` ((H, W) bool) the holes no sample of their surface
     reached (their colour is ``image``'s; ``holes.fill_holes`` with ``known`` fills them). Shapes
     that do not match: (``image``, every hole), logged."""
-    out = _surface_passes(image, count, surface, keep, threads, target, radius, sigma, True)
+    out = _surface_passes(image, count, surface, keep, threads, target, radius, sigma, True, tone)
     return (image, np.asarray(count) <= 0) if out is None else out
 
 
-def _surface_passes(image, count, surface, keep, threads, target, radius, sigma, fill):
+def _surface_passes(image, count, surface, keep, threads, target, radius, sigma, fill, tone=None):
     """The two passes of ``surface_filter`` (``fill``: of ``surface_fill``); None for shapes that do not
     match."""
     img = np.ascontiguousarray(image, np.float32)
@@ -290,6 +369,9 @@ def _surface_passes(image, count, surface, keep, threads, target, radius, sigma,
     out = np.empty_like(img)
     unreached = np.empty((H, W), np.bool_)
     hole_weight = np.float32(0.0 if fill else HOLE_WEIGHT)
+    ranged = tone is not None and np.shape(tone) == (H, W, 2)
+    tone = np.ascontiguousarray(tone, np.float32) if ranged else np.zeros((1, 1, 2), np.float32)
+    range_k = np.float32(1.0 / RANGE_SIGMA ** 2)
     bands = max(1, min(4 * max(int(threads), 1), H))
 
     def band(k):
@@ -299,11 +381,12 @@ def _surface_passes(image, count, surface, keep, threads, target, radius, sigma,
     jit.in_turns(lambda k, t: _pack_kernel(surface.depth, surface.normal, surface.object, surface.position, keep,
                                            not fill, geo, *band(k)), bands, threads)
     jit.in_turns(lambda k, t: _surface_rows_kernel(img, count, keep, geo, np.float32(SAME_NORMAL),
-                                                   np.float32(SAME_PLANE), gauss, hole_weight, fill, rows, *band(k)),
+                                                   np.float32(SAME_PLANE), gauss, hole_weight, fill, ranged, tone, range_k, rows,
+                                                   *band(k)),
                  bands, threads)
     jit.in_turns(lambda k, t: _surface_columns_kernel(img, count, keep, geo, np.float32(SAME_NORMAL),
-                                                      np.float32(SAME_PLANE), gauss, fill, rows, out, unreached,
-                                                      *band(k)), bands, threads)
+                                                      np.float32(SAME_PLANE), gauss, fill, ranged, tone, range_k, rows, out,
+                                                      unreached, *band(k)), bands, threads)
     return out, unreached
 
 
@@ -339,14 +422,16 @@ def _pack_kernel(depth, normal, obj, position, keep, exclude, geo, y0, y1):
 
 
 @jit.kernel
-def _surface_rows_kernel(img, count, keep, geo, same_normal, same_plane, gauss, hole_weight, fill, rows, y0, y1):
+def _surface_rows_kernel(img, count, keep, geo, same_normal, same_plane, gauss, hole_weight, fill, ranged, tone, range_k,
+                         rows, y0, y1):
     """Rows ``y0`` to ``y1`` of ``surface_filter``'s row pass: each surface pixel's count-weighted sum over
     the pixels of its row on its surface, with its own width (``gauss``: ``_gaussians``). A pixel q is
     on p's surface where it shows p's object, its normal is within acos(same_normal) of p's and its hit
     within same_plane x p's depth of p's tangent plane (``geo``: ``_pack_kernel``'s records; the test is
     written out here and in the column pass: a helper taking the arrays cost numba's reference counting
     at every call, 3x the pass). With ``fill`` a background pixel sums the background pixels of its row
-    (else it is kept: its row sum is 0)."""
+    (else it is kept: its row sum is 0). With ``ranged``, the range term (``tone``: ``range_guide``; a
+    Lorentzian 1 / (1 + range_k dl^2 / (v_p + v_q)), v infinite: none)."""
     W = count.shape[1]
     target = gauss.shape[0]
     radius = gauss.shape[1] // 2
@@ -371,6 +456,7 @@ def _surface_rows_kernel(img, count, keep, geo, same_normal, same_plane, gauss, 
             mx, my, mz = geo[y, x, 0], geo[y, x, 1], geo[y, x, 2]
             h = mx * geo[y, x, 3] + my * geo[y, x, 4] + mz * geo[y, x, 5]
             limit = same_plane * d
+            tp, vp = (tone[y, x, 0], tone[y, x, 1]) if ranged else (np.float32(0.0), np.float32(np.inf))
             r = g = b = den = np.float32(0.0)
             end = min(x + radius + 1, W)
             xx = nxt[max(x - radius, 0)] - 1
@@ -392,6 +478,11 @@ def _surface_rows_kernel(img, count, keep, geo, same_normal, same_plane, gauss, 
                         continue
                     if abs(mx * geo[y, xx, 3] + my * geo[y, xx, 4] + mz * geo[y, xx, 5] - h) > limit:
                         continue
+                    if vp < np.inf:
+                        v = vp + tone[y, xx, 1]
+                        if v < np.inf:
+                            dl = tp - tone[y, xx, 0]
+                            w *= v / (v + range_k * dl * dl)
                 r += w * img[y, xx, 0]
                 g += w * img[y, xx, 1]
                 b += w * img[y, xx, 2]
@@ -400,8 +491,8 @@ def _surface_rows_kernel(img, count, keep, geo, same_normal, same_plane, gauss, 
 
 
 @jit.kernel
-def _surface_columns_kernel(img, count, keep, geo, same_normal, same_plane, gauss, fill, rows, out, unreached, y0,
-                            y1):
+def _surface_columns_kernel(img, count, keep, geo, same_normal, same_plane, gauss, fill, ranged, tone, range_k, rows,
+                            out, unreached, y0, y1):
     """Rows ``y0`` to ``y1`` of ``surface_filter``'s column pass: each pixel of fewer than the target's
     samples, the sum of the row pass over the pixels of its column on its surface, with its width (with
     ``fill``, a background hole too, over the background). ``unreached``: the holes (count 0) whose sum
@@ -423,6 +514,7 @@ def _surface_columns_kernel(img, count, keep, geo, same_normal, same_plane, gaus
             mx, my, mz = geo[y, x, 0], geo[y, x, 1], geo[y, x, 2]
             h = mx * geo[y, x, 3] + my * geo[y, x, 4] + mz * geo[y, x, 5]
             limit = same_plane * d
+            tp, vp = (tone[y, x, 0], tone[y, x, 1]) if ranged else (np.float32(0.0), np.float32(np.inf))
             r = g = b = den = np.float32(0.0)
             for yy in range(max(y - radius, 0), min(y + radius + 1, H)):
                 w = gauss[n, yy - y + radius]
@@ -438,6 +530,11 @@ def _surface_columns_kernel(img, count, keep, geo, same_normal, same_plane, gaus
                         continue
                     if abs(mx * geo[yy, x, 3] + my * geo[yy, x, 4] + mz * geo[yy, x, 5] - h) > limit:
                         continue
+                    if vp < np.inf:  # (against the value of the pixel the row sum is centred on)
+                        v = vp + tone[yy, x, 1]
+                        if v < np.inf:
+                            dl = tp - tone[yy, x, 0]
+                            w *= v / (v + range_k * dl * dl)
                 r += w * rows[yy, x, 0]
                 g += w * rows[yy, x, 1]
                 b += w * rows[yy, x, 2]

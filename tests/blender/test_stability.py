@@ -61,6 +61,15 @@ figure is one frame's outlier, there before (frame 4: 4.39 -> 11.3; the other fr
 a few ceiling pixels beside the glowing strip where Cycles shows 0.05-0.1, at 2-3 before and 3-6.7 now
 (a sparse frame's holes now take the Gaussian mean of the few bright samples on their surface, where
 the old fill copied the nearest and the filter blurred the copies).
+
+Re-measured for the surface filter's range term (``reconstruction.range_guide``: a neighbour weighs less
+the farther its log-luminance lies from the pixel's for their noise). relMSE fell on most orbits:
+sun_window rc 1.48 -> 0.68 and ilv 1.56 -> 0.70, small_source rc 2.39 -> 0.89 and ilv 1.64 -> 0.72,
+crevice ilv 0.045 -> 0.034, fast_orbit ilv 0.073 -> 0.058, thin_wall and glossy_floor by 12-15 %,
+emissive_mesh rc 0.32 -> 0.23; emissive_mesh's ilv rose, 2.38 -> 2.93 (its frame-4 outlier above). The
+flicker ratio rose where the edges it keeps move with the noise: sun_window rc 1.69 -> 2.63 and ilv
+1.58 -> 3.17, zoom 1.0-1.07 -> 1.31-1.34, glossy_floor ilv 1.12 -> 1.38, disocclusion ilv 0.95 -> 1.14;
+emissive_mesh's ilv fell 2.00 -> 1.61.
 """
 from __future__ import annotations
 
@@ -114,12 +123,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.151,  # measured 0.1205
         'orbit_rt_flip_mean': 0.312,  # measured 0.24781
         'orbit_rt_flicker_ratio': 5.45,  # measured 4.3138
-        'orbit_rc_relmse_mean': 0.0593,  # measured 0.047229
-        'orbit_rc_flip_mean': 0.293,  # measured 0.23216
-        'orbit_rc_flicker_ratio': 0.88,  # measured 0.66348
-        'orbit_ilv_relmse_mean': 0.0589,  # measured 0.046912
-        'orbit_ilv_flip_mean': 0.265,  # measured 0.21037
-        'orbit_ilv_flicker_ratio': 0.758,  # measured 0.56632
+        'orbit_rc_relmse_mean': 0.0508,  # measured 0.040448
+        'orbit_rc_flip_mean': 0.273,  # measured 0.21665
+        'orbit_rc_flicker_ratio': 0.856,  # measured 0.64475
+        'orbit_ilv_relmse_mean': 0.0513,  # measured 0.040821
+        'orbit_ilv_flip_mean': 0.259,  # measured 0.20544
+        'orbit_ilv_flicker_ratio': 0.835,  # measured 0.62758
     },
     'stress_crevice': {
         'f12_rt_relmse': 0.0335,  # measured 0.026621
@@ -133,12 +142,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.0446,  # measured 0.035493
         'orbit_rt_flip_mean': 0.0798,  # measured 0.062226
         'orbit_rt_flicker_ratio': 5.36,  # measured 4.2475
-        'orbit_rc_relmse_mean': 0.0444,  # measured 0.03533
-        'orbit_rc_flip_mean': 0.114,  # measured 0.089244
-        'orbit_rc_flicker_ratio': 1.48,  # measured 1.137
-        'orbit_ilv_relmse_mean': 0.0563,  # measured 0.04481
-        'orbit_ilv_flip_mean': 0.13,  # measured 0.10178
-        'orbit_ilv_flicker_ratio': 1.4,  # measured 1.0795
+        'orbit_rc_relmse_mean': 0.0331,  # measured 0.026308
+        'orbit_rc_flip_mean': 0.0998,  # measured 0.078166
+        'orbit_rc_flicker_ratio': 1.6,  # measured 1.2345
+        'orbit_ilv_relmse_mean': 0.0423,  # measured 0.033639
+        'orbit_ilv_flip_mean': 0.113,  # measured 0.088186
+        'orbit_ilv_flicker_ratio': 1.49,  # measured 1.1481
     },
     'stress_curvature': {
         'f12_rt_relmse': 0.0815,  # measured 0.064981
@@ -152,12 +161,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.116,  # measured 0.091844
         'orbit_rt_flip_mean': 0.135,  # measured 0.1057
         'orbit_rt_flicker_ratio': 3.78,  # measured 2.9816
-        'orbit_rc_relmse_mean': 0.0479,  # measured 0.038148
-        'orbit_rc_flip_mean': 0.112,  # measured 0.087953
-        'orbit_rc_flicker_ratio': 0.594,  # measured 0.43509
-        'orbit_ilv_relmse_mean': 0.0516,  # measured 0.041097
-        'orbit_ilv_flip_mean': 0.124,  # measured 0.097288
-        'orbit_ilv_flicker_ratio': 0.272,  # measured 0.17754
+        'orbit_rc_relmse_mean': 0.0475,  # measured 0.037828
+        'orbit_rc_flip_mean': 0.111,  # measured 0.0869
+        'orbit_rc_flicker_ratio': 0.61,  # measured 0.44797
+        'orbit_ilv_relmse_mean': 0.051,  # measured 0.0406
+        'orbit_ilv_flip_mean': 0.121,  # measured 0.094451
+        'orbit_ilv_flicker_ratio': 0.281,  # measured 0.18422
     },
     'stress_glossy_floor': {
         'f12_rt_relmse': 0.0511,  # measured 0.040708
@@ -171,12 +180,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.0647,  # measured 0.051531
         'orbit_rt_flip_mean': 0.167,  # measured 0.13137
         'orbit_rt_flicker_ratio': 10.5,  # measured 8.3155
-        'orbit_rc_relmse_mean': 0.0196,  # measured 0.01551
-        'orbit_rc_flip_mean': 0.156,  # measured 0.12306
-        'orbit_rc_flicker_ratio': 1.66,  # measured 1.2849
-        'orbit_ilv_relmse_mean': 0.0224,  # measured 0.017698
-        'orbit_ilv_flip_mean': 0.166,  # measured 0.13056
-        'orbit_ilv_flicker_ratio': 1.46,  # measured 1.1209
+        'orbit_rc_relmse_mean': 0.0169,  # measured 0.013318
+        'orbit_rc_flip_mean': 0.145,  # measured 0.11404
+        'orbit_rc_flicker_ratio': 1.84,  # measured 1.4247
+        'orbit_ilv_relmse_mean': 0.0197,  # measured 0.015534
+        'orbit_ilv_flip_mean': 0.157,  # measured 0.1233
+        'orbit_ilv_flicker_ratio': 1.78,  # measured 1.3786
     },
     'stress_disocclusion': {
         'f12_rt_relmse': 0.0748,  # measured 0.059638
@@ -190,12 +199,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.0883,  # measured 0.070415
         'orbit_rt_flip_mean': 0.132,  # measured 0.10358
         'orbit_rt_flicker_ratio': 4.93,  # measured 3.9019
-        'orbit_rc_relmse_mean': 0.0323,  # measured 0.025645
-        'orbit_rc_flip_mean': 0.126,  # measured 0.098653
-        'orbit_rc_flicker_ratio': 1.38,  # measured 1.0616
-        'orbit_ilv_relmse_mean': 0.0396,  # measured 0.031448
-        'orbit_ilv_flip_mean': 0.138,  # measured 0.10864
-        'orbit_ilv_flicker_ratio': 1.24,  # measured 0.95179
+        'orbit_rc_relmse_mean': 0.0304,  # measured 0.024142
+        'orbit_rc_flip_mean': 0.122,  # measured 0.0957
+        'orbit_rc_flicker_ratio': 1.4,  # measured 1.0793
+        'orbit_ilv_relmse_mean': 0.0377,  # measured 0.029922
+        'orbit_ilv_flip_mean': 0.132,  # measured 0.10369
+        'orbit_ilv_flicker_ratio': 1.48,  # measured 1.1403
     },
     'stress_fast_orbit': {
         'f12_rt_relmse': 0.111,  # measured 0.088044
@@ -209,12 +218,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.111,  # measured 0.08825
         'orbit_rt_flip_mean': 0.191,  # measured 0.15114
         'orbit_rt_flicker_ratio': 6.03,  # measured 4.7823
-        'orbit_rc_relmse_mean': 0.0753,  # measured 0.060063
-        'orbit_rc_flip_mean': 0.191,  # measured 0.15091
-        'orbit_rc_flicker_ratio': 1.31,  # measured 1.0036
-        'orbit_ilv_relmse_mean': 0.0921,  # measured 0.073472
-        'orbit_ilv_flip_mean': 0.209,  # measured 0.16495
-        'orbit_ilv_flicker_ratio': 1.36,  # measured 1.0476
+        'orbit_rc_relmse_mean': 0.0602,  # measured 0.047991
+        'orbit_rc_flip_mean': 0.178,  # measured 0.1402
+        'orbit_rc_flicker_ratio': 1.49,  # measured 1.1489
+        'orbit_ilv_relmse_mean': 0.0722,  # measured 0.057574
+        'orbit_ilv_flip_mean': 0.193,  # measured 0.15226
+        'orbit_ilv_flicker_ratio': 1.4,  # measured 1.0775
     },
     'stress_zoom': {
         'f12_rt_relmse': 0.188,  # measured 0.15007
@@ -228,12 +237,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.296,  # measured 0.23592
         'orbit_rt_flip_mean': 0.259,  # measured 0.20536
         'orbit_rt_flicker_ratio': 7.44,  # measured 5.9077
-        'orbit_rc_relmse_mean': 0.0473,  # measured 0.037619
-        'orbit_rc_flip_mean': 0.2,  # measured 0.1578
-        'orbit_rc_flicker_ratio': 1.39,  # measured 1.0689
-        'orbit_ilv_relmse_mean': 0.0529,  # measured 0.042127
-        'orbit_ilv_flip_mean': 0.214,  # measured 0.16936
-        'orbit_ilv_flicker_ratio': 1.3,  # measured 0.99533
+        'orbit_rc_relmse_mean': 0.0514,  # measured 0.040957
+        'orbit_rc_flip_mean': 0.199,  # measured 0.15703
+        'orbit_rc_flicker_ratio': 1.73,  # measured 1.3389
+        'orbit_ilv_relmse_mean': 0.0554,  # measured 0.044128
+        'orbit_ilv_flip_mean': 0.215,  # measured 0.17007
+        'orbit_ilv_flicker_ratio': 1.69,  # measured 1.3074
     },
     'stress_small_source': {
         'f12_rt_relmse': 1.88,  # measured 1.4999
@@ -247,12 +256,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 2.16,  # measured 1.7264
         'orbit_rt_flip_mean': 0.696,  # measured 0.55498
         'orbit_rt_flicker_ratio': 4.8,  # measured 3.7934
-        'orbit_rc_relmse_mean': 2.99,  # measured 2.3854
-        'orbit_rc_flip_mean': 1.1,  # measured 0.8724
-        'orbit_rc_flicker_ratio': 3.02,  # measured 2.3722
-        'orbit_ilv_relmse_mean': 2.06,  # measured 1.6423
-        'orbit_ilv_flip_mean': 1.1,  # measured 0.8773
-        'orbit_ilv_flicker_ratio': 2.45,  # measured 1.9121
+        'orbit_rc_relmse_mean': 1.12,  # measured 0.88942
+        'orbit_rc_flip_mean': 1.06,  # measured 0.84532
+        'orbit_rc_flicker_ratio': 2.96,  # measured 2.3255
+        'orbit_ilv_relmse_mean': 0.905,  # measured 0.72322
+        'orbit_ilv_flip_mean': 1.11,  # measured 0.87844
+        'orbit_ilv_flicker_ratio': 2.25,  # measured 1.7554
     },
     'stress_emissive_mesh': {
         'f12_rt_relmse': 0.167,  # measured 0.13289
@@ -266,12 +275,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.292,  # measured 0.23288
         'orbit_rt_flip_mean': 0.325,  # measured 0.25764
         'orbit_rt_flicker_ratio': 11.9,  # measured 9.4302
-        'orbit_rc_relmse_mean': 0.404,  # measured 0.32242
-        'orbit_rc_flip_mean': 0.284,  # measured 0.22502
-        'orbit_rc_flicker_ratio': 2.12,  # measured 1.6557
-        'orbit_ilv_relmse_mean': 2.98,  # measured 2.3826
-        'orbit_ilv_flip_mean': 0.319,  # measured 0.25297
-        'orbit_ilv_flicker_ratio': 2.56,  # measured 2.004
+        'orbit_rc_relmse_mean': 0.288,  # measured 0.22948
+        'orbit_rc_flip_mean': 0.278,  # measured 0.22064
+        'orbit_rc_flicker_ratio': 2.06,  # measured 1.6042
+        'orbit_ilv_relmse_mean': 3.66,  # measured 2.9276
+        'orbit_ilv_flip_mean': 0.306,  # measured 0.24315
+        'orbit_ilv_flicker_ratio': 2.06,  # measured 1.6077
     },
     'stress_sun_window': {
         'f12_rt_relmse': 0.331,  # measured 0.26447
@@ -285,12 +294,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.752,  # measured 0.60103
         'orbit_rt_flip_mean': 0.47,  # measured 0.37436
         'orbit_rt_flicker_ratio': 7.47,  # measured 5.93
-        'orbit_rc_relmse_mean': 1.85,  # measured 1.4759
-        'orbit_rc_flip_mean': 0.561,  # measured 0.44697
-        'orbit_rc_flicker_ratio': 2.17,  # measured 1.6922
-        'orbit_ilv_relmse_mean': 1.96,  # measured 1.561
-        'orbit_ilv_flip_mean': 0.551,  # measured 0.43919
-        'orbit_ilv_flicker_ratio': 2.03,  # measured 1.5829
+        'orbit_rc_relmse_mean': 0.851,  # measured 0.6803
+        'orbit_rc_flip_mean': 0.511,  # measured 0.40656
+        'orbit_rc_flicker_ratio': 3.35,  # measured 2.6326
+        'orbit_ilv_relmse_mean': 0.88,  # measured 0.70324
+        'orbit_ilv_flip_mean': 0.477,  # measured 0.37974
+        'orbit_ilv_flicker_ratio': 4.02,  # measured 3.1691
     },
 }
 

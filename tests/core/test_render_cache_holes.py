@@ -499,3 +499,91 @@ def test_background_holes_show_the_world_itself():
     np.testing.assert_allclose(got[1], sky + 1.0)  # (right of it: the stand-in light)
     assert seen == [True]
     assert background_radiance(types.SimpleNamespace(lights=Lights()), cam, np.zeros((4, 8), bool)).shape == (0, 3)
+
+
+# -- the surface filter's range term (reconstruction.range_guide) ----------------------------------
+def _plane(H=32, W=32, obj=2):
+    """A G-buffer of one flat wall facing the camera (every pixel on it)."""
+    ys, xs = np.mgrid[0:H, 0:W].astype(np.float32)
+    return HoleSurface(np.ones((H, W), bool), np.full((H, W), 2.0, np.float32),
+                       np.broadcast_to(np.float32([0, 0, 1]), (H, W, 3)).copy(), np.full((H, W), obj, np.int32),
+                       np.stack([xs * 0.01, ys * 0.01, np.full_like(xs, -2.0)], -1).astype(np.float32))
+
+
+def test_the_range_guide_takes_each_pixels_noise_from_its_samples_or_the_frame():
+    from ilv_engine.render_cache.reconstruction import RANGE_FLOOR, range_guide
+
+    rng = np.random.default_rng(2)
+    H = W = 64
+    sigma = 0.3  # one sample's log-luminance noise
+    img = np.exp(rng.normal(0.0, sigma, (H, W, 1))).astype(np.float32) * np.ones(3, np.float32)
+    count = np.ones((H, W), np.int32)
+    count[:4, :4] = 20  # pixels with their own samples: their m2 says a relative variance of 0.5
+    lum = img[..., 0] + RANGE_FLOOR
+    m2 = np.where(count >= 8, 0.5 * lum ** 2 * (count - 1), 0.0).astype(np.float32)
+    count[-1, -1] = 0  # a hole
+    obj = np.full((H, W), 2, np.int32)
+    g = range_guide(img, count, m2, obj)
+    np.testing.assert_allclose(g[..., 0], np.log(lum), atol=1e-6)
+    np.testing.assert_allclose(g[:4, :4, 1], 0.5 / 20, rtol=1e-5)
+    one = np.median(g[8:, 8:, 1])
+    assert one == pytest.approx(sigma ** 2, rel=0.15)  # (the frame's steps: the log-normal's variance)
+    assert np.isinf(g[-1, -1, 1])
+    # half the pixels on another object each: the steps across objects do not count
+    checker = (np.add.outer(np.arange(H), np.arange(W)) % 2).astype(np.int32)
+    assert np.isinf(range_guide(img, count, m2, checker)[8:, 8:, 1]).all()  # (no step within one object)
+    # too few steps: no range term
+    sparse = np.zeros((H, W), np.int32)
+    sparse[::9, ::9] = 1
+    assert np.isinf(range_guide(img, sparse, m2, obj)[..., 1]).all()
+
+
+@pytest.mark.parametrize("fill", [False, True])
+def test_the_range_term_matches_its_oracle(view, fill):
+    from ilv_engine.render_cache.reconstruction import range_guide, surface_fill, surface_filter
+
+    rng = np.random.default_rng(21)
+    img, count = noisy_view(view, rng)
+    if fill:
+        count = np.where(rng.random((N, N)) < 0.3, count + 1, 0).astype(np.int32)
+    gb = primary_gbuffer(view.ctx, view.camera, view.scene.object_index)
+    m2 = (rng.random((N, N)) * count).astype(np.float32)
+    tone = range_guide(img, count, m2, gb.object)
+    assert np.isfinite(tone[..., 1]).mean() > 0.25
+    keep = (rng.random((N, N)) < 0.05) & (count > 0)
+    if fill:
+        got = surface_fill(img, count, gb, keep, 2, tone=tone)
+        want = oracle.surface_filter(img, count, gb, keep, fill=True, tone=tone)
+        np.testing.assert_array_equal(got[1], want[1])
+        got, want = got[0], want[0]
+    else:
+        got = surface_filter(img, count, gb, keep, 2, tone=tone)
+        want = oracle.surface_filter(img, count, gb, keep, tone=tone)
+    np.testing.assert_allclose(got, want, rtol=5e-5, atol=1e-6)
+    plain = surface_filter(img, count, gb, keep, 2) if not fill else surface_fill(img, count, gb, keep, 2)[0]
+    assert not np.allclose(got, plain)  # (the term changes something)
+
+
+def test_the_range_term_keeps_a_shadow_edge_and_still_averages_noise():
+    """A sunlit patch beside its shadow (10:1) on one wall, one sample a pixel. Of little noise (5 %)
+    the edge stays: without the range term the light spreads 2 px into the shadow. Of much noise
+    (log-normal, 1.0) the noise is still averaged (variance down more than 2x)."""
+    from ilv_engine.render_cache.reconstruction import range_guide, surface_filter
+
+    rng = np.random.default_rng(6)
+    H = W = 32
+    gb = _plane(H, W)
+    count = np.ones((H, W), np.int32)
+    obj = gb.object
+    truth = np.where(np.arange(W)[None, :, None] < W // 2, np.float32(1.0), np.float32(0.1)) * np.ones((H, W, 3))
+    quiet = (truth * np.exp(rng.normal(0, 0.05, (H, W, 1)))).astype(np.float32)
+    zero = np.zeros((H, W), np.float32)
+    edged = surface_filter(quiet, count, gb, tone=range_guide(quiet, count, zero, obj))
+    blurred = surface_filter(quiet, count, gb)
+    shadow = slice(W // 2 + 1, W // 2 + 3)  # the two shadow columns next to the edge
+    assert (edged[:, shadow, 0] / 0.1).max() < 1.15
+    assert (blurred[:, shadow, 0] / 0.1).mean() > 1.5
+    flat = np.full((H, W, 3), 0.5, np.float32)
+    noisy = (flat * np.exp(rng.normal(0, 1.0, (H, W, 1)))).astype(np.float32)
+    out = surface_filter(noisy, count, gb, tone=range_guide(noisy, count, zero, obj))
+    assert np.log(out[..., 0]).var() < 0.5 * np.log(noisy[..., 0]).var()

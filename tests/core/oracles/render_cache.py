@@ -606,10 +606,11 @@ def grow_older(points, slots=None, amount=1):
 
 
 def surface_filter(image, count, surface, keep=None, target=16, radius=3, sigma=2.0, hole_weight=0.25,
-                   same_normal=0.9, same_plane=0.01, fill=False):
+                   same_normal=0.9, same_plane=0.01, fill=False, tone=None, range_sigma=2.0):
     """``reconstruction.surface_filter`` as sums over shifted images (float64): the row pass, then the
     column pass, each with the width of the pixel its sum is centred on. ``fill``: ``surface_fill``
-    (the holes weigh 0, a background hole takes the background's mean), returning (image, unreached)."""
+    (the holes weigh 0, a background hole takes the background's mean), returning (image, unreached).
+    ``tone``: ``range_guide``'s, the range term's Lorentzian on the taps off the centre, on a surface."""
     if fill:
         hole_weight = 0.0
     img = np.asarray(image, np.float64)
@@ -647,15 +648,26 @@ def surface_filter(image, count, surface, keep=None, target=16, radius=3, sigma=
     summed = np.ones((H, W), bool) if fill else ~keep & np.isfinite(d)
     surf = ~keep & (np.isfinite(d) | (fill & (n <= 0)))
     excluded = np.zeros((H, W), bool) if fill else keep
+
+    def ranged(dy, dx):  # the range term of each pixel against its neighbour at (dy, dx)
+        if tone is None or (dy == 0 and dx == 0):
+            return 1.0
+        t = tone.astype(np.float32)
+        v = t[..., 1] + _shifted(t[..., 1], dy, dx, np.inf)
+        dl = t[..., 0] - _shifted(t[..., 0], dy, dx, 0.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            r = 1.0 / (1.0 + dl.astype(np.float64) ** 2 / (range_sigma ** 2 * v.astype(np.float64)))
+        return np.where(np.isfinite(t[..., 1]) & np.isfinite(v) & np.isfinite(d), r, 1.0)
     rows = np.zeros((H, W, 4))
     for dx in range(-radius, radius + 1):
-        w = weight(dx) * on_surface(0, dx) * ~_shifted(excluded, 0, dx, True) * _shifted(sample_weight, 0, dx, 0.0)
+        w = (weight(dx) * on_surface(0, dx) * ~_shifted(excluded, 0, dx, True) * _shifted(sample_weight, 0, dx, 0.0)
+             * ranged(0, dx))
         w = np.where(summed, w, 0.0)
         rows[..., :3] += w[..., None] * _shifted(img, 0, dx, 0.0)
         rows[..., 3] += w
     num = np.zeros((H, W, 4))
     for dy in range(-radius, radius + 1):
-        w = weight(dy) * on_surface(dy, 0) * ~_shifted(excluded, dy, 0, True)
+        w = weight(dy) * on_surface(dy, 0) * ~_shifted(excluded, dy, 0, True) * ranged(dy, 0)
         num += w[..., None] * _shifted(rows, dy, 0, 0.0)
     out = img.copy()
     filt = low & surf & (num[..., 3] > 0)
