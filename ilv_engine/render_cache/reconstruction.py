@@ -43,7 +43,7 @@ import logging
 from functools import lru_cache
 
 from .. import jit
-from ..sampling import filter_support, filter_weight, luminance, pixel_taps
+from ..sampling import filter_support, filter_weight, pixel_taps
 
 log = logging.getLogger("ilv_preview")
 PROFILE_STEPS = 4097  # samples of the 1D filter over [0, its half support] (linear interpolation: error ~1e-7)
