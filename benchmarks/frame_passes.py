@@ -6,7 +6,7 @@
 The session is made as ``blender/viewport.py`` makes it (progressive, its records a frame, the frame budget) and
 steps through ``camera.orbit_cameras`` (20 degrees in 40 frames by default), then ``--still`` frames of the last
 view. Each pass the session calls (``session.py``'s names: reproject, primary_gbuffer, keep_visible, fill_holes,
-priority_image, choose_samples, _shade, store_samples, surface_filter, surface_fill, pixel_filter) is wrapped with a timer; the table gives per frame kind
+priority_image, choose_samples, _shade, store_samples, range_guide, surface_filter, surface_fill, pixel_filter) is wrapped with a timer; the table gives per frame kind
 (first, moving, still) the median milliseconds of each and of the whole frame, and the pixels sampled.
 The priority and its sample choice run on the session's pool beside the hole fill: their times overlap it.
 """
@@ -21,7 +21,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 PASSES = ("reproject", "primary_gbuffer", "keep_visible", "fill_holes", "priority_image", "choose_samples",
-          "store_samples", "surface_filter", "surface_fill", "pixel_filter")
+          "store_samples", "range_guide", "surface_filter", "surface_fill", "pixel_filter")
 
 
 def main(argv=None):
