@@ -59,6 +59,7 @@ RANGE_SIGMA = 2.0   # the range term halves a neighbour's weight RANGE_SIGMA noi
 RANGE_FLOOR = 0.01  # the luminance added before the logarithm (dark pixels), as points.CHANGE_FLOOR
 RANGE_MIN_SAMPLES = 8  # a pixel's own variance from this many samples on (as reproject.VARIANCE_MIN_SAMPLES) ...
 RANGE_PRIOR_MIN = 64   # ... else the frame's one-sample variance, from this many neighbour steps (else no range term)
+RANGE_TINY = np.float32(1e-12)  # added to the pair's variance: pixels of no noise (m2 = 0) divide by no 0
 CHI2_MEDIAN = 0.455    # the median of chi-squared with one degree of freedom (a squared step's median over its variance)
 SAME_NORMAL = 0.9   # as holes.SAME_NORMAL
 SAME_PLANE = 0.01   # as gbuffer.SAME_PLANE
@@ -479,7 +480,7 @@ def _surface_rows_kernel(img, count, keep, geo, same_normal, same_plane, gauss, 
                     if abs(mx * geo[y, xx, 3] + my * geo[y, xx, 4] + mz * geo[y, xx, 5] - h) > limit:
                         continue
                     if vp < np.inf:
-                        v = vp + tone[y, xx, 1]
+                        v = vp + tone[y, xx, 1] + RANGE_TINY  # (two exact pixels of one value: weight 1)
                         if v < np.inf:
                             dl = tp - tone[y, xx, 0]
                             w *= v / (v + range_k * dl * dl)
@@ -531,7 +532,7 @@ def _surface_columns_kernel(img, count, keep, geo, same_normal, same_plane, gaus
                     if abs(mx * geo[yy, x, 3] + my * geo[yy, x, 4] + mz * geo[yy, x, 5] - h) > limit:
                         continue
                     if vp < np.inf:  # (against the value of the pixel the row sum is centred on)
-                        v = vp + tone[yy, x, 1]
+                        v = vp + tone[yy, x, 1] + RANGE_TINY
                         if v < np.inf:
                             dl = tp - tone[yy, x, 0]
                             w *= v / (v + range_k * dl * dl)

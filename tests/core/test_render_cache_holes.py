@@ -587,3 +587,22 @@ def test_the_range_term_keeps_a_shadow_edge_and_still_averages_noise():
     noisy = (flat * np.exp(rng.normal(0, 1.0, (H, W, 1)))).astype(np.float32)
     out = surface_filter(noisy, count, gb, tone=range_guide(noisy, count, zero, obj))
     assert np.log(out[..., 0]).var() < 0.5 * np.log(noisy[..., 0]).var()
+
+
+def test_the_range_term_of_noiseless_pixels_is_finite():
+    """Pixels of 8 to 15 identical samples (m2 = 0: black corners, an emitter) have a variance of 0:
+    two of one value weigh as without the term, two of different values not at all; never NaN."""
+    from ilv_engine.render_cache.reconstruction import range_guide, surface_filter
+
+    H = W = 16
+    gb = _plane(H, W)
+    img = np.zeros((H, W, 3), np.float32)
+    img[:, W // 2:] = 2.0
+    count = np.full((H, W), 10, np.int32)
+    zero = np.zeros((H, W), np.float32)
+    tone = range_guide(img, count, zero, gb.object)
+    assert (tone[..., 1] == 0).all()
+    out = surface_filter(img, count, gb, tone=tone)
+    assert np.isfinite(out).all()
+    np.testing.assert_allclose(out, img, atol=1e-6)  # (each side keeps its value: no step is crossed)
+    assert not np.allclose(surface_filter(img, count, gb), img)  # (without the term the step is blurred)

@@ -653,7 +653,7 @@ def surface_filter(image, count, surface, keep=None, target=16, radius=3, sigma=
         if tone is None or (dy == 0 and dx == 0):
             return 1.0
         t = tone.astype(np.float32)
-        v = t[..., 1] + _shifted(t[..., 1], dy, dx, np.inf)
+        v = t[..., 1] + _shifted(t[..., 1], dy, dx, np.inf) + np.float32(1e-12)
         dl = t[..., 0] - _shifted(t[..., 0], dy, dx, 0.0)
         with np.errstate(invalid="ignore", divide="ignore"):
             r = 1.0 / (1.0 + dl.astype(np.float64) ** 2 / (range_sigma ** 2 * v.astype(np.float64)))
