@@ -427,8 +427,7 @@ class ViewportSession:
         holes = frame.empty
         if not holes.any():
             return fill_holes(frame)
-        frame.color = np.array(frame.color, np.float32)  # (the points' colours stay as they are)
-        world = self._world(camera, frame.color, holes, surface)
+        world = self._world(camera, frame.color, holes, surface)  # (the frame's own colours: reproject's)
         return fill_holes(frame, dataclasses.replace(surface, mask=holes), self.points, world)
 
     def _world(self, camera, image, holes, surface):
@@ -484,7 +483,9 @@ class ViewportSession:
             keep = has & P.delta[slot]
             if world is not None:
                 keep |= world
-            tone = range_guide(image, count, np.where(has, P.m2[slot], 0.0), surface.object) if self.range_term else None
+            tone = None
+            if self.range_term:
+                tone = range_guide(image, count, np.where(has, P.m2[slot], 0.0), surface.object)
             if holes is None:
                 image = surface_filter(image, count, surface, keep, self._threads, radius=radius, sigma=sigma,
                                        tone=tone)

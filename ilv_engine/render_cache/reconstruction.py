@@ -43,7 +43,7 @@ import logging
 from functools import lru_cache
 
 from .. import jit
-from ..sampling import filter_support, filter_weight, pixel_taps
+from ..sampling import filter_support, filter_weight, luminance, pixel_taps
 
 log = logging.getLogger("ilv_preview")
 PROFILE_STEPS = 4097  # samples of the 1D filter over [0, its half support] (linear interpolation: error ~1e-7)
@@ -273,25 +273,24 @@ def range_guide(image, count, m2, obj):
     out = np.empty((H, W, 2), np.float32)
     n = np.ascontiguousarray(count, np.int32)
     steps = np.empty(2 * H * W, np.float32)
-    k = _log_luminance_steps(img, n, np.ascontiguousarray(obj, np.int32), np.float32(RANGE_FLOOR), out, steps)
+    lum = np.ascontiguousarray(np.maximum(luminance(img), 0.0), np.float32)
+    k = _log_luminance_steps(lum, n, np.ascontiguousarray(obj, np.int32), np.float32(RANGE_FLOOR), out, steps)
     # (the median of at most 65,536 of them, evenly taken: a 512 x 512 frame gives half a million)
     one = float(np.median(steps[:k:max(1, k // 65536)])) / CHI2_MEDIAN if k >= RANGE_PRIOR_MIN else np.inf
-    _range_variance_kernel(n, np.ascontiguousarray(m2, np.float32), out, np.float32(one), RANGE_MIN_SAMPLES,
-                           np.float32(RANGE_FLOOR))
+    _range_variance_kernel(n, np.ascontiguousarray(m2, np.float32), out, np.float32(one), RANGE_MIN_SAMPLES)
     return out
 
 
 @jit.kernel
-def _log_luminance_steps(img, n, obj, floor, out, steps):
-    """``range_guide``'s first pass: each pixel's ln(lum + floor) into ``out[..., 0]``, and the squared
+def _log_luminance_steps(lum, n, obj, floor, out, steps):
+    """``range_guide``'s first pass: each pixel's ln(lum + floor) into ``out[..., 0]`` (``lum``: its
+    luminance, not negative), and the squared
     steps between it and its right and lower neighbours, both sampled and of one object, each over its
     variance in one sample's (1 / n_p + 1 / n_q), into ``steps``; returns how many."""
     H, W = n.shape
     for y in range(H):
         for x in range(W):
-            lum = max(np.float32(0.2126) * img[y, x, 0] + np.float32(0.7152) * img[y, x, 1]
-                      + np.float32(0.0722) * img[y, x, 2], np.float32(0.0)) + floor
-            out[y, x, 0] = np.log(lum)
+            out[y, x, 0] = np.log(lum[y, x] + floor)
     k = 0
     for y in range(H):
         for x in range(W):
@@ -309,7 +308,7 @@ def _log_luminance_steps(img, n, obj, floor, out, steps):
 
 
 @jit.kernel
-def _range_variance_kernel(n, m2, out, one, min_samples, floor):
+def _range_variance_kernel(n, m2, out, one, min_samples):
     """``range_guide``'s second pass: ``out[..., 1]``, each sampled pixel's variance of its log-luminance
     (its own from ``min_samples`` samples on, else ``one`` / n), infinite for holes."""
     H, W = n.shape

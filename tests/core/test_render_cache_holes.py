@@ -3,6 +3,7 @@ fill (``gbuffer.hole_surfaces`` + ``fill_holes(frame, surface, points)``) and th
 (``pixel_filter(..., offset)``), each against its numpy oracle (tests/core/oracles/render_cache.py) or
 the plain ray tracing, and against what it is for: never crossing surfaces."""
 import copy
+import dataclasses
 import types
 
 import numpy as np
@@ -459,20 +460,14 @@ def test_the_hole_fill_takes_colours_already_filled_as_sources(view):
     known = np.zeros((N, N), bool)
     known[:, : N // 2] = True
     f.color[known] = view.color[known]
-    out = fill_holes(copy.copy(f), dataclasses_replace(gb, mask=np.ones((N, N), bool)), pc, known).color
+    out = fill_holes(copy.copy(f), dataclasses.replace(gb, mask=np.ones((N, N), bool)), pc, known).color
     np.testing.assert_array_equal(out[known], view.color[known])
     edge = np.zeros((N, N), bool)
     edge[:, N // 2] = True  # the first column of holes: from its known neighbours on its surface
     same = edge & (view.obj == np.roll(view.obj, 1, axis=1)) & (view.obj == 0)
     assert same.any() and np.isfinite(out[same]).all() and (out[same] > 0).all()
     # without them: nothing to fill from, the frame stays as it was
-    assert (fill_holes(copy.copy(f), dataclasses_replace(gb, mask=np.ones((N, N), bool)), pc).color == f.color).all()
-
-
-def dataclasses_replace(obj, **changes):
-    import dataclasses
-
-    return dataclasses.replace(obj, **changes)
+    assert (fill_holes(copy.copy(f), dataclasses.replace(gb, mask=np.ones((N, N), bool)), pc).color == f.color).all()
 
 
 def test_background_holes_show_the_world_itself():
