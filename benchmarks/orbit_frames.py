@@ -2,12 +2,14 @@
 deterministic figure for comparing display and hole-fill changes across commits.
 
     .venv/bin/python benchmarks/orbit_frames.py [--scene cornell_box_1] [--resolution 256]
-        [--fractions 0.02 0.08] [--reference-samples 256] [--reference-every 8]
+        [--fractions 0.02 0.08] [--reference-samples 256] [--reference-every 8] [--seeds 0 1 2]
 
 The session is the viewport's (progressive, its records a frame) but with no frame budget and one
 thread, so each frame samples the same pixels whatever the machine's load (``fraction`` of them,
 the first picture too) and the records are made in order: two runs of one commit give the same
-figures. Per fraction: the mean relMSE (eps 0.01) and HDR-FLIP over the reference frames of the
+figures. Per fraction and seed (the session's random numbers; the figures are the seeds' means, the
+first picture apart: a few bright samples move it 2-5x from seed to seed): the mean relMSE (eps 0.01)
+and HDR-FLIP over the reference frames of the
 20-degree, 40-frame orbit (every ``--reference-every``-th and the last), and each frame's relMSE,
 against the bench's cached Cycles view references (``bench.common.view_reference``; rendered here
 when missing).
@@ -28,6 +30,8 @@ def main(argv=None):
     p.add_argument("--fractions", type=float, nargs="+", default=(0.02, 0.08))
     p.add_argument("--reference-samples", type=int, default=256)
     p.add_argument("--reference-every", type=int, default=8)
+    p.add_argument("--seeds", type=int, nargs="+", default=(0, 1, 2),
+                   help="the sessions' seeds; the figures are their means (one seed's first picture varies 2-5x)")
     args = p.parse_args(argv)
     import bpy  # noqa: F401, PLC0415
     import numpy as np  # noqa: PLC0415
@@ -48,22 +52,27 @@ def main(argv=None):
     tmp = tempfile.mkdtemp()
     refs = {k: view_reference(args.scene, scene, cams[k], args.reference_samples, tmp)[0] for k in marks}
     for fraction in args.fractions:
-        s = ViewportSession(model, RenderSettings(threads=1), "ilv", ILVSettings(), fraction=fraction, seed=0,
-                            progressive=True, records_per_frame=_records_per_frame())
-        rel, flip = [], []
-        try:
-            for k, cam in enumerate(cams):
-                image = s.step(cam).image
-                if k in refs:
-                    e = errors(image, refs[k])
-                    rel.append(e["relmse"])
-                    flip.append(e["flip"] if e["flip"] is not None else float("nan"))
-        finally:
-            s.close()
-        print(f"{args.scene} {args.resolution}x{args.resolution}, {fraction:g} of the pixels a frame: mean relMSE "
-              f"{np.mean(rel):.4f}, HDR-FLIP {np.mean(flip):.3f}; frames {marks}: "
-              + " ".join(f"{x:.4f}" for x in rel), flush=True)
-
+        runs = []  # per seed: the reference frames' relMSE and HDR-FLIP
+        for seed in args.seeds:
+            s = ViewportSession(model, RenderSettings(threads=1), "ilv", ILVSettings(), fraction=fraction, seed=seed,
+                                progressive=True, records_per_frame=_records_per_frame())
+            rel, flip = [], []
+            try:
+                for k, cam in enumerate(cams):
+                    image = s.step(cam).image
+                    if k in refs:
+                        e = errors(image, refs[k])
+                        rel.append(e["relmse"])
+                        flip.append(e["flip"] if e["flip"] is not None else float("nan"))
+            finally:
+                s.close()
+            runs.append((rel, flip))
+            print(f"  seed {seed}: frames {marks}: " + " ".join(f"{x:.4f}" for x in rel), flush=True)
+        rel = np.array([r for r, _ in runs])
+        flip = np.array([f for _, f in runs])
+        print(f"{args.scene} {args.resolution}x{args.resolution}, {fraction:g} of the pixels a frame, {len(runs)} "
+              f"seed(s): mean relMSE {rel.mean():.4f} (first picture {rel[:, 0].mean():.4f}, the later frames "
+              f"{rel[:, 1:].mean():.4f}), HDR-FLIP {np.nanmean(flip):.3f}", flush=True)
 
 if __name__ == "__main__":
     main()

@@ -470,7 +470,8 @@ class ViewportSession:
     def _display(self, image, offset=None, surface=None, point=None, holes=None, world=None):
         """The image shown (``reconstruction``): the pixels of few samples spread over their own surface
         (``surface_filter``, with the G-buffer ``surface`` and the samples of the points ``point`` shows;
-        mirror and glass pixels kept), then the scene's pixel filter, each pixel's value taken where in
+        mirror and glass pixels too where the range term holds apart what they show, else kept), then
+        the scene's pixel filter, each pixel's value taken where in
         it its point lies (``offset``, (H, W, 2)). ``holes``: the frame (its ``point`` that one) of a sparse
         frame whose holes are not filled yet: the filter fills them (``surface_fill``), the hole fill
         only those it does not reach; ``world``: its background holes, set already (``_world``)."""
@@ -480,12 +481,15 @@ class ViewportSession:
             slot = np.maximum(point, 0)
             count = np.where(has, P.samples[slot], 0)
             radius, sigma = sparse_reach(has.mean())
-            keep = has & P.delta[slot]
-            if world is not None:
-                keep |= world
             tone = None
             if self.range_term:
-                tone = range_guide(image, count, np.where(has, P.m2[slot], 0.0), surface.object)
+                tone = range_guide(image, count, np.where(has, P.m2[slot], 0.0), surface.object, reach=radius)
+            # mirror and glass pixels show what lies beyond them, not their surface's shading: without
+            # a range term that holds their neighbours' other things apart, they are shown as they are
+            ranged = tone is not None and np.isfinite(tone[..., 1]).any()
+            keep = np.zeros_like(has) if ranged else has & P.delta[slot]
+            if world is not None:
+                keep |= world
             if holes is None:
                 image = surface_filter(image, count, surface, keep, self._threads, radius=radius, sigma=sigma,
                                        tone=tone)

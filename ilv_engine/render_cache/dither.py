@@ -10,7 +10,9 @@ needs (x+1, y-1) and (x-1, y) only, so row y + 1 two pixels behind row y runs be
 adds the same terms in the same order (the same bits as one row after another), and the four
 rows' chains of dependent additions overlap instead of waiting on each other.
 ``diffuse_samples`` scales the values in the same sweep and lists the chosen pixels (the frame's
-sample choice, ``priority.choose_samples``): no image-sized temporaries.
+sample choice, ``priority.choose_samples``): no image-sized temporaries. The frame's choice
+modulates the threshold with noise (``threshold_noise``): at a moving frame's densities the
+classical loop lays its samples in rows.
 """
 from __future__ import annotations
 
@@ -19,35 +21,64 @@ import numpy as np
 from .. import jit
 
 ROWS = 4  # rows diffused side by side (``_diffuse_kernel``'s four chains)
+NOISE_TILE = 64  # the side of ``threshold_noise``'s table (a power of two: its pixels repeat every 64)
+JITTER = 0.25    # ``threshold_noise``'s default amplitude: thresholds uniform in [0.375, 0.625)
 
 
-def error_diffusion(values, threshold=0.5):
-    """Binary image (H, W) bool from values in [0, 1] by Floyd-Steinberg error diffusion."""
+def error_diffusion(values, threshold=0.5, noise=None):
+    """Binary image (H, W) bool from values in [0, 1] by Floyd-Steinberg error diffusion; ``noise``
+    (optional): the threshold's modulation (``threshold_noise``)."""
     v = np.ascontiguousarray(values, np.float64)
     out = np.empty(v.shape, bool)
-    _diffuse_kernel(v, 1.0, np.inf, float(threshold), out, np.empty(v.size, np.int64))
+    _diffuse_kernel(v, 1.0, np.inf, float(threshold), _noise_table(noise), out, np.empty(v.size, np.int64))
     return out
 
 
-def diffuse_samples(values, scale=1.0, cap=np.inf, threshold=0.5):
+def diffuse_samples(values, scale=1.0, cap=np.inf, threshold=0.5, noise=None):
     """``error_diffusion`` of min(values * scale, cap) (each value as float64, as numpy's
     ``np.minimum(values.astype(np.float64) * scale, cap)`` gives it), and the flat indices of its
     chosen pixels in increasing order: ``(mask, indices)``."""
     v = values if values.flags.c_contiguous else np.ascontiguousarray(values)
     out = np.empty(v.shape, bool)
     idx = np.empty(v.size, np.int64)
-    n = _diffuse_kernel(v, float(scale), float(cap), float(threshold), out, idx)
+    n = _diffuse_kernel(v, float(scale), float(cap), float(threshold), _noise_table(noise), out, idx)
     return out, idx[:n]
 
 
+def threshold_noise(rng, amplitude=JITTER):
+    """(NOISE_TILE, NOISE_TILE) float64 uniform in [-amplitude / 2, amplitude / 2) from ``rng``: the
+    threshold of pixel (x, y) is ``threshold + noise[y % NOISE_TILE, x % NOISE_TILE]``. At the low
+    densities of a moving frame (1-2 % of the pixels), plain error diffusion lays its samples in
+    regular rows and diagonal chains ("worms", Ulichney 1987, chapter 8), and a frame after frame
+    the same ones; reprojected, they stack into bands of points with empty rows between, which the
+    reconstruction shows as bands. A random threshold (Ulichney's threshold modulation, Knuth 1987)
+    breaks the chains and changes from frame to frame, while the diffused error still makes the
+    number of samples follow the values."""
+    return rng.random((NOISE_TILE, NOISE_TILE)) * float(amplitude) - 0.5 * float(amplitude)
+
+
+def _noise_table(noise):
+    if noise is None:
+        return _NO_NOISE
+    t = np.ascontiguousarray(noise, np.float64)
+    if t.ndim != 2 or t.shape[0] != t.shape[1] or t.shape[0] & (t.shape[0] - 1):
+        raise ValueError(f"error diffusion: a noise table of shape {t.shape}; a square of a power of two expected")
+    return t
+
+
+_NO_NOISE = np.zeros((1, 1))
+
+
 @jit.helper
-def _diffuse_pixel(v, scale, cap, threshold, y, x, W, prev, cur, left, out, hits, n):
-    """Pixel (x, y): its value and the four incoming errors added in the classical order; writes its
-    error to ``cur`` and, when chosen, lists it in ``hits`` (branch-free: always written, counted when
+def _diffuse_pixel(v, scale, cap, threshold, noise, y, x, W, prev, cur, left, out, hits, n):
+    """Pixel (x, y): its value and the four incoming errors added in the classical order, against the
+    threshold plus its ``noise`` (a square table of a power-of-two side, repeated); writes its error
+    to ``cur`` and, when chosen, lists it in ``hits`` (branch-free: always written, counted when
     chosen). Returns (its error, the hits so far)."""
     val = (min(v[y, x] * scale, cap) * 1.0 + prev[x] * (1.0 / 16) + prev[x + 1] * (5.0 / 16)
            + prev[x + 2] * (3.0 / 16) + left * (7.0 / 16))
-    hit = val >= threshold
+    m = noise.shape[0] - 1
+    hit = val >= threshold + noise[y & m, x & m]
     out[y, x] = hit
     e = val - (1.0 if hit else 0.0)
     cur[x + 1] = e
@@ -56,7 +87,7 @@ def _diffuse_pixel(v, scale, cap, threshold, y, x, W, prev, cur, left, out, hits
 
 
 @jit.kernel
-def _diffuse_kernel(v, scale, cap, threshold, out, idx):
+def _diffuse_kernel(v, scale, cap, threshold, noise, out, idx):
     """Error diffusion of min(v * scale, cap) into ``out``; the chosen flat indices, in order, into
     ``idx``; returns their count. Rows in groups of four, row r of a group 2 r pixels behind the
     first (the wavefront: a start, a middle where all four rows step with no test, an end); each
@@ -78,32 +109,32 @@ def _diffuse_kernel(v, scale, cap, threshold, out, idx):
         h0, h1, h2, h3 = hits[0], hits[1], hits[2], hits[3]
         if rows == ROWS and W >= lag:
             for t in range(lag):
-                e0, n0 = _diffuse_pixel(v, scale, cap, threshold, y0, t, W, p0, c0, e0, out, h0, n0)
+                e0, n0 = _diffuse_pixel(v, scale, cap, threshold, noise, y0, t, W, p0, c0, e0, out, h0, n0)
                 if t >= 2:
-                    e1, n1 = _diffuse_pixel(v, scale, cap, threshold, y0 + 1, t - 2, W, p1, c1, e1, out, h1, n1)
+                    e1, n1 = _diffuse_pixel(v, scale, cap, threshold, noise, y0 + 1, t - 2, W, p1, c1, e1, out, h1, n1)
                 if t >= 4:
-                    e2, n2 = _diffuse_pixel(v, scale, cap, threshold, y0 + 2, t - 4, W, p2, c2, e2, out, h2, n2)
+                    e2, n2 = _diffuse_pixel(v, scale, cap, threshold, noise, y0 + 2, t - 4, W, p2, c2, e2, out, h2, n2)
             for t in range(lag, W):
-                e0, n0 = _diffuse_pixel(v, scale, cap, threshold, y0, t, W, p0, c0, e0, out, h0, n0)
-                e1, n1 = _diffuse_pixel(v, scale, cap, threshold, y0 + 1, t - 2, W, p1, c1, e1, out, h1, n1)
-                e2, n2 = _diffuse_pixel(v, scale, cap, threshold, y0 + 2, t - 4, W, p2, c2, e2, out, h2, n2)
-                e3, n3 = _diffuse_pixel(v, scale, cap, threshold, y0 + 3, t - 6, W, p3, c3, e3, out, h3, n3)
+                e0, n0 = _diffuse_pixel(v, scale, cap, threshold, noise, y0, t, W, p0, c0, e0, out, h0, n0)
+                e1, n1 = _diffuse_pixel(v, scale, cap, threshold, noise, y0 + 1, t - 2, W, p1, c1, e1, out, h1, n1)
+                e2, n2 = _diffuse_pixel(v, scale, cap, threshold, noise, y0 + 2, t - 4, W, p2, c2, e2, out, h2, n2)
+                e3, n3 = _diffuse_pixel(v, scale, cap, threshold, noise, y0 + 3, t - 6, W, p3, c3, e3, out, h3, n3)
             for t in range(W, W + lag):
                 if t < W + 2:
-                    e1, n1 = _diffuse_pixel(v, scale, cap, threshold, y0 + 1, t - 2, W, p1, c1, e1, out, h1, n1)
+                    e1, n1 = _diffuse_pixel(v, scale, cap, threshold, noise, y0 + 1, t - 2, W, p1, c1, e1, out, h1, n1)
                 if t < W + 4:
-                    e2, n2 = _diffuse_pixel(v, scale, cap, threshold, y0 + 2, t - 4, W, p2, c2, e2, out, h2, n2)
-                e3, n3 = _diffuse_pixel(v, scale, cap, threshold, y0 + 3, t - 6, W, p3, c3, e3, out, h3, n3)
+                    e2, n2 = _diffuse_pixel(v, scale, cap, threshold, noise, y0 + 2, t - 4, W, p2, c2, e2, out, h2, n2)
+                e3, n3 = _diffuse_pixel(v, scale, cap, threshold, noise, y0 + 3, t - 6, W, p3, c3, e3, out, h3, n3)
         else:
             for t in range(W + 2 * (rows - 1)):
                 if t < W:
-                    e0, n0 = _diffuse_pixel(v, scale, cap, threshold, y0, t, W, p0, c0, e0, out, h0, n0)
+                    e0, n0 = _diffuse_pixel(v, scale, cap, threshold, noise, y0, t, W, p0, c0, e0, out, h0, n0)
                 if rows > 1 and 2 <= t < W + 2:
-                    e1, n1 = _diffuse_pixel(v, scale, cap, threshold, y0 + 1, t - 2, W, p1, c1, e1, out, h1, n1)
+                    e1, n1 = _diffuse_pixel(v, scale, cap, threshold, noise, y0 + 1, t - 2, W, p1, c1, e1, out, h1, n1)
                 if rows > 2 and 4 <= t < W + 4:
-                    e2, n2 = _diffuse_pixel(v, scale, cap, threshold, y0 + 2, t - 4, W, p2, c2, e2, out, h2, n2)
+                    e2, n2 = _diffuse_pixel(v, scale, cap, threshold, noise, y0 + 2, t - 4, W, p2, c2, e2, out, h2, n2)
                 if rows > 3 and 6 <= t:
-                    e3, n3 = _diffuse_pixel(v, scale, cap, threshold, y0 + 3, t - 6, W, p3, c3, e3, out, h3, n3)
+                    e3, n3 = _diffuse_pixel(v, scale, cap, threshold, noise, y0 + 3, t - 6, W, p3, c3, e3, out, h3, n3)
         idx[n:n + n0] = h0[:n0]
         n += n0
         idx[n:n + n1] = h1[:n1]

@@ -228,12 +228,13 @@ def choose_samples(priority, count, rng=None):
 
     The priorities are scaled so that they add up to ``count`` (values above 1 saturate, so the
     rest is rescaled until it adds up), diffused (``dither.diffuse_samples``: the scaling, the
-    diffusion and the list of chosen pixels in one sweep), and the few samples the diffusion
+    diffusion and the list of chosen pixels in one sweep, its threshold modulated by noise from
+    ``rng``: ``dither.threshold_noise``), and the few samples the diffusion
     loses at the image border are drawn at random in proportion to priority. The sums are taken
     in numpy's order (``_scaled_sum``): the same samples as the numpy form of these steps
     (``np.minimum(p * scale, 1).sum()`` ...), which the tests keep as the reference.
     """
-    from .dither import diffuse_samples  # noqa: PLC0415
+    from .dither import diffuse_samples, threshold_noise  # noqa: PLC0415
 
     H, W = priority.shape
     count = int(min(max(count, 0), H * W))
@@ -252,10 +253,10 @@ def choose_samples(priority, count, rng=None):
         if got >= count * 0.999 or got >= positive:
             break
         scale *= count / max(got, 1e-12)
-    chosen, idx = diffuse_samples(p, scale, 1.0)
+    rng = rng if rng is not None else np.random.default_rng(0)
+    chosen, idx = diffuse_samples(p, scale, 1.0, noise=threshold_noise(rng))
     # error diffusion loses the error pushed past the image border, so the count is off by a few
     # per cent at low densities: add (or drop) samples at random in proportion to priority
-    rng = rng if rng is not None else np.random.default_rng(0)
     if len(idx) > count:
         idx = rng.choice(idx, count, replace=False)
     elif len(idx) < count:

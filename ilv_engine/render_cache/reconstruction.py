@@ -30,7 +30,10 @@ first picture: 8 % of the pixels) spreads its samples as far as they lie apart (
 The range term (``range_guide``, as the bilateral filter's range kernel, Tomasi & Manduchi 1998)
 lowers a neighbour's weight by how far its log-luminance lies from the pixel's for the two pixels'
 noise (their own samples' variance, or the frame's one-sample variance from the steps between
-neighbouring samples): without it a sunlit patch spread into its shadow on the same floor.
+neighbouring samples): without it a sunlit patch spread into its shadow on the same floor. A sparse
+frame's holes have no value of their own: ``hole_guide`` gives each the fill's geometric mean of the
+samples around it as its value, so a hole takes no sample far from that guess (a firefly's blotch, the
+light across a shadow's edge).
 
 Kernels (``jit``); their numpy definitions (shifted sums) are the test oracles
 ``tests/core/oracles/render_cache.py``.
@@ -56,6 +59,7 @@ SIGMA = 2.0
 HOLE_WEIGHT = 0.25
 SPARSE_SIGMA = 8.0  # the widest Gaussian ``sparse_reach`` gives a sparse frame's pixels (radius 12; a frame of 1.6 % of its pixels)
 RANGE_SIGMA = 2.0   # the range term halves a neighbour's weight RANGE_SIGMA noise deviations away (``range_guide``)
+RANGE_CUT = 4.0     # a hole's guess (``hole_guide``) takes no sample more than RANGE_CUT noise deviations from it
 RANGE_FLOOR = 0.01  # the luminance added before the logarithm (dark pixels), as points.CHANGE_FLOOR
 RANGE_MIN_SAMPLES = 8  # a pixel's own variance from this many samples on (as reproject.VARIANCE_MIN_SAMPLES) ...
 RANGE_PRIOR_MIN = 64   # ... else the frame's one-sample variance, from this many neighbour steps (else no range term)
@@ -256,14 +260,15 @@ def sparse_reach(density):
     return max(RADIUS, int(np.ceil(1.5 * sigma))), float(sigma)
 
 
-def range_guide(image, count, m2, obj):
+def range_guide(image, count, m2, obj, reach=1):
     """(H, W, 2) float32, the surface filter's range term (``tone``): each pixel's log-luminance
     ln(lum + RANGE_FLOOR) and the variance of that, the relative variance of its mean: its own from
     RANGE_MIN_SAMPLES samples on (Welford's ``m2`` of its ``count`` samples' luminance over
     (n - 1) n (lum + RANGE_FLOOR)^2), else one sample's over n, one sample's taken from the frame
-    itself: half the median squared log-luminance step between neighbouring sampled pixels (right and
-    below) of one object (``obj``, the G-buffer's), over the median of chi-squared with one degree
-    (0.455), those steps' counts folded in (robust: the steps at edges are few). Infinite (no range
+    itself: half the median squared log-luminance step between neighbouring sampled pixels (each and
+    the next sampled pixel to its right and below within ``reach`` pixels: in a sparse frame the
+    samples lie apart) of one object (``obj``, the G-buffer's), over the median of chi-squared with
+    one degree (0.455), those steps' counts folded in (robust: the steps at edges are few). Infinite (no range
     term) for holes, and where fewer than RANGE_PRIOR_MIN such steps exist. Two pixels p, q then weigh
     1 / (1 + dl^2 / (RANGE_SIGMA^2 (v_p + v_q))) of their spatial weight (a Lorentzian in the noise's
     deviations, Black et al. 1998): a sunlit patch's edge beside its shadow is kept where the samples'
@@ -274,7 +279,8 @@ def range_guide(image, count, m2, obj):
     n = np.ascontiguousarray(count, np.int32)
     steps = np.empty(2 * H * W, np.float32)
     lum = np.ascontiguousarray(np.maximum(luminance(img), 0.0), np.float32)
-    k = _log_luminance_steps(lum, n, np.ascontiguousarray(obj, np.int32), np.float32(RANGE_FLOOR), out, steps)
+    k = _log_luminance_steps(lum, n, np.ascontiguousarray(obj, np.int32), np.float32(RANGE_FLOOR), max(int(reach), 1),
+                             out, steps)
     # (the median of at most 65,536 of them, evenly taken: a 512 x 512 frame gives half a million)
     one = float(np.median(steps[:k:max(1, k // 65536)])) / CHI2_MEDIAN if k >= RANGE_PRIOR_MIN else np.inf
     _range_variance_kernel(n, np.ascontiguousarray(m2, np.float32), out, np.float32(one), RANGE_MIN_SAMPLES)
@@ -282,28 +288,33 @@ def range_guide(image, count, m2, obj):
 
 
 @jit.kernel
-def _log_luminance_steps(lum, n, obj, floor, out, steps):
+def _log_luminance_steps(lum, n, obj, floor, reach, out, steps):
     """``range_guide``'s first pass: each pixel's ln(lum + floor) into ``out[..., 0]`` (``lum``: its
-    luminance, not negative), and the squared
-    steps between it and its right and lower neighbours, both sampled and of one object, each over its
-    variance in one sample's (1 / n_p + 1 / n_q), into ``steps``; returns how many."""
+    luminance, not negative), and the squared steps between each sampled pixel and the next sampled
+    one to its right and below, within ``reach`` pixels and of one object, each over its variance in
+    one sample's (1 / n_p + 1 / n_q), into ``steps``; returns how many."""
     H, W = n.shape
     for y in range(H):
         for x in range(W):
             out[y, x, 0] = np.log(lum[y, x] + floor)
+    below = np.full(W, -1 - reach, np.int64)  # each column's last sampled row so far
     k = 0
     for y in range(H):
+        left = -1 - reach  # the row's last sampled column so far
         for x in range(W):
             if n[y, x] <= 0 or obj[y, x] < 0:
                 continue
-            if x + 1 < W and n[y, x + 1] > 0 and obj[y, x + 1] == obj[y, x]:
-                d = out[y, x, 0] - out[y, x + 1, 0]
-                steps[k] = d * d / (np.float32(1.0) / n[y, x] + np.float32(1.0) / n[y, x + 1])
+            if x - left <= reach and obj[y, left] == obj[y, x]:
+                d = out[y, x, 0] - out[y, left, 0]
+                steps[k] = d * d / (np.float32(1.0) / n[y, x] + np.float32(1.0) / n[y, left])
                 k += 1
-            if y + 1 < H and n[y + 1, x] > 0 and obj[y + 1, x] == obj[y, x]:
-                d = out[y, x, 0] - out[y + 1, x, 0]
-                steps[k] = d * d / (np.float32(1.0) / n[y, x] + np.float32(1.0) / n[y + 1, x])
+            yy = below[x]
+            if y - yy <= reach and obj[yy, x] == obj[y, x]:
+                d = out[y, x, 0] - out[yy, x, 0]
+                steps[k] = d * d / (np.float32(1.0) / n[y, x] + np.float32(1.0) / n[yy, x])
                 k += 1
+            left = x
+            below[x] = y
     return k
 
 
@@ -348,13 +359,77 @@ def surface_fill(image, count, surface, keep=None, threads=1, target=TARGET, rad
     Returns (image, unreached): ``unreached`` ((H, W) bool) the holes no sample of their surface
     reached (their colour is ``image``'s; ``holes.fill_holes`` with ``known`` fills them). Shapes
     that do not match: (``image``, every hole), logged."""
-    out = _surface_passes(image, count, surface, keep, threads, target, radius, sigma, True, tone)
+    scratch = {}  # (the guide's pass and the fill's share the packed surface records)
+    if tone is not None:
+        tone = _hole_guide(tone, count, surface, keep, threads, target, radius, sigma, scratch)
+    out = _surface_passes(image, count, surface, keep, threads, target, radius, sigma, True, tone, scratch)
     return (image, np.asarray(count) <= 0) if out is None else out
 
 
-def _surface_passes(image, count, surface, keep, threads, target, radius, sigma, fill, tone=None):
+def hole_guide(tone, count, surface, keep=None, threads=1, target=TARGET, radius=RADIUS, sigma=SIGMA):
+    """``tone`` (``range_guide``'s) with the range term for the holes of a sparse frame too: each hole
+    reached by samples of its surface takes the fill's own Gaussian mean of their log-luminance (a
+    geometric mean: one bright outlier among six samples moves it by a sixth of its log step, where
+    it would lift the plain mean six-fold), and as its variance the frame's one-sample variance (v n of
+    a pixel of fewer than RANGE_MIN_SAMPLES samples: range_guide's). The fill then weighs each
+    sample by how far it lies from that guess for its noise, and takes none beyond RANGE_CUT
+    deviations (the kernels' ``cut``; a Lorentzian alone still let a 300x firefly in): a one-sample
+    firefly no longer spreads over the holes around it as a blotch (it was the first picture's
+    largest error at 1 % of the pixels: Cornell Box 2's relMSE 0.14-0.76 by seed), and light still
+    does not cross a sharp shadow into the holes beside it. Unchanged without such variances or for
+    shapes that do not match."""
+    return _hole_guide(tone, count, surface, keep, threads, target, radius, sigma, {})
+
+
+def _hole_guide(tone, count, surface, keep, threads, target, radius, sigma, scratch):
+    t = np.ascontiguousarray(tone, np.float32)
+    count = np.ascontiguousarray(count, np.int32)
+    if t.shape[:2] != count.shape or t.shape[2:] != (2,):
+        return tone
+    one = _one_sample_variance(t, count, RANGE_MIN_SAMPLES)
+    if not one < np.inf:
+        return tone
+    log_lum = np.zeros(t.shape[:2] + (3,), np.float32)
+    log_lum[..., 0] = t[..., 0]
+    out = _surface_passes(log_lum, count, surface, keep, threads, target, radius, sigma, True, None, scratch)
+    if out is None:
+        return tone
+    guess, unreached = out
+    keep = np.zeros(count.shape, np.bool_) if keep is None else np.ascontiguousarray(keep, np.bool_)
+    guided = np.empty_like(t)
+    _guide_kernel(t, count, keep, guess, unreached, np.float32(one), guided)
+    return guided
+
+
+@jit.kernel
+def _one_sample_variance(tone, count, min_samples):
+    """``hole_guide``'s noise: the frame's one-sample variance that ``range_guide`` divided by each
+    pixel's count below ``min_samples`` (v n of the first such pixel of finite v); infinite if none."""
+    H, W = count.shape
+    for y in range(H):
+        for x in range(W):
+            n = count[y, x]
+            if 0 < n < min_samples and tone[y, x, 1] < np.inf:
+                return tone[y, x, 1] * n
+    return np.inf
+
+
+@jit.kernel
+def _guide_kernel(tone, count, keep, guess, unreached, v_hole, out):
+    """``hole_guide``'s tone: ``tone``, and at each reached hole that is not kept its guess and ``v_hole``."""
+    H, W = count.shape
+    for y in range(H):
+        for x in range(W):
+            if count[y, x] <= 0 and not unreached[y, x] and not keep[y, x]:
+                out[y, x, 0], out[y, x, 1] = guess[y, x, 0], v_hole
+            else:
+                out[y, x, 0], out[y, x, 1] = tone[y, x, 0], tone[y, x, 1]
+
+
+def _surface_passes(image, count, surface, keep, threads, target, radius, sigma, fill, tone=None, scratch=None):
     """The two passes of ``surface_filter`` (``fill``: of ``surface_fill``); None for shapes that do not
-    match."""
+    match. ``scratch`` (a dict, optional): the packed surface records of an earlier call with the same
+    surface, keep and fill are taken from it, and this call's left in it."""
     img = np.ascontiguousarray(image, np.float32)
     H, W = img.shape[:2]
     if np.shape(count) != (H, W) or surface.depth.shape != (H, W):
@@ -364,29 +439,36 @@ def _surface_passes(image, count, surface, keep, threads, target, radius, sigma,
     keep = np.zeros((H, W), np.bool_) if keep is None else np.ascontiguousarray(keep, np.bool_)
     count = np.ascontiguousarray(count, np.int32)
     gauss = _gaussians(int(target), int(radius), float(sigma))
-    geo = np.empty((H, W, 8), np.float32)  # each pixel's surface in one cache line's half (``_pack_kernel``)
-    rows = np.empty((H, W, 4), np.float32)  # the row pass: colour sum and weight
+    scratch = {} if scratch is None else scratch
+    packed = "geo" in scratch
+    geo = scratch["geo"] if packed else np.empty((H, W, 8), np.float32)  # each pixel's surface (``_pack_kernel``)
+    rows = scratch.get("rows")
+    if rows is None:
+        rows = np.empty((H, W, 4), np.float32)  # the row pass: colour sum and weight
+    scratch["geo"], scratch["rows"] = geo, rows
     out = np.empty_like(img)
     unreached = np.empty((H, W), np.bool_)
     hole_weight = np.float32(0.0 if fill else HOLE_WEIGHT)
     ranged = tone is not None and np.shape(tone) == (H, W, 2)
     tone = np.ascontiguousarray(tone, np.float32) if ranged else np.zeros((1, 1, 2), np.float32)
     range_k = np.float32(1.0 / RANGE_SIGMA ** 2)
+    cut = np.float32(RANGE_CUT ** 2 / RANGE_SIGMA ** 2)
     bands = max(1, min(4 * max(int(threads), 1), H))
 
     def band(k):
         return k * H // bands, (k + 1) * H // bands
 
     # (a sparse frame's kept pixels fill the holes of their surface: a hole on a mirror has nothing else)
-    jit.in_turns(lambda k, t: _pack_kernel(surface.depth, surface.normal, surface.object, surface.position, keep,
-                                           not fill, geo, *band(k)), bands, threads)
+    if not packed:
+        jit.in_turns(lambda k, t: _pack_kernel(surface.depth, surface.normal, surface.object, surface.position, keep,
+                                               not fill, geo, *band(k)), bands, threads)
     jit.in_turns(lambda k, t: _surface_rows_kernel(img, count, keep, geo, np.float32(SAME_NORMAL),
-                                                   np.float32(SAME_PLANE), gauss, hole_weight, fill, ranged, tone, range_k, rows,
-                                                   *band(k)),
+                                                   np.float32(SAME_PLANE), gauss, hole_weight, fill, ranged, tone, range_k,
+                                                   cut, rows, *band(k)),
                  bands, threads)
     jit.in_turns(lambda k, t: _surface_columns_kernel(img, count, keep, geo, np.float32(SAME_NORMAL),
-                                                      np.float32(SAME_PLANE), gauss, fill, ranged, tone, range_k, rows, out,
-                                                      unreached, *band(k)), bands, threads)
+                                                      np.float32(SAME_PLANE), gauss, fill, ranged, tone, range_k, cut,
+                                                      rows, out, unreached, *band(k)), bands, threads)
     return out, unreached
 
 
@@ -423,7 +505,7 @@ def _pack_kernel(depth, normal, obj, position, keep, exclude, geo, y0, y1):
 
 @jit.kernel
 def _surface_rows_kernel(img, count, keep, geo, same_normal, same_plane, gauss, hole_weight, fill, ranged, tone, range_k,
-                         rows, y0, y1):
+                         cut, rows, y0, y1):
     """Rows ``y0`` to ``y1`` of ``surface_filter``'s row pass: each surface pixel's count-weighted sum over
     the pixels of its row on its surface, with its own width (``gauss``: ``_gaussians``). A pixel q is
     on p's surface where it shows p's object, its normal is within acos(same_normal) of p's and its hit
@@ -478,11 +560,14 @@ def _surface_rows_kernel(img, count, keep, geo, same_normal, same_plane, gauss, 
                         continue
                     if abs(mx * geo[y, xx, 3] + my * geo[y, xx, 4] + mz * geo[y, xx, 5] - h) > limit:
                         continue
-                    if vp < np.inf:
+                    if vp < np.inf and (c0 <= 0 or c > 0):  # (a hole's guess as the column pass: hole_guide)
                         v = vp + tone[y, xx, 1] + RANGE_TINY  # (two exact pixels of one value: weight 1)
                         if v < np.inf:
                             dl = tp - tone[y, xx, 0]
-                            w *= v / (v + range_k * dl * dl)
+                            q = range_k * dl * dl
+                            if c0 <= 0 and q > cut * v:  # (a hole's guess: hole_guide)
+                                continue
+                            w *= v / (v + q)
                 r += w * img[y, xx, 0]
                 g += w * img[y, xx, 1]
                 b += w * img[y, xx, 2]
@@ -491,56 +576,77 @@ def _surface_rows_kernel(img, count, keep, geo, same_normal, same_plane, gauss, 
 
 
 @jit.kernel
-def _surface_columns_kernel(img, count, keep, geo, same_normal, same_plane, gauss, fill, ranged, tone, range_k, rows,
-                            out, unreached, y0, y1):
+def _surface_columns_kernel(img, count, keep, geo, same_normal, same_plane, gauss, fill, ranged, tone, range_k, cut,
+                            rows, out, unreached, y0, y1):
     """Rows ``y0`` to ``y1`` of ``surface_filter``'s column pass: each pixel of fewer than the target's
     samples, the sum of the row pass over the pixels of its column on its surface, with its width (with
     ``fill``, a background hole too, over the background). ``unreached``: the holes (count 0) whose sum
-    is empty."""
+    is empty. A row of output pixels at a time, its taps' rows swept in order (a pixel's column walk
+    read a cache line a tap: 6x the row pass); each pixel adds its taps in the same order as before."""
     H, W = count.shape
     target = gauss.shape[0]
     radius = gauss.shape[1] // 2
+    acc = np.empty((W, 4), np.float32)  # each pixel's colour sum and weight
+    act = np.empty(W, np.bool_)  # the row's pixels that take a sum
+    cen = np.empty((W, 4), np.float32)  # their plane's offset h, its limit, their tone (value, variance)
     for y in range(y0, y1):
         for x in range(W):
             n = count[y, x]
-            d = geo[y, x, 6]
-            o = geo[y, x, 7]
-            bg = not d < np.inf
+            bg = not geo[y, x, 6] < np.inf
             unreached[y, x] = False
-            if n >= target or keep[y, x] or (bg and (n > 0 or not fill)):
+            act[x] = not (n >= target or keep[y, x] or (bg and (n > 0 or not fill)))
+            acc[x, 0] = acc[x, 1] = acc[x, 2] = acc[x, 3] = np.float32(0.0)
+            if not act[x]:
                 out[y, x, 0], out[y, x, 1], out[y, x, 2] = img[y, x, 0], img[y, x, 1], img[y, x, 2]
                 unreached[y, x] = n <= 0 and not keep[y, x]
                 continue
-            mx, my, mz = geo[y, x, 0], geo[y, x, 1], geo[y, x, 2]
-            h = mx * geo[y, x, 3] + my * geo[y, x, 4] + mz * geo[y, x, 5]
-            limit = same_plane * d
-            tp, vp = (tone[y, x, 0], tone[y, x, 1]) if ranged else (np.float32(0.0), np.float32(np.inf))
-            r = g = b = den = np.float32(0.0)
-            for yy in range(max(y - radius, 0), min(y + radius + 1, H)):
-                w = gauss[n, yy - y + radius]
+            cen[x, 0] = geo[y, x, 0] * geo[y, x, 3] + geo[y, x, 1] * geo[y, x, 4] + geo[y, x, 2] * geo[y, x, 5]
+            cen[x, 1] = same_plane * geo[y, x, 6]
+            if ranged:
+                cen[x, 2], cen[x, 3] = tone[y, x, 0], tone[y, x, 1]
+            else:
+                cen[x, 2], cen[x, 3] = np.float32(0.0), np.float32(np.inf)
+        for yy in range(max(y - radius, 0), min(y + radius + 1, H)):
+            k = yy - y + radius
+            for x in range(W):
+                if not act[x]:
+                    continue
+                n = count[y, x]
+                w = gauss[n, k]
                 if w == 0 or rows[yy, x, 3] == 0:  # (a kept pixel's row sum is 0)
                     continue
-                if bg:
+                if not geo[y, x, 6] < np.inf:  # (a background hole: the background's sums)
                     if geo[yy, x, 6] < np.inf:
                         continue
                 elif yy != y:
-                    if geo[yy, x, 7] != o or not geo[yy, x, 6] < np.inf:
+                    if geo[yy, x, 7] != geo[y, x, 7] or not geo[yy, x, 6] < np.inf:
                         continue
+                    mx, my, mz = geo[y, x, 0], geo[y, x, 1], geo[y, x, 2]
                     if mx * geo[yy, x, 0] + my * geo[yy, x, 1] + mz * geo[yy, x, 2] < same_normal:
                         continue
-                    if abs(mx * geo[yy, x, 3] + my * geo[yy, x, 4] + mz * geo[yy, x, 5] - h) > limit:
+                    if abs(mx * geo[yy, x, 3] + my * geo[yy, x, 4] + mz * geo[yy, x, 5] - cen[x, 0]) > cen[x, 1]:
                         continue
-                    if vp < np.inf:  # (against the value of the pixel the row sum is centred on)
+                    # (against the value of the pixel the row sum is centred on; a hole's guess, hole_guide's,
+                    # only where this pixel is a hole too: a sample is not held apart from the guesses around it)
+                    vp = cen[x, 3]
+                    if vp < np.inf and (n <= 0 or count[yy, x] > 0):
                         v = vp + tone[yy, x, 1] + RANGE_TINY
                         if v < np.inf:
-                            dl = tp - tone[yy, x, 0]
-                            w *= v / (v + range_k * dl * dl)
-                r += w * rows[yy, x, 0]
-                g += w * rows[yy, x, 1]
-                b += w * rows[yy, x, 2]
-                den += w * rows[yy, x, 3]
+                            dl = cen[x, 2] - tone[yy, x, 0]
+                            q = range_k * dl * dl
+                            if n <= 0 and q > cut * v:
+                                continue
+                            w *= v / (v + q)
+                acc[x, 0] += w * rows[yy, x, 0]
+                acc[x, 1] += w * rows[yy, x, 1]
+                acc[x, 2] += w * rows[yy, x, 2]
+                acc[x, 3] += w * rows[yy, x, 3]
+        for x in range(W):
+            if not act[x]:
+                continue
+            den = acc[x, 3]
             if den > 0:
-                out[y, x, 0], out[y, x, 1], out[y, x, 2] = r / den, g / den, b / den
+                out[y, x, 0], out[y, x, 1], out[y, x, 2] = acc[x, 0] / den, acc[x, 1] / den, acc[x, 2] / den
             else:
                 out[y, x, 0], out[y, x, 1], out[y, x, 2] = img[y, x, 0], img[y, x, 1], img[y, x, 2]
-                unreached[y, x] = n <= 0
+                unreached[y, x] = count[y, x] <= 0

@@ -70,6 +70,17 @@ emissive_mesh rc 0.32 -> 0.23; emissive_mesh's ilv rose, 2.38 -> 2.93 (its frame
 flicker ratio rose where the edges it keeps move with the noise: sun_window rc 1.69 -> 2.63 and ilv
 1.58 -> 3.17, zoom 1.0-1.07 -> 1.31-1.34, glossy_floor ilv 1.12 -> 1.38, disocclusion ilv 0.95 -> 1.14;
 emissive_mesh's ilv fell 2.00 -> 1.61.
+
+Re-measured for the modulated threshold of the error diffusion (``dither.threshold_noise``: a random
+threshold breaks the rows plain error diffusion lays at low densities) and the sparse fill's hole
+guide (``reconstruction.hole_guide``: a hole takes no sample far from its surroundings' geometric
+mean). Both change the samples and the random numbers of every orbit; each figure is one realization
+of 6 frames of 24 x 24 (46 samples a frame), so a case moves by 10-30 % with the draw alone. Orbit relMSE
+fell where the old figures held one frame's outlier: emissive_mesh ilv 2.93 -> 0.065 (its frame-4
+ceiling pixels) and rc 0.23 -> 0.10, sun_window ilv 0.70 -> 0.18 and rc 0.68 -> 0.48, small_source ilv
+0.72 -> 0.62. It rose on crevice (rc 0.026 -> 0.034, ilv 0.034 -> 0.040), disocclusion rc (0.024 ->
+0.030) and small_source rc (0.89 -> 1.13); with the dither change alone these were 0.031, 0.030 and
+1.32, so they come with the new draw of samples, not with the hole guide.
 """
 from __future__ import annotations
 
@@ -123,12 +134,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.151,  # measured 0.1205
         'orbit_rt_flip_mean': 0.312,  # measured 0.24781
         'orbit_rt_flicker_ratio': 5.45,  # measured 4.3138
-        'orbit_rc_relmse_mean': 0.0508,  # measured 0.040448
-        'orbit_rc_flip_mean': 0.273,  # measured 0.21665
-        'orbit_rc_flicker_ratio': 0.856,  # measured 0.64475
-        'orbit_ilv_relmse_mean': 0.0513,  # measured 0.040821
-        'orbit_ilv_flip_mean': 0.259,  # measured 0.20544
-        'orbit_ilv_flicker_ratio': 0.835,  # measured 0.62758
+        'orbit_rc_relmse_mean': 0.0494,  # measured 0.039347
+        'orbit_rc_flip_mean': 0.262,  # measured 0.20747
+        'orbit_rc_flicker_ratio': 0.873,  # measured 0.65774
+        'orbit_ilv_relmse_mean': 0.0479,  # measured 0.038082
+        'orbit_ilv_flip_mean': 0.26,  # measured 0.20595
+        'orbit_ilv_flicker_ratio': 0.791,  # measured 0.59242
     },
     'stress_crevice': {
         'f12_rt_relmse': 0.0335,  # measured 0.026621
@@ -142,12 +153,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.0446,  # measured 0.035493
         'orbit_rt_flip_mean': 0.0798,  # measured 0.062226
         'orbit_rt_flicker_ratio': 5.36,  # measured 4.2475
-        'orbit_rc_relmse_mean': 0.0331,  # measured 0.026308
-        'orbit_rc_flip_mean': 0.0998,  # measured 0.078166
-        'orbit_rc_flicker_ratio': 1.6,  # measured 1.2345
-        'orbit_ilv_relmse_mean': 0.0423,  # measured 0.033639
-        'orbit_ilv_flip_mean': 0.113,  # measured 0.088186
-        'orbit_ilv_flicker_ratio': 1.49,  # measured 1.1481
+        'orbit_rc_relmse_mean': 0.0428,  # measured 0.034001
+        'orbit_rc_flip_mean': 0.109,  # measured 0.085589
+        'orbit_rc_flicker_ratio': 1.63,  # measured 1.2575
+        'orbit_ilv_relmse_mean': 0.0501,  # measured 0.039902
+        'orbit_ilv_flip_mean': 0.115,  # measured 0.090128
+        'orbit_ilv_flicker_ratio': 1.54,  # measured 1.186
     },
     'stress_curvature': {
         'f12_rt_relmse': 0.0815,  # measured 0.064981
@@ -161,12 +172,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.116,  # measured 0.091844
         'orbit_rt_flip_mean': 0.135,  # measured 0.1057
         'orbit_rt_flicker_ratio': 3.78,  # measured 2.9816
-        'orbit_rc_relmse_mean': 0.0475,  # measured 0.037828
-        'orbit_rc_flip_mean': 0.111,  # measured 0.0869
-        'orbit_rc_flicker_ratio': 0.61,  # measured 0.44797
-        'orbit_ilv_relmse_mean': 0.051,  # measured 0.0406
-        'orbit_ilv_flip_mean': 0.121,  # measured 0.094451
-        'orbit_ilv_flicker_ratio': 0.281,  # measured 0.18422
+        'orbit_rc_relmse_mean': 0.0513,  # measured 0.040874
+        'orbit_rc_flip_mean': 0.114,  # measured 0.08902
+        'orbit_rc_flicker_ratio': 0.55,  # measured 0.39973
+        'orbit_ilv_relmse_mean': 0.0511,  # measured 0.040715
+        'orbit_ilv_flip_mean': 0.122,  # measured 0.095283
+        'orbit_ilv_flicker_ratio': 0.261,  # measured 0.16824
     },
     'stress_glossy_floor': {
         'f12_rt_relmse': 0.0511,  # measured 0.040708
@@ -180,12 +191,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.0647,  # measured 0.051531
         'orbit_rt_flip_mean': 0.167,  # measured 0.13137
         'orbit_rt_flicker_ratio': 10.5,  # measured 8.3155
-        'orbit_rc_relmse_mean': 0.0169,  # measured 0.013318
-        'orbit_rc_flip_mean': 0.145,  # measured 0.11404
-        'orbit_rc_flicker_ratio': 1.84,  # measured 1.4247
-        'orbit_ilv_relmse_mean': 0.0197,  # measured 0.015534
-        'orbit_ilv_flip_mean': 0.157,  # measured 0.1233
-        'orbit_ilv_flicker_ratio': 1.78,  # measured 1.3786
+        'orbit_rc_relmse_mean': 0.0185,  # measured 0.014604
+        'orbit_rc_flip_mean': 0.15,  # measured 0.11785
+        'orbit_rc_flicker_ratio': 1.69,  # measured 1.3095
+        'orbit_ilv_relmse_mean': 0.0196,  # measured 0.015441
+        'orbit_ilv_flip_mean': 0.154,  # measured 0.12089
+        'orbit_ilv_flicker_ratio': 1.8,  # measured 1.3922
     },
     'stress_disocclusion': {
         'f12_rt_relmse': 0.0748,  # measured 0.059638
@@ -199,12 +210,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.0883,  # measured 0.070415
         'orbit_rt_flip_mean': 0.132,  # measured 0.10358
         'orbit_rt_flicker_ratio': 4.93,  # measured 3.9019
-        'orbit_rc_relmse_mean': 0.0304,  # measured 0.024142
-        'orbit_rc_flip_mean': 0.122,  # measured 0.0957
-        'orbit_rc_flicker_ratio': 1.4,  # measured 1.0793
-        'orbit_ilv_relmse_mean': 0.0377,  # measured 0.029922
-        'orbit_ilv_flip_mean': 0.132,  # measured 0.10369
-        'orbit_ilv_flicker_ratio': 1.48,  # measured 1.1403
+        'orbit_rc_relmse_mean': 0.0384,  # measured 0.030497
+        'orbit_rc_flip_mean': 0.125,  # measured 0.09794
+        'orbit_rc_flicker_ratio': 1.17,  # measured 0.89247
+        'orbit_ilv_relmse_mean': 0.0383,  # measured 0.030451
+        'orbit_ilv_flip_mean': 0.139,  # measured 0.10913
+        'orbit_ilv_flicker_ratio': 1.48,  # measured 1.1384
     },
     'stress_fast_orbit': {
         'f12_rt_relmse': 0.111,  # measured 0.088044
@@ -218,12 +229,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.111,  # measured 0.08825
         'orbit_rt_flip_mean': 0.191,  # measured 0.15114
         'orbit_rt_flicker_ratio': 6.03,  # measured 4.7823
-        'orbit_rc_relmse_mean': 0.0602,  # measured 0.047991
-        'orbit_rc_flip_mean': 0.178,  # measured 0.1402
-        'orbit_rc_flicker_ratio': 1.49,  # measured 1.1489
-        'orbit_ilv_relmse_mean': 0.0722,  # measured 0.057574
-        'orbit_ilv_flip_mean': 0.193,  # measured 0.15226
-        'orbit_ilv_flicker_ratio': 1.4,  # measured 1.0775
+        'orbit_rc_relmse_mean': 0.0646,  # measured 0.051469
+        'orbit_rc_flip_mean': 0.173,  # measured 0.13642
+        'orbit_rc_flicker_ratio': 1.56,  # measured 1.2022
+        'orbit_ilv_relmse_mean': 0.0678,  # measured 0.054024
+        'orbit_ilv_flip_mean': 0.19,  # measured 0.15008
+        'orbit_ilv_flicker_ratio': 1.38,  # measured 1.0584
     },
     'stress_zoom': {
         'f12_rt_relmse': 0.188,  # measured 0.15007
@@ -237,12 +248,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.296,  # measured 0.23592
         'orbit_rt_flip_mean': 0.259,  # measured 0.20536
         'orbit_rt_flicker_ratio': 7.44,  # measured 5.9077
-        'orbit_rc_relmse_mean': 0.0514,  # measured 0.040957
-        'orbit_rc_flip_mean': 0.199,  # measured 0.15703
-        'orbit_rc_flicker_ratio': 1.73,  # measured 1.3389
-        'orbit_ilv_relmse_mean': 0.0554,  # measured 0.044128
-        'orbit_ilv_flip_mean': 0.215,  # measured 0.17007
-        'orbit_ilv_flicker_ratio': 1.69,  # measured 1.3074
+        'orbit_rc_relmse_mean': 0.053,  # measured 0.042205
+        'orbit_rc_flip_mean': 0.209,  # measured 0.16484
+        'orbit_rc_flicker_ratio': 1.89,  # measured 1.4652
+        'orbit_ilv_relmse_mean': 0.0569,  # measured 0.045301
+        'orbit_ilv_flip_mean': 0.211,  # measured 0.16711
+        'orbit_ilv_flicker_ratio': 1.71,  # measured 1.323
     },
     'stress_small_source': {
         'f12_rt_relmse': 1.88,  # measured 1.4999
@@ -256,12 +267,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 2.16,  # measured 1.7264
         'orbit_rt_flip_mean': 0.696,  # measured 0.55498
         'orbit_rt_flicker_ratio': 4.8,  # measured 3.7934
-        'orbit_rc_relmse_mean': 1.12,  # measured 0.88942
-        'orbit_rc_flip_mean': 1.06,  # measured 0.84532
-        'orbit_rc_flicker_ratio': 2.96,  # measured 2.3255
-        'orbit_ilv_relmse_mean': 0.905,  # measured 0.72322
-        'orbit_ilv_flip_mean': 1.11,  # measured 0.87844
-        'orbit_ilv_flicker_ratio': 2.25,  # measured 1.7554
+        'orbit_rc_relmse_mean': 1.42,  # measured 1.1288
+        'orbit_rc_flip_mean': 1.08,  # measured 0.85446
+        'orbit_rc_flicker_ratio': 2.86,  # measured 2.246
+        'orbit_ilv_relmse_mean': 0.772,  # measured 0.61722
+        'orbit_ilv_flip_mean': 1.11,  # measured 0.8789
+        'orbit_ilv_flicker_ratio': 2.14,  # measured 1.666
     },
     'stress_emissive_mesh': {
         'f12_rt_relmse': 0.167,  # measured 0.13289
@@ -275,12 +286,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.292,  # measured 0.23288
         'orbit_rt_flip_mean': 0.325,  # measured 0.25764
         'orbit_rt_flicker_ratio': 11.9,  # measured 9.4302
-        'orbit_rc_relmse_mean': 0.288,  # measured 0.22948
-        'orbit_rc_flip_mean': 0.278,  # measured 0.22064
-        'orbit_rc_flicker_ratio': 2.06,  # measured 1.6042
-        'orbit_ilv_relmse_mean': 3.66,  # measured 2.9276
-        'orbit_ilv_flip_mean': 0.306,  # measured 0.24315
-        'orbit_ilv_flicker_ratio': 2.06,  # measured 1.6077
+        'orbit_rc_relmse_mean': 0.126,  # measured 0.10017
+        'orbit_rc_flip_mean': 0.263,  # measured 0.20821
+        'orbit_rc_flicker_ratio': 1.98,  # measured 1.5418
+        'orbit_ilv_relmse_mean': 0.082,  # measured 0.06536
+        'orbit_ilv_flip_mean': 0.303,  # measured 0.24062
+        'orbit_ilv_flicker_ratio': 1.87,  # measured 1.4531
     },
     'stress_sun_window': {
         'f12_rt_relmse': 0.331,  # measured 0.26447
@@ -294,12 +305,12 @@ BOUNDS = {
         'orbit_rt_relmse_mean': 0.752,  # measured 0.60103
         'orbit_rt_flip_mean': 0.47,  # measured 0.37436
         'orbit_rt_flicker_ratio': 7.47,  # measured 5.93
-        'orbit_rc_relmse_mean': 0.851,  # measured 0.6803
-        'orbit_rc_flip_mean': 0.511,  # measured 0.40656
-        'orbit_rc_flicker_ratio': 3.35,  # measured 2.6326
-        'orbit_ilv_relmse_mean': 0.88,  # measured 0.70324
-        'orbit_ilv_flip_mean': 0.477,  # measured 0.37974
-        'orbit_ilv_flicker_ratio': 4.02,  # measured 3.1691
+        'orbit_rc_relmse_mean': 0.604,  # measured 0.48297
+        'orbit_rc_flip_mean': 0.486,  # measured 0.38684
+        'orbit_rc_flicker_ratio': 3.32,  # measured 2.6111
+        'orbit_ilv_relmse_mean': 0.221,  # measured 0.17659
+        'orbit_ilv_flip_mean': 0.42,  # measured 0.33416
+        'orbit_ilv_flicker_ratio': 3.92,  # measured 3.092
     },
 }
 

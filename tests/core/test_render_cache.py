@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from ilv_engine.camera import generate_rays
-from ilv_engine.render_cache.dither import error_diffusion
+from ilv_engine.render_cache.dither import JITTER, NOISE_TILE, error_diffusion, threshold_noise
 from ilv_engine.render_cache.holes import fill_holes
 from ilv_engine.render_cache.points import MAX_AGE, PointCache
 from ilv_engine.render_cache.priority import (SPECULAR_MOVING, UNKNOWN_STILL, choose_samples, priority_image,
@@ -26,10 +26,30 @@ from test_session import ILV, SETTINGS, room
 FIELDS = ("color", "depth", "point", "age", "weight", "count", "change", "offset", "variance")
 
 
-@pytest.mark.parametrize("shape", [(1, 1), (5, 9), (13, 17), (32, 8)])
+@pytest.mark.parametrize("shape", [(1, 1), (5, 9), (13, 17), (32, 8), (70, 131)])
 def test_error_diffusion_equals_the_classic_loop(shape, rng):
     v = rng.random(shape)
     np.testing.assert_array_equal(error_diffusion(v), oracle.error_diffusion(v))
+    noise = threshold_noise(rng)  # (tiled: 70 x 131 spans it more than once)
+    np.testing.assert_array_equal(error_diffusion(v, noise=noise), oracle.error_diffusion(v, noise=noise))
+    assert noise.min() >= -JITTER / 2 and noise.max() < JITTER / 2 and noise.std() > JITTER / 4
+
+
+def test_threshold_noise_breaks_the_rows_of_a_sparse_frame():
+    """At 2 % of the pixels the classical loop lays its samples in rows with empty rows between (the
+    per-row counts vary 1.6x their mean, empty rows 17 %); reprojected over an orbit those rows
+    stacked into bands on Cornell Box 1's ceiling. The modulated threshold spreads them closer to a
+    random choice (0.6-0.75x; a binomial's 0.2x), and the count still follows the values."""
+    v = np.full((256, 256), 0.02)
+    plain = error_diffusion(v).sum(1)
+    assert plain.std() / plain.mean() > 1.2  # (the failure this guards against)
+    for seed in range(3):
+        m = error_diffusion(v, noise=threshold_noise(np.random.default_rng(seed)))
+        rows = m.sum(1)
+        assert rows.std() / rows.mean() < 0.9 and (rows == 0).mean() < 0.12
+        assert m.sum() == pytest.approx(v.sum(), rel=0.08)  # (the border loses a few: choose_samples tops up)
+    with pytest.raises(ValueError):
+        error_diffusion(v, noise=np.zeros((48, 48)))
 
 
 def test_choose_samples_gives_the_count_and_the_density(rng):
@@ -41,12 +61,16 @@ def test_choose_samples_gives_the_count_and_the_density(rng):
     idx = choose_samples(p, 800)
     left = (idx % 64 < 32).sum()
     assert left / (800 - left) == pytest.approx(4.0, rel=0.1)
-    # spread: no two chosen pixels adjacent in a flat low-priority region
-    idx = choose_samples(np.full((32, 32), 0.2, np.float32), 100)
-    img = np.zeros(32 * 32, bool)
-    img[idx] = True
-    img = img.reshape(32, 32)
-    assert not (img[:, 1:] & img[:, :-1]).any()
+    # spread: in a flat low-priority region few chosen pixels touch, far fewer than a random choice's
+    # 2 x 32 x 31 x (100 / 1024)^2 = 19 pairs (the modulated threshold lets a few through: 3.5 on average)
+    pairs = []
+    for seed in range(8):
+        idx = choose_samples(np.full((32, 32), 0.2, np.float32), 100, np.random.default_rng(seed))
+        img = np.zeros(32 * 32, bool)
+        img[idx] = True
+        img = img.reshape(32, 32)
+        pairs.append((img[:, 1:] & img[:, :-1]).sum() + (img[1:] & img[:-1]).sum())
+    assert np.mean(pairs) < 6
 
 
 def test_drawing_the_rest_ends_where_the_pixels_left_weigh_a_sliver():
@@ -639,7 +663,8 @@ def _choose_samples_numpy(priority, count, rng):
         if got >= count * 0.999 or got >= (p > 0).sum():
             break
         scale *= count / max(got, 1e-12)
-    idx = np.flatnonzero(oracle.error_diffusion(np.minimum(p * scale, 1.0)))
+    noise = rng.random((NOISE_TILE, NOISE_TILE)) * JITTER - JITTER / 2  # (the threshold's noise, drawn first)
+    idx = np.flatnonzero(oracle.error_diffusion(np.minimum(p * scale, 1.0), noise=noise))
     if len(idx) > count:
         idx = rng.choice(idx, count, replace=False)
     elif len(idx) < count:

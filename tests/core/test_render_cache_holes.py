@@ -531,6 +531,10 @@ def test_the_range_guide_takes_each_pixels_noise_from_its_samples_or_the_frame()
     sparse = np.zeros((H, W), np.int32)
     sparse[::9, ::9] = 1
     assert np.isinf(range_guide(img, sparse, m2, obj)[..., 1]).all()
+    # ... unless the steps reach the next sample 9 px on, as a sparse frame's fill reaches (112 steps)
+    far = range_guide(img, sparse, m2, obj, reach=9)[..., 1]
+    assert np.median(far[sparse > 0]) == pytest.approx(sigma ** 2, rel=0.3) and np.isinf(far[sparse == 0]).all()
+    assert np.isinf(range_guide(img, sparse, m2, obj, reach=8)[..., 1]).all()
 
 
 @pytest.mark.parametrize("fill", [False, True])
@@ -582,6 +586,50 @@ def test_the_range_term_keeps_a_shadow_edge_and_still_averages_noise():
     noisy = (flat * np.exp(rng.normal(0, 1.0, (H, W, 1)))).astype(np.float32)
     out = surface_filter(noisy, count, gb, tone=range_guide(noisy, count, zero, obj))
     assert np.log(out[..., 0]).var() < 0.5 * np.log(noisy[..., 0]).var()
+
+
+def test_a_sparse_frames_holes_take_no_blotch_from_a_firefly_and_keep_a_shadow_edge():
+    """A sparse frame (6 % of the pixels, one sample each) on one wall. A single sample 300x too bright
+    (a caustic path's firefly) spread over ~60 holes at 17x their value (relMSE of the frame 2.4);
+    with the hole guide (the holes' own geometric-mean guess as their range term) none of them is
+    above 2x, and the holes still average the noise. A sunlit patch beside its shadow (10:1, 5 %
+    noise): the holes of the shadow next to the edge take no light across it."""
+    from ilv_engine.render_cache.reconstruction import hole_guide, range_guide, sparse_reach, surface_fill
+
+    rng = np.random.default_rng(9)
+    H = W = 64
+    gb = _plane(H, W)
+    count = (rng.random((H, W)) < 0.06).astype(np.int32)
+    radius, sigma = sparse_reach(count.mean())
+    zero = np.zeros((H, W), np.float32)
+    truth = np.full((H, W, 3), 0.5, np.float32)
+    img = (truth * np.exp(rng.normal(0, 0.3, (H, W, 1)) - 0.045)).astype(np.float32) * (count > 0)[..., None]
+    ys, xs = np.nonzero(count)
+    k = np.argmin((ys - H // 2) ** 2 + (xs - W // 2) ** 2)
+    img[ys[k], xs[k]] = 150.0
+    tone = range_guide(img, count, zero, gb.object, reach=radius)
+    plain, _ = surface_fill(img, count, gb, radius=radius, sigma=sigma)
+    guided, unreached = surface_fill(img, count, gb, radius=radius, sigma=sigma, tone=tone)
+    holes = (count == 0) & ~unreached
+    assert (plain[holes, 0] > 5.0).sum() > 20  # (the blotch this guards against)
+    assert guided[holes, 0].max() < 1.5  # (3x the truth; the noise of a few samples lifts the worst to 0.9)
+    away = holes & (np.hypot(*np.mgrid[0:H, 0:W] - np.array([ys[k], xs[k]])[:, None, None]) > 12)
+    assert guided[away, 0].mean() == pytest.approx(0.5, rel=0.05)  # (unbiased away from it)
+    assert guided[away, 0].std() < 0.3 * 0.5  # (one sample's noise is 0.3: the holes average several)
+    # the guide: reached holes take a finite tone, the samples keep theirs
+    g = hole_guide(tone, count, gb, radius=radius, sigma=sigma)
+    assert np.isfinite(g[holes, 1]).all() and np.array_equal(g[count > 0], tone[count > 0])
+    # a shadow edge: the holes of its two shadow columns next to it stay dark
+    edge = np.where(np.arange(W)[None, :, None] < W // 2, np.float32(1.0), np.float32(0.1)) * np.ones((H, W, 3))
+    quiet = (edge * np.exp(rng.normal(0, 0.05, (H, W, 1)))).astype(np.float32) * (count > 0)[..., None]
+    tone = range_guide(quiet, count, zero, gb.object, reach=radius)
+    shadow = np.zeros((H, W), bool)
+    shadow[:, W // 2:W // 2 + 2] = True
+    shadow &= count == 0
+    kept, _ = surface_fill(quiet, count, gb, radius=radius, sigma=sigma, tone=tone)
+    blurred, _ = surface_fill(quiet, count, gb, radius=radius, sigma=sigma)
+    assert (blurred[shadow, 0] / 0.1).mean() > 2.0
+    assert (kept[shadow, 0] / 0.1).mean() < 1.3
 
 
 def test_the_range_term_of_noiseless_pixels_is_finite():

@@ -636,3 +636,47 @@ def _sampled(session, camera):
     ok = (x >= 0) & (x < camera.width) & (y >= 0) & (y < camera.height)
     out[y[ok].astype(int), x[ok].astype(int)] = True
     return out
+
+
+def test_glass_pixels_are_filtered_where_the_range_term_holds_apart_what_they_show(monkeypatch):
+    """Mirror and glass pixels show what lies beyond them, so their neighbours show other things: with
+    the range term (which holds such steps apart) a moving view's few-sample glass pixels are filtered
+    like any others, without it they are shown as they are (``keep``). Kept, a single sample of a light
+    seen through glass stayed a firefly: on Sphere Flake 1's orbit (128 x 128, 8 % a frame,
+    benchmarks/orbit_frames.py) filtering them took the mean relMSE from 0.153 to 0.096."""
+    import ilv_engine.session as S
+
+    sc = room()
+    glass = sc.materials.add("glass", base_color=(1, 1, 1), transmission=1.0, ior=1.5, roughness=0.0)
+    sc.add_mesh(box((0.2, 0.2, 0.3), (0.7, 0.7, 1.2)), glass, name="Glass")
+    calls = []
+    for name in ("surface_filter", "surface_fill"):
+        real = getattr(S, name)
+
+        def spy(image, count, surface, keep=None, *a, _real=real, **k):
+            calls.append((np.array(keep), surface.object.copy(), k.get("tone")))
+            return _real(image, count, surface, keep, *a, **k)
+        monkeypatch.setattr(S, name, spy)
+    cams = orbit_cameras(cam(48, 40), sc, 6, 10.0)
+    for ranged in (True, False):
+        calls.clear()
+        s = ViewportSession(sc, SETTINGS, "rc", fraction=0.3, seed=0)
+        s.range_term = ranged
+        try:
+            for c in cams:
+                s.step(c)
+            P = s.points
+            glass_ids = set(np.unique(P.object[P.alive & P.delta]).tolist())
+        finally:
+            s.close()
+        assert glass_ids, "no glass point was made"
+        on_glass = [np.isin(obj, list(glass_ids)) for _, obj, _ in calls]
+        assert all(g.any() for g in on_glass[1:])  # (the glass is in view)
+        if ranged:
+            assert all(np.isfinite(t[..., 1]).any() for _, _, t in calls[1:])
+            assert not any(keep.any() for keep, _, _ in calls)  # (a closed room: no world either)
+        else:
+            assert all(t is None for _, _, t in calls)
+            assert any(keep.any() for keep, _, _ in calls[1:])
+            # (only glass: but for the silhouette pixels whose sample, off the pixel's centre, met the glass)
+            assert all((keep & ~g).sum() <= 0.05 * keep.sum() for (keep, _, _), g in zip(calls, on_glass))

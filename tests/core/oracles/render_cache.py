@@ -502,14 +502,19 @@ def priority_image(frame, use_weight=True, still=False, edges=0.0, change=0.0, p
     return np.clip(p, 0.0, 1.0).astype(np.float32)
 
 
-def error_diffusion(values, threshold=0.5):
-    """``dither.error_diffusion``: the classical loop (Floyd & Steinberg 1976), pushing each error forward."""
+def error_diffusion(values, threshold=0.5, noise=None):
+    """``dither.error_diffusion``: the classical loop (Floyd & Steinberg 1976), pushing each error forward;
+    ``noise``: a table added to the threshold, tiled over the image."""
     v = np.asarray(values, np.float64).copy()
     H, W = v.shape
     out = np.zeros((H, W), bool)
+    t = np.full((H, W), float(threshold))
+    if noise is not None:
+        n = np.asarray(noise, np.float64)
+        t += np.tile(n, (H // n.shape[0] + 1, W // n.shape[1] + 1))[:H, :W]
     for y in range(H):
         for x in range(W):
-            on = v[y, x] >= threshold
+            on = v[y, x] >= t[y, x]
             out[y, x] = on
             e = v[y, x] - on
             if x + 1 < W:
@@ -605,14 +610,34 @@ def grow_older(points, slots=None, amount=1):
     points.alive[idx[a >= MAX_AGE]] = False
 
 
+def hole_guide(tone, count, surface, keep=None, target=16, radius=3, sigma=2.0, same_normal=0.9, same_plane=0.01):
+    """``reconstruction.hole_guide``: each reached hole's tone is the fill of the samples' log-luminance,
+    its variance the median one-sample variance (v x n) of the pixels of 1 to 7 samples."""
+    t = np.array(tone, np.float32)
+    n = np.asarray(count)
+    few = (n > 0) & (n < 8) & np.isfinite(t[..., 1])
+    if not few.any():
+        return t
+    log_lum = np.zeros(n.shape + (3,))
+    log_lum[..., 0] = t[..., 0]
+    guess, unreached = surface_filter(log_lum, n, surface, keep, target, radius, sigma, 0.0, same_normal, same_plane,
+                                      fill=True)
+    filled = (n <= 0) & ~unreached & (True if keep is None else ~np.asarray(keep, bool))
+    t[..., 0][filled] = guess[..., 0][filled]
+    t[..., 1][filled] = np.median(t[..., 1][few] * n[few])
+    return t
+
+
 def surface_filter(image, count, surface, keep=None, target=16, radius=3, sigma=2.0, hole_weight=0.25,
-                   same_normal=0.9, same_plane=0.01, fill=False, tone=None, range_sigma=2.0):
+                   same_normal=0.9, same_plane=0.01, fill=False, tone=None, range_sigma=2.0, range_cut=4.0):
     """``reconstruction.surface_filter`` as sums over shifted images (float64): the row pass, then the
     column pass, each with the width of the pixel its sum is centred on. ``fill``: ``surface_fill``
     (the holes weigh 0, a background hole takes the background's mean), returning (image, unreached).
     ``tone``: ``range_guide``'s, the range term's Lorentzian on the taps off the centre, on a surface."""
     if fill:
         hole_weight = 0.0
+        if tone is not None:
+            tone = hole_guide(tone, count, surface, keep, target, radius, sigma, same_normal, same_plane)
     img = np.asarray(image, np.float64)
     H, W = count.shape
     keep = np.zeros((H, W), bool) if keep is None else np.asarray(keep, bool)
@@ -656,8 +681,12 @@ def surface_filter(image, count, surface, keep=None, target=16, radius=3, sigma=
         v = t[..., 1] + _shifted(t[..., 1], dy, dx, np.inf) + np.float32(1e-12)
         dl = t[..., 0] - _shifted(t[..., 0], dy, dx, 0.0)
         with np.errstate(invalid="ignore", divide="ignore"):
-            r = 1.0 / (1.0 + dl.astype(np.float64) ** 2 / (range_sigma ** 2 * v.astype(np.float64)))
-        return np.where(np.isfinite(t[..., 1]) & np.isfinite(v) & np.isfinite(d), r, 1.0)
+            q = dl.astype(np.float64) ** 2 / (range_sigma ** 2 * v.astype(np.float64))
+            r = 1.0 / (1.0 + q)
+        r = np.where((n <= 0) & (q > range_cut ** 2 / range_sigma ** 2), 0.0, r)  # (a hole's guess: none that far)
+        # (a sample is not held apart from a hole's guess: hole_guide's tone serves the holes' own sums)
+        guess = (n > 0) & (_shifted(n, dy, dx, 1) <= 0)
+        return np.where(np.isfinite(t[..., 1]) & np.isfinite(v) & np.isfinite(d) & ~guess, r, 1.0)
     rows = np.zeros((H, W, 4))
     for dx in range(-radius, radius + 1):
         w = (weight(dx) * on_surface(0, dx) * ~_shifted(excluded, 0, dx, True) * _shifted(sample_weight, 0, dx, 0.0)
