@@ -52,6 +52,8 @@ def _profile(args):
     if args.reference_samples:
         prof["f12"]["reference_samples"] = args.reference_samples
         prof["viewport"]["reference_samples"] = args.reference_samples
+    if getattr(args, "still_reference_samples", None):
+        prof["viewport"]["still_reference_samples"] = args.still_reference_samples
     if getattr(args, "budget_ms", None):
         prof["viewport"]["budgets_ms"] = list(args.budget_ms)
     if getattr(args, "still_s", None):
@@ -181,6 +183,9 @@ def main(argv=None):
     p.add_argument("--orbit-resolution", type=int, metavar="N", help="square size of the orbit / Table 1 part")
     p.add_argument("--reference-samples", type=int, metavar="N",
                    help="samples of the F12 and the viewport part's Cycles references")
+    p.add_argument("--still-reference-samples", type=int, metavar="N",
+                   help="viewport part: samples of the stopped view's own reference (default: --reference-samples; "
+                        "the time to relMSE 0.003 needs one whose own error is well below it)")
     p.add_argument("--budget-ms", type=float, nargs="+", metavar="MS", help="viewport part: the frame budgets")
     p.add_argument("--still-s", type=float, metavar="S", help="viewport part: seconds of the stopped view")
     p.add_argument("--reference-every", type=int, metavar="K",

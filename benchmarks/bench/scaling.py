@@ -5,6 +5,7 @@ ILV records (the ``benchmarks/bench_query.py`` lookup), and the cost of one imag
 """
 from __future__ import annotations
 
+import gc
 import json
 import os
 import subprocess
@@ -160,25 +161,41 @@ def scaling_point(spec):
 
 def viewport_memory_row(spec, mem):
     """The viewport session's memory (issue 14): its peak RSS growth over the exported scene through an orbit
-    and a still view as the viewport runs it (``viewport._session``: progressive, a frame budget)."""
+    and a still view as the viewport runs it (``viewport._session``: progressive, a frame budget), with the
+    engine's code (numba, llvmlite, the kernels) loaded before; that load's own RSS is ``engine_code_mb``."""
     from .viewport import _session  # noqa: PLC0415  (viewport imports common, as this module does)
 
+    settings = RenderSettings(**spec["rt_settings"]), ILVSettings(**spec["ilv_settings"])
+
+    def run(model, frames, still):
+        """A session on ``model`` through ``frames`` orbit frames and ``still`` still ones: its stats, the RSS
+        at its end, the orbit frames it ran."""
+        session = _session(model, *settings, spec["budget_ms"])
+        cams = orbit_cameras(model.camera, model, spec["orbit_frames"], spec["degrees"])[:frames]
+        try:
+            stats = [session.step(cam).stats for cam in cams + [cams[-1]] * still]
+            return stats, mem.rss(), len(cams)
+        finally:
+            session.close()
+
+    # the engine's code first: numba and llvmlite imported, the compiled kernels loaded (from numba's cache, or
+    # compiled) by a session of a few frames at 64 x 40. This is paid once a process, at any resolution,
+    # as the viewport pays it on its first frame; it is reported apart from the session's growth.
+    load(spec["scene"], (64, 40))
+    model = export()
+    code_before = mem.start()
+    run(model, 2, 1)
+    code_mb = mem.rss() - code_before
     w, h = spec["resolution"]
     load(spec["scene"], (w, h))
     model = export()
+    gc.collect()
     before = mem.start()
-    session = _session(model, RenderSettings(**spec["rt_settings"]), ILVSettings(**spec["ilv_settings"]),
-                       spec["budget_ms"])
-    cams = orbit_cameras(model.camera, model, spec["orbit_frames"], spec["degrees"])[:spec["frames"]]
-    try:
-        stats = [session.step(cam).stats for cam in cams + [cams[-1]] * spec["still_frames"]]
-        held = mem.rss()
-    finally:
-        session.close()
+    stats, held, frames = run(model, spec["frames"], spec["still_frames"])
     row = {"scene": spec["scene"], "resolution": [w, h], "pixels": w * h, "budget_ms": spec["budget_ms"],
-           "frames": len(cams), "still_frames": spec["still_frames"], "records": stats[-1].get("records"),
+           "frames": frames, "still_frames": spec["still_frames"], "records": stats[-1].get("records"),
            "ms_median": median([s["ms"] for s in stats]), "rss_before_mb": before, "peak_rss_mb": mem.peak(),
-           "rss_held_mb": held}
+           "rss_held_mb": held, "engine_code_mb": code_mb}
     row["growth_mb"] = row["peak_rss_mb"] - before
     return row
 
@@ -197,7 +214,8 @@ def viewport_memory(prof, log, tmp):
     log(f"viewport memory {row['resolution'][0]}x{row['resolution'][1]}: +{row['growth_mb']:.0f} MiB "
         f"({r['seconds']:.0f} s)")
     return dict(row, method=Memory().method + "; a fresh process; growth_mb = peak - RSS after the scene is "
-                "built and exported", target_growth_mb=400, seconds=r["seconds"])
+                "built and exported, the engine's code loaded first (engine_code_mb: the RSS that load added, "
+                "numba and the kernels, once a process)", target_growth_mb=400, seconds=r["seconds"])
 
 
 def _run_point(spec, tmp, flag="--scaling-point"):

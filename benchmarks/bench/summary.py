@@ -245,8 +245,9 @@ def viewport_markdown(data):
                     + _at_ilv_ms(v) + " |")
     lines += ["", f"After the camera stops ({s['still_s']:g} s; the ILV refining the last view at each budget, "
               "denoised as the viewport does it, its clock counting steps and denoising; Cycles' progressive render "
-              "at 1, 2, 4 ... samples, each a whole timed render): time to relMSE 0.01 / 0.003 (- : not within the "
-              "time). Target: ILV's time to 0.003 <= 0.5 x Cycles + OIDN's.", "",
+              "at 1, 2, 4 ... samples, each a whole timed render), against Cycles "
+              f"{s.get('still_reference_samples') or s['reference_samples']} spp of that view: time to relMSE 0.01 / "
+              "0.003 (- : not within the time). Target: ILV's time to 0.003 <= 0.5 x Cycles + OIDN's.", "",
               "| scene | size | budget | ILV | ILV + OIDN | Cycles | Cycles + OIDN | ILV / Cycles + OIDN (0.003) | "
               "ILV relMSE at the end |", "|---|---|---|---|---|---|---|---|---|"]
     for name, e in vp["scenes"].items():
@@ -276,5 +277,6 @@ def viewport_markdown(data):
                          f"{m['budget_ms']} ms budget, {m['frames']} orbit + {m['still_frames']} still frames, {m['records']} records): "
                          f"the session's peak RSS growth over the exported scene {m['growth_mb']:.0f} MiB (target <= "
                          f"{m['target_growth_mb']} MB), {m['rss_held_mb'] - m['rss_before_mb']:.0f} MiB held at the "
-                         f"end; {m['method']}.")
+                         f"end; the engine's code (numba and its kernels, loaded once a process) "
+                         f"{m['engine_code_mb']:.0f} MiB more; {m['method']}.")
     return "\n".join(lines) + "\n"

@@ -273,7 +273,7 @@ def _budget_run(ctx, budget_ms, cycles_runs):
     the budget and, where the ILV's frames took longer (its median after the first), at that time
     (``at_ilv_ms``)."""
     (scene, model, cams, refs, ref_frames, tmp, st, ilv, timing, oidn, still_s, denoise_api, log,
-     label) = ctx
+     label, ref_still) = ctx
     session = _session(model, st, ilv, budget_ms)
     try:
         pts, shots = _ilv_orbit(session, cams, set(ref_frames))
@@ -282,7 +282,6 @@ def _budget_run(ctx, budget_ms, cycles_runs):
         session.close()
     for k, img in shots.items():
         pts[k].update(errors(img, refs[k]))
-    ref_last = refs[len(cams) - 1]
     ilv = {"frames": pts, **_curve_figures(pts, ref_frames), "ms_median_next": median([p["ms"] for p in pts[1:]]),
            "records": pts[-1]["records"]}
     out = {"budget_ms": budget_ms, "ilv": ilv}
@@ -292,8 +291,8 @@ def _budget_run(ctx, budget_ms, cycles_runs):
     if spent is not None and spent > budget_ms:
         out["at_ilv_ms"] = {"budget_ms": spent, **_cycles_at(ctx, spent, ilv, cycles_runs)}
     still = {"steps": steps, "messages": messages,
-             "ilv": [{"seconds": t, "step": k, **errors(img, ref_last)} for t, k, img in shots_still],
-             "ilv_oidn": [{"seconds": t, "step": k, **errors(img, ref_last)} for t, k, img in den_still]}
+             "ilv": [{"seconds": t, "step": k, **errors(img, ref_still)} for t, k, img in shots_still],
+             "ilv_oidn": [{"seconds": t, "step": k, **errors(img, ref_still)} for t, k, img in den_still]}
     if denoise_api[0] is None:
         still["denoise_note"] = denoise_api[2]
     still["time_to"] = {m: {str(thr): time_to(still[m], thr) for thr in THRESHOLDS} for m in ("ilv", "ilv_oidn")}
@@ -358,16 +357,21 @@ def bench_viewport_scene(spec, prof, log, tmp, oidn):
         timing = cycles_timing(scene, tmp, w, h, cfg["timing_repeats"], oidn, cfg["budgets_ms"])
         log(f"{label}: Cycles 1 spp call {timing['fixed_seconds'] * 1000:.0f} ms fixed; " + ", ".join(
             f"/{r['divider']} {r['render_seconds'] * 1000:.0f} ms" for r in timing["dividers"]))
+        still_samples = cfg.get("still_reference_samples") or cfg["reference_samples"]
+        if still_samples == cfg["reference_samples"]:
+            ref_still, still_meta = refs[len(cams) - 1], metas[-1]
+        else:
+            ref_still, meta = view_reference(spec, scene, cams[-1], still_samples, tmp)
+            still_meta = {"frame": len(cams) - 1, **meta}
+            log(f"{label}: the stopped view's reference {still_samples} spp ({'cached' if meta['cached'] else 'rendered'})")
         ctx = (scene, model, cams, refs, ref_frames, tmp, st, ilv, timing, oidn, cfg["still_s"], denoise_api, log,
-               label)
+               label, ref_still)
         cycles_runs = {}
         budgets = {f"{b:g}": _budget_run(ctx, b, cycles_runs) for b in cfg["budgets_ms"]}
-        ref_last = refs[len(cams) - 1]
-        cstill = {"cycles": _cycles_still(scene, cams[-1], tmp, cfg["still_s"], cfg["reference_samples"] // 2,
-                                          ref_last, False)}
+        cstill = {"cycles": _cycles_still(scene, cams[-1], tmp, cfg["still_s"], still_samples // 2, ref_still, False)}
         if oidn:
-            cstill["cycles_oidn"] = _cycles_still(scene, cams[-1], tmp, cfg["still_s"],
-                                                  cfg["reference_samples"] // 2, ref_last, True)
+            cstill["cycles_oidn"] = _cycles_still(scene, cams[-1], tmp, cfg["still_s"], still_samples // 2, ref_still,
+                                                  True)
         cstill["time_to"] = {m: {str(thr): time_to(cstill[m], thr) for thr in THRESHOLDS}
                              for m in ("cycles", "cycles_oidn") if m in cstill}
         for b in budgets.values():  # the issue's target: ILV's time to 0.003 over Cycles + OIDN's
@@ -379,7 +383,8 @@ def bench_viewport_scene(spec, prof, log, tmp, oidn):
             max(cfg["orbit_frames"] - 1, 1), "orbit": f"{cfg['degrees']} degrees in {cfg['orbit_frames']} frames"
             + ("" if len(cams) == cfg["orbit_frames"] else f", its first {len(cams)} frames"),
             "reference": {"renderer": "cycles", "samples": cfg["reference_samples"], "seed": 0,
-                          "every": cfg["reference_every"], "frames": ref_frames, "views": metas},
+                          "every": cfg["reference_every"], "frames": ref_frames, "views": metas,
+                          "still": still_meta},
             "cycles_timing": timing, "budgets": budgets, "still_cycles": cstill,
             "seconds": time.perf_counter() - t0}
     return {"spec": spec, "triangles": model.triangle_count, "render_settings": st.as_dict(),

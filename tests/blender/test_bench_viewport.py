@@ -1,5 +1,6 @@
 """``python -m benchmarks.bench --parts viewport --quick`` end to end (the CI smoke test of issue 14's equal-time
-benchmark: Cornell Box 1 at 256 x 256, a 100 ms budget, 12 frames, a 64 spp reference a view, 3 s still), with
+benchmark: Cornell Box 1 at 256 x 256, a 100 ms budget, 12 frames, a 64 spp reference a view, 3 s still against a
+128 spp reference of the stopped view), with
 its own reference cache; and the part's pure pieces (upscaling, the divider choice, the time to a threshold).
 
 Checks the JSON's fields, that every figure is finite, that the frame times respect the budget loosely (a hard
@@ -20,7 +21,8 @@ _number, _non_finite = finite_number, non_finite_paths
 
 @pytest.fixture(scope="module")
 def viewport_run(tmp_path_factory):
-    return run_bench(tmp_path_factory, "bench_viewport", ["--quick", "--parts", "viewport"])
+    return run_bench(tmp_path_factory, "bench_viewport", ["--quick", "--parts", "viewport", "--still-reference-samples",
+                                                          "128"])
 
 
 def test_exits_cleanly(viewport_run):
@@ -37,6 +39,7 @@ def test_quick_profile_is_the_issues(viewport_run):
     assert s["scenes"] == ["cornell_box_1"] and s["resolutions"] == [[256, 256]] and s["budgets_ms"] == [100]
     assert s["frames"] == 12 and s["reference_every"] == 4 and s["reference_samples"] == 64 and s["still_s"] == 3.0
     assert s["orbit_frames"] == 40 and s["degrees"] == 20.0
+    assert s["still_reference_samples"] == 128  # (--still-reference-samples)
 
 
 def test_every_figure(viewport_run):
@@ -52,6 +55,9 @@ def test_every_figure(viewport_run):
     assert key == "256x256" and run["resolution"] == [256, 256] and run["frames"] == 12
     refs = run["reference"]["frames"]
     assert refs == [0, 4, 8, 11] and len(run["reference"]["views"]) == 4
+    # the stopped view's own reference, of the samples asked, not the orbit's last (64 spp)
+    assert run["reference"]["still"]["samples"] == 128 and run["reference"]["still"]["frame"] == 11
+    assert run["reference"]["still"]["key"] != run["reference"]["views"][-1]["key"]
     timing = run["cycles_timing"]
     ladder = [d for d, _ in divider_sizes(256, 256)]
     assert [r["divider"] for r in timing["dividers"]] == ladder[:len(timing["dividers"])]
@@ -100,6 +106,7 @@ def test_every_figure(viewport_run):
     mem = vp["memory"]
     assert "error" not in mem, mem
     assert mem["resolution"] == [1280, 800] and _number(mem["growth_mb"]) and mem["peak_rss_mb"] >= mem["rss_before_mb"]
+    assert _number(mem["engine_code_mb"]) and mem["engine_code_mb"] > 0  # numba and the kernels, loaded apart
     assert mem["records"] > 0
 
 
