@@ -111,6 +111,9 @@ class ViewportSession:
         self._records_jobs = []  # its work not yet joined, oldest first
         self._records_stop = threading.Event()  # ends the newest job (the older ones have theirs set)
         self._refresh = ViewRefresh()  # a still view's old records gathered again (``ilv/refresh``)
+        # an object edit's photons are shot here while the frames go on (``_rebuild_caustics``)
+        self._photon_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ilv-photons")
+        self._caustics_job = None
         self.set_scene(scene)
 
     def _apply_settings(self, settings, method, ilv_settings):
@@ -196,7 +199,8 @@ class ViewportSession:
 
     def update_scene(self, scene):
         """A re-exported scene model. An edit of some objects keeps every cached point and ILV record
-        it cannot reach (``edits``); lights, world or material-table changes rebuild everything.
+        it cannot reach (``edits``), and the caustic cache serves until the photon thread has shot the
+        edited scene's (``_rebuild_caustics``); lights, world or material-table changes rebuild everything.
         Returns the :class:`edits.SceneEdit`."""
         from .edits import affected_points, affected_records, diff_scenes, hidden_from  # noqa: PLC0415
 
@@ -209,7 +213,8 @@ class ViewportSession:
             self.scene = scene  # the same light transport (names, order or camera may differ)
             return edit
         self.scene = scene
-        self.ctx = RenderContext.build(scene, tracer_threads=1)
+        old_ctx, self.ctx = self.ctx, RenderContext.build(scene, tracer_threads=1)
+        self._rebuild_caustics(old_ctx)
         b = scene.bounds()
         diagonal = 1.0 if b is None else float(max(np.linalg.norm(np.asarray(b[1]) - np.asarray(b[0])), 1e-6))
         P = self.points
@@ -236,6 +241,19 @@ class ViewportSession:
         self._gbuffer = None  # (the geometry changed)
         return edit
 
+    def _rebuild_caustics(self, old_ctx):
+        """After an object edit: the caustic cache of ``old_ctx`` serves the frames while this scene's
+        photons are shot on the photon thread (``RenderContext.carry_caustics``), so that no frame
+        waits seconds for them, however often a drag re-exports the scene; a rebuild for an older
+        edit that has not started is dropped. With one thread (``threads`` 1) the next frame shoots
+        them, as it did before."""
+        if self.settings.threads < 2 or not self.ctx.carry_caustics(old_ctx):
+            return
+        if self._caustics_job is not None:
+            self._caustics_job.cancel()
+        self._caustics_job = self._photon_pool.submit(self.ctx.rebuild_caustics)
+        self._caustics_job.add_done_callback(_log_failure)
+
     def close(self):
         """Stop the shading threads (the session cannot step afterwards). An error of the records
         thread's last work is logged, not raised: closing always succeeds."""
@@ -246,6 +264,8 @@ class ViewportSession:
         finally:
             self._pool.shutdown(wait=True)
             self._records_pool.shutdown(wait=True)
+            # (a photon pass under way ends on its own: closing does not wait seconds for it)
+            self._photon_pool.shutdown(wait=False, cancel_futures=True)
 
     def _join_records(self):
         """End the records thread's work on what moving frames left to later
@@ -518,6 +538,13 @@ class ViewportSession:
         return shade_samples(self.ctx, self.sample_settings if still else self.motion_settings, camera, idx,
                              self.rng, indirect, self._pool, self._threads, self._background_distance,
                              self.scene.object_index, SHADE_CHUNK, shade_pixels)
+
+
+def _log_failure(job):
+    """A photon thread's job's error, logged (the carried caustic cache stays in use)."""
+    if not job.cancelled() and job.exception() is not None:
+        log.error("ILV Preview: the caustic photons of the edited scene failed: %s", job.exception(),
+                  exc_info=job.exception())
 
 
 def _differ_only(a, b, names):

@@ -85,10 +85,12 @@ class RenderContext:
     # constant, opaque materials (the paper's scenes): then nothing of it runs
     shading: object = None
     guard: SampleGuard = field(default_factory=SampleGuard)  # non-finite samples left out (counted)
-    # the caustic cache (``caustics.CausticCache``) of the settings ``caustics_for`` last built it for
+    # the caustic cache (``caustics.CausticCache``) of the settings ``caustics_for`` last built it for;
+    # ``caustics_carried``: it is another context's (``carry_caustics``) until ``rebuild_caustics`` ends
     caustics: object = None
     _caustics_key: tuple = None
     _caustics_lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
+    caustics_carried: bool = False
 
     @staticmethod
     def build(scene, tracer_threads=1):
@@ -120,6 +122,7 @@ class RenderContext:
             return self.caustics
         with self._caustics_lock:
             if key != self._caustics_key:
+                self.caustics_carried = False
                 from ..caustics import CausticCache  # noqa: PLC0415
 
                 cache = None
@@ -128,6 +131,42 @@ class RenderContext:
                     cache.refine(count)
                 self.caustics, self._caustics_key = cache, key
         return self.caustics
+
+    def carry_caustics(self, old):
+        """Take the caustic cache of ``old`` (the context this one replaces after an object edit: the
+        same material rows, lights and world) as this one's until ``rebuild_caustics`` has shot this
+        scene's photons, so that no frame waits for them (a pass of 262,144 photons takes seconds, and
+        dragging an object re-exports the scene on every update). Its caustics are those of the scene
+        before the edit meanwhile. Returns whether there was one to carry."""
+        with old._caustics_lock:
+            cache, key = old.caustics, old._caustics_key
+        if cache is None:
+            return False
+        with self._caustics_lock:
+            self.caustics, self._caustics_key, self.caustics_carried = cache, key, True
+        return True
+
+    def rebuild_caustics(self):
+        """The carried cache (``carry_caustics``) replaced by one of this scene's own photons, shot now
+        with the carried one's settings (None where the scene has nothing left to cache). Nothing
+        changes where the settings changed meanwhile (``caustics_for`` built its own). Returns
+        whether it replaced the carried cache."""
+        with self._caustics_lock:
+            carried, key = self.caustics, self._caustics_key
+            if not self.caustics_carried:
+                return False
+        from ..caustics import CausticCache  # noqa: PLC0415
+
+        st = carried.st
+        cache = None
+        if CausticCache.needed(self):
+            cache = CausticCache(self, st, seed=st.seed)
+            cache.refine(key[0])
+        with self._caustics_lock:
+            if not (self.caustics_carried and self._caustics_key == key and self.caustics is carried):
+                return False
+            self.caustics, self.caustics_carried = cache, False
+        return True
 
     def render_messages(self):
         """What renders of this context met that the user should hear of, once each: the

@@ -1,10 +1,13 @@
 """Scene edits (``edits``, ``ViewportSession.update_scene``): what changed, and which cached light survives."""
+import threading
+
 import numpy as np
 import pytest
 
-from core_util import box
+from core_util import box, smooth_sphere
 from ilv_engine.edits import affected_points, affected_records, diff_scenes, hidden_from
 from ilv_engine.ilv import ILVSettings
+from ilv_engine.integrator import RenderContext
 from ilv_engine.scene import POINT, Camera, SceneModel
 from ilv_engine.session import ViewportSession
 from ilv_engine.settings import RenderSettings
@@ -199,3 +202,78 @@ def test_an_image_or_node_edit_reaches_only_the_objects_using_that_material():
     sky = ImageTexture.from_pixels("sky", np.ones(8 * 4 * 4, np.float32), 8, 4, is_float=True, srgb=False)
     hdri.environment = Environment.equirect(sky, 1.0)
     assert diff_scenes(a, hdri).full
+
+
+def glass_room(block_at=(0.25, -0.15)):
+    """``room`` with a smooth glass ball above the floor under the light: its caustic lands where the block
+    can be moved to."""
+    sc = room(block_at=block_at, light=(0.0, 0.0, 1.8))
+    glass = sc.materials.add("glass", base_color=(1, 1, 1), transmission=1.0, ior=1.5, roughness=0.0)
+    tris, nrm = smooth_sphere((0.0, 0.0, 0.9), 0.3, rings=12, segments=24)
+    sc.add_mesh(tris, glass, normals=nrm, name="Ball")
+    return sc
+
+
+CAUSTIC = SETTINGS.with_(caustic_photons=1 << 13, threads=2)
+
+
+def test_an_object_edit_keeps_the_caustics_until_the_photon_thread_has_shot_its_own():
+    """Dragging an object re-exports the scene on every update; each new scene's photons took a frame seconds
+    (Sphere Flake 1 at 256 x 256: 4.4 s). Now the caustic cache of the scene before serves the frames while
+    the photon thread shoots the edited scene's, which then replace it: the same photons a fresh context
+    shoots (the block moved under the ball catches the caustic); a rebuild for an older edit that has not
+    started is dropped."""
+    c = cam(24, 20)
+    s = ViewportSession(glass_room(), CAUSTIC, "rc", fraction=0.5, seed=1)
+    try:
+        s.step(c)
+        before = s.ctx.caustics
+        assert before is not None and before.passes == 1 and not s.ctx.caustics_carried
+        gate = threading.Event()
+        s._photon_pool.submit(gate.wait)  # the photon thread held: the frames below cannot have its photons
+        first = s.update_scene(glass_room(block_at=(-0.6, 0.4)))
+        older = s._caustics_job
+        edited = glass_room(block_at=(-0.15, -0.15))  # under the ball
+        edit = s.update_scene(edited)
+        assert not first.full and not edit.full and edit.objects == ["Block"]
+        assert older.cancelled()  # (never started: the newer edit's rebuild replaces it)
+        assert s.ctx.caustics is before and s.ctx.caustics_carried
+        image = s.step(c).image  # shaded with the carried cache: no photons shot in the frame
+        assert np.isfinite(image).all() and s.ctx.caustics is before
+        gate.set()
+        assert s._caustics_job.result(timeout=120) is True
+        after = s.ctx.caustics
+        assert after is not before and not s.ctx.caustics_carried and after.ctx is s.ctx and after.passes == 1
+        own = RenderContext.build(edited).caustics_for(s.sample_settings)
+        np.testing.assert_array_equal(after.photons.position, own.photons.position)
+        assert len(after.photons) != len(before.photons) or not np.array_equal(after.photons.position,
+                                                                                before.photons.position)
+        assert np.isfinite(s.step(c).image).all()
+    finally:
+        s.close()
+
+
+def test_with_one_thread_an_object_edit_shoots_its_photons_in_the_next_frame():
+    c = cam(24, 20)
+    s = ViewportSession(glass_room(), CAUSTIC.with_(threads=1), "rc", fraction=0.5, seed=1)
+    try:
+        s.step(c)
+        before = s.ctx.caustics
+        s.update_scene(glass_room(block_at=(-0.15, -0.15)))
+        assert s.ctx.caustics is None and s._caustics_job is None
+        s.step(c)
+        assert s.ctx.caustics is not None and s.ctx.caustics is not before and not s.ctx.caustics_carried
+    finally:
+        s.close()
+
+
+def test_a_settings_change_while_the_photons_are_shot_keeps_its_own_cache():
+    """``rebuild_caustics`` leaves a cache that ``caustics_for`` built for new settings meanwhile in place."""
+    a = RenderContext.build(glass_room())
+    a.caustics_for(CAUSTIC)
+    b = RenderContext.build(glass_room(block_at=(-0.15, -0.15)))
+    assert b.carry_caustics(a) and b.caustics is a.caustics
+    mine = b.caustics_for(CAUSTIC.with_(caustic_photons=1 << 12))  # another key: built now, not carried
+    assert mine is not a.caustics and not b.caustics_carried
+    assert b.rebuild_caustics() is False and b.caustics is mine
+    assert not RenderContext.build(glass_room()).carry_caustics(RenderContext.build(room()))  # none to carry
