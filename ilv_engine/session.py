@@ -65,6 +65,10 @@ class FrameResult:
 
 
 DEFER_RECORDS = True  # see _render_cache_step
+# a view still for this many frames refines its caustic cache on the photon thread, a pass at a time
+# (``_refine_caustics``), up to STILL_PHOTON_PASSES passes in all
+STILL_PHOTON_FRAMES = 4
+STILL_PHOTON_PASSES = 32
 # records a call of the records thread makes at most: a stop waits for one such call at most
 # (about 3 ms a record at 32 x 64 gather cells on this machine)
 DEFER_BATCH = 4
@@ -114,6 +118,7 @@ class ViewportSession:
         # an object edit's photons are shot here while the frames go on (``_rebuild_caustics``)
         self._photon_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ilv-photons")
         self._caustics_job = None
+        self._still_frames = 0  # frames in a row of one camera (``_refine_caustics``)
         self.set_scene(scene)
 
     def _apply_settings(self, settings, method, ilv_settings):
@@ -252,6 +257,25 @@ class ViewportSession:
         if self._caustics_job is not None:
             self._caustics_job.cancel()
         self._caustics_job = self._photon_pool.submit(self.ctx.rebuild_caustics)
+        self._caustics_job.add_done_callback(_log_failure)
+
+    def _refine_caustics(self, still):
+        """A still view's caustic cache refined on the photon thread, a pass of ``caustic_photons`` at a
+        time, from STILL_PHOTON_FRAMES still frames on and up to STILL_PHOTON_PASSES passes
+        (progressive photon mapping: each pass shrinks the radius, so the caustics sharpen and their
+        blotches fade while the view stays, as F12's would with more photons). The samples shaded
+        afterwards read the refined estimate and the points average them with the earlier ones, as
+        the passes' estimates average. Not with one render thread, nor for a carried cache (an edit's
+        photons come first); a moving view stops asking (a pass under way ends on its own)."""
+        self._still_frames = self._still_frames + 1 if still else 0
+        if self._still_frames < STILL_PHOTON_FRAMES or self.settings.threads < 2:
+            return
+        cache = self.ctx.caustics
+        if cache is None or self.ctx.caustics_carried or cache.passes >= STILL_PHOTON_PASSES:
+            return
+        if self._caustics_job is not None and not self._caustics_job.done():
+            return
+        self._caustics_job = self._photon_pool.submit(cache.refine, int(self.settings.caustic_photons))
         self._caustics_job.add_done_callback(_log_failure)
 
     def close(self):
@@ -419,6 +443,7 @@ class ViewportSession:
             if len(idx) >= RATE_MIN_SAMPLES or self._sec_per_pixel is None or rate < self._sec_per_pixel:
                 self._sec_per_pixel = rate
         self._refresh_records(still, budget_ms)
+        self._refine_caustics(still)
         image = frame.color
         slot = frame.point.ravel()[idx]
         change = relative_change(smp.radiance, image.reshape(-1, 3)[idx], slot >= 0)
@@ -541,10 +566,9 @@ class ViewportSession:
 
 
 def _log_failure(job):
-    """A photon thread's job's error, logged (the carried caustic cache stays in use)."""
+    """A photon thread's job's error, logged (the caustic cache it would have replaced or refined stays)."""
     if not job.cancelled() and job.exception() is not None:
-        log.error("ILV Preview: the caustic photons of the edited scene failed: %s", job.exception(),
-                  exc_info=job.exception())
+        log.error("ILV Preview: a caustic photon pass failed: %s", job.exception(), exc_info=job.exception())
 
 
 def _differ_only(a, b, names):
