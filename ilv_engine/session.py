@@ -66,9 +66,10 @@ class FrameResult:
 
 DEFER_RECORDS = True  # see _render_cache_step
 # a view still for this many frames refines its caustic cache on the photon thread, a pass at a time
-# (``_refine_caustics``), up to STILL_PHOTON_PASSES passes in all
+# (``_refine_caustics``), up to STILL_PHOTON_PASSES passes in all: the radius 0.71x the first pass's, the
+# density estimate's variance about 0.25x (N^-2/3); at most 8 x 262,144 photons of 64 bytes (134 MB)
 STILL_PHOTON_FRAMES = 4
-STILL_PHOTON_PASSES = 32
+STILL_PHOTON_PASSES = 8
 # records a call of the records thread makes at most: a stop waits for one such call at most
 # (about 3 ms a record at 32 x 64 gather cells on this machine)
 DEFER_BATCH = 4

@@ -249,6 +249,21 @@ class Tracer:
             getattr(hits, f)[nearer] = getattr(cut, f)[nearer]
         return hits
 
+    def first_hits(self, origins, dirs):
+        """(t, prim) of each ray's closest hit, as ``intersect`` gives them (prim -1: none; there t is
+        whatever Embree left), without its copies: Embree's own arrays of one call on this thread
+        (the G-buffer's primary rays, a band at a time, need no barycentrics). With cut-outs:
+        ``intersect``'s."""
+        if self._opacity is not None or self._scene is None:
+            hits = self.intersect(origins, dirs)
+            return hits.t, hits.prim
+        o = np.ascontiguousarray(origins, dtype=np.float32)
+        d = np.ascontiguousarray(dirs, dtype=np.float32)
+        with self._count_lock:
+            self.rays_traced += len(o)
+        out = self._scene.run(o, d, query="INTERSECT", output=1)
+        return out["tfar"], out["primID"]
+
     def occluded(self, origins, dirs, tmax):
         """True where something lies on the segment origin + t*dir, 0 < t < tmax."""
         n = len(origins)

@@ -81,6 +81,21 @@ def test_closest_hit_matches_brute_force(scene):
     assert h.t.dtype == np.float32 and h.prim.dtype == np.int32
 
 
+def test_first_hits_are_intersect_s_hits(scene):
+    """``first_hits`` (the G-buffer's primary rays: Embree's arrays, no copies): intersect's t and prim
+    where a ray hits, prim -1 where it misses, counted as traced; an empty scene: every prim -1."""
+    tris, o, d, _ = scene
+    tr = Tracer(tris, threads=1)
+    h = tr.intersect(o, d)
+    before = tr.rays_traced
+    t, prim = tr.first_hits(o, d)
+    assert tr.rays_traced == before + len(o)
+    np.testing.assert_array_equal(prim, h.prim)
+    np.testing.assert_array_equal(t[h.hit], h.t[h.hit])
+    empty = Tracer(np.zeros((0, 3, 3), np.float32)).first_hits(o, d)[1]
+    assert empty.shape == (len(o),) and (empty == -1).all()
+
+
 def test_intersect_respects_tmax(scene):
     tris, o, d, (t, prim, u, v, hit, robust) = scene
     tr = Tracer(tris, threads=1)
