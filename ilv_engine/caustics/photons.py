@@ -15,8 +15,13 @@ dropped.
 Each photon's power is the flux it stands for: the light's emitted radiant intensity (or radiance
 times area) over its sampling density, divided by the photons shot. Emitters: area lights (one
 sided, Lambertian), point and spot lights (from their centre), suns (a disk across the delta
-objects' bounding sphere), emissive triangles (two sided). The world is not shot: light from an
-image world through glass stays with the gathers (``integrator.paths``).
+objects' bounding sphere), emissive triangles (two sided). A sun's photons start beyond the whole
+scene, not only outside the target, so that walls and roofs block them as they block the sun. The
+world is not shot: light from the world through glass stays with the gathers (``integrator.paths``).
+Shooting it (its directions as next-event estimation draws them, through a disk across the target)
+was tried on the product shot (a glass drop under a studio HDRI, F12 128 x 128 against Cycles 1024
+spp): relMSE 0.0821 -> 0.0843, the mean 0.998 -> 0.995 (the later vertices' table shades a caustic as
+diffuse, and the paths' glossy bounces had carried the sky's), for 15.8 s of photons a pass.
 """
 from __future__ import annotations
 
@@ -89,6 +94,15 @@ def shootable(ctx):
     return [i for i in ctx.lights.ids if i >= 0 or i == MESH_LIGHT]
 
 
+def _far(ctx, target):
+    """How far from the target's centre a sun's photon starts: beyond every finite vertex of the scene
+    (it then reaches the glass only where nothing blocks the sun)."""
+    pts = ctx.scene.triangles.reshape(-1, 3).astype(np.float64)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    reach = float(np.sqrt(((pts - target.center) ** 2).sum(axis=1).max())) if len(pts) else 0.0
+    return max(reach, target.radius) * 1.01 + 1.0
+
+
 def _cone_toward(q, target, u1, u2):
     """Directions from points q (n, 3) into the cone around the target sphere; (wi, solid angle)
     (the whole sphere of directions, 4 pi, from a point inside it)."""
@@ -147,8 +161,7 @@ def emit(ctx, light_id, n, target, rng):
         d = normalize(L.direction[light_id].astype(np.float64)[None])[0]
         x, y = concentric_disk(u[:, 0], u[:, 1])
         basis = to_world(np.stack([x, y, np.zeros(n)], axis=1), np.broadcast_to(d, (n, 3)))
-        far = 4.0 * target.radius + 1.0
-        q = target.center[None] + basis * target.radius - d[None] * far
+        q = target.center[None] + basis * target.radius - d[None] * _far(ctx, target)
         wi = np.broadcast_to(d, (n, 3)).copy()
         half = 0.5 * float(L.angle[light_id])
         if half > 1e-6:

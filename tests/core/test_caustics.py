@@ -12,7 +12,7 @@ from core_util import box, build, quad, smooth_sphere, surface_below
 from ilv_engine.caustics import CausticCache
 from ilv_engine.caustics import cache as caustic_cache
 from ilv_engine.integrator import gather_cells, indirect_gather, shade_pixels
-from ilv_engine.scene import POINT, Camera, SceneModel
+from ilv_engine.scene import POINT, SUN, Camera, SceneModel
 from ilv_engine.settings import RenderSettings
 
 
@@ -270,3 +270,26 @@ def test_a_still_viewport_refines_its_caustics_and_a_moving_one_does_not():
         assert one.ctx.caustics.passes == 1 and one._caustics_job is None
     finally:
         one.close()
+
+
+def test_a_sun_outside_a_closed_room_sends_no_photons_through_its_walls():
+    """Sun photons start beyond the whole scene: in a closed room the walls block them, as they block
+    the sun (they had started 4 target radii from the ball, inside the room, and lit its glass)."""
+    sc, _ = glass_ball_room()
+    sc.lights = type(sc.lights)()
+    sc.lights.add(SUN, direction=(np.sqrt(0.5), 0.0, -np.sqrt(0.5)), power=(5.0,) * 3, angle=0.0)
+    ctx = build(sc)
+    cache = CausticCache(ctx, RenderSettings())
+    cache.refine(1 << 14)
+    assert len(cache.photons) == 0
+    # without the room (its floor kept) the same sun's photons land through the ball
+    opened = SceneModel()
+    f = opened.materials.add("floor", base_color=(0.5,) * 3, specular=0.0)
+    opened.add_mesh(quad((0, 0, 0), (30, 0, 0), (0, 30, 0)), f, name="Floor")
+    glass = opened.materials.add("glass", base_color=(1, 1, 1), transmission=1.0, ior=1.5, roughness=0.0)
+    tris, nrm = smooth_sphere((0, 0, 1.5), 0.6, rings=24, segments=48)
+    opened.add_mesh(tris, glass, normals=nrm, name="Ball")
+    opened.lights.add(SUN, direction=(np.sqrt(0.5), 0.0, -np.sqrt(0.5)), power=(5.0,) * 3, angle=0.0)
+    lit = CausticCache(build(opened), RenderSettings())
+    lit.refine(1 << 14)
+    assert len(lit.photons) > 1000
