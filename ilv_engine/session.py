@@ -65,11 +65,6 @@ class FrameResult:
 
 
 DEFER_RECORDS = True  # see _render_cache_step
-# a view still for this many frames refines its caustic cache on the photon thread, a pass at a time
-# (``_refine_caustics``), up to STILL_PHOTON_PASSES passes in all: the radius 0.71x the first pass's, the
-# density estimate's variance about 0.25x (N^-2/3); at most 8 x 262,144 photons of 64 bytes (134 MB)
-STILL_PHOTON_FRAMES = 4
-STILL_PHOTON_PASSES = 8
 # records a call of the records thread makes at most: a stop waits for one such call at most
 # (about 3 ms a record at 32 x 64 gather cells on this machine)
 DEFER_BATCH = 4
@@ -119,7 +114,7 @@ class ViewportSession:
         # an object edit's photons are shot here while the frames go on (``_rebuild_caustics``)
         self._photon_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ilv-photons")
         self._caustics_job = None
-        self._still_frames = 0  # frames in a row of one camera (``_refine_caustics``)
+        self._still_frames = 0  # frames in a row of one camera after its first (``sample_count``)
         self.set_scene(scene)
 
     def _apply_settings(self, settings, method, ilv_settings):
@@ -260,25 +255,6 @@ class ViewportSession:
         self._caustics_job = self._photon_pool.submit(self.ctx.rebuild_caustics)
         self._caustics_job.add_done_callback(_log_failure)
 
-    def _refine_caustics(self, still):
-        """A still view's caustic cache refined on the photon thread, a pass of ``caustic_photons`` at a
-        time, from STILL_PHOTON_FRAMES still frames on and up to STILL_PHOTON_PASSES passes
-        (progressive photon mapping: each pass shrinks the radius, so the caustics sharpen and their
-        blotches fade while the view stays, as F12's would with more photons). The samples shaded
-        afterwards read the refined estimate and the points average them with the earlier ones, as
-        the passes' estimates average. Not with one render thread, nor for a carried cache (an edit's
-        photons come first); a moving view stops asking (a pass under way ends on its own)."""
-        self._still_frames = self._still_frames + 1 if still else 0
-        if self._still_frames < STILL_PHOTON_FRAMES or self.settings.threads < 2:
-            return
-        cache = self.ctx.caustics
-        if cache is None or self.ctx.caustics_carried or cache.passes >= STILL_PHOTON_PASSES:
-            return
-        if self._caustics_job is not None and not self._caustics_job.done():
-            return
-        self._caustics_job = self._photon_pool.submit(cache.refine, int(self.settings.caustic_photons))
-        self._caustics_job.add_done_callback(_log_failure)
-
     def close(self):
         """Stop the shading threads (the session cannot step afterwards). An error of the records
         thread's last work is logged, not raised: closing always succeeds."""
@@ -379,6 +355,7 @@ class ViewportSession:
         if self.points is None or self.points.capacity < npx:  # (the points kept across a resize)
             self.points = PointCache(2 * npx) if self.points is None else self.points.resized(2 * npx)
         still = _same_camera(camera, self._camera)
+        self._still_frames = self._still_frames + 1 if still else 0
         if not still:
             self.view_id += 1
         if self.cache is not None:
@@ -396,7 +373,7 @@ class ViewportSession:
         if not first:
             # the priority image and the error diffusion read the frame's age, W, density and the
             # points' variance, the hole filling writes its colours: side by side
-            count = self._sample_count(npx, fraction, budget_ms)
+            count = self._sample_count(npx, fraction, budget_ms, self._still_frames)
             use_weight = self.cache is not None
             st = self.settings
 
@@ -444,7 +421,6 @@ class ViewportSession:
             if len(idx) >= RATE_MIN_SAMPLES or self._sec_per_pixel is None or rate < self._sec_per_pixel:
                 self._sec_per_pixel = rate
         self._refresh_records(still, budget_ms)
-        self._refine_caustics(still)
         image = frame.color
         slot = frame.point.ravel()[idx]
         change = relative_change(smp.radiance, image.reshape(-1, 3)[idx], slot >= 0)
@@ -553,9 +529,9 @@ class ViewportSession:
         """``render_cache.samples.occluded`` with this session's tracer (``reproject``'s ray test)."""
         return occluded(self.ctx, camera, position, normal)
 
-    def _sample_count(self, npx, fraction, budget_ms):
+    def _sample_count(self, npx, fraction, budget_ms, still_frames=0):
         # the budget covers the whole frame: what is left after the fixed work of the last one
-        return sample_count(npx, fraction, budget_ms, self._sec_per_pixel, self._overhead_s)
+        return sample_count(npx, fraction, budget_ms, self._sec_per_pixel, self._overhead_s, still_frames)
 
     def _shade(self, camera, idx, still=False, policy=None):
         """``render_cache.samples.shade_samples`` of the pixels ``idx``, with ``sample_settings``' light
@@ -567,9 +543,10 @@ class ViewportSession:
 
 
 def _log_failure(job):
-    """A photon thread's job's error, logged (the caustic cache it would have replaced or refined stays)."""
+    """A photon thread's job's error, logged (the carried caustic cache stays in use)."""
     if not job.cancelled() and job.exception() is not None:
-        log.error("ILV Preview: a caustic photon pass failed: %s", job.exception(), exc_info=job.exception())
+        log.error("ILV Preview: the caustic photons of the edited scene failed: %s", job.exception(),
+                  exc_info=job.exception())
 
 
 def _differ_only(a, b, names):

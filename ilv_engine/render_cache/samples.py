@@ -20,6 +20,9 @@ from ..integrator import COMPONENTS, shade_pixels
 from ..sampling import luminance
 
 SHADE_CHUNK = 16384  # pixels shaded in one batch
+# ``sample_count``: a still view's samples get up to this many times the fixed work, and at most this long
+STILL_SHADE_RATIO = 4.0
+STILL_SHADE_MAX_S = 0.5
 MIN_SHADE_SHARE = 0.25  # ``sample_count``: the share of a frame budget the samples get however long the fixed work
 # a GGX lobe is view-dependent enough to count as glossy (``view_dependence``) when its share of
 # the reflectance, lum(F0) / (lum(kd) + lum(F0)), is at least this: Principled's default specular
@@ -72,14 +75,21 @@ def subpixel(camera, position, idx):
     return np.clip(np.nan_to_num(off, nan=0.5), 0.0, np.float32(1.0 - 1e-6)).astype(np.float32)
 
 
-def sample_count(npx, fraction, budget_ms, sec_per_pixel, overhead_s):
+def sample_count(npx, fraction, budget_ms, sec_per_pixel, overhead_s, still_frames=0):
     """Pixels to sample this frame: ``fraction`` of the ``npx`` pixels, or with a frame budget
     (``budget_ms``) and a measured cost a pixel what the budget has time for after the fixed work
     of the last frame (``overhead_s``), but at least MIN_SHADE_SHARE of the budget's worth (where the
     fixed work alone overruns the budget, a large viewport on few cores, the frame runs over
-    rather than sample nothing: 16 pixels a frame never filled a 1280 x 800 view), at least 16."""
+    rather than sample nothing: 16 pixels a frame never filled a 1280 x 800 view), at least 16.
+    The ``still_frames``-th frame of a still view samples at least min(still_frames, STILL_SHADE_RATIO)
+    times its fixed work's worth, at most STILL_SHADE_MAX_S: a frame that repeats its fixed work for a
+    few samples converged slowly (Cornell Box 1 at 512 x 512, 100 ms: about 150 samples a still frame,
+    relMSE 0.0066 after 10 s against Cycles 1024 spp), and nothing moves meanwhile; the ramp and the
+    cap bound how late the first frame of a new move starts (a frame is not stopped midway)."""
     if budget_ms is not None and sec_per_pixel:
         left = max(budget_ms / 1000.0 - overhead_s, MIN_SHADE_SHARE * budget_ms / 1000.0)
+        if still_frames > 0:
+            left = max(left, min(min(still_frames, STILL_SHADE_RATIO) * overhead_s, STILL_SHADE_MAX_S))
         return int(np.clip(left / sec_per_pixel, 16, npx))
     return int(np.clip(round(fraction * npx), 1, npx))
 

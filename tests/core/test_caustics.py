@@ -6,7 +6,6 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import pytest
 
 from core_util import box, build, quad, smooth_sphere, surface_below
 from ilv_engine.caustics import CausticCache
@@ -230,46 +229,6 @@ def test_the_later_vertices_table_sees_a_floor_on_which_the_photons_lie():
     table = cache.secondary(s)[:, 0] / (0.5 / np.pi)
     assert (table > 0).all()
     np.testing.assert_allclose(table.mean(), e[:, 0].mean(), rtol=0.05)
-
-
-def test_a_still_viewport_refines_its_caustics_and_a_moving_one_does_not():
-    """From ``STILL_PHOTON_FRAMES`` still frames on, the photon thread shoots a pass at a time (the radius
-    shrinks as progressive photon mapping's, the estimate keeps its scale); a moving view asks for none;
-    one render thread never does."""
-    from ilv_engine.session import STILL_PHOTON_FRAMES, ViewportSession  # noqa: PLC0415
-
-    sc, _ = glass_ball_room()
-    st = RenderSettings(light_samples=1, gather_m=4, gather_n=8, caustic_photons=1 << 14, threads=2)
-    cam = Camera.look_at((2.5, -2.5, 2.0), (0, 0, 0.5), fov_deg=60, width=16, height=12)
-    s = ViewportSession(sc, st, "rc", fraction=0.5, seed=0)
-    try:
-        for _ in range(STILL_PHOTON_FRAMES):  # (the first frame of a view is not a still one)
-            s.step(cam)
-        cache = s.ctx.caustics
-        r1 = cache.radius
-        p, n = np.array([[0.0, 0.0, 0.0]], np.float32), np.array([[0.0, 0.0, 1.0]], np.float32)
-        e1 = cache.estimate(p, n)[0][0, 0]
-        assert cache.passes == 1 and s._caustics_job is None  # (not yet: 3 still frames)
-        for _ in range(3):
-            s.step(cam)
-            s._caustics_job.result(timeout=120)
-        assert cache.passes == 4 and s.ctx.caustics is cache
-        assert cache.radius == pytest.approx(r1 * 4 ** (-1 / 6), rel=1e-6)
-        assert cache.estimate(p, n)[0][0, 0] == pytest.approx(e1, rel=0.3)  # the focus under the ball: its scale kept
-        job = s._caustics_job
-        moved = Camera.look_at((2.4, -2.6, 2.0), (0, 0, 0.5), fov_deg=60, width=16, height=12)
-        for k in range(STILL_PHOTON_FRAMES + 1):
-            s.step(cam if k % 2 else moved)  # a moving view
-        assert s._caustics_job is job and cache.passes == 4
-    finally:
-        s.close()
-    one = ViewportSession(sc, st.with_(threads=1), "rc", fraction=0.5, seed=0)
-    try:
-        for _ in range(STILL_PHOTON_FRAMES + 3):
-            one.step(cam)
-        assert one.ctx.caustics.passes == 1 and one._caustics_job is None
-    finally:
-        one.close()
 
 
 def test_a_sun_outside_a_closed_room_sends_no_photons_through_its_walls():

@@ -125,6 +125,26 @@ def test_a_frame_time_budget_sets_the_sample_count():
     assert small >= 16
 
 
+def test_a_still_view_samples_more_than_its_fixed_work_within_a_cap():
+    """``sample_count``: a moving frame whose fixed work overruns the budget samples its quarter of the
+    budget; the k-th still frame min(k, STILL_SHADE_RATIO) times the fixed work's worth, at most
+    STILL_SHADE_MAX_S (a frame is not stopped when the camera moves again)."""
+    from ilv_engine.render_cache import samples as S  # noqa: PLC0415
+
+    npx, rate = 10 ** 7, 1e-5  # (10 us a sample)
+
+    def count(overhead_s, still_frames):  # (in 10 us samples: int() of a float quotient)
+        return pytest.approx(S.sample_count(npx, 0.1, 50.0, rate, overhead_s, still_frames), abs=1)
+
+    assert count(0.1, 0) == round(S.MIN_SHADE_SHARE * 0.05 / rate)  # moving: a quarter of 50 ms
+    assert count(0.01, 0) == round(0.04 / rate)  # moving, the fixed work within the budget: what is left
+    assert count(0.1, 1) == round(0.1 / rate)
+    assert count(0.1, 2) == round(0.2 / rate)
+    assert count(0.1, 99) == round(S.STILL_SHADE_RATIO * 0.1 / rate)
+    assert count(1.0, 99) == round(S.STILL_SHADE_MAX_S / rate)  # (a 1280 x 800 view on two cores)
+    assert count(0.001, 99) == round(0.049 / rate)  # light fixed work: the budget as before
+
+
 def test_a_thin_wall_seen_from_its_other_side_shows_that_side():
     # one two-sided quad at x = 0, lit from -x only: its +x side is black
     from core_util import quad
