@@ -264,7 +264,9 @@ def chart_viewport(name, entry, out):
             ax.set_yscale("log")
             ax.set_xlabel("seconds after the camera stops")
             ax.set_ylabel("relMSE (eps 0.01)" if metric == "relmse" else "HDR-FLIP")
-            ax.set_title("after the stop", fontsize=9)
+            still = run["reference"].get("still") or {}
+            ax.set_title(f"after the stop (against Cycles {still.get('samples', run['reference']['samples'])} spp)",
+                         fontsize=9)
             ax.grid(True, which="both", alpha=0.3)
             ax.legend(fontsize=7)
         w, h = run["resolution"]
