@@ -69,6 +69,7 @@ class Target:
 
     center: np.ndarray
     radius: float
+    reach: float = 0.0  # from the centre to the farthest corner of the whole scene's box (a sun's photons start beyond)
 
     @staticmethod
     def of(ctx):
@@ -86,21 +87,28 @@ class Target:
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         c = 0.5 * (lo + hi)
         r = float(np.sqrt(((pts - c) ** 2).sum(axis=1).max()))
-        return Target(c, max(r * 1.001, 1e-6))
+        return Target(c, max(r * 1.001, 1e-6), _reach(scene.triangles, c))
+
+
+def _reach(triangles, center, chunk=1 << 20):
+    """The distance from ``center`` to the farthest corner of the box of the finite vertices, a chunk of
+    them at a time (a float64 copy of a 5M-triangle scene's vertices would take 360 MB)."""
+    pts = triangles.reshape(-1, 3)
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for a in range(0, len(pts), chunk):
+        p = pts[a:a + chunk]
+        p = p[np.isfinite(p).all(axis=1)]
+        if len(p):
+            lo, hi = np.minimum(lo, p.min(axis=0)), np.maximum(hi, p.max(axis=0))
+    if not (lo <= hi).all():
+        return 0.0
+    corners = np.stack(np.meshgrid(*zip(lo, hi), indexing="ij"), axis=-1).reshape(-1, 3)
+    return float(np.sqrt(((corners - center) ** 2).sum(axis=1)).max())
 
 
 def shootable(ctx):
     """The light ids photons are shot from (explicit lights of non-zero power, the emissive triangles)."""
     return [i for i in ctx.lights.ids if i >= 0 or i == MESH_LIGHT]
-
-
-def _far(ctx, target):
-    """How far from the target's centre a sun's photon starts: beyond every finite vertex of the scene
-    (it then reaches the glass only where nothing blocks the sun)."""
-    pts = ctx.scene.triangles.reshape(-1, 3).astype(np.float64)
-    pts = pts[np.isfinite(pts).all(axis=1)]
-    reach = float(np.sqrt(((pts - target.center) ** 2).sum(axis=1).max())) if len(pts) else 0.0
-    return max(reach, target.radius) * 1.01 + 1.0
 
 
 def _cone_toward(q, target, u1, u2):
@@ -161,7 +169,8 @@ def emit(ctx, light_id, n, target, rng):
         d = normalize(L.direction[light_id].astype(np.float64)[None])[0]
         x, y = concentric_disk(u[:, 0], u[:, 1])
         basis = to_world(np.stack([x, y, np.zeros(n)], axis=1), np.broadcast_to(d, (n, 3)))
-        q = target.center[None] + basis * target.radius - d[None] * _far(ctx, target)
+        far = max(target.reach, target.radius) * 1.01 + 1.0  # (beyond the whole scene: walls block it)
+        q = target.center[None] + basis * target.radius - d[None] * far
         wi = np.broadcast_to(d, (n, 3)).copy()
         half = 0.5 * float(L.angle[light_id])
         if half > 1e-6:
