@@ -87,22 +87,16 @@ class Target:
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         c = 0.5 * (lo + hi)
         r = float(np.sqrt(((pts - c) ** 2).sum(axis=1).max()))
-        return Target(c, max(r * 1.001, 1e-6), _reach(scene.triangles, c))
+        return Target(c, max(r * 1.001, 1e-6), _reach(scene, c))
 
 
-def _reach(triangles, center, chunk=1 << 20):
-    """The distance from ``center`` to the farthest corner of the box of the finite vertices, a chunk of
-    them at a time (a float64 copy of a 5M-triangle scene's vertices would take 360 MB)."""
-    pts = triangles.reshape(-1, 3)
-    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-    for a in range(0, len(pts), chunk):
-        p = pts[a:a + chunk]
-        p = p[np.isfinite(p).all(axis=1)]
-        if len(p):
-            lo, hi = np.minimum(lo, p.min(axis=0)), np.maximum(hi, p.max(axis=0))
-    if not (lo <= hi).all():
+def _reach(scene, center):
+    """The distance from ``center`` to the farthest corner of the scene's box (``SceneModel.bounds``); 0
+    where that box is not finite (a sun's photons then start just outside the target, as before)."""
+    box = scene.bounds()
+    if box is None or not (np.isfinite(box[0]).all() and np.isfinite(box[1]).all()):
         return 0.0
-    corners = np.stack(np.meshgrid(*zip(lo, hi), indexing="ij"), axis=-1).reshape(-1, 3)
+    corners = np.stack(np.meshgrid(*zip(*box), indexing="ij"), axis=-1).reshape(-1, 3).astype(np.float64)
     return float(np.sqrt(((corners - center) ** 2).sum(axis=1)).max())
 
 
