@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import heap
 from .camera import inverse4, view_problem
 from .ilv import ILVCache, ILVSettings, RecordPolicy
 from .ilv.refresh import ViewRefresh
@@ -325,6 +326,10 @@ class ViewportSession:
             image, pixels = result.combined, camera.width * camera.height
         else:
             image, pixels = self._render_cache_step(camera, fraction, budget_ms)
+        if self._still_frames == 1:
+            # the camera has stopped: what the moving frames freed in their threads' malloc arenas goes
+            # back to the system (``heap``; 6-10 ms at 1280 x 800, once a stop)
+            heap.trim()
         if self.method != "rt":
             self._overhead_s = max(time.perf_counter() - t0 - self._last_shade_s - self._refresh_s, 0.0)
         self._camera = camera
