@@ -36,6 +36,7 @@ from .camera import inverse4, view_problem
 from .ilv import ILVCache, ILVSettings, RecordPolicy
 from .ilv.refresh import ViewRefresh
 from .integrator import RenderContext, render_image, shade_pixels
+from .render_cache.fireflies import clamp_fireflies
 from .render_cache.gbuffer import background_radiance, keep_visible, primary_gbuffer
 from .render_cache.holes import fill_holes
 from .render_cache.points import PointCache, relative_change
@@ -100,11 +101,13 @@ class ViewportSession:
         self._refresh_s = 0.0   # ... and outside the record refresh (``_refresh_records``)
         self._t_frame = 0.0     # when the frame being made began
         self._accumulated = 0   # the last frame's samples that a point took (``points.accumulate``)
+        self._fireflies = 0     # the last frame's pixels shown clamped (``render_cache.fireflies``)
         self.points = None
         self._edits = []  # (new boxes, first view after the edit) of recent object edits (update_scene)
         self.display_filter = True  # filter the shown image with the pixel filter (reconstruction.py)
         self.surface_filter = True  # spread the pixels of few samples over their surface (reconstruction.py)
         self.range_term = True  # ... less across a luminance step beyond the samples' noise (range_guide)
+        self.firefly_clamp = True  # pixels of few samples shown at most a few times their neighbours' (fireflies.py)
         self._pool = ThreadPoolExecutor(max_workers=self._threads, thread_name_prefix="ilv-shade")
         # the ILV records a moving frame leaves to later are made here while the next frame is
         # prepared and shaded (``_render_cache_step``)
@@ -338,6 +341,7 @@ class ViewportSession:
                  "pixel_share": float(pixels) / max(camera.width * camera.height, 1)}
         if self.method != "rt":
             stats["accumulated"] = self._accumulated  # samples averaged into a point (points.accumulate)
+            stats["fireflies"] = self._fireflies  # pixels shown clamped (render_cache.fireflies)
         if self.cache is not None:
             after = dict(self.cache.stats)
             self._stats_mark = after
@@ -502,12 +506,15 @@ class ViewportSession:
         it its point lies (``offset``, (H, W, 2)). ``holes``: the frame (its ``point`` that one) of a sparse
         frame whose holes are not filled yet: the filter fills them (``surface_fill``), the hole fill
         only those it does not reach; ``world``: its background holes, set already (``_world``)."""
-        if self.surface_filter and surface is not None and point is not None:
+        if (self.firefly_clamp or self.surface_filter) and surface is not None and point is not None:
             P = self.points
             has = point >= 0
             slot = np.maximum(point, 0)
             count = np.where(has, P.samples[slot], 0)
             radius, sigma = sparse_reach(has.mean())
+            if self.firefly_clamp:
+                image, self._fireflies = clamp_fireflies(image, count, radius)
+        if self.surface_filter and surface is not None and point is not None:
             tone = None
             if self.range_term:
                 tone = range_guide(image, count, np.where(has, P.m2[slot], 0.0), surface.object, reach=radius)

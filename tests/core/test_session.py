@@ -700,3 +700,50 @@ def test_glass_pixels_are_filtered_where_the_range_term_holds_apart_what_they_sh
             assert any(keep.any() for keep, _, _ in calls[1:])
             # (only glass: but for the silhouette pixels whose sample, off the pixel's centre, met the glass)
             assert all((keep & ~g).sum() <= 0.05 * keep.sum() for (keep, _, _), g in zip(calls, on_glass))
+
+
+@pytest.mark.parametrize("clamp", [True, False])
+def test_a_moving_frames_firefly_is_shown_clamped_and_kept_in_its_point(monkeypatch, clamp):
+    """One sample of a moving frame a thousand times its neighbours (a rare path's light): with the
+    firefly clamp (``render_cache.fireflies``) its pixel shows at most RATIO x its neighbourhood's
+    brightest, without it the sample as it is; either way its point keeps the sample, so a still
+    view converges to the unclamped mean."""
+    import ilv_engine.session as S
+    from ilv_engine.render_cache.fireflies import RATIO
+    from ilv_engine.sampling import luminance
+
+    real, planted = S.shade_samples, {}
+
+    def spike(*a, **k):
+        smp = real(*a, **k)
+        if planted.get("armed") and len(smp.radiance):
+            i = int(np.argmax(smp.object >= 0))  # a sample on a surface
+            smp.radiance[i] *= 1000.0
+            planted.update(armed=False, index=int(a[3][i]), value=smp.radiance[i].copy())
+        return smp
+
+    monkeypatch.setattr(S, "shade_samples", spike)
+    cams = orbit_cameras(cam(48, 40), room(), 3, 4.0)
+    s = ViewportSession(room(), SETTINGS, "rc", fraction=0.3, seed=2)
+    s.display_filter = s.surface_filter = False  # (the image shown is the clamp's output)
+    s.firefly_clamp = clamp
+    try:
+        s.step(cams[0])
+        planted["armed"] = True
+        result = s.step(cams[1])
+        y, x = divmod(planted["index"], 48)
+        shown = result.image[y, x]
+        P = s.points
+        kept = P.alive & np.all(np.isclose(P.radiance, planted["value"], rtol=1e-5), axis=1)
+        assert kept.sum() == 1, "the point keeps its sample"
+        others = luminance(result.image)
+        others[y, x] = 0.0
+        if clamp:
+            assert result.stats["fireflies"] >= 1
+            assert luminance(shown) <= RATIO * (others.max() + 0.01) * 1.0001
+            assert luminance(shown) < 0.01 * luminance(planted["value"])
+        else:
+            assert result.stats["fireflies"] == 0
+            np.testing.assert_allclose(shown, planted["value"], rtol=1e-5)
+    finally:
+        s.close()
