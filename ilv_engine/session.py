@@ -499,7 +499,8 @@ class ViewportSession:
         self._refresh_s = time.perf_counter() - t
 
     def _display(self, image, offset=None, surface=None, point=None, holes=None, world=None):
-        """The image shown (``reconstruction``): the pixels of few samples spread over their own surface
+        """The image shown (``reconstruction``): the fireflies among the pixels of few samples scaled down
+        (``fireflies.clamp_fireflies``, the points unchanged), the pixels of few samples spread over their own surface
         (``surface_filter``, with the G-buffer ``surface`` and the samples of the points ``point`` shows;
         mirror and glass pixels too where the range term holds apart what they show, else kept), then
         the scene's pixel filter, each pixel's value taken where in
