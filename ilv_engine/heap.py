@@ -4,8 +4,10 @@ glibc gives each thread that allocates its own arena (up to 8 a core) and keeps 
 there for that thread's next allocation. The viewport's shading threads and the records thread free
 a frame's temporaries (tens of MB at 1280 x 800) in their arenas, and the process's resident size
 grows by every arena's high-water mark, not by one frame's. ``trim`` returns the whole free pages of
-every arena (glibc >= 2.8 trims them all) once a frame. Elsewhere (macOS, Windows, musl) it does
-nothing: their allocators return memory on their own terms.
+every arena (glibc >= 2.8 trims them all); the viewport session calls it when the camera stops (6-10
+ms at 1280 x 800: it lowers what a still viewport holds, not a frame's peak, which is inside one
+frame). Elsewhere (macOS, Windows, musl) it does nothing: their allocators return memory on their
+own terms.
 """
 from __future__ import annotations
 

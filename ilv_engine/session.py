@@ -499,14 +499,16 @@ class ViewportSession:
         self._refresh_s = time.perf_counter() - t
 
     def _display(self, image, offset=None, surface=None, point=None, holes=None, world=None):
-        """The image shown (``reconstruction``): the fireflies among the pixels of few samples scaled down
-        (``fireflies.clamp_fireflies``, the points unchanged), the pixels of few samples spread over their own surface
-        (``surface_filter``, with the G-buffer ``surface`` and the samples of the points ``point`` shows;
+        """The image shown (``reconstruction``): the fireflies among the pixels of few samples scaled
+        down (``fireflies.clamp_fireflies``, the points unchanged), the pixels of few samples spread over
+        their own surface (``surface_filter``, with the G-buffer ``surface`` and the samples of the points
+        ``point`` shows;
         mirror and glass pixels too where the range term holds apart what they show, else kept), then
         the scene's pixel filter, each pixel's value taken where in
         it its point lies (``offset``, (H, W, 2)). ``holes``: the frame (its ``point`` that one) of a sparse
         frame whose holes are not filled yet: the filter fills them (``surface_fill``), the hole fill
         only those it does not reach; ``world``: its background holes, set already (``_world``)."""
+        self._fireflies = 0
         if (self.firefly_clamp or self.surface_filter) and surface is not None and point is not None:
             P = self.points
             has = point >= 0
