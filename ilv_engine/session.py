@@ -516,7 +516,10 @@ class ViewportSession:
             count = np.where(has, P.samples[slot], 0)
             radius, sigma = sparse_reach(has.mean())
             if self.firefly_clamp:
-                image, self._fireflies = clamp_fireflies(image, count, radius)
+                # a mirror or glass point of another view vouches for no neighbour: what it showed has
+                # moved since (a patch of them, each one sample of an older view, vouched for each other)
+                vouch = ~(has & P.delta[slot] & (P.view[slot] != self.view_id)) if P.delta.any() else None
+                image, self._fireflies = clamp_fireflies(image, count, radius, vouch=vouch)
         if self.surface_filter and surface is not None and point is not None:
             tone = None
             if self.range_term:

@@ -9,7 +9,10 @@ a blotch. Path tracers' viewports meet the same (Cycles clamps indirect light, a
 biases every sample); here only the image shown changes, and only where the pixel's own history
 cannot yet tell a firefly from a highlight: a pixel of fewer than ``TARGET`` samples shows at most
 ``RATIO`` times the brightest other sampled pixel within ``radius`` (plus ``FLOOR``), its colour
-scaled. Holes (no sample of their own) are neither clamped nor vouch for a neighbour.
+scaled. Holes (no sample of their own) are neither clamped nor vouch for a neighbour, nor do the
+pixels the caller says cannot (``vouch``: the viewport's mirror and glass points of older views, whose
+reflected or refracted light has moved since: a patch of them, each one sample of its own view,
+vouched for each other where the glass refracts a light, 10-50x the reference on Sphere Flake 3).
 
 The points keep every sample: a still view converges to the unclamped mean as its points pass
 ``TARGET`` samples. A highlight or a light seen through glass spans pixels that vouch for each
@@ -34,19 +37,21 @@ RATIO = 4.0     # ... and shown at most RATIO x (the brightest other sampled pix
 FLOOR = 0.01    # the luminance added to that maximum (dark neighbourhoods), as ``points.CHANGE_FLOOR``
 
 
-def clamp_fireflies(image, count, radius, target=TARGET, ratio=RATIO, floor=FLOOR):
+def clamp_fireflies(image, count, radius, target=TARGET, ratio=RATIO, floor=FLOOR, vouch=None):
     """(image (H, W, 3) float32 with its fireflies scaled down, how many). ``count`` (H, W): each
     pixel's samples (0: a hole); ``radius``: the window's half width in pixels (the surface filter's
-    reach: a sparse frame's samples lie apart)."""
+    reach: a sparse frame's samples lie apart); ``vouch`` ((H, W) bool, optional): the sampled pixels
+    that count as neighbours (default: every one)."""
     img = np.ascontiguousarray(image, np.float32)
     H, W = img.shape[:2]
     n = np.ascontiguousarray(count, np.int32).reshape(H, W)
+    v = n > 0 if vouch is None else (n > 0) & np.asarray(vouch, bool).reshape(H, W)
     lum = np.ascontiguousarray(np.maximum(luminance(img), 0.0), np.float32).reshape(H, W)
     out = img.copy()
     r = max(int(radius), 1)
     f32 = np.float32
     without, with_self = np.empty((H, W), f32), np.empty((H + 2 * r, W), f32)
-    k = _clamp_kernel(lum, n, r, int(target), f32(ratio), f32(floor), without, with_self,
+    k = _clamp_kernel(lum, n, np.ascontiguousarray(v), r, int(target), f32(ratio), f32(floor), without, with_self,
                       np.empty(W + 2 * r, f32), np.empty(W + 2 * r, f32), np.empty((H + 2 * r, W), f32),
                       np.empty((H + 2 * r, W), f32), out)
     return out, int(k)
@@ -65,7 +70,7 @@ def _block_maxima(u, r, pre, suf):
 
 
 @jit.kernel
-def _clamp_kernel(lum, n, r, target, ratio, floor, without, with_self, row, row_pre, pre, suf, out):
+def _clamp_kernel(lum, n, vouch, r, target, ratio, floor, without, with_self, row, row_pre, pre, suf, out):
     """``clamp_fireflies``' passes over the sampled pixels' luminance (-1 elsewhere and outside the
     image): each row's windows of ``r`` left and right of each pixel (``without``: their maximum;
     ``with_self``, its rows offset by ``r``: and the pixel's own), then each column's windows of ``r``
@@ -81,13 +86,13 @@ def _clamp_kernel(lum, n, r, target, ratio, floor, without, with_self, row, row_
     for y in range(H):
         for i in range(W + 2 * r):
             x = i - r
-            row[i] = lum[y, x] if 0 <= x < W and n[y, x] > 0 else none
+            row[i] = lum[y, x] if 0 <= x < W and vouch[y, x] else none
         _block_maxima(row, r, row_pre, row_suf)
         for x in range(W):
             i = x + r
             m = max(max(row_suf[i - r], row_pre[i - 1]), max(row_suf[i + 1], row_pre[i + r]))
             without[y, x] = m
-            with_self[y + r, x] = max(m, row[i])
+            with_self[y + r, x] = max(m, row[i])  # (-1 where it does not vouch)
     L = H + 2 * r
     for j in range(L):  # (the columns' block maxima, a row at a time)
         start = j % r == 0

@@ -18,10 +18,11 @@ def test_the_clamp_matches_its_oracle(radius):
     img = (rng.random((H, W, 3)) * rng.choice([0.1, 1.0, 1000.0], (H, W), p=[0.3, 0.69, 0.01])[..., None]).astype(
         np.float32)
     count = rng.choice([0, 1, 3, TARGET - 1, TARGET, 40], (H, W), p=[0.5, 0.2, 0.1, 0.05, 0.05, 0.1]).astype(np.int32)
-    got, k = clamp_fireflies(img, count, radius)
-    want, kw = oracle.clamp_fireflies(img, count, radius)
-    assert k == kw and k >= 5
-    np.testing.assert_allclose(got, want, rtol=1e-6, atol=0)
+    for vouch in (None, rng.random((H, W)) < 0.7):
+        got, k = clamp_fireflies(img, count, radius, vouch=vouch)
+        want, kw = oracle.clamp_fireflies(img, count, radius, vouch=vouch)
+        assert k == kw and k >= 5
+        np.testing.assert_allclose(got, want, rtol=1e-6, atol=0)
 
 
 def test_a_lone_bright_sample_is_clamped_and_a_bright_patch_is_kept():
@@ -72,3 +73,17 @@ def test_a_dark_neighbourhood_still_lets_dim_light_through():
     img[4, 4] = 0.03              # within RATIO x FLOOR of black neighbours
     out, k = clamp_fireflies(img, count, 2)
     assert k == 0 and out[4, 4, 0] == pytest.approx(0.03)
+
+
+def test_pixels_that_may_not_vouch_leave_a_bright_patch_clamped():
+    """A patch of bright pixels each of which may not vouch (the viewport's glass points of older
+    views) is clamped against the others; where they may, the patch stands."""
+    img, count = _grey(16, 16), np.ones((16, 16), np.int32)
+    img[6:9, 6:9] = 60.0
+    vouch = np.ones((16, 16), bool)
+    vouch[6:9, 6:9] = False
+    out, k = clamp_fireflies(img, count, 2, vouch=vouch)
+    assert k == 9
+    np.testing.assert_allclose(luminance(out[6:9, 6:9]), RATIO * (0.5 + FLOOR), rtol=1e-5)
+    out, k = clamp_fireflies(img, count, 2)
+    assert k == 0

@@ -747,3 +747,34 @@ def test_a_moving_frames_firefly_is_shown_clamped_and_kept_in_its_point(monkeypa
             np.testing.assert_allclose(shown, planted["value"], rtol=1e-5)
     finally:
         s.close()
+
+
+def test_glass_points_of_older_views_vouch_for_no_firefly(monkeypatch):
+    """The firefly clamp's neighbours leave out the mirror and glass points of older views (what they
+    show has moved): in a moving view of a room with a glass block some shown pixels may not vouch;
+    in a room without glass every sampled pixel may."""
+    import ilv_engine.session as S
+
+    seen = []
+    real = S.clamp_fireflies
+
+    def spy(image, count, radius, *a, vouch=None, **k):
+        seen.append(None if vouch is None else np.array(vouch))
+        return real(image, count, radius, *a, vouch=vouch, **k)
+
+    monkeypatch.setattr(S, "clamp_fireflies", spy)
+    with_glass = room()
+    glass = with_glass.materials.add("glass", base_color=(1, 1, 1), transmission=1.0, ior=1.5, roughness=0.0)
+    with_glass.add_mesh(box((0.2, 0.2, 0.3), (0.7, 0.7, 1.2)), glass, name="Glass")
+    for sc, glassy in ((with_glass, True), (room(), False)):
+        seen.clear()
+        s = ViewportSession(sc, SETTINGS, "rc", fraction=0.3, seed=0)
+        try:
+            for c in orbit_cameras(cam(48, 40), sc, 5, 10.0):
+                s.step(c)
+        finally:
+            s.close()
+        if glassy:
+            assert any(v is not None and not v.all() for v in seen[1:])
+        else:
+            assert all(v is None for v in seen)

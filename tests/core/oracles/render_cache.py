@@ -706,15 +706,16 @@ def surface_filter(image, count, surface, keep=None, target=16, radius=3, sigma=
     return out
 
 
-def clamp_fireflies(image, count, radius, target=16, ratio=4.0, floor=0.01):
+def clamp_fireflies(image, count, radius, target=16, ratio=4.0, floor=0.01, vouch=None):
     """``fireflies.clamp_fireflies``: each pixel of 0 < count < target samples scaled down to ratio x (the
-    largest luminance of the other sampled pixels in its (2 radius + 1)^2 window + floor), where it
-    has such a pixel (the window shifted over the image, array at a time)."""
+    largest luminance of the other sampled pixels in its (2 radius + 1)^2 window that ``vouch`` + floor),
+    where it has such a pixel (the window shifted over the image, array at a time)."""
     img = np.asarray(image, np.float32)
     H, W = img.shape[:2]
     lum = np.maximum(img @ np.array([0.2126, 0.7152, 0.0722], np.float32), 0.0).astype(np.float32)
     n = np.asarray(count).reshape(H, W)
-    v = np.where(n > 0, lum, np.float32(-1.0))
+    ok = (n > 0) if vouch is None else (n > 0) & np.asarray(vouch, bool)
+    v = np.where(ok, lum, np.float32(-1.0))
     m = np.full((H, W), -1.0, np.float32)
     for dy in range(-radius, radius + 1):
         for dx in range(-radius, radius + 1):
