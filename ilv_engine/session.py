@@ -509,7 +509,7 @@ class ViewportSession:
         frame whose holes are not filled yet: the filter fills them (``surface_fill``), the hole fill
         only those it does not reach; ``world``: its background holes, set already (``_world``)."""
         self._fireflies = 0
-        if (self.firefly_clamp or self.surface_filter) and surface is not None and point is not None:
+        if surface is not None and point is not None:
             P = self.points
             has = point >= 0
             slot = np.maximum(point, 0)
@@ -520,25 +520,25 @@ class ViewportSession:
                 # moved since (a patch of them, each one sample of an older view, vouched for each other)
                 vouch = ~(has & P.delta[slot] & (P.view[slot] != self.view_id)) if P.delta.any() else None
                 image, self._fireflies = clamp_fireflies(image, count, radius, vouch=vouch)
-        if self.surface_filter and surface is not None and point is not None:
-            tone = None
-            if self.range_term:
-                tone = range_guide(image, count, np.where(has, P.m2[slot], 0.0), surface.object, reach=radius)
-            # mirror and glass pixels show what lies beyond them, not their surface's shading: without
-            # a range term that holds their neighbours' other things apart, they are shown as they are
-            ranged = tone is not None and np.isfinite(tone[..., 1]).any()
-            keep = np.zeros_like(has) if ranged else has & P.delta[slot]
-            if world is not None:
-                keep |= world
-            if holes is None:
-                image = surface_filter(image, count, surface, keep, self._threads, radius=radius, sigma=sigma,
-                                       tone=tone)
-            else:
-                image, unreached = surface_fill(image, count, surface, keep, self._threads, radius=radius,
-                                                sigma=sigma, tone=tone)
-                if unreached.any():
-                    rest = dataclasses.replace(holes, color=image)
-                    image = fill_holes(rest, dataclasses.replace(surface, mask=~has), P, ~has & ~unreached).color
+            if self.surface_filter:
+                tone = None
+                if self.range_term:
+                    tone = range_guide(image, count, np.where(has, P.m2[slot], 0.0), surface.object, reach=radius)
+                # mirror and glass pixels show what lies beyond them, not their surface's shading: without
+                # a range term that holds their neighbours' other things apart, they are shown as they are
+                ranged = tone is not None and np.isfinite(tone[..., 1]).any()
+                keep = np.zeros_like(has) if ranged else has & P.delta[slot]
+                if world is not None:
+                    keep |= world
+                if holes is None:
+                    image = surface_filter(image, count, surface, keep, self._threads, radius=radius, sigma=sigma,
+                                           tone=tone)
+                else:
+                    image, unreached = surface_fill(image, count, surface, keep, self._threads, radius=radius,
+                                                    sigma=sigma, tone=tone)
+                    if unreached.any():
+                        rest = dataclasses.replace(holes, color=image)
+                        image = fill_holes(rest, dataclasses.replace(surface, mask=~has), P, ~has & ~unreached).color
         if not self.display_filter:
             return image
         return pixel_filter(image, self.settings.filter_width, self.settings.filter_type, offset)

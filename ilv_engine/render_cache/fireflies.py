@@ -48,12 +48,8 @@ def clamp_fireflies(image, count, radius, target=TARGET, ratio=RATIO, floor=FLOO
     v = n > 0 if vouch is None else (n > 0) & np.asarray(vouch, bool).reshape(H, W)
     lum = np.ascontiguousarray(np.maximum(luminance(img), 0.0), np.float32).reshape(H, W)
     out = img.copy()
-    r = max(int(radius), 1)
-    f32 = np.float32
-    without, with_self = np.empty((H, W), f32), np.empty((H + 2 * r, W), f32)
-    k = _clamp_kernel(lum, n, np.ascontiguousarray(v), r, int(target), f32(ratio), f32(floor), without, with_self,
-                      np.empty(W + 2 * r, f32), np.empty(W + 2 * r, f32), np.empty((H + 2 * r, W), f32),
-                      np.empty((H + 2 * r, W), f32), out)
+    k = _clamp_kernel(lum, n, np.ascontiguousarray(v), max(int(radius), 1), int(target), np.float32(ratio),
+                      np.float32(floor), out)
     return out, int(k)
 
 
@@ -70,7 +66,7 @@ def _block_maxima(u, r, pre, suf):
 
 
 @jit.kernel
-def _clamp_kernel(lum, n, vouch, r, target, ratio, floor, without, with_self, row, row_pre, pre, suf, out):
+def _clamp_kernel(lum, n, vouch, r, target, ratio, floor, out):
     """``clamp_fireflies``' passes over the sampled pixels' luminance (-1 elsewhere and outside the
     image): each row's windows of ``r`` left and right of each pixel (``without``: their maximum;
     ``with_self``, its rows offset by ``r``: and the pixel's own), then each column's windows of ``r``
@@ -78,7 +74,11 @@ def _clamp_kernel(lum, n, vouch, r, target, ratio, floor, without, with_self, ro
     of ``out``; returns how many pixels were scaled."""
     H, W = n.shape
     none = np.float32(-1.0)
-    row_suf = np.empty_like(row)
+    L = H + 2 * r
+    row, row_pre, row_suf = np.empty(W + 2 * r, np.float32), np.empty(W + 2 * r, np.float32), \
+        np.empty(W + 2 * r, np.float32)
+    without, with_self = np.empty((H, W), np.float32), np.empty((L, W), np.float32)
+    pre, suf = np.empty((L, W), np.float32), np.empty((L, W), np.float32)
     for j in range(r):
         for x in range(W):
             with_self[j, x] = none
@@ -93,7 +93,6 @@ def _clamp_kernel(lum, n, vouch, r, target, ratio, floor, without, with_self, ro
             m = max(max(row_suf[i - r], row_pre[i - 1]), max(row_suf[i + 1], row_pre[i + r]))
             without[y, x] = m
             with_self[y + r, x] = max(m, row[i])  # (-1 where it does not vouch)
-    L = H + 2 * r
     for j in range(L):  # (the columns' block maxima, a row at a time)
         start = j % r == 0
         for x in range(W):
