@@ -152,9 +152,11 @@ class ILVCache:
         n = len(s.p)
         if n == 0:
             return np.zeros(0, np.int64)
-        footprint = record_fields.pixel_footprint(self.camera if camera is None else camera, s.p, s.footprint)
+        camera = self.camera if camera is None else camera
+        direct = record_fields.pixel_footprint(camera, s.p)
+        footprint = direct if s.footprint is None else record_fields.pixel_footprint(camera, s.p, s.footprint)
         fields = record_fields.compute(self.ctx, self.rt, self.settings, s, rng, cancel, footprint,
-                                       self.diagonal, self.frame)
+                                       self.diagonal, self.frame, direct)
         ids = self.insert(fields)
         with self.lock:
             self.stats["records_created"] += n

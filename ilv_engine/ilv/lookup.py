@@ -14,6 +14,12 @@ interpolated the same way as E (blurred caustics: the paper's caustic light vect
 work). W, the mean weight of the valid records (section 4.4), tells the render cache how well a
 point is covered.
 
+A record made through mirrors or glass may have a radius its beam's wide pixels set, past what
+its surface allows (``records.validity_radius``): a point counts it within ``min(radius,
+max(reach, its own floor))`` (``query_floor``: the lower bound its own pixel, or beam, sets), so a
+point seen directly uses it only within its ``reach`` and a point seen through the same kind of
+beam within all of it.
+
 Two mitigations of the irradiance cache's failures (``ILVSettings``, issue 16) act here: with
 ``clamp_extrapolation`` each record's extrapolated E is kept within [min, max] of the valid
 records' own E per channel (no overshoot seams where gradients are steep); with ``leak_guard``
@@ -71,6 +77,20 @@ def _diffuse_at(materials, s):
     return needs_irradiance(tab, rows)
 
 
+def query_floor(settings, diagonal, s):
+    """(n,) float32: the radius below which the points ``s`` ask no record to shrink: for a point
+    seen through mirrors or glass (``s.footprint`` given and finite) the lower bound its beam sets
+    at record creation (``records.validity_radius``), else 0 (the record's ``reach`` holds)."""
+    fp = getattr(s, "footprint", None)
+    n = len(s.p)
+    if fp is None:
+        return np.zeros(n, np.float32)
+    fp = np.asarray(fp, np.float64)
+    seen = np.isfinite(fp)
+    lo = settings.min_radius * diagonal + settings.min_radius_pixels * np.where(seen, fp, 0.0)
+    return np.where(seen, np.minimum(lo, settings.max_radius * diagonal), 0.0).astype(np.float32)
+
+
 def lookup(store, materials, settings, s, tracer=None) -> Lookup:
     """Interpolate the records of ``store`` at shading points ``s`` (seen from s.wo); counts each
     record's uses. ``settings``: the cache's ``ILVSettings`` (criteria, use_gradient and the
@@ -88,10 +108,12 @@ def lookup(store, materials, settings, s, tracer=None) -> Lookup:
     # read is one of the record's estimates: the old or the refreshed one), see ``store``
     with store.lock:
         spatial = store.spatial.snapshot()
-    diffuse = _lookup_irradiance(spatial, rec, settings, s, di, result, emit=guard) if len(di) else None
+    floor = query_floor(settings, store.diagonal, s)
+    diffuse = _lookup_irradiance(spatial, rec, settings, s, di, result, floor, emit=guard) if len(di) else None
     with store.lock:
         gi = np.nonzero(materials.spec_on[s.mat])[0]
-        glossy = _glossy_pairs(store, materials, settings.criteria, s, gi) if len(gi) and len(store.glossy) else None
+        glossy = (_glossy_pairs(store, materials, settings.criteria, s, gi, floor)
+                  if len(gi) and len(store.glossy) else None)
     if guard:  # one occlusion test for every pair of the lookup, diffuse and glossy (outside the lock)
         sets = [] if diffuse is None else [(di[diffuse[0]], diffuse[1], diffuse[2])]
         _leak_guard(tracer, rec, s, sets + ([] if glossy is None else [glossy]))
@@ -123,7 +145,7 @@ def radiance(materials, s, look):
     return lind.astype(np.float32), lcaus.astype(np.float32)
 
 
-def _lookup_irradiance(spatial, rec, settings, s, di, result, emit=False):
+def _lookup_irradiance(spatial, rec, settings, s, di, result, floor, emit=False):
     """The diffuse part of ``lookup`` at the points ``di``, in one compiled pass: E and Ec
     interpolated from the valid records, their count and W. Returns each record's uses; with
     ``emit``, the valid pairs (point of ``di``, record, w) instead, for ``_reduce_irradiance``."""
@@ -140,7 +162,7 @@ def _lookup_irradiance(spatial, rec, settings, s, di, result, emit=False):
     pq, pr, pw = _irradiance_kernel(
         p, a_pos, np.ascontiguousarray(s.ns[di], np.float32), float(spatial.h0),
         np.asarray(spatial.levels, np.int64), k0, i0, s0, k1, i1, s1, rec.position, rec.normal, rec.radius,
-        rec.change_rate, rec.wall, rec.irradiance, rec.gradient, rec.caustic, bool(settings.use_gradient),
+        rec.reach, np.ascontiguousarray(floor[di], np.float32), rec.change_rate, rec.wall, rec.irradiance, rec.gradient, rec.caustic, bool(settings.use_gradient),
         bool(settings.clamp_extrapolation), np.float32(crit.s_curv), np.float32(crit.irradiance_change),
         np.float32(crit.front_tolerance), bool(emit), e_sum, c_sum, w_sum, count, used)
     if emit:
@@ -215,15 +237,17 @@ def _leak_guard(tracer, rec, s, pair_sets):
         at += len(w)
 
 
-def _glossy_pairs(store, materials, crit, s, gi):
+def _glossy_pairs(store, materials, crit, s, gi, floor):
     """The valid (point, record, w) pairs of the glossy part of ``lookup`` at the points ``gi``
-    (section 4.2.2: the leaf of omega only); points as rows of ``s``."""
+    (section 4.2.2: the leaf of omega only); points as rows of ``s``, ``floor`` their
+    ``query_floor``."""
     rec = store.records
     q, r = store.glossy.contains(s.p[gi], s.wo[gi])
     sel = gi[q]
     same = rec.material[r] == s.mat[sel]
     sel, r = sel[same], r[same]
-    w = spatial_weight_rate(crit, s.p[sel], s.ns[sel], rec.position[r], rec.normal[r], rec.radius[r],
+    radius = np.minimum(rec.radius[r], np.maximum(rec.reach[r], floor[sel]))
+    w = spatial_weight_rate(crit, s.p[sel], s.ns[sel], rec.position[r], rec.normal[r], radius,
                             rec.change_rate[r], rec.wall[r])
     w = w * directional_weight(crit, s.wo[sel], rec.sigma[r])
     keep = w > 0
@@ -318,7 +342,7 @@ def _reduce_kernel(pq, pr, pw, a_pos, b_pos, b_e, b_grad, b_caus, use_gradient, 
 
 @jit.kernel
 def _irradiance_kernel(p, a_pos, a_nrm, h0, levels, keys0, ids0, sph0, keys1, ids1, sph1, b_pos, b_nrm, b_radius,
-                       b_rate, b_wall, b_e, b_grad, b_caus, use_gradient, clamp, s_curv, irradiance_change,
+                       b_reach, a_floor, b_rate, b_wall, b_e, b_grad, b_caus, use_gradient, clamp, s_curv, irradiance_change,
                        front_tolerance, emit, e_sum, c_sum, w_sum, count, used):
     """For each point (``p`` relative to the index's origin; ``a_pos``, ``a_nrm`` in world space):
     the records whose spheres contain it (each level's cell, in both tables) and their weights w_B;
@@ -367,8 +391,9 @@ def _irradiance_kernel(p, a_pos, a_nrm, h0, levels, keys0, ids0, sph0, keys1, id
                     if not dx * dx + dy * dy + dz * dz < sph[e, 3]:
                         continue
                     r = ids[e]
+                    radius = min(b_radius[r], max(b_reach[r], a_floor[i]))
                     w = spatial_weight_kernel(ax, ay, az, anx, any_, anz, b_pos[r, 0], b_pos[r, 1], b_pos[r, 2],
-                                              b_nrm[r, 0], b_nrm[r, 1], b_nrm[r, 2], b_radius[r], b_rate[r],
+                                              b_nrm[r, 0], b_nrm[r, 1], b_nrm[r, 2], radius, b_rate[r],
                                               b_wall[r, 0], b_wall[r, 1], b_wall[r, 2], b_wall[r, 3],
                                               s_curv, irradiance_change, front_tolerance)
                     if not w > 0:

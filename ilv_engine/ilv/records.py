@@ -25,6 +25,9 @@ wall                  (4,) f32   plane (n, n.P) of the nearest surface the gathe
                                  a record is never used behind that plane (thin walls)
 d_avg                 f32        harmonic mean distance to the surfaces the gather saw
 radius                f32        validity radius: min(d_avg, nearest gather hit, curvature limit)
+reach                 f32        the radius a point seen directly may use (below ``radius`` only
+                                 for records made through mirrors or glass, whose radius a wide
+                                 beam set: see ``validity_radius``)
 curvature             f32        |dn/dx| of the surface at B (from the triangle's corner normals)
 material              i32        material index (glossy records serve only their material)
 created               i32        frame (or render) number of creation (or of the last refresh, ``refresh``)
@@ -34,7 +37,7 @@ change_rate           f32        |grad E| / E in luminance (the irradiance-chang
                                  derived once at insertion: lookups then need neither field)
 ====================  =========  ====================================================
 
-That is 168 bytes a record (``BYTES_PER_RECORD``).
+That is 172 bytes a record (``BYTES_PER_RECORD``).
 """
 from __future__ import annotations
 
@@ -59,6 +62,7 @@ FIELDS = {
     "wall": ((4,), np.float32),
     "d_avg": ((), np.float32),
     "radius": ((), np.float32),
+    "reach": ((), np.float32),
     "curvature": ((), np.float32),
     "material": ((), np.int32),
     "created": ((), np.int32),
@@ -118,13 +122,15 @@ class Records:
 
 
 # -- record computation: the hemisphere gather of equation (5) -----------------------------------
-def compute(ctx, rt, settings, s, rng, cancel=None, footprint=None, diagonal=1.0, frame=0):
+def compute(ctx, rt, settings, s, rng, cancel=None, footprint=None, diagonal=1.0, frame=0, direct=None):
     """The fields of records at shading points ``s`` (seen from s.wo), all but ``change_rate``
     (``with_change_rate`` derives it; the store's ``insert`` does).
 
     ``settings`` are the cache's ``ILVSettings`` (gather size, radius bounds, criteria),
     ``footprint`` the world-space size of one pixel at each point (None: no pixel bound, see
-    ``pixel_footprint``), ``diagonal`` the scene's bounding-box diagonal (the radii's other unit).
+    ``pixel_footprint``), ``direct`` the direct view's (``pixel_footprint`` without the beams; None:
+    ``footprint``; it sets ``reach``), ``diagonal`` the scene's bounding-box diagonal (the radii's
+    other unit).
     The gather runs in batches of at most ``rt.max_rays_per_batch`` rays.
     """
     M, N = settings.gather_m, settings.gather_n
@@ -138,8 +144,14 @@ def compute(ctx, rt, settings, s, rng, cancel=None, footprint=None, diagonal=1.0
     d_avg = np.concatenate(out["d_avg"])
     kappa = curvature(ctx, s.prim)
     through = None if getattr(s, "footprint", None) is None else ~np.isnan(np.asarray(s.footprint, np.float64))
-    radius, d_avg = validity_radius(settings, d_avg, np.concatenate(out["d_min"]), kappa,
-                                    np.full(n, np.inf) if footprint is None else footprint, diagonal, through)
+    d_min = np.concatenate(out["d_min"])
+    footprint = np.full(n, np.inf) if footprint is None else footprint
+    radius, d_avg_r = validity_radius(settings, d_avg, d_min, kappa, footprint, diagonal, through)
+    reach = radius
+    if through is not None and through.any():  # the direct view's rule at the points seen through glass
+        direct_r, _ = validity_radius(settings, d_avg, d_min, kappa, footprint if direct is None else direct, diagonal)
+        reach = np.where(through, np.minimum(direct_r, radius), radius)
+    d_avg = d_avg_r
     fields = {
         "position": s.p, "normal": s.ns, "sigma": s.wo,
         "light_vector": np.concatenate(out["light_vector"]),
@@ -148,7 +160,7 @@ def compute(ctx, rt, settings, s, rng, cancel=None, footprint=None, diagonal=1.0
         "caustic": np.concatenate(out["caustic"]),
         "glossy_magnitude": np.concatenate(out["glossy_magnitude"]),
         "wall": np.concatenate(out["wall"]),
-        "d_avg": d_avg, "radius": radius, "curvature": kappa, "material": s.mat,
+        "d_avg": d_avg, "radius": radius, "reach": reach, "curvature": kappa, "material": s.mat,
         "created": np.full(n, frame, np.int32), "uses": np.zeros(n, np.int32),
         "gathers": np.ones(n, np.int32),
     }
@@ -163,8 +175,12 @@ def validity_radius(settings, d_avg, d_min, kappa, footprint, diagonal, through=
 
     ``through`` (optional, (n,) bool): the points seen through mirrors or glass (their footprint the
     beam's). Their pixels' lower bound never makes a record larger than its surface allows (d_avg,
-    curvature): a diverging lens's wide beam forced records of a quarter of the diagonal there, and
-    the direct view's points near them used them (Sphere Flake 3's walls 3 % too bright)."""
+    curvature): a diverging lens's wide beam forced records of a quarter of the diagonal there.
+    The bound still wins over the nearest hit there (a beam of pixels wider than the gap to a wall
+    needs no finer record), so such a record serves points seen directly only within its
+    ``reach``, the radius the direct view's rule gives (``compute``; ``lookup.query_floor``): wall
+    records 1.1 above Sphere Flake 3's floor, radius 2.3 where the floor allows 0.95, made its
+    walls 6 % too bright near the floor."""
     st = settings
     with np.errstate(divide="ignore"):
         curv_limit = np.where(kappa > 0, np.arccos(st.criteria.s_curv) / kappa, np.inf)

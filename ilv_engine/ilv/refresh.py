@@ -115,6 +115,7 @@ def _refresh_batch(cache, ids, rng, cancel):
             getattr(rec, name)[ids] = value
         r = rec.radius[ids]
         rec.radius[ids] = np.where(new["radius"] < CLOSER * r, new["radius"], r)  # the indexes hold a superset
+        rec.reach[ids] = np.minimum(rec.reach[ids], rec.radius[ids])
         rec.gathers[ids] = np.minimum(g.astype(np.int64) + 1, 2 ** 31 - 1)
         rec.created[ids] = cache.frame
         cache.stats["gather_rays"] += len(ids) * cache.settings.gather_m * cache.settings.gather_n

@@ -60,7 +60,9 @@ class RecordStore:
         and enter them in the indexes, the ones where ``glossy`` also by direction. Returns their ids.
 
         ``clamp_floor`` (a world radius; None: off): neighbour clamping (``clamping``) of the new
-        records' radii and their neighbours', never below that radius."""
+        records' radii and their neighbours', never below that radius. A record's ``reach`` (absent:
+        its radius) never exceeds its radius."""
+        fields = dict(fields, reach=np.minimum(fields.get("reach", fields["radius"]), fields["radius"]))
         clamp = None
         if clamp_floor is not None:  # outside the lock, on a snapshot (see the module docstring)
             with self.lock:
@@ -76,8 +78,9 @@ class RecordStore:
                     clamp = neighbour_clamp(self.spatial.snapshot(), rec.position, rec.radius, fields["position"],
                                             fields["radius"], clamp_floor)
                 radius, shrink, shrunk = clamp
-                fields = dict(fields, radius=radius)
+                fields = dict(fields, radius=radius, reach=np.minimum(fields["reach"], radius))
                 self.records.radius[shrink] = np.minimum(self.records.radius[shrink], shrunk)
+                self.records.reach[shrink] = np.minimum(self.records.reach[shrink], self.records.radius[shrink])
             self.version += 1
             ids = self.records.append(**fields)
             self.spatial.insert(ids, fields["position"], fields["radius"])
@@ -96,6 +99,7 @@ class RecordStore:
             self.spatial.remove(ids)
             self.glossy.forget(ids)
             self.records.radius[ids] = 0.0
+            self.records.reach[ids] = 0.0
             self.forgotten += len(ids)
             self.version += 1
 

@@ -190,8 +190,9 @@ def test_irradiance_sums_direct_and_from_pairs(plane, clamp):
     di = np.arange(m)
     rec, sp = cache.store.records, cache.store.spatial.snapshot()
     looks = [Lookup.empty(m), Lookup.empty(m)]
-    used = interpolation._lookup_irradiance(sp, rec, settings, s, di, looks[0])
-    pairs = interpolation._lookup_irradiance(sp, rec, settings, s, di, looks[1], emit=True)
+    floor = interpolation.query_floor(settings, cache.diagonal, s)
+    used = interpolation._lookup_irradiance(sp, rec, settings, s, di, looks[0], floor)
+    pairs = interpolation._lookup_irradiance(sp, rec, settings, s, di, looks[1], floor, emit=True)
     used_pairs = interpolation._reduce_irradiance(rec, settings, s, di, pairs, looks[1])
     assert looks[0].count.mean() > 5
     for name in ("count", "weight", "irradiance", "caustic"):
@@ -404,3 +405,48 @@ def test_spacing_off_values(rooms):
     res, cache = methods.render(rooms, cam, rs, "ilv", ilv_settings=ILVSettings(
         gather_m=8, gather_n=16, min_radius_pixels=0.0, max_radius_pixels=1e9))
     assert np.isfinite(res.combined).all() and res.combined.mean() > 0 and len(cache) > 0
+
+
+# -- records a wide beam enlarged: their reach -----------------------------------------------------
+def test_a_record_made_through_a_wide_beam_reaches_points_seen_directly_as_the_direct_view_would(rooms):
+    """A floor point 0.1 from the wall seen through glass by a beam 1 unit wide: the beam's bound
+    (4 of its pixels) keeps the record as large as d_avg allows, past the nearest hit (the wall);
+    its ``reach``, what a point seen directly may use, is the direct view's radius there, within
+    the nearest hit. Seen directly, reach and radius are one."""
+    from dataclasses import replace
+
+    st = ILVSettings()
+    rt = RenderSettings(threads=1)
+    diag = 4.58
+    p = np.array([[0.1, 0.0, 0.0]], np.float32)
+    through = replace(surface(p), footprint=np.array([1.0], np.float32))
+    f = compute(rooms, rt, st, through, np.random.default_rng(0), footprint=np.array([1.0]), diagonal=diag,
+                direct=np.array([0.001]))
+    assert f["reach"][0] < 0.1  # short of the wall
+    assert f["radius"][0] > 2.5 * f["reach"][0]
+    seen = compute(rooms, rt, st, surface(p), np.random.default_rng(0), footprint=np.array([0.001]), diagonal=diag)
+    np.testing.assert_array_equal(seen["reach"], seen["radius"])
+    assert seen["radius"][0] < 0.1
+
+
+def test_a_point_seen_directly_counts_a_beam_enlarged_record_only_within_its_reach(plane):
+    """Record radius 1, reach 0.2: at 0.5 a point seen directly does not count it, nor one seen
+    through a narrow beam (its floor 4 x 0.01); one seen through a beam as wide as the record's
+    (floor 4 x 0.25 = 1) does. At 0.1 every point counts it. The glossy part follows the same rule."""
+    from dataclasses import replace
+
+    for mat in (DIFFUSE, GLOSSY):
+        cache = cache_of(plane)
+        f = fields([[0.0, 0.0, 0.0]], 1.0, material=mat)
+        f["reach"] = np.array([0.2], np.float32)
+        cache.insert(f)
+        far = np.array([[0.5, 0.0, 0.0]] * 3, np.float32)
+        s = replace(surface(far, mat), footprint=np.array([np.nan, 0.01, 0.25], np.float32))
+        look = cache.lookup(s)
+        count = look.count if mat == DIFFUSE else look.glossy_count
+        np.testing.assert_array_equal(count, [0, 0, 1])
+        near = replace(surface(np.array([[0.1, 0.0, 0.0]] * 3, np.float32), mat), footprint=s.footprint)
+        look = cache.lookup(near)
+        np.testing.assert_array_equal(look.count if mat == DIFFUSE else look.glossy_count, [1, 1, 1])
+        plain = cache.lookup(surface(far, mat))  # no footprint at all: seen directly
+        np.testing.assert_array_equal(plain.count if mat == DIFFUSE else plain.glossy_count, [0, 0, 0])
