@@ -32,6 +32,9 @@ class Surface:
     # (n,) world width of the camera ray's beam where it reached the point through mirrors or glass
     # (``integrator.differentials``); NaN where seen directly (the camera's pixel), None: not known
     footprint: np.ndarray = None
+    # (n, 3) int32: the bounces (all, glossy, transmission) the camera path took to reach the point,
+    # Cycles' counts; None: none (seen directly, or no camera path: a record's view-independent gather)
+    chain: np.ndarray = None
 
     def lobes(self, materials):
         """``(table, rows)``: the BSDF rows of the points, in ``bsdf`` where textures made
@@ -100,7 +103,8 @@ def subset_of(s: Surface, i):
     return Surface(*(None if a is None else a[i] for a in (s.p, s.ng, s.ns, s.ng_raw, s.ns_raw, s.mat, s.wo, s.prim,
                                                            s.bary)), bsdf=s.bsdf,
                    row=None if s.row is None else s.row[i],
-                   footprint=None if s.footprint is None else s.footprint[i])
+                   footprint=None if s.footprint is None else s.footprint[i],
+                   chain=None if s.chain is None else s.chain[i])
 
 
 def repeat_surface(s: Surface, a, b, k):
@@ -108,7 +112,8 @@ def repeat_surface(s: Surface, a, b, k):
     return Surface(*(None if x is None else np.repeat(x[a:b], k, axis=0)
                      for x in (s.p, s.ng, s.ns, s.ng_raw, s.ns_raw, s.mat, s.wo, s.prim, s.bary)), bsdf=s.bsdf,
                    row=None if s.row is None else np.repeat(s.row[a:b], k),
-                   footprint=None if s.footprint is None else np.repeat(s.footprint[a:b], k))
+                   footprint=None if s.footprint is None else np.repeat(s.footprint[a:b], k),
+                   chain=None if s.chain is None else np.repeat(s.chain[a:b], k, axis=0))
 
 
 _ARRAYS = ("p", "ng", "ns", "ng_raw", "ns_raw", "mat", "wo", "prim", "bary")
@@ -124,6 +129,9 @@ def concat_surfaces(parts, materials=None):
     if any(q.footprint is not None for q in parts):  # NaN (seen directly) where a part has none
         out.footprint = np.concatenate([np.full(len(q.p), np.nan, np.float32) if q.footprint is None
                                         else np.asarray(q.footprint, np.float32) for q in parts])
+    if any(q.chain is not None for q in parts):  # no bounces where a part has none
+        out.chain = np.concatenate([np.zeros((len(q.p), 3), np.int32) if q.chain is None
+                                    else np.asarray(q.chain, np.int32) for q in parts])
     if all(q.bsdf is None for q in parts):
         return out
     if all(q.bsdf is parts[0].bsdf for q in parts):

@@ -94,7 +94,7 @@ class CausticCache:
     def nbytes(self):
         grid = 0 if self._grid is None else self._grid[0].nbytes + self._grid[1].nbytes
         table = 0 if self._table is None else self._table[0].nbytes + self._table[1].nbytes
-        return len(self.photons) * 4 * 3 * 4 + grid + table
+        return len(self.photons) * (4 * 3 * 4 + 3 * 2) + grid + table
 
     def refine(self, count):
         """Shoot one pass of ``count`` photons, store what lands, shrink the radius, rebuild the grid."""
@@ -107,8 +107,8 @@ class CausticCache:
             k = self.passes
             old = self.photons
             if k:
-                old = shots.Photons(old.position, old.normal, old.direction, old.power * (k / (k + 1.0)))
-            new = shots.Photons(new.position, new.normal, new.direction, new.power / (k + 1.0))
+                old = shots.Photons(old.position, old.normal, old.direction, old.power * (k / (k + 1.0)), old.events)
+            new = shots.Photons(new.position, new.normal, new.direction, new.power / (k + 1.0), new.events)
             self.photons = shots.Photons.concat([old, new])
             self.shot += int(count)
             self.passes += 1
@@ -120,10 +120,14 @@ class CausticCache:
         self.seconds += time.perf_counter() - t0
         return len(new)
 
-    def estimate(self, p, n):
+    def estimate(self, p, n, budget=None):
         """(E_c, D_c) at points ``p`` with normals ``n`` (facing the side they are seen from):
-        the caustic irradiance (n, 3) and the photons' mean incoming direction (n, 3; 0 where none)."""
+        the caustic irradiance (n, 3) and the photons' mean incoming direction (n, 3; 0 where none).
+        ``budget`` (optional, (n, 3)): the delta events (all, reflections, refractions) the paths
+        of each point may still take (``budget_of``); photons whose chain takes more do not count."""
         m = len(p)
+        if budget is None:
+            budget = np.full((m, 3), np.iinfo(np.int16).max, np.int32)
         e = np.zeros((m, 3), np.float32)
         dsum = np.zeros((m, 3), np.float32)
         grid = self._grid
@@ -132,7 +136,8 @@ class CausticCache:
         keys, order, origin, hs = grid
         ph = self.photons
         _estimate_kernel(np.ascontiguousarray(p, np.float32), np.ascontiguousarray(n, np.float32), keys, order,
-                         ph.position, ph.normal, ph.direction, ph.power, origin, hs, self.cell_limit,
+                         ph.position, ph.normal, ph.direction, ph.power, ph.events,
+                         np.ascontiguousarray(budget, np.int32), origin, hs, self.cell_limit,
                          np.float32(SAME_SURFACE_COS), np.float32(PLANE_TOLERANCE), e, dsum)
         length = np.linalg.norm(dsum, axis=1)
         return e, np.where(length[:, None] > 0, dsum / np.maximum(length, 1e-30)[:, None], 0.0).astype(np.float32)
@@ -175,11 +180,22 @@ class CausticCache:
         tab, rows = s.lobes(self.ctx.materials)
         return (tab.kd[rows] / np.pi * e).astype(np.float32)
 
+    def budget_of(self, chain):
+        """(n, 3) the delta events (all, reflections, refractions) that Cycles' bounce limits
+        leave the paths from shading points whose camera chain took ``chain`` (``Surface.chain``):
+        the point's own bounce, then one vertex per event, each within the limits (a photon's
+        event nearest the light leads to the light only: its vertex counts in the total alone)."""
+        st = self.st
+        chain = np.asarray(chain, np.int32)
+        return np.stack([st.max_bounces - chain[:, 0], st.glossy_bounces - chain[:, 1],
+                         st.transmission_bounces - chain[:, 2]], axis=1)
+
     def radiance(self, s):
-        """Lcaust (n, 3) at the shading points ``s`` (a ``Surface``), in the light-vector form."""
-        if len(s.p) == 0 or self._grid is None:
+        """Lcaust (n, 3) at the shading points ``s`` (a ``Surface``), in the light-vector form; at
+        points seen through mirrors or glass only the photons their bounce limits allow count."""
+        if len(s.p) == 0 or self._grid is None or self.st.diffuse_bounces < 1:  # (its path's first bounce is diffuse)
             return np.zeros((len(s.p), 3), np.float32)
-        e, d = self.estimate(s.p, s.ng)
+        e, d = self.estimate(s.p, s.ng, None if s.chain is None else self.budget_of(s.chain))
         tab, rows = s.lobes(self.ctx.materials)
         out = tab.kd[rows] / np.pi * e
         glossy = tab.spec_on[rows] & (luminance(e) > 0)
@@ -283,9 +299,11 @@ def _level(keys, origin, hs, limit, px, py, pz):
 
 
 @jit.kernel
-def _estimate_kernel(p, n, keys, order, ph_p, ph_n, ph_d, ph_w, origin, hs, limit, same_cos, plane_tol, e, dsum):
+def _estimate_kernel(p, n, keys, order, ph_p, ph_n, ph_d, ph_w, ph_ev, budget, origin, hs, limit, same_cos, plane_tol,
+                     e, dsum):
     """E_c and the luminance-weighted sum of incoming directions at each point (module docstring),
-    at each point's grid level (its radius that level's cell size)."""
+    at each point's grid level (its radius that level's cell size), over the photons whose delta
+    events (``ph_ev``) fit the point's ``budget``."""
     mask = (1 << 21) - 1
     for i in range(p.shape[0]):
         px, py, pz = p[i, 0], p[i, 1], p[i, 2]
@@ -312,6 +330,8 @@ def _estimate_kernel(p, n, keys, order, ph_p, ph_n, ph_d, ph_w, origin, hs, limi
                         if ph_n[k, 0] * nx + ph_n[k, 1] * ny + ph_n[k, 2] * nz < same_cos:
                             continue
                         if abs(ox * nx + oy * ny + oz * nz) > plane_tol * r:
+                            continue
+                        if ph_ev[k, 0] > budget[i, 0] or ph_ev[k, 1] > budget[i, 1] or ph_ev[k, 2] > budget[i, 2]:
                             continue
                         w = norm * (np.float32(1.0) - d2 / r2)
                         wr, wg, wb = w * ph_w[k, 0], w * ph_w[k, 1], w * ph_w[k, 2]

@@ -45,6 +45,15 @@ class Photons:
     normal: np.ndarray     # (n, 3) geometric normal on the side the photon arrived from
     direction: np.ndarray  # (n, 3) unit, towards where the photon came from (omega_i)
     power: np.ndarray      # (n, 3) flux (W), RGB
+    # (n, 3) int16: the photon's delta events (all; reflections and refractions but the first, the
+    # one nearest the light): what a camera path that finds it spends of Cycles' bounce limits
+    # (``CausticCache.estimate``: the path gives emission only at a vertex past a limit, so the
+    # event nearest the light, which only leads to the light, counts in the total alone)
+    events: np.ndarray = None
+
+    def __post_init__(self):
+        if self.events is None:
+            self.events = np.zeros((len(self.position), 3), np.int16)
 
     @staticmethod
     def empty():
@@ -60,7 +69,8 @@ class Photons:
         if not parts:
             return Photons.empty()
         return Photons(*(np.concatenate([getattr(p, f) for p in parts]).astype(np.float32)
-                         for f in ("position", "normal", "direction", "power")))
+                         for f in ("position", "normal", "direction", "power")),
+                       events=np.concatenate([p.events for p in parts]).astype(np.int16))
 
 
 @dataclass
@@ -182,6 +192,7 @@ def trace(ctx, st, o, d, power, rng):
     beta = np.asarray(power, np.float32)
     ngl = np.zeros(len(o), np.int32)
     ntr = np.zeros(len(o), np.int32)
+    first_refr = np.zeros(len(o), np.bool_)  # the event nearest the light refracted
     out = []
     depth = 0
     while len(o):
@@ -195,7 +206,9 @@ def trace(ctx, st, o, d, power, rng):
         stop = np.nonzero(~is_delta)[0]
         if depth > 0 and len(stop):
             g = sel[stop]
-            out.append(Photons(s.p[stop], s.ng[stop], s.wo[stop], beta[g]))
+            fr = first_refr[g]
+            events = np.stack([np.full(len(g), depth), ngl[g] - ~fr, ntr[g] - fr], axis=1).astype(np.int16)
+            out.append(Photons(s.p[stop], s.ng[stop], s.wo[stop], beta[g], events))
         dl = np.nonzero(is_delta)[0]
         if len(dl) == 0:
             break
@@ -204,6 +217,8 @@ def trace(ctx, st, o, d, power, rng):
                                               rng.random(len(dl)).astype(np.float32))
         ngl[g] += ~refr
         ntr[g] += refr
+        if depth == 0:
+            first_refr[g] = refr
         # the adjoint of the camera paths' refraction, which carries radiance unscaled (as Cycles does):
         # flux into a denser medium counts 1 / eta^2 of itself, out of it eta^2
         eta = bsdf.ior_ratio(tab, rows[dl], s.ng_raw[dl], d[g])
@@ -215,7 +230,7 @@ def trace(ctx, st, o, d, power, rng):
         beta = beta[keep] * tint[ok]
         live = luminance(beta) > 0
         o, d, beta = o[live], d[live], beta[live]
-        ngl, ntr = ngl[keep][live], ntr[keep][live]
+        ngl, ntr, first_refr = ngl[keep][live], ntr[keep][live], first_refr[keep][live]
         depth += 1
     return Photons.concat(out)
 

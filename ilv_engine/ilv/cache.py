@@ -165,7 +165,8 @@ class ILVCache:
 
     # -- lookups (``lookup``, section 4.2) -----------------------------------------------
     def lookup(self, s) -> Lookup:
-        return interpolation.lookup(self.store, self.ctx.materials, self.settings, s, self.ctx.tracer)
+        return interpolation.lookup(self.store, self.ctx.materials, self.settings, s, self.ctx.tracer,
+                                    self.rt.max_bounces)
 
     def covered(self, s, look: Lookup):
         return interpolation.covered(self.ctx.materials, self.settings.criteria, s, look)

@@ -91,10 +91,37 @@ def query_floor(settings, diagonal, s):
     return np.where(seen, np.minimum(lo, settings.max_radius * diagonal), 0.0).astype(np.float32)
 
 
-def lookup(store, materials, settings, s, tracer=None) -> Lookup:
+def budget_share(spatial, rec, settings, s, di, floor, max_bounces):
+    """(len(di),) the share of the interpolated E that the points ``di`` of ``s`` keep under Cycles'
+    total bounce limit: a point the camera reached through k mirror and glass events (``s.chain``)
+    has ``max_bounces`` - k bounces left for its indirect light, and each valid record tells which
+    share of its E came within j bounces (``records``' ``budget``); the shares are interpolated
+    with the records' weights (1 where the chain took no bounce or leaves at least the profile's
+    12: a record's paths keep within them)."""
+    out = np.ones(len(di), np.float32)
+    if s.chain is None or len(di) == 0:
+        return out
+    left = max_bounces - np.asarray(s.chain[di, 0], np.int64)
+    need = np.nonzero(left < rec.budget.shape[1])[0]
+    if len(need) == 0:
+        return out
+    pq, pr, pw = _lookup_irradiance(spatial, rec, settings, s, di[need], Lookup.empty(len(s.p)), floor, emit=True)
+    if len(pq) == 0:
+        return out
+    col = np.clip(left[need][pq], 0, rec.budget.shape[1]) - 1
+    f = np.where(col >= 0, rec.budget[pr, np.maximum(col, 0)] / np.float32(255.0), 0.0)
+    num = np.bincount(pq, weights=pw * f, minlength=len(need))
+    den = np.bincount(pq, weights=pw, minlength=len(need))
+    out[need] = np.where(den > 0, num / np.maximum(den, 1e-30), 1.0)
+    return out
+
+
+def lookup(store, materials, settings, s, tracer=None, max_bounces=None) -> Lookup:
     """Interpolate the records of ``store`` at shading points ``s`` (seen from s.wo); counts each
     record's uses. ``settings``: the cache's ``ILVSettings`` (criteria, use_gradient and the
-    mitigations ``clamp_extrapolation`` and ``leak_guard``; the guard traces with ``tracer``)."""
+    mitigations ``clamp_extrapolation`` and ``leak_guard``; the guard traces with ``tracer``).
+    ``max_bounces`` (Cycles' total limit): points reached through mirrors or glass keep the share
+    of E within what their camera chain left (``budget_share``)."""
     n = len(s.p)
     rec = store.records
     result = Lookup.empty(n)
@@ -119,6 +146,8 @@ def lookup(store, materials, settings, s, tracer=None) -> Lookup:
         _leak_guard(tracer, rec, s, sets + ([] if glossy is None else [glossy]))
         if diffuse is not None:
             diffuse = _reduce_irradiance(rec, settings, s, di, diffuse, result)
+    if max_bounces is not None and s.chain is not None and len(di):
+        result.irradiance[di] *= budget_share(spatial, rec, settings, s, di, floor, max_bounces)[:, None]
     with store.lock:
         if diffuse is not None:
             rec.uses[:len(diffuse)] += diffuse

@@ -35,9 +35,13 @@ uses                  i32        how many lookups used the record
 gathers               i32        hemisphere gathers averaged into the record (1; more after ``refresh``)
 change_rate           f32        |grad E| / E in luminance (the irradiance-change criterion's rate,
                                  derived once at insertion: lookups then need neither field)
+budget                (12,) u8   F_j x 255: the share of E (luminance) its gather's paths brought
+                                 back within j bounces, j = 1..12 (a point the camera reached
+                                 through k mirror and glass events keeps Cycles' total limit
+                                 minus k: ``lookup.budget_share``)
 ====================  =========  ====================================================
 
-That is 172 bytes a record (``BYTES_PER_RECORD``).
+That is 184 bytes a record (``BYTES_PER_RECORD``).
 """
 from __future__ import annotations
 
@@ -48,7 +52,8 @@ from ..integrator import continue_paths
 from ..sampling import cosine_hemisphere, dot, luminance, orthonormal_basis
 from ..tracer import offset_origin
 
-NEAREST_HIT_MARGIN = 0.85  # a wall seen at a slant is nearer than the nearest gather hit on it
+NEAREST_HIT_MARGIN = 0.85
+BUDGET_BOUNCES = 12  # the bounce counts a record's ``budget`` tells apart (Cycles' default total limit)  # a wall seen at a slant is nearer than the nearest gather hit on it
 
 FIELDS = {
     "position": ((3,), np.float32),
@@ -69,6 +74,7 @@ FIELDS = {
     "uses": ((), np.int32),
     "gathers": ((), np.int32),
     "change_rate": ((), np.float32),
+    "budget": ((BUDGET_BOUNCES,), np.uint8),
 }
 BYTES_PER_RECORD = sum(int(np.prod(shape, dtype=np.int64)) * np.dtype(dt).itemsize for shape, dt in FIELDS.values())
 
@@ -137,7 +143,7 @@ def compute(ctx, rt, settings, s, rng, cancel=None, footprint=None, diagonal=1.0
     C = M * N
     n = len(s.p)
     out = {k: [] for k in ("irradiance", "caustic", "light_vector", "gradient", "d_avg", "d_min",
-                           "glossy_magnitude", "wall")}
+                           "glossy_magnitude", "wall", "budget")}
     step = max(1, rt.max_rays_per_batch // C)
     for a in range(0, n, step):
         _gather_batch(ctx, rt, s, a, min(n, a + step), M, N, rng, cancel, out)
@@ -163,6 +169,7 @@ def compute(ctx, rt, settings, s, rng, cancel=None, footprint=None, diagonal=1.0
         "d_avg": d_avg, "radius": radius, "reach": reach, "curvature": kappa, "material": s.mat,
         "created": np.full(n, frame, np.int32), "uses": np.zeros(n, np.int32),
         "gathers": np.ones(n, np.int32),
+        "budget": np.concatenate(out["budget"]),
     }
     return fields
 
@@ -336,8 +343,14 @@ def _gather_batch(ctx, rt, s, a, b, M, N, rng, cancel, out):
     R = np.full(k * C, np.inf, np.float32)
     first = np.empty(len(vi), np.float32)
     first_prim = np.empty(len(vi), np.int32)
+    by_bounce = np.zeros((len(vi), BUDGET_BOUNCES), np.float32)
     li, lc = continue_paths(ctx, rt, offset_origin(p[rep[vi]], ng[rep[vi]], wi[vi]), wi[vi], rng, cancel,
-                            first_hit=first, first_prim=first_prim)
+                            first_hit=first, first_prim=first_prim, by_bounce=by_bounce)
+    share = np.zeros((k * C, BUDGET_BOUNCES), np.float32)
+    share[vi] = by_bounce
+    share = np.cumsum(share.reshape(k, C, BUDGET_BOUNCES).sum(axis=1, dtype=np.float64), axis=1)
+    total = share[:, -1:]
+    share = np.where(total > 0, share / np.maximum(total, 1e-30), 1.0)
     L[vi], Lc[vi], R[vi] = li, lc, first
     P = np.full(k * C, -1, np.int32)
     P[vi] = first_prim
@@ -378,6 +391,7 @@ def _gather_batch(ctx, rt, s, a, b, M, N, rng, cancel, out):
     out["d_min"].append(d_min)
     out["glossy_magnitude"].append(Mg)
     out["wall"].append(wall.astype(np.float32))
+    out["budget"].append(np.round(255.0 * np.clip(share, 0.0, 1.0)).astype(np.uint8))
 
 
 def glossy_magnitude(ctx, rt, s, g, M, N, rng, cancel):

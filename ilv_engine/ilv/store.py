@@ -29,7 +29,7 @@ import numpy as np
 
 from .clamping import neighbour_clamp
 from .icosahedron import GlossyIndex
-from .records import Records
+from .records import BUDGET_BOUNCES, Records
 from .spatial import SpatialIndex
 
 
@@ -63,6 +63,8 @@ class RecordStore:
         records' radii and their neighbours', never below that radius. A record's ``reach`` (absent:
         its radius) never exceeds its radius."""
         fields = dict(fields, reach=np.minimum(fields.get("reach", fields["radius"]), fields["radius"]))
+        if "budget" not in fields:  # (no bounce-limit profile given: every share is the whole)
+            fields["budget"] = np.full((len(fields["radius"]), BUDGET_BOUNCES), 255, np.uint8)
         clamp = None
         if clamp_floor is not None:  # outside the lock, on a snapshot (see the module docstring)
             with self.lock:

@@ -95,6 +95,8 @@ def camera_chain(ctx, st, o, d, pixel, sample, weight, out, rng, cancel, first=N
                 fp = (np.full(len(g), np.nan, np.float32) if rd is None
                       else raydiff.footprint(rd.subset(g), d[g], hits.t[g]).astype(np.float32))
                 sub = replace(sub, footprint=fp)
+            if depth:  # the bounces the chain took: what the point's own paths have left (Cycles' budget)
+                sub = replace(sub, chain=np.stack([np.full(len(g), depth, np.int32), ngl[g], ntr[g]], axis=1))
             found.append(ShadingPoints(sub, beta[g], pixel[g], sample[g], tag[g]))
         dl = np.nonzero(is_delta)[0]
         if len(dl) == 0:

@@ -42,7 +42,8 @@ def indirect_gather(ctx, st, s: Surface, u1, u2, rng, cancel):
 
     One ray per cell (u1, u2) of :func:`gather_cells`, sampled from the BSDF (``materials.sample``:
     the weight f cos / pdf), its radiance estimated by :func:`.paths.continue_paths`; each point's
-    estimate is the mean over its C cells. Returns (indirect, caustic), (n, 3) float32 each (the
+    estimate is the mean over its C cells; a point reached through mirrors or glass (``s.chain``)
+    leaves its paths the bounces Cycles' limits leave it. Returns (indirect, caustic), (n, 3) float32 each (the
     ILV cache's records run their own gather, which keeps the hit distances and per-cell radiance).
     """
     n, C = u1.shape
@@ -60,7 +61,8 @@ def indirect_gather(ctx, st, s: Surface, u1, u2, rng, cancel):
                                    u1[a:b].ravel(), u2[a:b].ravel())
         valid &= dot(sub.ng, wi) > 0
         vi = np.nonzero(valid)[0]
-        li, lc = continue_paths(ctx, st, offset_origin(sub.p[vi], sub.ng[vi], wi[vi]), wi[vi], rng, cancel)
+        li, lc = continue_paths(ctx, st, offset_origin(sub.p[vi], sub.ng[vi], wi[vi]), wi[vi], rng, cancel,
+                                chain=None if sub.chain is None else sub.chain[vi])
         wv = w[vi]
         rows = rep[vi] - a
         for c in range(3):

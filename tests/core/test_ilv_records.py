@@ -5,8 +5,9 @@ from ilv_engine.ilv.records import BYTES_PER_RECORD, FIELDS, Records
 
 # by hand: position, normal, sigma, light_vector, irradiance, caustic, glossy_magnitude: 7 x 3 float32;
 # gradient 3 x 3 float32; d_avg, radius, reach, curvature float32; material, created, uses int32;
-# the nearest wall's plane 4 float32; the irradiance change rate float32; gathers int32 (refresh)
-HAND_BYTES = 7 * 3 * 4 + 9 * 4 + 4 * 4 + 4 * 4 + 4 * 4 + 4
+# the nearest wall's plane 4 float32; the irradiance change rate float32; gathers int32 (refresh);
+# the bounce-limit shares 12 uint8
+HAND_BYTES = 7 * 3 * 4 + 9 * 4 + 4 * 4 + 4 * 4 + 4 * 4 + 4 + 12
 
 
 def random_fields(rng, k):
@@ -20,7 +21,7 @@ def random_fields(rng, k):
 
 
 def test_bytes_per_record():
-    assert HAND_BYTES == 172
+    assert HAND_BYTES == 184
     assert BYTES_PER_RECORD <= 200
     rec = Records()
     # the sum of the sizes of the arrays actually allocated per record
@@ -28,10 +29,10 @@ def test_bytes_per_record():
     allocated = sum(getattr(rec, name)[0].nbytes for name in FIELDS)
     assert BYTES_PER_RECORD == allocated
     assert rec.nbytes == 3 * BYTES_PER_RECORD
-    # the fields documented in records.py, 172 bytes
+    # the fields documented in records.py, 184 bytes
     assert set(FIELDS) == {"position", "normal", "sigma", "light_vector", "irradiance", "gradient", "caustic",
                            "glossy_magnitude", "wall", "d_avg", "radius", "reach", "curvature", "material", "created",
-                           "uses", "gathers", "change_rate"}
+                           "uses", "gathers", "change_rate", "budget"}
     assert BYTES_PER_RECORD == HAND_BYTES
 
 
