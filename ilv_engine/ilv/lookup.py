@@ -15,10 +15,9 @@ work). W, the mean weight of the valid records (section 4.4), tells the render c
 point is covered.
 
 A record made through mirrors or glass may have a radius its beam's wide pixels set, past what
-its surface allows (``records.validity_radius``): a point counts it within ``min(radius,
-max(reach, its own floor))`` (``query_floor``: the lower bound its own pixel, or beam, sets), so a
-point seen directly uses it only within its ``reach`` and a point seen through the same kind of
-beam within all of it.
+its surface allows (``records.validity_radius``): a point seen directly counts it only within its
+``reach`` (the direct view's radius there), a point seen through mirrors or glass within all of
+it (``query_floor``; the kernel takes ``min(radius, max(reach, floor))``).
 
 Two mitigations of the irradiance cache's failures (``ILVSettings``, issue 16) act here: with
 ``clamp_extrapolation`` each record's extrapolated E is kept within [min, max] of the valid
@@ -77,18 +76,17 @@ def _diffuse_at(materials, s):
     return needs_irradiance(tab, rows)
 
 
-def query_floor(settings, diagonal, s):
-    """(n,) float32: the radius below which the points ``s`` ask no record to shrink: for a point
-    seen through mirrors or glass (``s.footprint`` given and finite) the lower bound its beam sets
-    at record creation (``records.validity_radius``), else 0 (the record's ``reach`` holds)."""
+def query_floor(s):
+    """(n,) float32: the radius below which the points ``s`` ask no record to shrink: inf for a
+    point seen through mirrors or glass (``s.footprint`` given and finite: a record's whole radius
+    serves it), 0 for one seen directly (a record's ``reach`` holds). Bounding a point seen through
+    glass by its own beam (4 of its pixels) instead made 2-3.5x the records on the sphere flakes
+    (Sphere Flake 3, F12 256 x 256, 16 spp: 1,720 records against 698, 19.1 s against 14.5 s) for
+    the same relMSE (0.1210 both; Sphere Flake 1 0.0141 against 0.0140)."""
     fp = getattr(s, "footprint", None)
-    n = len(s.p)
     if fp is None:
-        return np.zeros(n, np.float32)
-    fp = np.asarray(fp, np.float64)
-    seen = np.isfinite(fp)
-    lo = settings.min_radius * diagonal + settings.min_radius_pixels * np.where(seen, fp, 0.0)
-    return np.where(seen, np.minimum(lo, settings.max_radius * diagonal), 0.0).astype(np.float32)
+        return np.zeros(len(s.p), np.float32)
+    return np.where(np.isfinite(np.asarray(fp, np.float64)), np.inf, 0.0).astype(np.float32)
 
 
 def budget_share(spatial, rec, settings, s, di, floor, max_bounces):
@@ -135,7 +133,7 @@ def lookup(store, materials, settings, s, tracer=None, max_bounces=None) -> Look
     # read is one of the record's estimates: the old or the refreshed one), see ``store``
     with store.lock:
         spatial = store.spatial.snapshot()
-    floor = query_floor(settings, store.diagonal, s)
+    floor = query_floor(s)
     diffuse = _lookup_irradiance(spatial, rec, settings, s, di, result, floor, emit=guard) if len(di) else None
     with store.lock:
         gi = np.nonzero(materials.spec_on[s.mat])[0]

@@ -185,7 +185,8 @@ def validity_radius(settings, d_avg, d_min, kappa, footprint, diagonal, through=
     curvature): a diverging lens's wide beam forced records of a quarter of the diagonal there.
     The bound still wins over the nearest hit there (a beam of pixels wider than the gap to a wall
     needs no finer record), so such a record serves points seen directly only within its
-    ``reach``, the radius the direct view's rule gives (``compute``; ``lookup.query_floor``): wall
+    ``reach``, the radius the direct view's rule gives (``compute``; ``lookup.query_floor``; points
+    seen through glass use all of it): wall
     records 1.1 above Sphere Flake 3's floor, radius 2.3 where the floor allows 0.95, made its
     walls 6 % too bright near the floor."""
     st = settings

@@ -190,7 +190,7 @@ def test_irradiance_sums_direct_and_from_pairs(plane, clamp):
     di = np.arange(m)
     rec, sp = cache.store.records, cache.store.spatial.snapshot()
     looks = [Lookup.empty(m), Lookup.empty(m)]
-    floor = interpolation.query_floor(settings, cache.diagonal, s)
+    floor = interpolation.query_floor(s)
     used = interpolation._lookup_irradiance(sp, rec, settings, s, di, looks[0], floor)
     pairs = interpolation._lookup_irradiance(sp, rec, settings, s, di, looks[1], floor, emit=True)
     used_pairs = interpolation._reduce_irradiance(rec, settings, s, di, pairs, looks[1])
@@ -430,9 +430,9 @@ def test_a_record_made_through_a_wide_beam_reaches_points_seen_directly_as_the_d
 
 
 def test_a_point_seen_directly_counts_a_beam_enlarged_record_only_within_its_reach(plane):
-    """Record radius 1, reach 0.2: at 0.5 a point seen directly does not count it, nor one seen
-    through a narrow beam (its floor 4 x 0.01); one seen through a beam as wide as the record's
-    (floor 4 x 0.25 = 1) does. At 0.1 every point counts it. The glossy part follows the same rule."""
+    """Record radius 1, reach 0.2: at 0.5 a point seen directly (footprint NaN, or none given) does
+    not count it; points seen through glass (narrow or wide beams) do. At 0.1 every point counts
+    it. The glossy part follows the same rule."""
     from dataclasses import replace
 
     for mat in (DIFFUSE, GLOSSY):
@@ -444,7 +444,7 @@ def test_a_point_seen_directly_counts_a_beam_enlarged_record_only_within_its_rea
         s = replace(surface(far, mat), footprint=np.array([np.nan, 0.01, 0.25], np.float32))
         look = cache.lookup(s)
         count = look.count if mat == DIFFUSE else look.glossy_count
-        np.testing.assert_array_equal(count, [0, 0, 1])
+        np.testing.assert_array_equal(count, [0, 1, 1])
         near = replace(surface(np.array([[0.1, 0.0, 0.0]] * 3, np.float32), mat), footprint=s.footprint)
         look = cache.lookup(near)
         np.testing.assert_array_equal(look.count if mat == DIFFUSE else look.glossy_count, [1, 1, 1])

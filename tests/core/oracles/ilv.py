@@ -64,20 +64,16 @@ def contains(snapshot, points, channel=None):
 def lookup_irradiance(cache, s):
     """(count, W, E, Ec, uses) of ``cache.lookup(s)``'s diffuse part at every point of ``s``
     (points without a diffuse lobe get zeros); ``uses``: how many of the points used each record.
-    A record counts within min(radius, max(reach, the point's floor)): the floor is
-    min_radius_pixels beam footprints (and the diagonal's minimum) at points seen through mirrors
-    or glass (``s.footprint`` finite), 0 elsewhere."""
+    A record counts within its radius at points seen through mirrors or glass (``s.footprint``
+    finite), within its reach elsewhere."""
     n = len(s.p)
     crit = cache.settings.criteria
     rec = cache.records
     di = np.nonzero(needs_irradiance(cache.ctx.materials, s.mat))[0]
     q, r = contains(cache.spatial.snapshot(), s.p[di])
     qi = di[q]
-    st, diag = cache.settings, cache.diagonal
     fp = np.full(n, np.nan) if getattr(s, "footprint", None) is None else np.asarray(s.footprint, np.float64)
-    floor = np.where(np.isfinite(fp), np.minimum(st.min_radius * diag + st.min_radius_pixels * np.nan_to_num(fp),
-                                                  st.max_radius * diag), 0.0)
-    radius = np.minimum(rec.radius[r], np.maximum(rec.reach[r], floor[qi].astype(np.float32)))
+    radius = np.where(np.isfinite(fp[qi]), rec.radius[r], rec.reach[r])
     w = spatial_weight_rate(crit, s.p[qi], s.ns[qi], rec.position[r], rec.normal[r], radius,
                             rec.change_rate[r], rec.wall[r])
     keep = w > 0
