@@ -66,8 +66,9 @@ def continue_paths(ctx, st: RenderSettings, o, d, rng, cancel, diffuse_done=1, f
     if chain is not None and len(chain):
         chain = np.asarray(chain, np.int32)
         nb, ngl, ntr = nb + chain[:, 0], chain[:, 1].copy(), chain[:, 2].copy()
+    if n:
         live = np.nonzero((nb <= st.max_bounces) & (ngl <= st.glossy_bounces) & (ntr <= st.transmission_bounces))[0]
-        if len(live) < n:  # no bounce left: the ray's vertex would give emission only, which NEE counted
+        if len(live) < n:  # no bounce left (Max Bounces 0 too): the vertex would give emission only, NEE's
             if first_hit is not None:
                 first_hit[:] = np.inf
             if first_prim is not None:
@@ -76,7 +77,7 @@ def continue_paths(ctx, st: RenderSettings, o, d, rng, cancel, diffuse_done=1, f
             sub_prim = None if first_prim is None else np.empty(len(live), np.int32)
             part = None if by_bounce is None else np.zeros((len(live), by_bounce.shape[1]), np.float32)
             li, lc = continue_paths(ctx, st, o[live], d[live], rng, cancel, diffuse_done, sub_first, sub_prim,
-                                    chain[live], part)
+                                    None if chain is None else chain[live], part)
             if first_hit is not None:
                 first_hit[live] = sub_first
             if first_prim is not None:

@@ -61,6 +61,9 @@ def test_a_path_left_one_bounce_by_its_camera_chain_gathers_one_bounce():
     first = np.empty(len(o), np.float32)
     continue_paths(ctx, st, o, d, np.random.default_rng(5), None, first_hit=first, chain=left_one + [[1, 0, 0]])
     assert np.isinf(first).all()
+    # Max Bounces 0 (Cycles: direct light only): a gather ray brings back nothing, chain or not
+    zero, _ = continue_paths(ctx, st.with_(max_bounces=0), o, d, np.random.default_rng(5), None)
+    assert not zero.any()
 
 
 def test_the_camera_chain_tells_its_shading_points_the_bounces_it_took():
