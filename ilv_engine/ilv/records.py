@@ -52,8 +52,8 @@ from ..integrator import continue_paths
 from ..sampling import cosine_hemisphere, dot, luminance, orthonormal_basis
 from ..tracer import offset_origin
 
-NEAREST_HIT_MARGIN = 0.85
-BUDGET_BOUNCES = 12  # the bounce counts a record's ``budget`` tells apart (Cycles' default total limit)  # a wall seen at a slant is nearer than the nearest gather hit on it
+NEAREST_HIT_MARGIN = 0.85  # a wall seen at a slant is nearer than the nearest gather hit on it
+BUDGET_BOUNCES = 12  # the bounce counts a record's ``budget`` tells apart (Cycles' default total limit)
 
 FIELDS = {
     "position": ((3,), np.float32),
@@ -186,9 +186,8 @@ def validity_radius(settings, d_avg, d_min, kappa, footprint, diagonal, through=
     The bound still wins over the nearest hit there (a beam of pixels wider than the gap to a wall
     needs no finer record), so such a record serves points seen directly only within its
     ``reach``, the radius the direct view's rule gives (``compute``; ``lookup.query_floor``; points
-    seen through glass use all of it): wall
-    records 1.1 above Sphere Flake 3's floor, radius 2.3 where the floor allows 0.95, made its
-    walls 6 % too bright near the floor."""
+    seen through glass use all of it): wall records 1.1 above Sphere Flake 3's floor, radius 2.3
+    where the floor allows 0.95, made its walls 6 % too bright near the floor."""
     st = settings
     with np.errstate(divide="ignore"):
         curv_limit = np.where(kappa > 0, np.arccos(st.criteria.s_curv) / kappa, np.inf)
