@@ -89,28 +89,34 @@ def query_floor(s):
     return np.where(np.isfinite(np.asarray(fp, np.float64)), np.inf, 0.0).astype(np.float32)
 
 
-def budget_share(spatial, rec, settings, s, di, floor, max_bounces):
+def budget_share(spatial, rec, settings, s, di, floor, max_bounces, pairs=None):
     """(len(di),) the share of the interpolated E that the points ``di`` of ``s`` keep under Cycles'
     total bounce limit: a point the camera reached through k mirror and glass events (``s.chain``)
     has ``max_bounces`` - k bounces left for its indirect light, and each valid record tells which
     share of its E came within j bounces (``records``' ``budget``); the shares are interpolated
     with the records' weights (1 where the chain took no bounce or leaves at least the profile's
-    12: a record's paths keep within them)."""
+    12: a record's paths keep within them). ``pairs``: the lookup's own valid (point of ``di``,
+    record, w) pairs where it has them (the leak guard's), else they are found here."""
     out = np.ones(len(di), np.float32)
     if s.chain is None or len(di) == 0:
         return out
     left = max_bounces - np.asarray(s.chain[di, 0], np.int64)
-    need = np.nonzero(left < rec.budget.shape[1])[0]
-    if len(need) == 0:
+    cut = left < rec.budget.shape[1]
+    if not cut.any():
         return out
-    pq, pr, pw = _lookup_irradiance(spatial, rec, settings, s, di[need], Lookup.empty(len(s.p)), floor, emit=True)
-    if len(pq) == 0:
-        return out
-    col = np.clip(left[need][pq], 0, rec.budget.shape[1]) - 1
+    if pairs is None:  # only the points that lose a share
+        sel = np.nonzero(cut)[0]
+        pq, pr, pw = _lookup_irradiance(spatial, rec, settings, s, di[sel], Lookup.empty(len(s.p)), floor, emit=True)
+        pq = sel[pq]
+    else:
+        pq, pr, pw = pairs
+        keep = cut[pq] & (pw > 0)
+        pq, pr, pw = pq[keep], pr[keep], pw[keep]
+    col = np.clip(left[pq], 0, rec.budget.shape[1]) - 1
     f = np.where(col >= 0, rec.budget[pr, np.maximum(col, 0)] / np.float32(255.0), 0.0)
-    num = np.bincount(pq, weights=pw * f, minlength=len(need))
-    den = np.bincount(pq, weights=pw, minlength=len(need))
-    out[need] = np.where(den > 0, num / np.maximum(den, 1e-30), 1.0)
+    num = np.bincount(pq, weights=pw * f, minlength=len(di))
+    den = np.bincount(pq, weights=pw, minlength=len(di))
+    out[cut] = np.where(den[cut] > 0, num[cut] / np.maximum(den[cut], 1e-30), 1.0)
     return out
 
 
@@ -139,13 +145,15 @@ def lookup(store, materials, settings, s, tracer=None, max_bounces=None) -> Look
         gi = np.nonzero(materials.spec_on[s.mat])[0]
         glossy = (_glossy_pairs(store, materials, settings.criteria, s, gi, floor)
                   if len(gi) and len(store.glossy) else None)
+    pairs = None
     if guard:  # one occlusion test for every pair of the lookup, diffuse and glossy (outside the lock)
         sets = [] if diffuse is None else [(di[diffuse[0]], diffuse[1], diffuse[2])]
         _leak_guard(tracer, rec, s, sets + ([] if glossy is None else [glossy]))
         if diffuse is not None:
+            pairs = diffuse
             diffuse = _reduce_irradiance(rec, settings, s, di, diffuse, result)
     if max_bounces is not None and s.chain is not None and len(di):
-        result.irradiance[di] *= budget_share(spatial, rec, settings, s, di, floor, max_bounces)[:, None]
+        result.irradiance[di] *= budget_share(spatial, rec, settings, s, di, floor, max_bounces, pairs)[:, None]
     with store.lock:
         if diffuse is not None:
             rec.uses[:len(diffuse)] += diffuse

@@ -66,29 +66,18 @@ def continue_paths(ctx, st: RenderSettings, o, d, rng, cancel, diffuse_done=1, f
     if chain is not None and len(chain):
         chain = np.asarray(chain, np.int32)
         nb, ngl, ntr = nb + chain[:, 0], chain[:, 1].copy(), chain[:, 2].copy()
-    if n:
-        live = np.nonzero((nb <= st.max_bounces) & (ngl <= st.glossy_bounces) & (ntr <= st.transmission_bounces))[0]
-        if len(live) < n:  # no bounce left (Max Bounces 0 too): the vertex would give emission only, NEE's
-            if first_hit is not None:
-                first_hit[:] = np.inf
-            if first_prim is not None:
-                first_prim[:] = -1
-            sub_first = None if first_hit is None else np.empty(len(live), np.float32)
-            sub_prim = None if first_prim is None else np.empty(len(live), np.int32)
-            part = None if by_bounce is None else np.zeros((len(live), by_bounce.shape[1]), np.float32)
-            li, lc = continue_paths(ctx, st, o[live], d[live], rng, cancel, diffuse_done, sub_first, sub_prim,
-                                    None if chain is None else chain[live], part)
-            if first_hit is not None:
-                first_hit[live] = sub_first
-            if first_prim is not None:
-                first_prim[live] = sub_prim
-            ind[live], caus[live] = li, lc
-            if by_bounce is not None:
-                by_bounce[live] = part
-            return ind, caus
-    prev_delta = np.zeros(n, np.bool_)        # the ray leaves a delta vertex
-    only_delta = np.ones(n, np.bool_)         # still only delta events since the shading point
-    seen_delta = np.zeros(n, np.bool_)        # ... and at least one (else it is not a caustic)
+    # a ray with no bounce left (Max Bounces 0 too) would reach a vertex that gives emission only,
+    # which next-event estimation had: it is not traced (its first hit stays inf / -1)
+    live = np.nonzero((nb <= st.max_bounces) & (ngl <= st.glossy_bounces) & (ntr <= st.transmission_bounces))[0]
+    if len(live) < n:
+        idx, o, d, beta = live, o[live], d[live], beta[live]
+        nd, nb, ngl, ntr = nd[live], nb[live], ngl[live], ntr[live]
+        for out, none in ((first_hit, np.inf), (first_prim, -1)):
+            if out is not None:
+                out[:] = none
+    prev_delta = np.zeros(len(idx), np.bool_)  # the ray leaves a delta vertex
+    only_delta = np.ones(len(idx), np.bool_)   # still only delta events since the shading point
+    seen_delta = np.zeros(len(idx), np.bool_)  # ... and at least one (else it is not a caustic)
     env = ctx.lights.environment
     has_world = not env.is_black
     world_after_delta_only = ctx.lights.samples_environment  # next-event estimation covers the rest
@@ -98,7 +87,7 @@ def continue_paths(ctx, st: RenderSettings, o, d, rng, cancel, diffuse_done=1, f
     emitters_after_delta = photons is None
     depth = 0
     while len(idx):
-        hits = _trace_bounce(ctx, o, d, depth, cancel, first_hit, first_prim)
+        hits = _trace_bounce(ctx, o, d, depth, cancel, first_hit, first_prim, idx)
         if has_lights and prev_delta.any():  # lights seen after delta events
             pd = np.nonzero(prev_delta)[0]
             le = ctx.lights.intersect(o[pd], d[pd], hits.t[pd]) * beta[pd]
@@ -157,15 +146,15 @@ def continue_paths(ctx, st: RenderSettings, o, d, rng, cancel, diffuse_done=1, f
     return finite_samples(ctx, ind), finite_samples(ctx, caus)
 
 
-def _trace_bounce(ctx, o, d, depth, cancel, first_hit, first_prim):
+def _trace_bounce(ctx, o, d, depth, cancel, first_hit, first_prim, idx):
     """One bounce's closest hits; the first bounce's distances and triangles go to ``first_hit`` /
-    ``first_prim`` when given."""
+    ``first_prim`` (at the rays ``idx``) when given."""
     check_cancel(cancel)
     hits = ctx.tracer.intersect(o, d)
     if depth == 0 and first_hit is not None:
-        first_hit[:] = hits.t
+        first_hit[idx] = hits.t
     if depth == 0 and first_prim is not None:
-        first_prim[:] = hits.prim
+        first_prim[idx] = hits.prim
     return hits
 
 

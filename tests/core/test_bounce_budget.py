@@ -125,17 +125,19 @@ def test_an_ilv_record_knows_the_share_of_its_light_each_bounce_count_brings_and
 
     ctx = closed_room()
     st = RenderSettings(threads=1)
-    cache = ILVCache(ctx, st, ILVSettings(gather_m=16, gather_n=32, leak_guard=False))
-    p = np.array([[0.2, 0.1, 0.0]], np.float32)
-    nrm = np.array([[0, 0, 1]], np.float32)
-    s = Surface(p, nrm, nrm.copy(), nrm.copy(), nrm.copy(), np.zeros(1, np.int32), nrm.copy(), np.zeros(1, np.int32))
-    cache.create(s, np.random.default_rng(2))
-    share = cache.records.budget[0].astype(int)
-    assert share[-1] == 255 and (np.diff(share) >= 0).all() and share[0] < 0.9 * 255
-    seen = cache.lookup(s).irradiance[0]
-    late = cache.lookup(replace(s, chain=np.array([[st.max_bounces - 1, 0, 0]], np.int32))).irradiance[0]
-    np.testing.assert_allclose(late, seen * share[0] / 255.0, rtol=1e-5)
-    spent = cache.lookup(replace(s, chain=np.array([[st.max_bounces, 0, 0]], np.int32))).irradiance[0]
-    assert not spent.any()
-    early = cache.lookup(replace(s, chain=np.array([[1, 0, 1]], np.int32))).irradiance[0]
-    np.testing.assert_allclose(early, seen * share[st.max_bounces - 2] / 255.0, rtol=1e-5)
+    for guard in (False, True):  # the share from pairs found for it, or from the leak guard's
+        cache = ILVCache(ctx, st, ILVSettings(gather_m=16, gather_n=32, leak_guard=guard))
+        p = np.array([[0.2, 0.1, 0.0]], np.float32)
+        nrm = np.array([[0, 0, 1]], np.float32)
+        s = Surface(p, nrm, nrm.copy(), nrm.copy(), nrm.copy(), np.zeros(1, np.int32), nrm.copy(),
+                    np.zeros(1, np.int32))
+        cache.create(s, np.random.default_rng(2))
+        share = cache.records.budget[0].astype(int)
+        assert share[-1] == 255 and (np.diff(share) >= 0).all() and share[0] < 0.9 * 255
+        seen = cache.lookup(s).irradiance[0]
+        late = cache.lookup(replace(s, chain=np.array([[st.max_bounces - 1, 0, 0]], np.int32))).irradiance[0]
+        np.testing.assert_allclose(late, seen * share[0] / 255.0, rtol=1e-5)
+        spent = cache.lookup(replace(s, chain=np.array([[st.max_bounces, 0, 0]], np.int32))).irradiance[0]
+        assert not spent.any()
+        early = cache.lookup(replace(s, chain=np.array([[1, 0, 1]], np.int32))).irradiance[0]
+        np.testing.assert_allclose(early, seen * share[st.max_bounces - 2] / 255.0, rtol=1e-5)
