@@ -193,7 +193,7 @@ class CausticCache:
     def radiance(self, s):
         """Lcaust (n, 3) at the shading points ``s`` (a ``Surface``), in the light-vector form; at
         points seen through mirrors or glass only the photons their bounce limits allow count."""
-        if len(s.p) == 0 or self._grid is None or self.st.diffuse_bounces < 1:  # (its path's first bounce is diffuse)
+        if len(s.p) == 0 or self._grid is None:
             return np.zeros((len(s.p), 3), np.float32)
         e, d = self.estimate(s.p, s.ng, None if s.chain is None else self.budget_of(s.chain))
         tab, rows = s.lobes(self.ctx.materials)

@@ -216,7 +216,9 @@ def shade_pixels(ctx, st, camera, px, py, rng, cancel=None, indirect=None, weigh
                 den = np.bincount(sp.pixel, minlength=n)[:n]
                 weights[:] = np.where(den > 0, num / np.maximum(den, 1), 1.0)
         photons = ctx.caustics_for(st) if hasattr(ctx, "caustics_for") else None
-        if photons is not None:  # Lcaust from the caustic cache (the paths no longer carry it)
+        # Lcaust from the caustic cache (the paths no longer carry it); with Diffuse Bounces 0 a
+        # caustic's first bounce off the shading point is past the limit (Cycles shows none)
+        if photons is not None and st.diffuse_bounces >= 1:
             lcaus = lcaus + photons.radiance(s)
         _to_passes(out, sp.pixel, sp.tag, w * ldir, "direct")
         _to_passes(out, sp.pixel, sp.tag, w * lind, "indirect")

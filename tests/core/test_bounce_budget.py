@@ -141,3 +141,21 @@ def test_an_ilv_record_knows_the_share_of_its_light_each_bounce_count_brings_and
         assert not spent.any()
         early = cache.lookup(replace(s, chain=np.array([[1, 0, 1]], np.int32))).irradiance[0]
         np.testing.assert_allclose(early, seen * share[st.max_bounces - 2] / 255.0, rtol=1e-5)
+
+
+def test_diffuse_bounces_0_shows_no_caustic_on_the_next_render_without_new_photons():
+    """Cycles with Diffuse Bounces 0 shows no caustic on a diffuse floor (its first bounce is past the
+    limit). The setting takes effect on the next render, with the photons already shot (the caustic
+    cache is kept: its key is the photon count and the other limits)."""
+    from ilv_engine.integrator import shade_pixels
+    from ilv_engine.scene import Camera
+
+    ctx = glass_room()
+    cam = Camera.look_at((0.0, -2.5, 3.0), (0.0, 0.0, 0.0), width=16, height=16)
+    yy, xx = np.mgrid[0:16, 0:16]
+    st = RenderSettings(threads=1, pixel_samples=1, gather_m=2, gather_n=4)
+    on = shade_pixels(ctx, st, cam, xx.ravel(), yy.ravel(), np.random.default_rng(0))["caustics"]
+    cache = ctx.caustics_for(st)
+    off = shade_pixels(ctx, st.with_(diffuse_bounces=0), cam, xx.ravel(), yy.ravel(), np.random.default_rng(0))
+    assert on.sum() > 0 and not off["caustics"].any()
+    assert ctx.caustics_for(st.with_(diffuse_bounces=0)) is cache
